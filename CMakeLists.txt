@@ -1,0 +1,57 @@
+cmake_minimum_required(VERSION 3.25)
+project(psys VERSION 0.1.0 DESCRIPTION "Data-oriented 2D particle and mass-spring simulation" LANGUAGES CXX)
+
+# Release by default: every user of psys is timing something.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+set(PSYS_IS_TOP_LEVEL ${PROJECT_IS_TOP_LEVEL})
+option(PSYS_NATIVE "Compile for this machine's CPU (-march=native)" OFF)
+option(PSYS_BUILD_TOOLS "Build the psys command-line program" ${PSYS_IS_TOP_LEVEL})
+option(PSYS_BUILD_TESTS "Build the test suite" ${PSYS_IS_TOP_LEVEL})
+option(PSYS_BUILD_BENCH "Build the benchmarks" ${PSYS_IS_TOP_LEVEL})
+option(PSYS_INSTALL "Generate install rules" ${PSYS_IS_TOP_LEVEL})
+
+list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+include(PsysWarnings)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(TBB REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+
+add_subdirectory(engine)
+
+if(PSYS_BUILD_TOOLS)
+  find_package(CLI11 2 REQUIRED)
+  add_subdirectory(tools)
+endif()
+
+if(PSYS_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+
+if(PSYS_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()
+
+if(PSYS_INSTALL)
+  include(GNUInstallDirs)
+  include(CMakePackageConfigHelpers)
+  install(TARGETS psys_engine EXPORT psysTargets
+          ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+          LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+          INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(DIRECTORY engine/include/psys DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(EXPORT psysTargets NAMESPACE psys:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/psys)
+  configure_package_config_file(cmake/psysConfig.cmake.in ${PROJECT_BINARY_DIR}/psysConfig.cmake
+                                INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/psys)
+  write_basic_package_version_file(${PROJECT_BINARY_DIR}/psysConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+  install(FILES ${PROJECT_BINARY_DIR}/psysConfig.cmake ${PROJECT_BINARY_DIR}/psysConfigVersion.cmake
+          DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/psys)
+  if(PSYS_BUILD_TOOLS)
+    install(TARGETS psys RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+  endif()
+endif()

@@ -1,0 +1,29 @@
+add_library(psys_engine
+  src/forces/gravity.cpp
+  src/forces/center.cpp
+  src/forces/damping.cpp
+  src/forces/plane.cpp
+  src/forces/spring.cpp
+  src/forces/drag.cpp
+  src/forces/area.cpp
+  src/forces/repulsion.cpp
+  src/force_system.cpp
+  src/jacobian.cpp
+  src/collisions_impulse.cpp
+  src/integrators/integrator.cpp
+  src/integrators/explicit_euler.cpp
+  src/integrators/symplectic_euler.cpp
+  src/integrators/midpoint.cpp
+  src/integrators/verlet.cpp
+  src/scene.cpp
+  src/scene_json.cpp
+  src/presets.cpp
+  src/simulation.cpp
+)
+add_library(psys::engine ALIAS psys_engine)
+set_target_properties(psys_engine PROPERTIES EXPORT_NAME engine OUTPUT_NAME psys)
+psys_target_defaults(psys_engine)
+target_include_directories(psys_engine
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(psys_engine PUBLIC Eigen3::Eigen TBB::tbb PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json>)

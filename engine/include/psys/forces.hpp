@@ -1,0 +1,119 @@
+// Force evaluation: total forces, per-element Jacobian blocks and energies.
+//
+// Stages of one evaluation (force_system.cpp):
+//   1. element forces: every spring and triangle computes the force it applies to
+//      each of its particles into its own slot of a scratch buffer (no two elements
+//      share a slot, so this runs in parallel without conflicts);
+//   2. particle gather: every particle sums, in a fixed order, its per-particle
+//      forces (gravity, center, damping, planes), the slots of the elements it
+//      belongs to, and its repulsion partners;
+//   3. drag springs, few by nature, are added serially in index order.
+// No floating-point value is ever summed in an order that depends on threads, so
+// the result is bit-identical with any number of threads.
+#pragma once
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <span>
+#include <string_view>
+#include <vector>
+
+#include "psys/execution.hpp"
+#include "psys/math.hpp"
+#include "psys/scene.hpp"
+
+namespace psys {
+
+enum class ForceKind : int { gravity, center, damping, plane, spring, drag, area, repulsion };
+inline constexpr int kForceKindCount = 8;
+inline constexpr std::array<ForceKind, kForceKindCount> kAllForceKinds = {
+    ForceKind::gravity, ForceKind::center, ForceKind::damping, ForceKind::plane,
+    ForceKind::spring,  ForceKind::drag,   ForceKind::area,    ForceKind::repulsion};
+std::string_view to_string(ForceKind k);
+
+// A set of force kinds.
+class ForceMask {
+ public:
+  constexpr ForceMask() = default;
+  static constexpr ForceMask all() { return ForceMask((1u << kForceKindCount) - 1u); }
+  static constexpr ForceMask only(ForceKind k) { return ForceMask(1u << static_cast<int>(k)); }
+  constexpr bool has(ForceKind k) const { return (bits_ >> static_cast<int>(k)) & 1u; }
+  constexpr ForceMask with(ForceKind k) const { return ForceMask(bits_ | (1u << static_cast<int>(k))); }
+  constexpr ForceMask without(ForceKind k) const { return ForceMask(bits_ & ~(1u << static_cast<int>(k))); }
+  constexpr bool operator==(const ForceMask&) const = default;
+
+ private:
+  constexpr explicit ForceMask(std::uint32_t bits) : bits_(bits) {}
+  std::uint32_t bits_ = 0;
+};
+
+// The kinds the scene's toggles switch on (springs, damping and drag springs are
+// always on when present; force-based planes only in CollisionMode::force).
+ForceMask active_forces(const Scene& scene);
+
+// Where and when forces are evaluated: the integrators evaluate at intermediate
+// states, so positions and velocities are passed in rather than read from the scene.
+struct ForceState {
+  double t = 0.0;
+  std::span<const Vec2> x;
+  std::span<const Vec2> v;
+};
+
+struct EnergyBreakdown {
+  double kinetic = 0.0;
+  std::array<double, kForceKindCount> potential{};  // 0 for dissipative and inactive kinds
+
+  double potential_total() const;
+  double total() const { return kinetic + potential_total(); }
+};
+
+// The Jacobian blocks K = df/dx and D = df/dv of every element, in element order:
+// the input of matrix assembly, and of the finite-difference tests.
+struct JacobianBlocks {
+  std::vector<Mat2> particle_K, particle_D;  // [particles] diagonal blocks of the per-particle forces
+  std::vector<Mat2> spring_K, spring_D;      // [springs] the ii block; jj = ii, ij = ji = -ii
+  std::vector<Mat2> drag_K, drag_D;          // [drag springs] the block on the dragged particle
+  std::vector<std::array<Mat2, 9>> triangle_K;  // [triangles] block (a, b) at 3a + b, a, b corners
+  std::vector<std::array<Index, 2>> pair_ij;    // [repulsion pairs] i < j, sorted
+  std::vector<Mat2> pair_K;                     // [repulsion pairs] the ii block; ij = ji = -ii
+
+  // Dense 2n x 2n matrices (tests and small systems only).
+  Eigen::MatrixXd dense_K(const Scene& scene) const;
+  Eigen::MatrixXd dense_D(const Scene& scene) const;
+};
+
+class ForceSystem {
+ public:
+  // Holds a reference to the scene; call rebuild_topology() after changing its
+  // springs or triangles.
+  explicit ForceSystem(const Scene& scene, Execution execution = {});
+
+  void rebuild_topology();
+  const Scene& scene() const { return scene_; }
+  const Execution& execution() const { return exec_; }
+
+  // f = total force of the active kinds (or of `mask`) on every particle.
+  void forces(const ForceState& s, std::span<Vec2> f);
+  void forces(const ForceState& s, std::span<Vec2> f, ForceMask mask);
+
+  // The Jacobian blocks of the active kinds (or of `mask`).
+  void jacobians(const ForceState& s, JacobianBlocks& out);
+  void jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask);
+
+  // Kinetic energy and the potential of each active conservative kind.
+  EnergyBreakdown energy(const ForceState& s) const;
+
+ private:
+  const Scene& scene_;
+  Execution exec_;
+  // Per-element force slots (stage 1): spring s writes slot s (force on its first
+  // particle; the second gets the negative); triangle t writes slots 3t..3t+2.
+  std::vector<Vec2> spring_f_, triangle_f_;
+  // Particle -> element incidence, CSR: particle p's entries are
+  // [start[p], start[p+1]). Spring entries are 2s + side, triangle entries 3t + corner.
+  std::vector<Index> spring_start_, spring_entry_;
+  std::vector<Index> triangle_start_, triangle_entry_;
+};
+
+}  // namespace psys

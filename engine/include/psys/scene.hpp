@@ -1,0 +1,140 @@
+// The scene: particles in structure-of-arrays form, the topology of the element
+// forces (springs, triangles, drag springs), planes, scene-wide parameters and toggles.
+//
+// Everything the simulation reads lives here; the integrators only change
+// Particles::x and Particles::v. Per-element parameters (a spring's stiffness, a
+// particle's mass) are stored per element, resolved from the scene-wide defaults in
+// Parameters when the scene is built.
+#pragma once
+
+#include <array>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "psys/math.hpp"
+
+namespace psys {
+
+enum class ExternalForce { none, center, gravity };
+enum class CollisionMode { none, force, impulse };
+
+std::string_view to_string(ExternalForce e);
+std::string_view to_string(CollisionMode c);
+
+// Scene-wide parameters. Defaults are the course framework's (PHYSICS.md).
+struct Parameters {
+  double time_step = 0.001;            // h [s]
+  double gravity = 9.81;               // |g| [m/s^2], pointing along -y
+  double particle_mass = 0.1;          // default mass [kg]
+  double particle_radius = 0.03;       // default radius [m]
+  double viscous_damping = 0.1;        // d in f = -d v [kg/s]
+  double collision_stiffness = 1000.0; // k_col of force-based planes [N/m]
+  double spring_stiffness = 1000.0;    // default k_s [N/m]
+  double spring_damping = 1.0;         // default k_d [kg/s]
+  double area_stiffness = 100000.0;    // default k_A [N/m^3]
+  double center_strength = 20.0;       // C of the center force [N/m]
+  double restitution = 1.0;            // e of impulse-based planes, in [0, 1]
+  double repulsion_strength = 1.0;     // C of the radius-limited repulsion [N]
+  double repulsion_radius = 0.2;       // cut-off R of the repulsion [m]
+  double drag_stiffness = 1000.0;      // default k_s of drag springs [N/m]
+  double drag_damping = 1.0;           // default k_d of drag springs [kg/s]
+  double escape_radius = 100.0;        // a particle with |x| beyond this has escaped [m]
+};
+
+// Which forces are on.
+struct Toggles {
+  ExternalForce external = ExternalForce::gravity;
+  CollisionMode collisions = CollisionMode::force;
+  bool area = false;       // triangle area preservation
+  bool repulsion = false;  // radius-limited repulsion between all particles
+};
+
+// Particles as separate contiguous arrays, one entry per particle.
+struct Particles {
+  std::vector<Vec2> x;             // position [m]
+  std::vector<Vec2> v;             // velocity [m/s]
+  std::vector<double> mass;        // m [kg] (> 0; kept for locked particles too)
+  std::vector<double> inv_mass;    // 1/m, 0 for locked particles
+  std::vector<double> radius;      // r [m], used by collisions
+  std::vector<std::uint8_t> locked;  // 1: never moves
+  std::vector<Index> id;           // the user's id (stable if the arrays are reordered)
+
+  Index size() const { return static_cast<Index>(x.size()); }
+  void add(const Vec2& position, const Vec2& velocity, double m, double r, bool is_locked);
+};
+
+// Damped springs between two particles.
+struct Springs {
+  std::vector<std::array<Index, 2>> ij;  // the two particles
+  std::vector<double> rest;              // rest length L [m]
+  std::vector<double> stiffness;         // k_s [N/m]
+  std::vector<double> damping;           // k_d [kg/s]
+
+  Index size() const { return static_cast<Index>(ij.size()); }
+};
+
+// Area-preserving triangles.
+struct Triangles {
+  std::vector<std::array<Index, 3>> ijk;  // the three corners, in the order that signs A
+  std::vector<double> rest_area;          // signed rest area A0 [m^2]
+  std::vector<double> stiffness;          // k_A [N/m^3]
+
+  Index size() const { return static_cast<Index>(ijk.size()); }
+};
+
+// Planes a x + b y + c = 0, stored normalised: n = (a, b)/|(a, b)|, offset = c/|(a, b)|.
+struct Planes {
+  std::vector<Vec2> normal;    // unit normal, pointing into the allowed side
+  std::vector<double> offset;  // c'
+  std::vector<std::array<double, 3>> given;  // (a, b, c) as the user wrote them
+
+  Index size() const { return static_cast<Index>(normal.size()); }
+  void add(double a, double b, double c);  // requires (a, b) != 0
+};
+
+// A target point's scripted path: piecewise-linear between keyframes, held before
+// the first and after the last.
+struct Keyframe {
+  double t;
+  Vec2 y;
+};
+
+// Zero-rest-length damped springs pulling a particle towards a moving target.
+struct DragSprings {
+  std::vector<Index> particle;            // the particle pulled
+  std::vector<double> stiffness;          // k_s [N/m]
+  std::vector<double> damping;            // k_d [kg/s]
+  std::vector<std::vector<Keyframe>> path;  // target keyframes, sorted by time
+
+  Index size() const { return static_cast<Index>(particle.size()); }
+};
+
+// The target of drag spring d at time t, and its velocity dy/dt.
+struct DragTarget {
+  Vec2 y;
+  Vec2 dy;
+};
+DragTarget drag_target(const std::vector<Keyframe>& path, double t);
+
+struct Scene {
+  std::string name;
+  Parameters params;
+  Toggles toggles;
+  Particles particles;
+  Springs springs;
+  Triangles triangles;
+  Planes planes;
+  DragSprings drags;
+
+  // Adds a spring whose rest length is the current distance.
+  void add_spring(Index i, Index j);
+  // Adds a triangle whose rest area is the current signed area.
+  void add_triangle(Index i, Index j, Index k);
+  // The four walls of the course framework's box [-1, 1]^2.
+  void add_box_walls();
+};
+
+double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2);
+
+}  // namespace psys

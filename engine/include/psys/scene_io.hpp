@@ -1,0 +1,59 @@
+// Scene files: JSON, format version 1 (every key is documented in the README).
+// Reading validates everything and throws SceneError naming the source, the
+// element and the field; unknown keys are errors.
+#pragma once
+
+#include <filesystem>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "psys/scene.hpp"
+
+namespace psys {
+
+inline constexpr int kSceneFormatVersion = 1;
+
+// "<source>: <where>: <what>", e.g. "box.json: springs[3].j: particle 12 does not exist".
+class SceneError : public std::runtime_error {
+ public:
+  SceneError(std::string source, std::string where, std::string what);
+  const std::string& source() const { return source_; }
+  const std::string& where() const { return where_; }
+  const std::string& what_failed() const { return what_; }
+
+ private:
+  std::string source_, where_, what_;
+};
+
+// One scene-wide parameter, addressable by name (scene files and --set).
+struct ParameterInfo {
+  std::string_view name;
+  std::string_view unit;
+  std::string_view meaning;
+  double Parameters::*member;
+  enum class Range { any, positive, non_negative, unit_interval } range;
+};
+std::span<const ParameterInfo> parameter_table();
+
+// Throws SceneError("<source>", "parameters.<name>", ...) for an unknown name or a
+// value out of its range.
+void check_parameter(const ParameterInfo& info, double value, const std::string& source, const std::string& where);
+
+using ParameterOverrides = std::vector<std::pair<std::string, double>>;
+
+// Parses and validates a scene. `overrides` replace parameters before the elements
+// are read, so they also change the per-element values left at their defaults.
+Scene scene_from_json(std::string_view text, const std::string& source, const ParameterOverrides& overrides = {});
+Scene load_scene_file(const std::filesystem::path& path, const ParameterOverrides& overrides = {});
+
+// Writes a scene that scene_from_json reads back to the same simulation.
+// Per-element values equal to the scene-wide default are left out.
+std::string scene_to_json(const Scene& scene);
+// Atomic: writes a temporary file beside `path`, then renames it.
+void save_scene_file(const Scene& scene, const std::filesystem::path& path);
+
+}  // namespace psys

@@ -1,0 +1,85 @@
+// A running simulation: a scene, its force system, an integrator, the clock and a
+// task arena that fixes the thread count. One step is
+//   integrate (forces evaluated inside) -> impulse collisions (if chosen) -> check.
+#pragma once
+
+#include <oneapi/tbb/task_arena.h>
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "psys/execution.hpp"
+#include "psys/forces.hpp"
+#include "psys/integrator.hpp"
+#include "psys/scene.hpp"
+
+namespace psys {
+
+struct SimulationOptions {
+  IntegratorKind integrator = IntegratorKind::symplectic_euler;
+  int threads = 0;  // 0: as many as the machine has
+  Execution execution{};
+  // Keep a copy of the state before each step, so that a blow-up can report (and
+  // the caller write) the last good state. Costs one copy of x and v per step.
+  bool keep_last_good = true;
+};
+
+// Why a run stopped early.
+struct BlowUp {
+  std::int64_t step = 0;  // the step whose result was invalid (1-based: the state after it)
+  double time = 0.0;      // the time that step reached
+  Index particle = 0;     // the first offending particle (its index, and id in the scene)
+  Index particle_id = 0;
+  std::string reason;     // "non-finite position", "non-finite velocity", "escaped ..."
+};
+
+class Simulation {
+ public:
+  Simulation(Scene scene, SimulationOptions options);
+  ~Simulation();
+  Simulation(const Simulation&) = delete;
+  Simulation& operator=(const Simulation&) = delete;
+
+  // Advances one step of scene().params.time_step. Returns false on a blow-up: the
+  // state is then rolled back to the last good one (if keep_last_good) and
+  // blow_up() says what happened; further steps are refused.
+  bool step();
+
+  const Scene& scene() const { return scene_; }
+  // For changes between steps (toggles, parameters). Call topology_changed() after
+  // changing springs, triangles or particles.
+  Scene& mutable_scene() { return scene_; }
+  void topology_changed();
+
+  double time() const { return time_; }
+  std::int64_t steps_taken() const { return steps_; }
+  const std::optional<BlowUp>& blow_up() const { return blow_up_; }
+  IntegratorKind integrator() const { return integrator_->kind(); }
+  int threads() const;
+
+  EnergyBreakdown energy() const;
+  // Total force on every particle at the current state.
+  std::vector<Vec2> current_forces();
+
+ private:
+  std::optional<BlowUp> check_state() const;
+
+  Scene scene_;
+  SimulationOptions options_;
+  std::unique_ptr<tbb::task_arena> arena_;
+  std::unique_ptr<ForceSystem> forces_;
+  std::unique_ptr<Integrator> integrator_;
+  // time() = clock_base_ + (steps_ - clock_base_step_) * clock_h_: exact multiples of
+  // h instead of a drifting running sum, rebased whenever h changes.
+  double time_ = 0.0;
+  double clock_base_ = 0.0, clock_h_ = 0.0;
+  std::int64_t clock_base_step_ = 0;
+  std::int64_t steps_ = 0;
+  std::optional<BlowUp> blow_up_;
+  std::vector<Vec2> last_x_, last_v_;
+};
+
+}  // namespace psys

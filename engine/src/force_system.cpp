@@ -1,0 +1,202 @@
+#include "forces/area.hpp"
+#include "forces/center.hpp"
+#include "forces/damping.hpp"
+#include "forces/drag.hpp"
+#include "forces/gravity.hpp"
+#include "forces/plane.hpp"
+#include "forces/repulsion.hpp"
+#include "forces/spring.hpp"
+#include "parallel.hpp"
+#include "psys/forces.hpp"
+
+namespace psys {
+
+std::string_view to_string(ForceKind k) {
+  switch (k) {
+    case ForceKind::gravity: return "gravity";
+    case ForceKind::center: return "center";
+    case ForceKind::damping: return "damping";
+    case ForceKind::plane: return "plane";
+    case ForceKind::spring: return "spring";
+    case ForceKind::drag: return "drag";
+    case ForceKind::area: return "area";
+    case ForceKind::repulsion: return "repulsion";
+  }
+  return "?";
+}
+
+ForceMask active_forces(const Scene& scene) {
+  ForceMask m = ForceMask::all();
+  if (scene.toggles.external != ExternalForce::gravity) m = m.without(ForceKind::gravity);
+  if (scene.toggles.external != ExternalForce::center) m = m.without(ForceKind::center);
+  if (scene.toggles.collisions != CollisionMode::force) m = m.without(ForceKind::plane);
+  if (!scene.toggles.area) m = m.without(ForceKind::area);
+  if (!scene.toggles.repulsion) m = m.without(ForceKind::repulsion);
+  return m;
+}
+
+double EnergyBreakdown::potential_total() const {
+  double u = 0.0;
+  for (double p : potential) u += p;
+  return u;
+}
+
+namespace {
+
+// Counting sort of element corners by particle: the CSR incidence used by the
+// gather. Entries of a particle come out in increasing entry order, which fixes the
+// summation order.
+template <std::size_t Arity>
+void build_incidence(Index particles, const std::vector<std::array<Index, Arity>>& elements,
+                     std::vector<Index>& start, std::vector<Index>& entry) {
+  start.assign(static_cast<std::size_t>(particles) + 1, 0);
+  for (const auto& e : elements)
+    for (Index p : e) ++start[p + 1];
+  for (Index p = 0; p < particles; ++p) start[p + 1] += start[p];
+  entry.resize(static_cast<std::size_t>(start[particles]));
+  std::vector<Index> fill(start.begin(), start.end() - 1);
+  for (std::size_t e = 0; e < elements.size(); ++e)
+    for (std::size_t a = 0; a < Arity; ++a)
+      entry[fill[elements[e][a]]++] = static_cast<Index>(Arity * e + a);
+}
+
+}  // namespace
+
+ForceSystem::ForceSystem(const Scene& scene, Execution execution) : scene_(scene), exec_(execution) {
+  rebuild_topology();
+}
+
+void ForceSystem::rebuild_topology() {
+  const Index n = scene_.particles.size();
+  build_incidence(n, scene_.springs.ij, spring_start_, spring_entry_);
+  build_incidence(n, scene_.triangles.ijk, triangle_start_, triangle_entry_);
+  spring_f_.resize(scene_.springs.ij.size());
+  triangle_f_.resize(3 * scene_.triangles.ijk.size());
+}
+
+void ForceSystem::forces(const ForceState& s, std::span<Vec2> f) { forces(s, f, active_forces(scene_)); }
+
+void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
+  const Scene& sc = scene_;
+  const bool springs = mask.has(ForceKind::spring) && sc.springs.size() > 0;
+  const bool triangles = mask.has(ForceKind::area) && sc.triangles.size() > 0;
+
+  // Stage 1: element forces into their own slots.
+  if (springs)
+    detail::for_ranges(exec_, sc.springs.ij.size(), [&](std::size_t b, std::size_t e) {
+      spring::element_forces(sc, s, Index(b), Index(e), spring_f_.data());
+    });
+  if (triangles)
+    detail::for_ranges(exec_, sc.triangles.ijk.size(), [&](std::size_t b, std::size_t e) {
+      area::element_forces(sc, s, Index(b), Index(e), triangle_f_.data());
+    });
+
+  // Stage 2: per particle, in a fixed order: per-particle kinds, springs, triangles,
+  // repulsion partners.
+  detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
+    const detail::ParticleRange r{sc, s, Index(b), Index(e)};
+    for (std::size_t i = b; i < e; ++i) f[i].setZero();
+    if (mask.has(ForceKind::gravity)) gravity::add_forces(r, f.data());
+    if (mask.has(ForceKind::center)) center::add_forces(r, f.data());
+    if (mask.has(ForceKind::damping)) damping::add_forces(r, f.data());
+    if (mask.has(ForceKind::plane)) plane::add_forces(r, f.data());
+    if (springs)
+      for (std::size_t i = b; i < e; ++i)
+        for (Index k = spring_start_[i]; k < spring_start_[i + 1]; ++k) {
+          const Index entry = spring_entry_[k];
+          const Vec2& fs = spring_f_[entry >> 1];
+          if (entry & 1) f[i] -= fs;
+          else f[i] += fs;
+        }
+    if (triangles)
+      for (std::size_t i = b; i < e; ++i)
+        for (Index k = triangle_start_[i]; k < triangle_start_[i + 1]; ++k) f[i] += triangle_f_[triangle_entry_[k]];
+    if (mask.has(ForceKind::repulsion)) repulsion::add_forces_all_pairs(sc, s, r.begin, r.end, f.data());
+  });
+
+  // Stage 3: drag springs, serially in index order.
+  if (mask.has(ForceKind::drag))
+    for (Index d = 0; d < sc.drags.size(); ++d) {
+      Vec2 fd;
+      drag::element_forces(sc, s, d, d + 1, &fd);
+      f[sc.drags.particle[d]] += fd;
+    }
+}
+
+void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out) { jacobians(s, out, active_forces(scene_)); }
+
+void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask) {
+  const Scene& sc = scene_;
+  const std::size_t n = sc.particles.x.size();
+  out.particle_K.resize(n);
+  out.particle_D.resize(n);
+  detail::for_ranges(exec_, n, [&](std::size_t b, std::size_t e) {
+    const detail::ParticleRange r{sc, s, Index(b), Index(e)};
+    for (std::size_t i = b; i < e; ++i) {
+      out.particle_K[i].setZero();
+      out.particle_D[i].setZero();
+    }
+    if (mask.has(ForceKind::center)) center::add_blocks(r, out.particle_K.data());
+    if (mask.has(ForceKind::damping)) damping::add_blocks(r, out.particle_D.data());
+    if (mask.has(ForceKind::plane)) plane::add_blocks(r, out.particle_K.data());
+  });
+
+  const std::size_t ns = mask.has(ForceKind::spring) ? sc.springs.ij.size() : 0;
+  out.spring_K.resize(ns);
+  out.spring_D.resize(ns);
+  detail::for_ranges(exec_, ns, [&](std::size_t b, std::size_t e) {
+    spring::element_blocks(sc, s, Index(b), Index(e), out.spring_K.data(), out.spring_D.data());
+  });
+
+  const std::size_t nt = mask.has(ForceKind::area) ? sc.triangles.ijk.size() : 0;
+  out.triangle_K.resize(nt);
+  detail::for_ranges(exec_, nt, [&](std::size_t b, std::size_t e) {
+    area::element_blocks(sc, s, Index(b), Index(e), out.triangle_K.data());
+  });
+
+  const std::size_t nd = mask.has(ForceKind::drag) ? sc.drags.particle.size() : 0;
+  out.drag_K.resize(nd);
+  out.drag_D.resize(nd);
+  drag::element_blocks(sc, s, 0, Index(nd), out.drag_K.data(), out.drag_D.data());
+
+  if (mask.has(ForceKind::repulsion)) {
+    repulsion::pair_blocks_all_pairs(sc, s, out.pair_ij, out.pair_K);
+  } else {
+    out.pair_ij.clear();
+    out.pair_K.clear();
+  }
+}
+
+EnergyBreakdown ForceSystem::energy(const ForceState& s) const {
+  const Scene& sc = scene_;
+  const ForceMask mask = active_forces(sc);
+  const std::size_t n = sc.particles.x.size();
+  EnergyBreakdown E;
+  E.kinetic = detail::deterministic_sum(exec_, n, [&](std::size_t b, std::size_t e) {
+    double k = 0.0;
+    for (std::size_t i = b; i < e; ++i)
+      if (!sc.particles.locked[i]) k += 0.5 * sc.particles.mass[i] * s.v[i].squaredNorm();
+    return k;
+  });
+  auto particle_sum = [&](auto&& fn) {
+    return detail::deterministic_sum(exec_, n, [&](std::size_t b, std::size_t e) {
+      return fn(detail::ParticleRange{sc, s, Index(b), Index(e)});
+    });
+  };
+  auto element_sum = [&](std::size_t count, auto&& fn) {
+    return detail::deterministic_sum(exec_, count,
+                                     [&](std::size_t b, std::size_t e) { return fn(sc, s, Index(b), Index(e)); });
+  };
+  auto& U = E.potential;
+  if (mask.has(ForceKind::gravity)) U[int(ForceKind::gravity)] = particle_sum(gravity::range_energy);
+  if (mask.has(ForceKind::center)) U[int(ForceKind::center)] = particle_sum(center::range_energy);
+  if (mask.has(ForceKind::plane)) U[int(ForceKind::plane)] = particle_sum(plane::range_energy);
+  if (mask.has(ForceKind::spring)) U[int(ForceKind::spring)] = element_sum(sc.springs.ij.size(), spring::range_energy);
+  if (mask.has(ForceKind::area)) U[int(ForceKind::area)] = element_sum(sc.triangles.ijk.size(), area::range_energy);
+  if (mask.has(ForceKind::drag)) U[int(ForceKind::drag)] = drag::range_energy(sc, s, 0, sc.drags.size());
+  if (mask.has(ForceKind::repulsion))
+    U[int(ForceKind::repulsion)] = element_sum(n, repulsion::energy_all_pairs);
+  return E;
+}
+
+}  // namespace psys

@@ -1,0 +1,34 @@
+#include "forces/area.hpp"
+
+namespace psys::area {
+
+void element_forces(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* slot) {
+  const auto& tr = scene.triangles;
+  for (Index t = begin; t < end; ++t) {
+    const auto [a, b, c] = tr.ijk[t];
+    const auto f = forces(s.x[a], s.x[b], s.x[c], tr.stiffness[t], tr.rest_area[t]);
+    slot[3 * t + 0] = f[0];
+    slot[3 * t + 1] = f[1];
+    slot[3 * t + 2] = f[2];
+  }
+}
+
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, std::array<Mat2, 9>* K) {
+  const auto& tr = scene.triangles;
+  for (Index t = begin; t < end; ++t) {
+    const auto [a, b, c] = tr.ijk[t];
+    K[t] = blocks(s.x[a], s.x[b], s.x[c], tr.stiffness[t], tr.rest_area[t]);
+  }
+}
+
+double range_energy(const Scene& scene, const ForceState& s, Index begin, Index end) {
+  const auto& tr = scene.triangles;
+  double u = 0.0;
+  for (Index t = begin; t < end; ++t) {
+    const auto [a, b, c] = tr.ijk[t];
+    u += energy(s.x[a], s.x[b], s.x[c], tr.stiffness[t], tr.rest_area[t]);
+  }
+  return u;
+}
+
+}  // namespace psys::area

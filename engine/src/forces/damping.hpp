@@ -1,0 +1,8 @@
+// Viscous damping: f_i = -d v_i, D = -d I. Dissipative: no potential.
+#pragma once
+#include "forces/per_particle.hpp"
+
+namespace psys::damping {
+void add_forces(const detail::ParticleRange& r, Vec2* f);
+void add_blocks(const detail::ParticleRange& r, Mat2* D);
+}  // namespace psys::damping

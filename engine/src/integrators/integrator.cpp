@@ -1,0 +1,43 @@
+#include "psys/integrator.hpp"
+
+#include "integrators/methods.hpp"
+
+namespace psys {
+
+std::string_view to_string(IntegratorKind k) {
+  switch (k) {
+    case IntegratorKind::explicit_euler: return "euler";
+    case IntegratorKind::symplectic_euler: return "symplectic-euler";
+    case IntegratorKind::midpoint: return "midpoint";
+    case IntegratorKind::verlet: return "verlet";
+  }
+  return "?";
+}
+
+std::optional<IntegratorKind> parse_integrator(std::string_view name) {
+  for (IntegratorKind k : kAllIntegrators)
+    if (to_string(k) == name) return k;
+  return std::nullopt;
+}
+
+int order_of_accuracy(IntegratorKind k) {
+  switch (k) {
+    case IntegratorKind::explicit_euler:
+    case IntegratorKind::symplectic_euler: return 1;
+    case IntegratorKind::midpoint:
+    case IntegratorKind::verlet: return 2;
+  }
+  return 0;
+}
+
+std::unique_ptr<Integrator> make_integrator(IntegratorKind kind) {
+  switch (kind) {
+    case IntegratorKind::explicit_euler: return std::make_unique<detail::ExplicitEuler>();
+    case IntegratorKind::symplectic_euler: return std::make_unique<detail::SymplecticEuler>();
+    case IntegratorKind::midpoint: return std::make_unique<detail::Midpoint>();
+    case IntegratorKind::verlet: return std::make_unique<detail::Verlet>();
+  }
+  return nullptr;
+}
+
+}  // namespace psys

@@ -1,0 +1,47 @@
+// The two ways a stage runs over [0, n): a loop over disjoint ranges (serial or
+// tbb::parallel_for, the same function either way), and a reduction whose result
+// does not depend on how the work was split.
+#pragma once
+
+#include <oneapi/tbb/blocked_range.h>
+#include <oneapi/tbb/parallel_for.h>
+
+#include <cstddef>
+#include <vector>
+
+#include "psys/execution.hpp"
+
+namespace psys::detail {
+
+// fn(begin, end) over disjoint ranges covering [0, n). fn must only write state
+// owned by its range.
+template <class Fn>
+void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
+  if (n == 0) return;
+  if (n < ex.serial_below) {
+    fn(std::size_t{0}, n);
+    return;
+  }
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, ex.grain),
+                    [&](const tbb::blocked_range<std::size_t>& r) { fn(r.begin(), r.end()); });
+}
+
+// Sum of term(begin, end) over fixed blocks of kReductionBlock items, added in
+// block order: bit-identical for any thread count and either path.
+template <class Term>
+double deterministic_sum(const Execution& ex, std::size_t n, Term&& term) {
+  if (n == 0) return 0.0;
+  const std::size_t blocks = (n + kReductionBlock - 1) / kReductionBlock;
+  auto block_sum = [&](std::size_t b) { return term(b * kReductionBlock, std::min(n, (b + 1) * kReductionBlock)); };
+  if (blocks == 1) return block_sum(0);
+  std::vector<double> partial(blocks);
+  const Execution by_block{std::max<std::size_t>(1, ex.grain / kReductionBlock), ex.serial_below / kReductionBlock};
+  for_ranges(by_block, blocks, [&](std::size_t b0, std::size_t b1) {
+    for (std::size_t b = b0; b < b1; ++b) partial[b] = block_sum(b);
+  });
+  double sum = 0.0;
+  for (double p : partial) sum += p;
+  return sum;
+}
+
+}  // namespace psys::detail

@@ -1,0 +1,80 @@
+#include "psys/scene.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace psys {
+
+std::string_view to_string(ExternalForce e) {
+  switch (e) {
+    case ExternalForce::none: return "none";
+    case ExternalForce::center: return "center";
+    case ExternalForce::gravity: return "gravity";
+  }
+  return "?";
+}
+
+std::string_view to_string(CollisionMode c) {
+  switch (c) {
+    case CollisionMode::none: return "none";
+    case CollisionMode::force: return "force";
+    case CollisionMode::impulse: return "impulse";
+  }
+  return "?";
+}
+
+void Particles::add(const Vec2& position, const Vec2& velocity, double m, double r, bool is_locked) {
+  id.push_back(size());
+  x.push_back(position);
+  v.push_back(is_locked ? Vec2::Zero() : velocity);
+  mass.push_back(m);
+  inv_mass.push_back(is_locked ? 0.0 : 1.0 / m);
+  radius.push_back(r);
+  locked.push_back(is_locked ? 1 : 0);
+}
+
+void Planes::add(double a, double b, double c) {
+  const double len = std::hypot(a, b);
+  given.push_back({a, b, c});
+  normal.emplace_back(a / len, b / len);
+  offset.push_back(c / len);
+}
+
+DragTarget drag_target(const std::vector<Keyframe>& path, double t) {
+  if (path.empty()) return {Vec2::Zero(), Vec2::Zero()};
+  if (t <= path.front().t) return {path.front().y, Vec2::Zero()};
+  if (t >= path.back().t) return {path.back().y, Vec2::Zero()};
+  // First keyframe strictly after t; its predecessor is at or before t.
+  const auto hi = std::upper_bound(path.begin(), path.end(), t, [](double tt, const Keyframe& k) { return tt < k.t; });
+  const Keyframe& k1 = *hi;
+  const Keyframe& k0 = *(hi - 1);
+  const double span = k1.t - k0.t;
+  const Vec2 slope = (k1.y - k0.y) / span;
+  return {k0.y + (t - k0.t) * slope, slope};
+}
+
+double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2) {
+  return 0.5 * ((x1.x() - x0.x()) * (x2.y() - x0.y()) - (x2.x() - x0.x()) * (x1.y() - x0.y()));
+}
+
+void Scene::add_spring(Index i, Index j) {
+  springs.ij.push_back({i, j});
+  springs.rest.push_back((particles.x[i] - particles.x[j]).norm());
+  springs.stiffness.push_back(params.spring_stiffness);
+  springs.damping.push_back(params.spring_damping);
+}
+
+void Scene::add_triangle(Index i, Index j, Index k) {
+  triangles.ijk.push_back({i, j, k});
+  triangles.rest_area.push_back(signed_area(particles.x[i], particles.x[j], particles.x[k]));
+  triangles.stiffness.push_back(params.area_stiffness);
+}
+
+void Scene::add_box_walls() {
+  planes.add(0, 1, 1);   // floor y = -1
+  planes.add(0, -1, 1);  // ceiling y = 1
+  planes.add(1, 0, 1);   // left wall x = -1
+  planes.add(-1, 0, 1);  // right wall x = 1
+}
+
+}  // namespace psys

@@ -1,0 +1,104 @@
+#include "psys/simulation.hpp"
+
+#include <atomic>
+#include <cmath>
+#include <limits>
+
+#include "parallel.hpp"
+#include "psys/collisions.hpp"
+
+namespace psys {
+
+Simulation::Simulation(Scene scene, SimulationOptions options)
+    : scene_(std::move(scene)),
+      options_(options),
+      arena_(std::make_unique<tbb::task_arena>(options.threads > 0 ? options.threads
+                                                                   : int{tbb::task_arena::automatic})),
+      forces_(std::make_unique<ForceSystem>(scene_, options.execution)),
+      integrator_(make_integrator(options.integrator)) {}
+
+Simulation::~Simulation() = default;
+
+int Simulation::threads() const { return arena_->max_concurrency(); }
+
+void Simulation::topology_changed() {
+  forces_->rebuild_topology();
+  integrator_->reset();
+}
+
+bool Simulation::step() {
+  if (blow_up_) return false;
+  auto& p = scene_.particles;
+  if (options_.keep_last_good) {
+    last_x_ = p.x;
+    last_v_ = p.v;
+  }
+  const double h = scene_.params.time_step;
+  arena_->execute([&] {
+    integrator_->step(StepContext{scene_, *forces_, time_, h});
+    if (scene_.toggles.collisions == CollisionMode::impulse) apply_impulse_collisions(scene_, options_.execution);
+  });
+  if (h != clock_h_) {
+    clock_base_ = time_;
+    clock_base_step_ = steps_;
+    clock_h_ = h;
+  }
+  const double t_before = time_;
+  ++steps_;
+  time_ = clock_base_ + double(steps_ - clock_base_step_) * clock_h_;
+  blow_up_ = check_state();
+  if (!blow_up_) return true;
+  if (options_.keep_last_good) {
+    p.x = last_x_;
+    p.v = last_v_;
+    --steps_;
+    time_ = t_before;
+  }
+  return false;
+}
+
+std::optional<BlowUp> Simulation::check_state() const {
+  const auto& p = scene_.particles;
+  const double escape2 = scene_.params.escape_radius * scene_.params.escape_radius;
+  // The smallest offending index, whatever the split: integer min is order-free.
+  std::atomic<Index> first{std::numeric_limits<Index>::max()};
+  arena_->execute([&] {
+    detail::for_ranges(options_.execution, p.x.size(), [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) {
+        const bool bad = !p.x[i].allFinite() || !p.v[i].allFinite() || p.x[i].squaredNorm() > escape2;
+        if (!bad) continue;
+        Index cur = first.load();
+        while (Index(i) < cur && !first.compare_exchange_weak(cur, Index(i))) {
+        }
+        return;  // later particles of this range cannot be smaller
+      }
+    });
+  });
+  const Index i = first.load();
+  if (i == std::numeric_limits<Index>::max()) return std::nullopt;
+  BlowUp b;
+  b.step = steps_;
+  b.time = time_;
+  b.particle = i;
+  b.particle_id = p.id[i];
+  if (!p.x[i].allFinite()) b.reason = "non-finite position";
+  else if (!p.v[i].allFinite()) b.reason = "non-finite velocity";
+  else
+    b.reason = "escaped: |x| = " + std::to_string(p.x[i].norm()) + " > escape_radius " +
+               std::to_string(scene_.params.escape_radius);
+  return b;
+}
+
+EnergyBreakdown Simulation::energy() const {
+  EnergyBreakdown e;
+  arena_->execute([&] { e = forces_->energy(ForceState{time_, scene_.particles.x, scene_.particles.v}); });
+  return e;
+}
+
+std::vector<Vec2> Simulation::current_forces() {
+  std::vector<Vec2> f(scene_.particles.x.size());
+  arena_->execute([&] { forces_->forces(ForceState{time_, scene_.particles.x, scene_.particles.v}, f); });
+  return f;
+}
+
+}  // namespace psys

@@ -1,0 +1,22 @@
+// The subcommands of the psys program. Each registers its options on the app and
+// returns the function that runs it; exit codes are those of ExitCode.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <functional>
+
+namespace psys::cli {
+
+enum ExitCode : int {
+  kOk = 0,
+  kInternalError = 1,
+  kBadInput = 2,  // a scene file or command-line value was rejected; nothing was written
+  kBlowUp = 3,    // the simulation blew up; outputs hold the run up to the last good step
+};
+
+using Command = std::function<int()>;
+
+Command add_run_command(CLI::App& app);
+Command add_scene_command(CLI::App& app);
+
+}  // namespace psys::cli

@@ -1,0 +1,231 @@
+// psys run SCENE [options]: runs a simulation and writes its outputs.
+//
+// Order of work, so that bad input never leaves anything behind: parse and check
+// every option, load and validate the scene, and only then create the output
+// directory and start stepping.
+#include <chrono>
+#include <cmath>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <optional>
+
+#include "cli/commands.hpp"
+#include "cli/outputs.hpp"
+#include "cli/scene_source.hpp"
+#include "psys/simulation.hpp"
+
+namespace psys::cli {
+
+namespace {
+
+struct RunArgs {
+  std::string scene;
+  std::string integrator = "symplectic-euler";
+  std::optional<double> dt;
+  std::optional<std::int64_t> steps;
+  std::optional<double> duration;
+  std::string external, collisions, area, repulsion;  // empty: as the scene says
+  std::vector<std::string> sets;
+  int threads = 0;
+  std::string out;
+  std::int64_t every = 0;
+  std::int64_t energy_every = 1;
+  std::size_t grain = Execution{}.grain;
+  std::size_t serial_below = Execution{}.serial_below;
+  bool quiet = false;
+  bool help_parameters = false;
+};
+
+[[noreturn]] void bad_option(const std::string& option, const std::string& what) { throw SceneError(option, "", what); }
+
+template <class E, class Values>
+E parse_choice(const std::string& option, const std::string& value, const Values& values) {
+  std::string list;
+  for (E e : values) {
+    if (to_string(e) == value) return e;
+    list += (list.empty() ? "" : "|") + std::string(to_string(e));
+  }
+  bad_option(option, "unknown value \"" + value + "\" (expected " + list + ")");
+}
+
+bool parse_on_off(const std::string& option, const std::string& value) {
+  if (value == "on") return true;
+  if (value == "off") return false;
+  bad_option(option, "expected on or off, got \"" + value + "\"");
+}
+
+void print_parameters() {
+  std::cout << "Scene parameters (scene files: \"parameters\"; command line: --set NAME=VALUE):\n";
+  const Parameters defaults;
+  for (const auto& p : parameter_table())
+    std::cout << "  " << p.name << " [" << p.unit << "] default " << defaults.*(p.member) << ": " << p.meaning
+              << "\n";
+}
+
+nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
+  nlohmann::ordered_json j;
+  j["kinetic"] = e.kinetic;
+  j["potential"] = e.potential_total();
+  j["total"] = e.total();
+  nlohmann::ordered_json by_kind;
+  for (ForceKind k : kAllForceKinds) by_kind[std::string(to_string(k))] = e.potential[int(k)];
+  j["potential_by_force"] = by_kind;
+  return j;
+}
+
+int run(const RunArgs& a) {
+  if (a.help_parameters) {
+    print_parameters();
+    return kOk;
+  }
+  // Options first.
+  const auto kind = parse_integrator(a.integrator);
+  if (!kind) {
+    std::string list;
+    for (auto k : kAllIntegrators) list += (list.empty() ? "" : "|") + std::string(to_string(k));
+    bad_option("--integrator", "unknown integrator \"" + a.integrator + "\" (expected " + list + ")");
+  }
+  if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
+  if (a.steps && *a.steps < 0) bad_option("--steps", "must be >= 0");
+  if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
+    bad_option("--duration", "must be a non-negative finite number");
+  if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
+  if (a.every < 0) bad_option("--every", "must be >= 0 (0: no trajectory)");
+  if (a.energy_every < 0) bad_option("--energy-every", "must be >= 0 (0: first and last step only)");
+  if (a.grain == 0) bad_option("--grain", "must be >= 1");
+  if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
+  ParameterOverrides overrides;
+  for (const auto& s : a.sets) overrides.push_back(parse_override(s));
+  if (a.dt) overrides.emplace_back("time_step", *a.dt);
+
+  Scene scene = load_scene_argument(a.scene, overrides);
+  if (!a.external.empty())
+    scene.toggles.external = parse_choice<ExternalForce>(
+        "--external", a.external, std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
+  if (!a.collisions.empty())
+    scene.toggles.collisions = parse_choice<CollisionMode>(
+        "--collisions", a.collisions, std::array{CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
+  if (!a.area.empty()) scene.toggles.area = parse_on_off("--area", a.area);
+  if (!a.repulsion.empty()) scene.toggles.repulsion = parse_on_off("--repulsion", a.repulsion);
+
+  const double h = scene.params.time_step;
+  const std::int64_t steps = a.steps ? *a.steps : a.duration ? std::llround(*a.duration / h) : 1000;
+  if (a.duration && double(steps) > 1e12) bad_option("--duration", "needs more than 10^12 steps at this dt");
+
+  SimulationOptions opts;
+  opts.integrator = *kind;
+  opts.threads = a.threads;
+  opts.execution = Execution{a.grain, a.serial_below};
+  Simulation sim(std::move(scene), opts);
+  const Scene& sc = sim.scene();
+
+  // Everything is valid: outputs may be created from here on.
+  const std::filesystem::path dir = a.out;
+  CsvFile energy_csv, trajectory_csv;
+  if (!a.out.empty()) {
+    std::filesystem::create_directories(dir);
+    energy_csv = CsvFile(dir / "energy.csv", "step,time,kinetic,potential,total");
+    if (a.every > 0) trajectory_csv = CsvFile(dir / "trajectory.csv", "step,time,id,x,y,vx,vy");
+  }
+  const EnergyBreakdown e0 = sim.energy();
+  if (energy_csv.is_open()) write_energy_row(energy_csv, 0, 0.0, e0);
+  if (trajectory_csv.is_open()) write_trajectory_rows(trajectory_csv, sc.particles, 0, 0.0);
+
+  const auto start = std::chrono::steady_clock::now();
+  EnergyBreakdown e_last = e0;
+  std::int64_t last_energy_step = 0;
+  while (sim.steps_taken() < steps) {
+    if (!sim.step()) break;
+    const std::int64_t k = sim.steps_taken();
+    if (energy_csv.is_open() && ((a.energy_every > 0 && k % a.energy_every == 0) || k == steps)) {
+      e_last = sim.energy();
+      last_energy_step = k;
+      write_energy_row(energy_csv, k, sim.time(), e_last);
+    }
+    if (trajectory_csv.is_open() && k % a.every == 0) write_trajectory_rows(trajectory_csv, sc.particles, k, sim.time());
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (last_energy_step != sim.steps_taken()) {
+    e_last = sim.energy();
+    if (energy_csv.is_open()) write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
+  }
+
+  const auto& blow = sim.blow_up();
+  if (!a.out.empty()) {
+    energy_csv.close();
+    trajectory_csv.close();
+    write_final_csv(dir / "final.csv", sc.particles);
+    nlohmann::ordered_json s;
+    s["scene"] = sc.name;
+    s["source"] = a.scene;
+    s["integrator"] = to_string(sim.integrator());
+    s["dt"] = h;
+    s["steps_requested"] = steps;
+    s["steps"] = sim.steps_taken();
+    s["time"] = sim.time();
+    s["particles"] = sc.particles.size();
+    s["springs"] = sc.springs.size();
+    s["triangles"] = sc.triangles.size();
+    s["planes"] = sc.planes.size();
+    s["drag_springs"] = sc.drags.size();
+    s["toggles"] = {{"external", to_string(sc.toggles.external)},
+                    {"collisions", to_string(sc.toggles.collisions)},
+                    {"area", sc.toggles.area},
+                    {"repulsion", sc.toggles.repulsion}};
+    s["threads"] = sim.threads();
+    s["wall_seconds"] = wall;
+    s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
+    s["initial_energy"] = energy_json(e0);
+    s["final_energy"] = energy_json(e_last);
+    s["blew_up"] = blow.has_value();
+    if (blow)
+      s["blow_up"] = {{"step", blow->step},         {"time", blow->time},  {"particle", blow->particle_id},
+                      {"reason", blow->reason},     {"last_good_step", sim.steps_taken()}};
+    write_file_atomically(dir / "summary.json", s.dump(2) + "\n");
+  }
+
+  if (blow) {
+    std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time << "): particle "
+              << blow->particle_id << ": " << blow->reason << "; stopped, outputs hold steps 0.."
+              << sim.steps_taken() << "\n";
+    return kBlowUp;
+  }
+  if (!a.quiet)
+    std::cerr << sc.name << ": " << sim.steps_taken() << " steps of " << to_string(sim.integrator()) << " (h = " << h
+              << ", " << sc.particles.size() << " particles, " << sim.threads() << " threads) in " << wall
+              << " s; energy " << e0.total() << " -> " << e_last.total() << (a.out.empty() ? "" : "; wrote " + a.out)
+              << "\n";
+  return kOk;
+}
+
+}  // namespace
+
+Command add_run_command(CLI::App& app) {
+  auto a = std::make_shared<RunArgs>();
+  CLI::App* sub = app.add_subcommand("run", "Run a simulation (SCENE: a preset name or a scene file)");
+  sub->add_option("SCENE", a->scene, "Preset name (see `psys scene --list`) or scene file (.json)");
+  sub->add_option("--integrator", a->integrator, "euler|symplectic-euler|midpoint|verlet")->capture_default_str();
+  sub->add_option("--dt", a->dt, "Time step h [s] (default: the scene's time_step)");
+  auto* steps = sub->add_option("--steps", a->steps, "Number of steps (default 1000)");
+  sub->add_option("--duration", a->duration, "Simulated time [s], rounded to whole steps")->excludes(steps);
+  sub->add_option("--external", a->external, "External force: none|center|gravity (default: the scene's)");
+  sub->add_option("--collisions", a->collisions, "Plane collisions: none|force|impulse (default: the scene's)");
+  sub->add_option("--area", a->area, "Triangle area forces: on|off (default: the scene's)");
+  sub->add_option("--repulsion", a->repulsion, "Radius-limited repulsion: on|off (default: the scene's)");
+  sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable; see --help-parameters)");
+  sub->add_flag("--help-parameters", a->help_parameters, "List the scene parameters and exit");
+  sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
+  sub->add_option("--out", a->out, "Output directory: summary.json, energy.csv, final.csv[, trajectory.csv]");
+  sub->add_option("--every", a->every, "Write trajectory.csv every K steps (0: none)")->capture_default_str();
+  sub->add_option("--energy-every", a->energy_every, "Write energy.csv every K steps (0: first and last only)")
+      ->capture_default_str();
+  sub->add_option("--grain", a->grain, "Items per parallel task")->capture_default_str();
+  sub->add_option("--serial-below", a->serial_below, "Stages with fewer items run serially")->capture_default_str();
+  sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
+  sub->callback([a] {
+    if (a->scene.empty() && !a->help_parameters) throw CLI::RequiredError("SCENE");
+  });
+  return [a] { return run(*a); };
+}
+
+}  // namespace psys::cli

@@ -1,0 +1,40 @@
+// psys scene NAME [-o FILE.json] | psys scene --list
+#include <iostream>
+
+#include "cli/commands.hpp"
+#include "cli/scene_source.hpp"
+#include "psys/presets.hpp"
+
+namespace psys::cli {
+
+namespace {
+struct SceneArgs {
+  std::string name;
+  std::string out;
+  bool list = false;
+};
+}  // namespace
+
+Command add_scene_command(CLI::App& app) {
+  auto args = std::make_shared<SceneArgs>();
+  CLI::App* sub = app.add_subcommand("scene", "Write a preset as a scene file (or list the presets)");
+  sub->add_option("NAME", args->name, "Preset name");
+  sub->add_option("-o,--output", args->out, "Scene file to write (default: standard output)");
+  sub->add_flag("--list", args->list, "List the presets");
+  return [args] {
+    if (args->list || args->name.empty()) {
+      for (const auto& p : presets()) std::cout << p.name << "\t" << p.description << "\n";
+      return args->list ? kOk : kBadInput;
+    }
+    auto scene = make_preset(args->name);
+    if (!scene) throw SceneError(args->name, "", "no such preset (see `psys scene --list`)");
+    if (args->out.empty()) {
+      std::cout << scene_to_json(*scene);
+    } else {
+      save_scene_file(*scene, args->out);
+    }
+    return kOk;
+  };
+}
+
+}  // namespace psys::cli

@@ -1,0 +1,34 @@
+#include "cli/scene_source.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+
+#include "psys/presets.hpp"
+
+namespace psys::cli {
+
+Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides) {
+  if (std::filesystem::exists(arg)) return load_scene_file(arg, overrides);
+  if (auto preset = make_preset(arg)) {
+    if (overrides.empty()) return *preset;
+    return scene_from_json(scene_to_json(*preset), "preset " + arg, overrides);
+  }
+  std::string names;
+  for (const auto& p : presets()) names += (names.empty() ? "" : ", ") + std::string(p.name);
+  const bool looks_like_file = arg.find('/') != std::string::npos || arg.find('.') != std::string::npos;
+  throw SceneError(arg, "", looks_like_file ? "no such file" : "no such file or preset (presets: " + names + ")");
+}
+
+std::pair<std::string, double> parse_override(const std::string& text) {
+  const auto eq = text.find('=');
+  if (eq == std::string::npos || eq == 0) throw SceneError("--set", text, "expected KEY=VALUE");
+  const std::string key = text.substr(0, eq), value = text.substr(eq + 1);
+  double v = 0.0;
+  const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), v);
+  if (ec != std::errc() || end != value.data() + value.size() || !std::isfinite(v))
+    throw SceneError("--set", key, "expected a finite number, got \"" + value + "\"");
+  return {key, v};
+}
+
+}  // namespace psys::cli

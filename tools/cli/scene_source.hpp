@@ -1,0 +1,19 @@
+// Turns a SCENE argument (a preset name or a scene file) into a Scene.
+#pragma once
+
+#include <string>
+
+#include "psys/scene.hpp"
+#include "psys/scene_io.hpp"
+
+namespace psys::cli {
+
+// A path that exists is read as a scene file; otherwise a preset name. `overrides`
+// (from --set) apply before the elements are resolved, for presets too. Throws
+// SceneError naming the argument when it is neither.
+Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides);
+
+// "name=value" -> (name, value); throws SceneError("--set", ...) on malformed input.
+std::pair<std::string, double> parse_override(const std::string& text);
+
+}  // namespace psys::cli
