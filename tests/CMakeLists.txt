@@ -14,3 +14,20 @@ psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main)
 gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
+
+# Command-line tests: run the psys program as a user would.
+if(TARGET psys)
+  add_executable(psys_cli_tests test_cli.cpp)
+  psys_target_defaults(psys_cli_tests)
+  target_compile_definitions(psys_cli_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>")
+  target_link_libraries(psys_cli_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
+  add_dependencies(psys_cli_tests psys)
+  gtest_discover_tests(psys_cli_tests DISCOVERY_TIMEOUT 60)
+endif()
+
+# psys is usable from other CMake projects both ways, with the same psys::engine target.
+foreach(mode find_package subdirectory)
+  add_test(NAME cmake_consumer_${mode}
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cmake_consumer/check.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR} ${mode})
+  set_tests_properties(cmake_consumer_${mode} PROPERTIES PASS_REGULAR_EXPRESSION "consumer ok" TIMEOUT 600)
+endforeach()

@@ -1,1 +1,244 @@
+// Determinism: results must be bit-identical whatever the thread count and whether
+// stages run serially or split into parallel tasks.
 #include <gtest/gtest.h>
+#include <oneapi/tbb/task_arena.h>
+
+#include <cmath>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "psys/collisions.hpp"
+#include "psys/execution.hpp"
+#include "psys/forces.hpp"
+#include "psys/integrator.hpp"
+#include "psys/scene.hpp"
+#include "psys/simulation.hpp"
+
+namespace {
+
+using namespace psys;
+
+// A cloth-like grid of nx * ny particles near the floor of the box: springs between
+// horizontal, vertical and diagonal neighbours, two area triangles per cell,
+// repulsion (vertical neighbours are inside the cut-off), gravity,
+// force-based walls (the bottom row starts inside the floor), a locked corner, a
+// drag spring, and irregular initial velocities so that no two particles see the
+// same numbers.
+Scene make_grid(int nx, int ny, CollisionMode collisions = CollisionMode::force) {
+  Scene s;
+  s.name = "grid";
+  s.add_box_walls();
+  s.params.repulsion_radius = 0.025;
+  s.params.area_stiffness = 1000.0;
+  s.toggles.external = ExternalForce::gravity;
+  s.toggles.collisions = collisions;
+  s.toggles.area = true;
+  s.toggles.repulsion = true;
+  const double dx = 1.9 / (nx - 1), dy = 0.02;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const double k = i * 0.37 + j * 1.13;
+      const Vec2 x(-0.95 + dx * i + 0.002 * std::sin(3.1 * k), -0.99 + dy * j + 0.002 * std::cos(1.7 * k));
+      const Vec2 v(0.5 * std::sin(k), 0.5 * std::cos(2.3 * k));
+      s.particles.add(x, v, s.params.particle_mass, 0.01, i == 0 && j == ny - 1);
+    }
+  auto id = [nx](int i, int j) { return Index(j * nx + i); };
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      if (i + 1 < nx) s.add_spring(id(i, j), id(i + 1, j));
+      if (j + 1 < ny) s.add_spring(id(i, j), id(i, j + 1));
+      if (i + 1 < nx && j + 1 < ny) {
+        s.add_spring(id(i, j), id(i + 1, j + 1));
+        s.add_triangle(id(i, j), id(i + 1, j), id(i + 1, j + 1));
+        s.add_triangle(id(i, j), id(i + 1, j + 1), id(i, j + 1));
+      }
+    }
+  s.drags.particle.push_back(id(nx - 1, ny - 1));
+  s.drags.stiffness.push_back(s.params.drag_stiffness);
+  s.drags.damping.push_back(s.params.drag_damping);
+  s.drags.path.push_back({Keyframe{0.0, s.particles.x[id(nx - 1, ny - 1)]}, Keyframe{0.1, Vec2(0.5, 0.5)}});
+  return s;
+}
+
+constexpr int kNx = 60, kNy = 40;  // 2400 particles, ~7000 springs, ~4600 triangles
+constexpr int kSteps = 8;
+
+// Index of the first particle whose bits differ, or -1.
+long first_difference(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
+  if (a.size() != b.size()) return 0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (std::memcmp(a[i].data(), b[i].data(), sizeof(double) * 2) != 0) return static_cast<long>(i);
+  return -1;
+}
+
+void expect_bit_identical(const std::vector<Vec2>& a, const std::vector<Vec2>& b, const std::string& what) {
+  ASSERT_EQ(a.size(), b.size()) << what;
+  const long d = first_difference(a, b);
+  EXPECT_EQ(d, -1) << what << " differ first at particle " << d << ": (" << a[std::size_t(d < 0 ? 0 : d)].x() << ", "
+                   << a[std::size_t(d < 0 ? 0 : d)].y() << ") vs (" << b[std::size_t(d < 0 ? 0 : d)].x() << ", "
+                   << b[std::size_t(d < 0 ? 0 : d)].y() << ")";
+  EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec2)), 0) << what;
+}
+
+struct RunResult {
+  std::vector<Vec2> x, v;
+  EnergyBreakdown energy;
+  std::int64_t steps = 0;
+};
+
+RunResult run(const Scene& scene, IntegratorKind kind, int threads, Execution exec, int steps) {
+  SimulationOptions o;
+  o.integrator = kind;
+  o.threads = threads;
+  o.execution = exec;
+  Simulation sim(scene, o);
+  EXPECT_EQ(sim.threads(), threads);
+  for (int i = 0; i < steps; ++i)
+    if (!sim.step()) break;
+  RunResult r;
+  r.x = sim.scene().particles.x;
+  r.v = sim.scene().particles.v;
+  r.energy = sim.energy();
+  r.steps = sim.steps_taken();
+  return r;
+}
+
+void expect_same_run(const RunResult& a, const RunResult& b, const std::string& what) {
+  EXPECT_EQ(a.steps, b.steps) << what;
+  expect_bit_identical(a.x, b.x, what + ": positions");
+  expect_bit_identical(a.v, b.v, what + ": velocities");
+  EXPECT_EQ(std::memcmp(&a.energy.kinetic, &b.energy.kinetic, sizeof(double)), 0) << what << ": kinetic energy";
+  for (int k = 0; k < kForceKindCount; ++k)
+    EXPECT_EQ(std::memcmp(&a.energy.potential[k], &b.energy.potential[k], sizeof(double)), 0)
+        << what << ": potential " << to_string(kAllForceKinds[k]);
+}
+
+void check_threads_and_paths(const Scene& scene, const std::string& label) {
+  for (IntegratorKind kind : kAllIntegrators) {
+    const std::string name = label + " / " + std::string(to_string(kind));
+    const RunResult par1 = run(scene, kind, 1, Execution::always_parallel(), kSteps);
+    const RunResult par2 = run(scene, kind, 2, Execution::always_parallel(), kSteps);
+    const RunResult serial = run(scene, kind, 2, Execution{}, kSteps);
+    // The run did something and stayed valid, so the comparison is not vacuous.
+    ASSERT_EQ(par1.steps, kSteps) << name << ": blew up";
+    expect_bit_identical(par1.x, par2.x, name + " threads 1 vs 2 (always_parallel)");
+    expect_same_run(par1, par2, name + " threads 1 vs 2 (always_parallel)");
+    expect_same_run(par1, serial, name + " always_parallel vs default (serial) execution");
+    EXPECT_NE(first_difference(par1.x, scene.particles.x), -1) << name << ": nothing moved";
+  }
+}
+
+TEST(DeterminismSimulation, BitIdenticalAcrossThreadsAndExecutionForceCollisions) {
+  const Scene scene = make_grid(kNx, kNy, CollisionMode::force);
+  ASSERT_LT(scene.particles.x.size(), Execution{}.serial_below);  // the default path is the serial one
+  check_threads_and_paths(scene, "force collisions");
+}
+
+TEST(DeterminismSimulation, BitIdenticalAcrossThreadsAndExecutionImpulseCollisions) {
+  // Impulse collisions run as a separate parallel stage after the integrator.
+  const Scene scene = make_grid(kNx, kNy / 2, CollisionMode::impulse);
+  check_threads_and_paths(scene, "impulse collisions");
+}
+
+// ForceSystem directly, in task arenas of 1 and 2 threads.
+struct Evaluation {
+  std::vector<Vec2> f, f_springs;
+  EnergyBreakdown energy;
+  JacobianBlocks jac;
+};
+
+Evaluation evaluate_in_arena(const Scene& scene, int threads, Execution exec, const std::vector<Vec2>& x,
+                             const std::vector<Vec2>& v, double t) {
+  tbb::task_arena arena(threads);
+  Evaluation e;
+  e.f.resize(x.size());
+  e.f_springs.resize(x.size());
+  arena.execute([&] {
+    ForceSystem fs(scene, exec);
+    const ForceState s{t, x, v};
+    fs.forces(s, e.f);
+    fs.forces(s, e.f_springs, ForceMask::only(ForceKind::spring).with(ForceKind::area));
+    e.energy = fs.energy(s);
+    fs.jacobians(s, e.jac);
+  });
+  return e;
+}
+
+template <class T>
+void expect_blocks_identical(const std::vector<T>& a, const std::vector<T>& b, const char* what) {
+  ASSERT_EQ(a.size(), b.size()) << what;
+  if (a.empty()) return;
+  EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(T)), 0) << what;
+}
+
+TEST(DeterminismForceSystem, ForcesAndEnergyBitIdenticalInArenasOfOneAndTwo) {
+  const Scene scene = make_grid(kNx, kNy, CollisionMode::force);
+  // Evaluate at a perturbed state, so that springs are stretched, triangles deformed
+  // and several particles are inside the walls.
+  std::vector<Vec2> x = scene.particles.x, v = scene.particles.v;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const double k = double(i) * 0.731;
+    x[i] += Vec2(0.003 * std::sin(k), 0.003 * std::cos(1.3 * k));
+  }
+  const double t = 0.05;  // mid-way along the drag path
+  const Evaluation a = evaluate_in_arena(scene, 1, Execution::always_parallel(), x, v, t);
+  const Evaluation b = evaluate_in_arena(scene, 2, Execution::always_parallel(), x, v, t);
+  const Evaluation c = evaluate_in_arena(scene, 2, Execution{}, x, v, t);
+
+  // Not vacuous: every active kind contributed.
+  for (ForceKind k : {ForceKind::gravity, ForceKind::plane, ForceKind::spring, ForceKind::drag, ForceKind::area,
+                      ForceKind::repulsion})
+    EXPECT_NE(a.energy.potential[static_cast<std::size_t>(k)], 0.0) << to_string(k) << " energy is zero";
+  EXPECT_GT(a.energy.kinetic, 0.0);
+  EXPECT_FALSE(a.jac.pair_ij.empty());
+
+  for (const Evaluation* other : {&b, &c}) {
+    const std::string what = other == &b ? "arena 1 vs 2 (always_parallel)" : "always_parallel vs default";
+    SCOPED_TRACE(what);
+    expect_bit_identical(a.f, other->f, "forces");
+    expect_bit_identical(a.f_springs, other->f_springs, "spring + area forces");
+    EXPECT_EQ(std::memcmp(&a.energy.kinetic, &other->energy.kinetic, sizeof(double)), 0) << "kinetic";
+    for (int k = 0; k < kForceKindCount; ++k)
+      EXPECT_EQ(std::memcmp(&a.energy.potential[k], &other->energy.potential[k], sizeof(double)), 0)
+          << "potential " << to_string(kAllForceKinds[k]);
+    const double ta = a.energy.total(), tb = other->energy.total();
+    EXPECT_EQ(std::memcmp(&ta, &tb, sizeof(double)), 0) << "total energy";
+    expect_blocks_identical(a.jac.particle_K, other->jac.particle_K, "particle_K");
+    expect_blocks_identical(a.jac.particle_D, other->jac.particle_D, "particle_D");
+    expect_blocks_identical(a.jac.spring_K, other->jac.spring_K, "spring_K");
+    expect_blocks_identical(a.jac.spring_D, other->jac.spring_D, "spring_D");
+    expect_blocks_identical(a.jac.triangle_K, other->jac.triangle_K, "triangle_K");
+    expect_blocks_identical(a.jac.drag_K, other->jac.drag_K, "drag_K");
+    expect_blocks_identical(a.jac.pair_ij, other->jac.pair_ij, "pair_ij");
+    expect_blocks_identical(a.jac.pair_K, other->jac.pair_K, "pair_K");
+  }
+}
+
+TEST(DeterminismImpulse, ApplyImpulseCollisionsBitIdenticalInArenasOfOneAndTwo) {
+  Scene base = make_grid(kNx, kNy, CollisionMode::impulse);
+  // Push many particles into the walls, moving outwards.
+  for (std::size_t i = 0; i < base.particles.x.size(); ++i) {
+    const double k = double(i) * 0.917;
+    base.particles.x[i] = Vec2(1.05 * std::sin(k), 1.05 * std::cos(1.7 * k));
+    base.particles.v[i] = Vec2(std::cos(k), std::sin(2.1 * k));
+  }
+  base.params.restitution = 0.6;
+  Scene a = base, b = base, c = base;
+  {
+    tbb::task_arena arena(1);
+    arena.execute([&] { apply_impulse_collisions(a, Execution::always_parallel()); });
+  }
+  {
+    tbb::task_arena arena(2);
+    arena.execute([&] { apply_impulse_collisions(b, Execution::always_parallel()); });
+  }
+  apply_impulse_collisions(c, Execution{});
+  EXPECT_NE(first_difference(a.particles.x, base.particles.x), -1) << "no particle was projected";
+  expect_bit_identical(a.particles.x, b.particles.x, "positions, arena 1 vs 2");
+  expect_bit_identical(a.particles.v, b.particles.v, "velocities, arena 1 vs 2");
+  expect_bit_identical(a.particles.x, c.particles.x, "positions, parallel vs serial");
+  expect_bit_identical(a.particles.v, c.particles.v, "velocities, parallel vs serial");
+}
+
+}  // namespace

@@ -1,1 +1,477 @@
+// Integrator tests: order of accuracy on an exactly solvable oscillator, energy
+// behaviour, locked particles, impulse collisions, drag springs and blow-up detection.
 #include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <string>
+#include <vector>
+
+#include "psys/collisions.hpp"
+#include "psys/integrator.hpp"
+#include "psys/presets.hpp"
+#include "psys/scene.hpp"
+#include "psys/simulation.hpp"
+
+namespace {
+
+using namespace psys;
+
+std::string name_of(IntegratorKind k) { return std::string(to_string(k)); }
+
+// ---------------------------------------------------------------------------------
+// The undamped spring oscillator: particle 0 locked at the origin, particle 1 at
+// (L + A, 0) at rest, one spring of stiffness k, rest length L, no damping of any
+// kind, no external force, no collisions, no walls. The motion stays on the x axis
+// and x(t) = L + A cos(omega t), v(t) = -A omega sin(omega t), omega = sqrt(k / m).
+struct Oscillator {
+  double k = 100.0;  // [N/m]
+  double m = 1.0;    // [kg]
+  double L = 1.0;    // rest length [m]
+  double A = 0.1;    // amplitude [m] (A < L: the spring never passes through zero length)
+
+  double omega() const { return std::sqrt(k / m); }
+  double period() const { return 2.0 * std::numbers::pi / omega(); }
+  double x_exact(double t) const { return L + A * std::cos(omega() * t); }
+  double v_exact(double t) const { return -A * omega() * std::sin(omega() * t); }
+  // The total energy: 1/2 m v^2 + 1/2 k (l - L)^2, constant in exact arithmetic.
+  double energy() const { return 0.5 * k * A * A; }
+
+  Scene scene(double h) const {
+    Scene s;
+    s.name = "oscillator";
+    s.params.time_step = h;
+    s.params.viscous_damping = 0.0;
+    s.toggles.external = ExternalForce::none;
+    s.toggles.collisions = CollisionMode::none;
+    s.particles.add(Vec2(0.0, 0.0), Vec2::Zero(), m, 0.03, true);
+    s.particles.add(Vec2(L + A, 0.0), Vec2::Zero(), m, 0.03, false);
+    s.springs.ij.push_back({0, 1});
+    s.springs.rest.push_back(L);
+    s.springs.stiffness.push_back(k);
+    s.springs.damping.push_back(0.0);
+    return s;
+  }
+};
+
+// Runs the oscillator to time `steps * h` and returns the error at that time in the
+// phase-space norm sqrt(dx^2 + (dv / omega)^2) (position and velocity combined, both
+// in metres, so that neither a zero of the position error nor of the velocity error
+// can fake a ratio).
+double oscillator_error(const Oscillator& osc, IntegratorKind kind, double h, int steps) {
+  Simulation sim(osc.scene(h), SimulationOptions{kind});
+  for (int i = 0; i < steps; ++i) {
+    if (!sim.step()) {
+      ADD_FAILURE() << name_of(kind) << ": blow-up at step " << i << " with h = " << h;
+      return std::nan("");
+    }
+  }
+  const double T = sim.time();
+  EXPECT_NEAR(T, steps * h, 1e-12 * T);
+  const Vec2 x = sim.scene().particles.x[1];
+  const Vec2 v = sim.scene().particles.v[1];
+  // The motion must stay 1D exactly: nothing ever pushes off the axis.
+  EXPECT_EQ(x.y(), 0.0);
+  EXPECT_EQ(v.y(), 0.0);
+  const double dx = x.x() - osc.x_exact(T);
+  const double dv = (v.x() - osc.v_exact(T)) / osc.omega();
+  return std::hypot(dx, dv);
+}
+
+TEST(IntegratorOrder, ErrorRatioMatchesOrderOfAccuracy) {
+  const Oscillator osc;
+  // T = 3 periods and an eighth: the end point is off the axes of phase space, where
+  // the O(h) orbit-shape error of symplectic Euler is largest rather than zero.
+  const double T = (6.0 * std::numbers::pi + 0.25 * std::numbers::pi) / osc.omega();
+  const int n0 = 2000;  // h = T / 2000 ~ 1e-3: omega h ~ 0.01, well inside the asymptotic regime
+  for (IntegratorKind kind : kAllIntegrators) {
+    SCOPED_TRACE(name_of(kind));
+    const double h = T / n0;
+    const double e1 = oscillator_error(osc, kind, h, n0);
+    const double e2 = oscillator_error(osc, kind, h / 2, 2 * n0);
+    const double e4 = oscillator_error(osc, kind, h / 4, 4 * n0);
+    const double r12 = e1 / e2, r24 = e2 / e4;
+    const int order = order_of_accuracy(kind);
+    std::printf("[ order    ] %-17s order %d  e(h)=%.3e e(h/2)=%.3e e(h/4)=%.3e  ratios %.4f %.4f\n",
+                name_of(kind).c_str(), order, e1, e2, e4, r12, r24);
+    ASSERT_TRUE(order == 1 || order == 2) << "order_of_accuracy = " << order;
+    // The errors must be real discretisation errors, far above round-off.
+    EXPECT_GT(e4, 1e-9);
+    if (order == 1) {
+      EXPECT_GE(r12, 1.7);
+      EXPECT_LE(r12, 2.3);
+      EXPECT_GE(r24, 1.7);
+      EXPECT_LE(r24, 2.3);
+    } else {
+      EXPECT_GE(r12, 3.4);
+      EXPECT_LE(r12, 4.6);
+      EXPECT_GE(r24, 3.4);
+      EXPECT_LE(r24, 4.6);
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------
+// Energy on the undamped oscillator over many periods.
+
+struct EnergyRun {
+  double max_rel_dev = 0.0;        // max |E - E0| / E0 over the whole run
+  double max_rel_dev_first = 0.0;  // ... over the first tenth of the run
+  double max_rel_dev_last = 0.0;   // ... over the last tenth
+  double final_ratio = 0.0;        // E_end / E0
+  bool finished = false;
+};
+
+EnergyRun run_energy(const Oscillator& osc, IntegratorKind kind, int steps_per_period, int periods,
+                     double escape_radius = 100.0) {
+  const double h = osc.period() / steps_per_period;
+  Scene s = osc.scene(h);
+  s.params.escape_radius = escape_radius;
+  Simulation sim(std::move(s), SimulationOptions{kind});
+  const double E0 = sim.energy().total();
+  EXPECT_NEAR(E0, osc.energy(), 1e-12 * osc.energy());
+  const int steps = steps_per_period * periods;
+  const int tenth = steps / 10;
+  EnergyRun r;
+  for (int i = 1; i <= steps; ++i) {
+    if (!sim.step()) return r;
+    const double dev = std::abs(sim.energy().total() - E0) / E0;
+    r.max_rel_dev = std::max(r.max_rel_dev, dev);
+    if (i <= tenth) r.max_rel_dev_first = std::max(r.max_rel_dev_first, dev);
+    if (i > steps - tenth) r.max_rel_dev_last = std::max(r.max_rel_dev_last, dev);
+  }
+  r.final_ratio = sim.energy().total() / E0;
+  r.finished = true;
+  return r;
+}
+
+TEST(IntegratorEnergy, VerletKeepsEnergyOfUndampedOscillator) {
+  const Oscillator osc;
+  // Velocity Verlet exactly conserves the modified energy
+  // v^2 + omega^2 x^2 (1 - (omega h)^2 / 4), so the true energy oscillates with a
+  // relative amplitude (omega h)^2 / 4 and does not drift: 3.9e-3 at 50 steps per
+  // period, 9.9e-4 at 100.
+  const int periods = 200;
+  for (int spp : {50, 100}) {
+    SCOPED_TRACE(std::to_string(spp) + " steps per period");
+    const EnergyRun r = run_energy(osc, IntegratorKind::verlet, spp, periods);
+    ASSERT_TRUE(r.finished);
+    const double wh = 2.0 * std::numbers::pi / spp;
+    std::printf(
+        "[ energy   ] verlet: %d steps/period, %d periods: max |dE|/E0 = %.3e ((wh)^2/4 = %.3e), "
+        "first tenth %.3e, last tenth %.3e, E_end/E0 - 1 = %.3e\n",
+        spp, periods, r.max_rel_dev, wh * wh / 4, r.max_rel_dev_first, r.max_rel_dev_last, r.final_ratio - 1.0);
+    EXPECT_LT(r.max_rel_dev, 1.05 * wh * wh / 4);
+    if (spp == 100) {
+      EXPECT_LT(r.max_rel_dev, 1.2e-3);
+    }
+    // No secular drift: the oscillation at the end is no larger than at the start.
+    EXPECT_LT(r.max_rel_dev_last, 1.05 * r.max_rel_dev_first + 1e-9);
+  }
+}
+
+TEST(IntegratorEnergy, SymplecticEulerKeepsEnergyBounded) {
+  const Oscillator osc;
+  // Symplectic Euler conserves v^2 + omega^2 x^2 - omega^2 h x v: a bounded relative
+  // oscillation of about omega h / 2.
+  const int spp = 100, periods = 200;
+  const EnergyRun r = run_energy(osc, IntegratorKind::symplectic_euler, spp, periods);
+  ASSERT_TRUE(r.finished);
+  const double wh = 2.0 * std::numbers::pi / spp;
+  std::printf(
+      "[ energy   ] symplectic-euler: max |dE|/E0 = %.3e (omega h / 2 = %.3e), first tenth %.3e, "
+      "last tenth %.3e, E_end/E0 - 1 = %.3e\n",
+      r.max_rel_dev, wh / 2, r.max_rel_dev_first, r.max_rel_dev_last, r.final_ratio - 1.0);
+  EXPECT_LT(r.max_rel_dev, wh);
+  EXPECT_LT(r.max_rel_dev_last, 1.05 * r.max_rel_dev_first + 1e-9);
+}
+
+TEST(IntegratorEnergy, ExplicitEulerGainsEnergy) {
+  const Oscillator osc;
+  const int spp = 100;
+  const double wh = 2.0 * std::numbers::pi / spp;
+  {
+    // Explicit Euler multiplies v^2 + omega^2 (x - L)^2 by exactly 1 + (omega h)^2
+    // every step, so E_N / E_0 = (1 + (omega h)^2)^N: about e^3.95 = 52 over 10 periods,
+    // where the amplitude has grown to sqrt(52) A = 0.72 L < L and the spring is still
+    // linear.
+    const int periods = 10;
+    const EnergyRun r = run_energy(osc, IntegratorKind::explicit_euler, spp, periods);
+    ASSERT_TRUE(r.finished);
+    const double expected = std::pow(1.0 + wh * wh, spp * periods);
+    std::printf("[ energy   ] euler: %d steps/period, %d periods: E_end/E0 = %.4f (theory %.4f)\n", spp, periods,
+                r.final_ratio, expected);
+    EXPECT_NEAR(r.final_ratio, expected, 1e-6 * expected);
+  }
+  // The same 200-period run as the symplectic methods' tests: the energy grows without
+  // bound (e^79 in the linear model; the amplitude soon exceeds L and the spring passes
+  // through zero length, so only growth is checked). The escape radius is raised so
+  // that the run is not cut short by blow-up detection.
+  const int periods = 200;
+  const EnergyRun r = run_energy(osc, IntegratorKind::explicit_euler, spp, periods, 1e150);
+  ASSERT_TRUE(r.finished);
+  std::printf("[ energy   ] euler: %d steps/period, %d periods: E_end/E0 = %.3e\n", spp, periods, r.final_ratio);
+  EXPECT_GT(r.final_ratio, 1.5);
+  EXPECT_TRUE(std::isfinite(r.final_ratio));
+  // ... while the symplectic methods stay within their bounded oscillation.
+  const EnergyRun rv = run_energy(osc, IntegratorKind::verlet, spp, periods);
+  const EnergyRun rs = run_energy(osc, IntegratorKind::symplectic_euler, spp, periods);
+  ASSERT_TRUE(rv.finished && rs.finished);
+  EXPECT_LT(std::abs(rv.final_ratio - 1.0), 1.2e-3);
+  EXPECT_LT(std::abs(rs.final_ratio - 1.0), wh);
+}
+
+// ---------------------------------------------------------------------------------
+// Locked particles.
+
+void expect_locked_never_move(Scene scene, IntegratorKind kind, int steps) {
+  std::vector<Index> locked;
+  for (Index i = 0; i < scene.particles.size(); ++i)
+    if (scene.particles.locked[i]) locked.push_back(i);
+  ASSERT_FALSE(locked.empty());
+  const std::vector<Vec2> x0 = scene.particles.x;
+  Simulation sim(std::move(scene), SimulationOptions{kind});
+  for (int s = 0; s < steps; ++s) {
+    ASSERT_TRUE(sim.step()) << "blow-up at step " << s << ": " << sim.blow_up()->reason;
+    for (Index i : locked) {
+      ASSERT_EQ(sim.scene().particles.x[i], x0[i]) << "locked particle " << i << " moved at step " << s + 1;
+      ASSERT_EQ(sim.scene().particles.v[i], Vec2::Zero()) << "locked particle " << i << " got a velocity";
+    }
+  }
+  // The free particles did move (the test is not vacuous).
+  double moved = 0.0;
+  for (Index i = 0; i < sim.scene().particles.size(); ++i)
+    if (!sim.scene().particles.locked[i]) moved = std::max(moved, (sim.scene().particles.x[i] - x0[i]).norm());
+  EXPECT_GT(moved, 1e-3);
+}
+
+TEST(IntegratorLocked, ChainPresetLockedParticleNeverMoves) {
+  for (CollisionMode mode : {CollisionMode::force, CollisionMode::impulse}) {
+    for (IntegratorKind kind : kAllIntegrators) {
+      SCOPED_TRACE(name_of(kind) + " / " + std::string(to_string(mode)));
+      std::optional<Scene> s = make_preset("chain");
+      ASSERT_TRUE(s.has_value());
+      ASSERT_TRUE(s->particles.locked[0]);
+      s->toggles.collisions = mode;
+      expect_locked_never_move(std::move(*s), kind, 500);
+    }
+  }
+}
+
+TEST(IntegratorLocked, LockedParticleInsideWallAndPulledStaysPut) {
+  // A locked particle inside the floor, pulled by a spring, a drag spring and
+  // repulsion: neither the forces, nor the impulse projection may move it.
+  for (CollisionMode mode : {CollisionMode::force, CollisionMode::impulse}) {
+    for (IntegratorKind kind : kAllIntegrators) {
+      SCOPED_TRACE(name_of(kind) + " / " + std::string(to_string(mode)));
+      Scene s;
+      s.add_box_walls();
+      s.toggles.collisions = mode;
+      s.toggles.repulsion = true;
+      s.particles.add(Vec2(0.0, -1.01), Vec2(3.0, 4.0), 0.1, 0.03, true);  // velocity is ignored for locked
+      s.particles.add(Vec2(0.05, -0.9), Vec2(1.0, 0.0), 0.1, 0.03, false);
+      s.particles.add(Vec2(-0.05, -0.9), Vec2(-1.0, 0.0), 0.1, 0.03, false);
+      s.add_spring(0, 1);
+      s.springs.rest[0] *= 0.5;  // stretched: pulls on particle 0
+      s.add_spring(0, 2);
+      s.drags.particle.push_back(0);
+      s.drags.stiffness.push_back(100.0);
+      s.drags.damping.push_back(1.0);
+      s.drags.path.push_back({Keyframe{0.0, Vec2(0.5, 0.5)}, Keyframe{0.2, Vec2(-0.5, 0.5)}});
+      expect_locked_never_move(std::move(s), kind, 300);
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------
+// Impulse-based collisions.
+
+// One particle, the four box walls, impulse mode.
+Scene impulse_scene(Vec2 x, Vec2 v, double restitution) {
+  Scene s;
+  s.add_box_walls();
+  s.params.restitution = restitution;
+  s.params.viscous_damping = 0.0;
+  s.toggles.collisions = CollisionMode::impulse;
+  s.particles.add(x, v, 0.1, 0.03, false);
+  return s;
+}
+
+TEST(IntegratorImpulse, ReflectsNormalVelocityProjectsAndKeepsTangential) {
+  for (double e : {0.0, 0.3, 0.75, 1.0}) {
+    SCOPED_TRACE("e = " + std::to_string(e));
+    const double r = 0.03;
+    const Vec2 v_in(0.7, -2.5);
+    Scene s = impulse_scene(Vec2(0.2, -1.0 + r - 0.012), v_in, e);
+    apply_impulse_collisions(s, Execution{});
+    const Vec2 x = s.particles.x[0], v = s.particles.v[0];
+    EXPECT_NEAR(v.y(), -e * v_in.y(), 1e-14);
+    EXPECT_EQ(v.x(), v_in.x());           // tangential untouched
+    EXPECT_NEAR(x.y(), -1.0 + r, 1e-14);  // projected back to touching
+    EXPECT_EQ(x.x(), 0.2);                // projection is along the normal only
+  }
+  // Already separating: projected out, velocity untouched.
+  {
+    Scene s = impulse_scene(Vec2(0.2, -0.98), Vec2(0.7, 1.5), 0.5);
+    apply_impulse_collisions(s, Execution{});
+    EXPECT_NEAR(s.particles.x[0].y(), -0.97, 1e-14);
+    EXPECT_EQ(s.particles.v[0], Vec2(0.7, 1.5));
+  }
+  // Not touching: nothing happens.
+  {
+    Scene s = impulse_scene(Vec2(0.2, -0.9), Vec2(0.7, -1.5), 0.5);
+    apply_impulse_collisions(s, Execution{});
+    EXPECT_EQ(s.particles.x[0], Vec2(0.2, -0.9));
+    EXPECT_EQ(s.particles.v[0], Vec2(0.7, -1.5));
+  }
+  // A corner: both the floor and the left wall act.
+  {
+    Scene s = impulse_scene(Vec2(-0.99, -0.99), Vec2(-1.0, -2.0), 1.0);
+    apply_impulse_collisions(s, Execution{});
+    EXPECT_NEAR(s.particles.x[0].x(), -0.97, 1e-14);
+    EXPECT_NEAR(s.particles.x[0].y(), -0.97, 1e-14);
+    EXPECT_NEAR(s.particles.v[0].x(), 1.0, 1e-14);
+    EXPECT_NEAR(s.particles.v[0].y(), 2.0, 1e-14);
+  }
+}
+
+TEST(IntegratorImpulse, FallingParticleBouncesWithRestitution) {
+  // Gravity, impulse collisions, no damping: a particle dropped from rest at y0 hits
+  // the floor y = -1 (it touches at y = -1 + r) and bounces.
+  const double r = 0.03, y0 = 0.5, g = 9.81;
+  for (IntegratorKind kind : kAllIntegrators) {
+    for (double e : {0.5, 1.0}) {
+      SCOPED_TRACE(name_of(kind) + ", e = " + std::to_string(e));
+      Scene s = impulse_scene(Vec2(0.1, y0), Vec2(0.4, 0.0), e);
+      const double h = s.params.time_step;
+      Simulation sim(std::move(s), SimulationOptions{kind});
+      double v_before = 0.0;
+      bool bounced = false;
+      double v_after = 0.0;
+      for (int i = 0; i < 2000 && !bounced; ++i) {
+        v_before = sim.scene().particles.v[0].y();
+        ASSERT_TRUE(sim.step());
+        const Vec2 x = sim.scene().particles.x[0], v = sim.scene().particles.v[0];
+        EXPECT_GE(x.y(), -1.0 + r - 1e-12) << "inside the floor after step " << i + 1;
+        EXPECT_NEAR(v.x(), 0.4, 1e-12) << "tangential velocity changed";
+        if (v.y() > 0.0) {
+          bounced = true;
+          v_after = v.y();
+          EXPECT_NEAR(x.y(), -1.0 + r, 1e-12) << "not projected back to touching";
+        }
+      }
+      ASSERT_TRUE(bounced);
+      // The incoming normal velocity is the pre-step one plus at most one step of gravity.
+      const double v_impact = std::sqrt(2.0 * g * (y0 - (-1.0 + r)));
+      EXPECT_NEAR(v_before, -v_impact, 0.02 * v_impact);
+      EXPECT_GE(v_after, e * (-v_before) - 1e-12);
+      EXPECT_LE(v_after, e * (-v_before + g * h) + 1e-12);
+
+      if (e == 1.0) {
+        // Bounce height is preserved: the apex after the bounce is back near y0.
+        double apex = -1.0;
+        for (int i = 0; i < 2000; ++i) {
+          ASSERT_TRUE(sim.step());
+          apex = std::max(apex, sim.scene().particles.x[0].y());
+          if (sim.scene().particles.v[0].y() < 0.0) break;
+        }
+        std::printf("[ bounce   ] %-17s e = 1: apex %.5f vs drop height %.5f\n", name_of(kind).c_str(), apex, y0);
+        EXPECT_NEAR(apex, y0, 0.01 * (y0 + 1.0 - r));
+      }
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------
+// Drag spring on a scripted path.
+
+TEST(IntegratorDrag, ParticleFollowsScriptedTarget) {
+  const std::vector<Keyframe> path = {Keyframe{0.0, Vec2(0.0, 0.0)}, Keyframe{0.5, Vec2(0.4, 0.2)},
+                                      Keyframe{1.0, Vec2(0.4, -0.3)}, Keyframe{1.3, Vec2(-0.2, -0.3)}};
+  const double t_end = 4.5;  // held for 3.2 s after the last keyframe
+  for (IntegratorKind kind : kAllIntegrators) {
+    SCOPED_TRACE(name_of(kind));
+    Scene s;
+    s.toggles.external = ExternalForce::none;
+    s.toggles.collisions = CollisionMode::none;
+    s.params.viscous_damping = 0.5;  // damps motion across the drag direction, too
+    s.particles.add(Vec2(0.0, 0.0), Vec2::Zero(), 0.1, 0.03, false);
+    s.drags.particle.push_back(0);
+    s.drags.stiffness.push_back(100.0);
+    s.drags.damping.push_back(2.0);
+    s.drags.path.push_back(path);
+    Simulation sim(std::move(s), SimulationOptions{kind});
+    const int steps = static_cast<int>(std::lround(t_end / sim.scene().params.time_step));
+    double max_lag = 0.0;
+    for (int i = 0; i < steps; ++i) {
+      ASSERT_TRUE(sim.step());
+      const Vec2 target = drag_target(path, sim.time()).y;
+      max_lag = std::max(max_lag, (sim.scene().particles.x[0] - target).norm());
+    }
+    const Vec2 x = sim.scene().particles.x[0], v = sim.scene().particles.v[0];
+    std::printf("[ drag     ] %-17s max lag %.4f, final distance %.2e, final speed %.2e\n", name_of(kind).c_str(),
+                max_lag, (x - path.back().y).norm(), v.norm());
+    EXPECT_LT(max_lag, 0.1);                      // it follows along the way
+    EXPECT_GT(max_lag, 1e-4);                     // ... with a lag: the force did the work
+    EXPECT_LT((x - path.back().y).norm(), 1e-3);  // and settles on the last keyframe
+    EXPECT_LT(v.norm(), 1e-2);
+  }
+}
+
+// ---------------------------------------------------------------------------------
+// Blow-up detection.
+
+TEST(IntegratorBlowUp, ExplicitEulerOnOctagonWithLargeStepIsDetected) {
+  std::optional<Scene> s = make_preset("octagon");
+  ASSERT_TRUE(s.has_value());
+  s->params.time_step = 0.05;
+  Simulation sim(std::move(*s), SimulationOptions{IntegratorKind::explicit_euler});
+  ASSERT_TRUE(sim.scene().particles.x.size() > 0);
+  std::vector<Vec2> x_prev, v_prev;
+  bool ok = true;
+  int taken = 0;
+  const int limit = 1000;
+  for (; taken < limit; ++taken) {
+    x_prev = sim.scene().particles.x;
+    v_prev = sim.scene().particles.v;
+    ok = sim.step();
+    if (!ok) break;
+  }
+  ASSERT_FALSE(ok) << "no blow-up detected in " << limit << " steps";
+  ASSERT_TRUE(sim.blow_up().has_value());
+  const BlowUp& b = *sim.blow_up();
+  std::printf("[ blow-up  ] step %lld, t = %.3f, particle %d: %s\n", static_cast<long long>(b.step), b.time, b.particle,
+              b.reason.c_str());
+  EXPECT_FALSE(b.reason.empty());
+  EXPECT_EQ(b.step, taken + 1);
+  EXPECT_NEAR(b.time, (taken + 1) * 0.05, 1e-9);
+  EXPECT_GE(b.particle, 0);
+  EXPECT_LT(b.particle, sim.scene().particles.size());
+  EXPECT_EQ(b.particle_id, sim.scene().particles.id[static_cast<std::size_t>(b.particle)]);
+  // Rolled back to the last good state (keep_last_good is the default).
+  EXPECT_EQ(sim.steps_taken(), taken);
+  EXPECT_NEAR(sim.time(), taken * 0.05, 1e-9);
+  for (std::size_t i = 0; i < sim.scene().particles.x.size(); ++i) {
+    EXPECT_TRUE(sim.scene().particles.x[i].allFinite()) << i;
+    EXPECT_TRUE(sim.scene().particles.v[i].allFinite()) << i;
+    EXPECT_EQ(sim.scene().particles.x[i], x_prev[i]) << i;
+    EXPECT_EQ(sim.scene().particles.v[i], v_prev[i]) << i;
+  }
+  // Further steps are refused and change nothing.
+  EXPECT_FALSE(sim.step());
+  EXPECT_EQ(sim.steps_taken(), taken);
+  EXPECT_EQ(sim.scene().particles.x[0], x_prev[0]);
+}
+
+TEST(IntegratorBlowUp, StableStepIsNotFlagged) {
+  // The same scene at the default step runs without a false alarm.
+  std::optional<Scene> s = make_preset("octagon");
+  ASSERT_TRUE(s.has_value());
+  Simulation sim(std::move(*s), SimulationOptions{IntegratorKind::verlet});
+  for (int i = 0; i < 500; ++i) ASSERT_TRUE(sim.step()) << "step " << i << ": " << sim.blow_up()->reason;
+  EXPECT_FALSE(sim.blow_up().has_value());
+}
+
+}  // namespace

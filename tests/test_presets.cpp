@@ -1,1 +1,104 @@
+// The six course presets: exact geometry from PHYSICS.md, and each one runs.
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "psys/presets.hpp"
+#include "psys/simulation.hpp"
+
+namespace psys {
+namespace {
+
+TEST(Presets, AllSixExistAndRunWithEveryIntegrator) {
+  ASSERT_EQ(presets().size(), 6u);
+  for (const auto& info : presets()) {
+    for (IntegratorKind kind : kAllIntegrators) {
+      SCOPED_TRACE(std::string(info.name) + " " + std::string(to_string(kind)));
+      auto scene = make_preset(info.name);
+      ASSERT_TRUE(scene.has_value());
+      EXPECT_EQ(scene->name, info.name);
+      EXPECT_EQ(scene->planes.size(), 4);  // the box walls
+      Simulation sim(std::move(*scene), {kind});
+      for (int k = 0; k < 500; ++k) ASSERT_TRUE(sim.step()) << "step " << k;
+      EXPECT_TRUE(std::isfinite(sim.energy().total()));
+    }
+  }
+  EXPECT_FALSE(make_preset("nonexistent").has_value());
+}
+
+TEST(Presets, CourseDefaults) {
+  const Scene s = *make_preset("single");
+  EXPECT_EQ(s.params.time_step, 0.001);
+  EXPECT_EQ(s.params.particle_radius, 0.03);
+  EXPECT_EQ(s.params.particle_mass, 0.1);
+  EXPECT_EQ(s.params.viscous_damping, 0.1);
+  EXPECT_EQ(s.params.collision_stiffness, 1000);
+  EXPECT_EQ(s.params.spring_stiffness, 1000);
+  EXPECT_EQ(s.params.spring_damping, 1.0);
+  EXPECT_EQ(s.params.area_stiffness, 100000);
+  EXPECT_EQ(s.params.center_strength, 20);
+  EXPECT_EQ(s.params.gravity, 9.81);
+  EXPECT_EQ(s.params.restitution, 1.0);
+  EXPECT_EQ(s.particles.x[0], Vec2(-0.5, -0.5));
+  EXPECT_EQ(s.particles.v[0], Vec2(14, -2));
+  // Walls of the box [-1, 1]^2: every wall's normal points inside.
+  for (Index q = 0; q < s.planes.size(); ++q)
+    EXPECT_DOUBLE_EQ(s.planes.normal[q].dot(Vec2::Zero()) + s.planes.offset[q], 1.0);
+}
+
+TEST(Presets, Geometry) {
+  using std::numbers::pi;
+  const Scene circle = *make_preset("circle");
+  ASSERT_EQ(circle.particles.size(), 100);
+  for (int i = 0; i < 100; ++i) {
+    const double t = i * pi / 50;
+    EXPECT_NEAR((circle.particles.x[i] - 0.9 * Vec2(std::cos(t), std::sin(t))).norm(), 0, 1e-15);
+    EXPECT_NEAR((circle.particles.v[i] - Vec2(-std::sin(t), std::cos(t))).norm(), 0, 1e-15);
+  }
+  EXPECT_EQ(circle.toggles.external, ExternalForce::center);
+
+  const Scene chain = *make_preset("chain");
+  ASSERT_EQ(chain.particles.size(), 10);
+  EXPECT_EQ(chain.springs.size(), 9);
+  EXPECT_TRUE(chain.particles.locked[0]);
+  for (int i = 1; i < 10; ++i) EXPECT_FALSE(chain.particles.locked[i]);
+  EXPECT_EQ(chain.particles.x[3], Vec2(0.1 * 3, 0.8));
+
+  const Scene tri = *make_preset("triangle");
+  ASSERT_EQ(tri.particles.size(), 3);
+  EXPECT_EQ(tri.springs.size(), 3);
+  EXPECT_EQ(tri.triangles.size(), 1);
+  EXPECT_EQ(tri.particles.x[1], Vec2(0, 0.6));
+
+  const Scene oct = *make_preset("octagon");
+  ASSERT_EQ(oct.particles.size(), 9);
+  EXPECT_EQ(oct.springs.size(), 16);
+  EXPECT_EQ(oct.triangles.size(), 8);
+  EXPECT_EQ(oct.particles.x[8], Vec2(-0.5, -0.5));
+  for (int i = 0; i < 9; ++i) EXPECT_EQ(oct.particles.v[i], Vec2(5, 5));
+  for (int i = 0; i < 8; ++i) {
+    EXPECT_NEAR((oct.particles.x[i] - oct.particles.x[8]).norm(), 0.2, 1e-15);
+    EXPECT_GT(oct.triangles.rest_area[i], 0);  // counter-clockwise
+  }
+  EXPECT_TRUE(oct.toggles.area);
+  EXPECT_EQ(oct.toggles.external, ExternalForce::gravity);
+  EXPECT_EQ(oct.toggles.collisions, CollisionMode::force);
+
+  const Scene origin = *make_preset("origin");
+  ASSERT_EQ(origin.particles.size(), 1);
+  EXPECT_EQ(origin.particles.x[0], Vec2::Zero());
+  EXPECT_EQ(origin.particles.v[0], Vec2::Zero());
+}
+
+TEST(Presets, OctagonStaysInTheBox) {
+  Simulation sim(*make_preset("octagon"), {IntegratorKind::verlet});
+  for (int k = 0; k < 5000; ++k) ASSERT_TRUE(sim.step());
+  for (const Vec2& x : sim.scene().particles.x) {
+    EXPECT_LT(std::abs(x.x()), 1.05);
+    EXPECT_LT(std::abs(x.y()), 1.05);
+  }
+}
+
+}  // namespace
+}  // namespace psys

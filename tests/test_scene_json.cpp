@@ -1,1 +1,225 @@
+// Scene files: round trips, overrides, and every kind of bad input naming the
+// element and field at fault.
 #include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "psys/presets.hpp"
+#include "psys/scene_io.hpp"
+#include "psys/simulation.hpp"
+
+namespace psys {
+namespace {
+
+void expect_same_scene(const Scene& a, const Scene& b) {
+  EXPECT_EQ(a.name, b.name);
+  for (const auto& p : parameter_table()) EXPECT_EQ(a.params.*(p.member), b.params.*(p.member)) << p.name;
+  EXPECT_EQ(a.toggles.external, b.toggles.external);
+  EXPECT_EQ(a.toggles.collisions, b.toggles.collisions);
+  EXPECT_EQ(a.toggles.area, b.toggles.area);
+  EXPECT_EQ(a.toggles.repulsion, b.toggles.repulsion);
+  EXPECT_EQ(a.particles.x, b.particles.x);
+  EXPECT_EQ(a.particles.v, b.particles.v);
+  EXPECT_EQ(a.particles.mass, b.particles.mass);
+  EXPECT_EQ(a.particles.inv_mass, b.particles.inv_mass);
+  EXPECT_EQ(a.particles.radius, b.particles.radius);
+  EXPECT_EQ(a.particles.locked, b.particles.locked);
+  EXPECT_EQ(a.springs.ij, b.springs.ij);
+  EXPECT_EQ(a.springs.rest, b.springs.rest);
+  EXPECT_EQ(a.springs.stiffness, b.springs.stiffness);
+  EXPECT_EQ(a.springs.damping, b.springs.damping);
+  EXPECT_EQ(a.triangles.ijk, b.triangles.ijk);
+  EXPECT_EQ(a.triangles.rest_area, b.triangles.rest_area);
+  EXPECT_EQ(a.triangles.stiffness, b.triangles.stiffness);
+  EXPECT_EQ(a.planes.normal, b.planes.normal);
+  EXPECT_EQ(a.planes.offset, b.planes.offset);
+  EXPECT_EQ(a.drags.particle, b.drags.particle);
+  ASSERT_EQ(a.drags.path.size(), b.drags.path.size());
+  for (std::size_t d = 0; d < a.drags.path.size(); ++d) {
+    ASSERT_EQ(a.drags.path[d].size(), b.drags.path[d].size());
+    for (std::size_t k = 0; k < a.drags.path[d].size(); ++k) {
+      EXPECT_EQ(a.drags.path[d][k].t, b.drags.path[d][k].t);
+      EXPECT_EQ(a.drags.path[d][k].y, b.drags.path[d][k].y);
+    }
+  }
+}
+
+TEST(SceneJson, EveryPresetRoundTripsAndRunsTheSame) {
+  for (const auto& info : presets()) {
+    SCOPED_TRACE(std::string(info.name));
+    const Scene preset = *make_preset(info.name);
+    const std::string text = scene_to_json(preset);
+    const Scene loaded = scene_from_json(text, "roundtrip.json");
+    expect_same_scene(preset, loaded);
+    EXPECT_EQ(scene_to_json(loaded), text);
+
+    Simulation a(preset, {IntegratorKind::verlet}), b(loaded, {IntegratorKind::verlet});
+    for (int k = 0; k < 200; ++k) {
+      ASSERT_TRUE(a.step());
+      ASSERT_TRUE(b.step());
+    }
+    EXPECT_EQ(a.scene().particles.x, b.scene().particles.x);
+    EXPECT_EQ(a.scene().particles.v, b.scene().particles.v);
+  }
+}
+
+TEST(SceneJson, SaveAndLoadFile) {
+  const auto path = std::filesystem::temp_directory_path() / "psys_test_octagon.json";
+  const Scene preset = *make_preset("octagon");
+  save_scene_file(preset, path);
+  expect_same_scene(preset, load_scene_file(path));
+  std::filesystem::remove(path);
+}
+
+Scene parse_full(const std::string& body, const ParameterOverrides& o = {}) {
+  return scene_from_json(R"({"version": 1, )" + body + "}", "t.json", o);
+}
+
+TEST(SceneJson, ExplicitValuesWinOverDefaultsAndOverrides) {
+  const std::string body = R"(
+    "parameters": {"spring_stiffness": 50, "particle_mass": 0.5},
+    "particles": [{"x": [0, 0], "mass": 2, "locked": true}, {"x": [0.1, 0], "v": [1, 2], "radius": 0.5},
+                  {"x": [0, 0.1]}],
+    "springs": [{"i": 0, "j": 1, "stiffness": 7, "damping": 0.25, "rest": 0.3}, {"i": 1, "j": 2}],
+    "triangles": [{"i": 0, "j": 1, "k": 2, "rest_area": -0.001, "stiffness": 9}],
+    "planes": [{"a": 0, "b": 2, "c": 2}],
+    "drag_springs": [{"particle": 2, "stiffness": 11, "path": [{"t": 0, "y": [0, 0]}, {"t": 1, "y": [1, 0]}]}])";
+  const Scene s = parse_full(body);
+  EXPECT_EQ(s.particles.mass, (std::vector<double>{2, 0.5, 0.5}));
+  EXPECT_EQ(s.particles.inv_mass[0], 0.0);
+  EXPECT_EQ(s.particles.v[0], Vec2::Zero());  // locked particles are at rest
+  EXPECT_EQ(s.particles.radius[1], 0.5);
+  EXPECT_EQ(s.springs.stiffness, (std::vector<double>{7, 50}));
+  EXPECT_EQ(s.springs.rest[0], 0.3);
+  EXPECT_DOUBLE_EQ(s.springs.rest[1], std::sqrt(0.02));  // default: the initial distance
+  EXPECT_EQ(s.triangles.rest_area[0], -0.001);
+  EXPECT_EQ(s.planes.normal[0], Vec2(0, 1));
+  EXPECT_EQ(s.planes.offset[0], 1.0);
+  EXPECT_EQ(s.drags.stiffness[0], 11);
+  expect_same_scene(s, scene_from_json(scene_to_json(s), "again"));
+
+  const Scene o = parse_full(body, {{"spring_stiffness", 80}, {"particle_mass", 0.25}});
+  EXPECT_EQ(o.springs.stiffness, (std::vector<double>{7, 80}));
+  EXPECT_EQ(o.particles.mass, (std::vector<double>{2, 0.25, 0.25}));
+}
+
+TEST(SceneJson, OverridesReachPresetElements) {
+  const Scene preset = *make_preset("octagon");
+  const Scene s = scene_from_json(scene_to_json(preset), "octagon", {{"spring_stiffness", 123}, {"area_stiffness", 5}});
+  for (double k : s.springs.stiffness) EXPECT_EQ(k, 123);
+  for (double k : s.triangles.stiffness) EXPECT_EQ(k, 5);
+  EXPECT_EQ(s.params.spring_stiffness, 123);
+}
+
+struct BadCase {
+  const char* name;
+  std::string text;
+  std::string where;  // expected SceneError::where()
+  std::string what;   // expected substring of SceneError::what_failed()
+};
+
+void PrintTo(const BadCase& c, std::ostream* os) { *os << c.name; }  // short ctest names
+
+class SceneJsonBadInput : public ::testing::TestWithParam<BadCase> {};
+
+TEST_P(SceneJsonBadInput, IsRejectedNamingTheField) {
+  const BadCase& c = GetParam();
+  try {
+    scene_from_json(c.text, "bad.json");
+    FAIL() << "accepted: " << c.text;
+  } catch (const SceneError& e) {
+    EXPECT_EQ(e.source(), "bad.json");
+    EXPECT_EQ(e.where(), c.where) << e.what();
+    EXPECT_NE(e.what_failed().find(c.what), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("bad.json: "), std::string::npos);
+  }
+}
+
+const std::string P3 = R"("particles": [{"x": [0, 0]}, {"x": [0.1, 0]}, {"x": [0, 0.1]}])";
+std::string doc(const std::string& extra) {
+  return R"({"version": 1, )" + P3 + (extra.empty() ? "" : ", " + extra) + "}";
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Cases, SceneJsonBadInput,
+    ::testing::Values(
+        BadCase{"malformed", R"({"version": 1, "particles": [)", "", "malformed JSON"},
+        BadCase{"trailing_comma", R"({"version": 1,})", "", "malformed JSON"},
+        BadCase{"overflow", R"({"version": 1, "particles": [{"x": [1e999, 0]}]})", "", "not a finite number"},
+        BadCase{"not_object", "[1, 2]", "", "expected an object"},
+        BadCase{"missing_version", "{" + P3 + "}", "version", "missing"},
+        BadCase{"wrong_version", R"({"version": 7, )" + P3 + "}", "version", "unsupported"},
+        BadCase{"wrong_format", doc(R"("format": "other")"), "format", "psys-scene"},
+        BadCase{"unknown_top_key", doc(R"("sprongs": [])"), "sprongs", "unknown key"},
+        BadCase{"no_particles", R"({"version": 1})", "particles", "missing"},
+        BadCase{"empty_particles", R"({"version": 1, "particles": []})", "particles", "empty"},
+        BadCase{"particle_unknown_key", R"({"version": 1, "particles": [{"x": [0, 0], "colour": 1}]})",
+                "particles[0].colour", "unknown key"},
+        BadCase{"particle_missing_x", R"({"version": 1, "particles": [{"v": [0, 0]}]})", "particles[0].x", "missing"},
+        BadCase{"particle_x_string", R"({"version": 1, "particles": [{"x": "0,0"}]})", "particles[0].x",
+                "expected [x, y]"},
+        BadCase{"particle_x_three", R"({"version": 1, "particles": [{"x": [0, 0, 0]}]})", "particles[0].x",
+                "expected [x, y]"},
+        BadCase{"particle_x_null", R"({"version": 1, "particles": [{"x": [null, 0]}]})", "particles[0].x[0]",
+                "expected a number"},
+        BadCase{"zero_mass", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [1, 0], "mass": 0}]})",
+                "particles[1].mass", "must be > 0"},
+        BadCase{"negative_mass", R"({"version": 1, "particles": [{"x": [0, 0], "mass": -1}]})", "particles[0].mass",
+                "must be > 0"},
+        BadCase{"negative_radius", R"({"version": 1, "particles": [{"x": [0, 0], "radius": -1}]})",
+                "particles[0].radius", "must be >= 0"},
+        BadCase{"locked_number", R"({"version": 1, "particles": [{"x": [0, 0], "locked": 1}]})", "particles[0].locked",
+                "expected true or false"},
+        BadCase{"spring_missing_particle", doc(R"("springs": [{"i": 0, "j": 1}, {"i": 2, "j": 9}])"), "springs[1].j",
+                "particle 9 does not exist"},
+        BadCase{"spring_negative_index", doc(R"("springs": [{"i": -1, "j": 1}])"), "springs[0].i", "does not exist"},
+        BadCase{"spring_fractional_index", doc(R"("springs": [{"i": 0.5, "j": 1}])"), "springs[0].i", "an integer"},
+        BadCase{"spring_same_particle", doc(R"("springs": [{"i": 1, "j": 1}])"), "springs[0].j",
+                "two different particles"},
+        BadCase{"spring_missing_j", doc(R"("springs": [{"i": 1}])"), "springs[0].j", "missing"},
+        BadCase{"spring_negative_stiffness", doc(R"("springs": [{"i": 0, "j": 1, "stiffness": -5}])"),
+                "springs[0].stiffness", "must be >= 0"},
+        BadCase{"springs_not_array", doc(R"("springs": {"i": 0})"), "springs", "expected an array"},
+        BadCase{"triangle_missing_particle", doc(R"("triangles": [{"i": 0, "j": 1, "k": 3}])"), "triangles[0].k",
+                "particle 3 does not exist"},
+        BadCase{"triangle_repeated", doc(R"("triangles": [{"i": 0, "j": 1, "k": 0}])"), "triangles[0]",
+                "three different particles"},
+        BadCase{"plane_degenerate", doc(R"("planes": [{"a": 0, "b": 1, "c": 1}, {"a": 0, "b": 0, "c": 1}])"),
+                "planes[1]", "a = b = 0"},
+        BadCase{"plane_missing_c", doc(R"("planes": [{"a": 0, "b": 1}])"), "planes[0].c", "missing"},
+        BadCase{"drag_bad_particle", doc(R"("drag_springs": [{"particle": 3, "path": [{"t": 0, "y": [0, 0]}]}])"),
+                "drag_springs[0].particle", "does not exist"},
+        BadCase{"drag_empty_path", doc(R"("drag_springs": [{"particle": 0, "path": []}])"), "drag_springs[0].path",
+                "at least one keyframe"},
+        BadCase{"drag_time_order",
+                doc(R"("drag_springs": [{"particle": 0, "path": [{"t": 1, "y": [0, 0]}, {"t": 1, "y": [1, 0]}]}])"),
+                "drag_springs[0].path[1].t", "increase strictly"},
+        BadCase{"unknown_parameter", doc(R"("parameters": {"spring_stifness": 5})"), "parameters.spring_stifness",
+                "unknown parameter"},
+        BadCase{"zero_time_step", doc(R"("parameters": {"time_step": 0})"), "parameters.time_step", "must be > 0"},
+        BadCase{"restitution_above_one", doc(R"("parameters": {"restitution": 1.5})"), "parameters.restitution",
+                "[0, 1]"},
+        BadCase{"parameter_string", doc(R"("parameters": {"gravity": "down"})"), "parameters.gravity",
+                "expected a number"},
+        BadCase{"unknown_toggle_value", doc(R"("toggles": {"external": "wind"})"), "toggles.external",
+                "unknown value \"wind\""},
+        BadCase{"unknown_toggle", doc(R"("toggles": {"show_forces": true})"), "toggles.show_forces", "unknown key"},
+        BadCase{"toggle_area_string", doc(R"("toggles": {"area": "on"})"), "toggles.area", "expected true or false"}),
+    [](const auto& tc) { return std::string(tc.param.name); });
+
+TEST(SceneJson, BadOverridesAreRejected) {
+  EXPECT_THROW(scene_from_json(doc(""), "t.json", {{"nonsense", 1}}), SceneError);
+  try {
+    scene_from_json(doc(""), "t.json", {{"restitution", 3}});
+    FAIL();
+  } catch (const SceneError& e) {
+    EXPECT_EQ(e.source(), "--set");
+    EXPECT_EQ(e.where(), "restitution");
+  }
+}
+
+TEST(SceneJson, MissingFileIsASceneError) { EXPECT_THROW(load_scene_file("/nonexistent/psys/scene.json"), SceneError); }
+
+}  // namespace
+}  // namespace psys

@@ -47,8 +47,8 @@ namespace {
 // gather. Entries of a particle come out in increasing entry order, which fixes the
 // summation order.
 template <std::size_t Arity>
-void build_incidence(Index particles, const std::vector<std::array<Index, Arity>>& elements,
-                     std::vector<Index>& start, std::vector<Index>& entry) {
+void build_incidence(Index particles, const std::vector<std::array<Index, Arity>>& elements, std::vector<Index>& start,
+                     std::vector<Index>& entry) {
   start.assign(static_cast<std::size_t>(particles) + 1, 0);
   for (const auto& e : elements)
     for (Index p : e) ++start[p + 1];
@@ -56,8 +56,7 @@ void build_incidence(Index particles, const std::vector<std::array<Index, Arity>
   entry.resize(static_cast<std::size_t>(start[particles]));
   std::vector<Index> fill(start.begin(), start.end() - 1);
   for (std::size_t e = 0; e < elements.size(); ++e)
-    for (std::size_t a = 0; a < Arity; ++a)
-      entry[fill[elements[e][a]]++] = static_cast<Index>(Arity * e + a);
+    for (std::size_t a = 0; a < Arity; ++a) entry[fill[elements[e][a]]++] = static_cast<Index>(Arity * e + a);
 }
 
 }  // namespace
@@ -105,8 +104,10 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
         for (Index k = spring_start_[i]; k < spring_start_[i + 1]; ++k) {
           const Index entry = spring_entry_[k];
           const Vec2& fs = spring_f_[entry >> 1];
-          if (entry & 1) f[i] -= fs;
-          else f[i] += fs;
+          if (entry & 1)
+            f[i] -= fs;
+          else
+            f[i] += fs;
         }
     if (triangles)
       for (std::size_t i = b; i < e; ++i)
@@ -115,12 +116,11 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
   });
 
   // Stage 3: drag springs, serially in index order.
-  if (mask.has(ForceKind::drag))
-    for (Index d = 0; d < sc.drags.size(); ++d) {
-      Vec2 fd;
-      drag::element_forces(sc, s, d, d + 1, &fd);
-      f[sc.drags.particle[d]] += fd;
-    }
+  if (mask.has(ForceKind::drag) && sc.drags.size() > 0) {
+    drag_f_.resize(sc.drags.particle.size());
+    drag::element_forces(sc, s, 0, sc.drags.size(), drag_f_.data());
+    for (Index d = 0; d < sc.drags.size(); ++d) f[sc.drags.particle[d]] += drag_f_[d];
+  }
 }
 
 void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out) { jacobians(s, out, active_forces(scene_)); }
@@ -194,8 +194,7 @@ EnergyBreakdown ForceSystem::energy(const ForceState& s) const {
   if (mask.has(ForceKind::spring)) U[int(ForceKind::spring)] = element_sum(sc.springs.ij.size(), spring::range_energy);
   if (mask.has(ForceKind::area)) U[int(ForceKind::area)] = element_sum(sc.triangles.ijk.size(), area::range_energy);
   if (mask.has(ForceKind::drag)) U[int(ForceKind::drag)] = drag::range_energy(sc, s, 0, sc.drags.size());
-  if (mask.has(ForceKind::repulsion))
-    U[int(ForceKind::repulsion)] = element_sum(n, repulsion::energy_all_pairs);
+  if (mask.has(ForceKind::repulsion)) U[int(ForceKind::repulsion)] = element_sum(n, repulsion::energy_all_pairs);
   return E;
 }
 

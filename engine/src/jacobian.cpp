@@ -28,7 +28,8 @@ Eigen::MatrixXd dense(const JacobianBlocks& J, const Scene& scene, Which which) 
   if (K) {
     for (std::size_t t = 0; t < J.triangle_K.size(); ++t)
       for (int a = 0; a < 3; ++a)
-        for (int b = 0; b < 3; ++b) add(scene.triangles.ijk[t][a], scene.triangles.ijk[t][b], J.triangle_K[t][3 * a + b]);
+        for (int b = 0; b < 3; ++b)
+          add(scene.triangles.ijk[t][a], scene.triangles.ijk[t][b], J.triangle_K[t][3 * a + b]);
     for (std::size_t p = 0; p < J.pair_K.size(); ++p) add_pair(J.pair_ij[p][0], J.pair_ij[p][1], J.pair_K[p]);
   }
   return A;

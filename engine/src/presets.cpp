@@ -13,8 +13,9 @@ constexpr std::array<PresetInfo, 6> kPresets = {{
     {"circle", "100 particles on the circle of radius 0.9 moving tangentially; center force, force collisions"},
     {"chain", "10 particles at (0.1 i, 0.8) joined by springs, particle 0 locked; gravity, force collisions"},
     {"triangle", "3 particles, 3 springs and one area triangle; gravity, force collisions, area forces"},
-    {"octagon", "8 particles around a centre particle, springs and 8 area triangles, thrown with velocity (5, 5); "
-                "gravity, force collisions, area forces"},
+    {"octagon",
+     "8 particles around a centre particle, springs and 8 area triangles, thrown with velocity (5, 5); "
+     "gravity, force collisions, area forces"},
     {"origin", "one particle at rest at the origin; gravity, force collisions"},
 }};
 

@@ -24,7 +24,8 @@ SceneError::SceneError(std::string source, std::string where, std::string what)
 namespace {
 
 using R = ParameterInfo::Range;
-#define PSYS_PARAM(name, unit, meaning, range) ParameterInfo{#name, unit, meaning, &Parameters::name, range}
+#define PSYS_PARAM(name, unit, meaning, range) \
+  ParameterInfo { #name, unit, meaning, &Parameters::name, range }
 const ParameterInfo kParameters[] = {
     PSYS_PARAM(time_step, "s", "integration step h", R::positive),
     PSYS_PARAM(gravity, "m/s^2", "gravitational acceleration |g|, pointing along -y", R::any),
@@ -308,6 +309,10 @@ Scene scene_from_json(std::string_view text, const std::string& source, const Pa
     std::string msg = e.what();
     if (auto p = msg.find("parse error"); p != std::string::npos) msg = msg.substr(p);
     throw SceneError(source, "", "malformed JSON: " + msg);
+  } catch (const json::out_of_range& e) {  // a number literal beyond double's range, e.g. 1e999
+    std::string msg = e.what();
+    if (auto p = msg.find("] "); p != std::string::npos) msg = msg.substr(p + 2);
+    throw SceneError(source, "", "malformed JSON: " + msg + " (not a finite number)");
   }
   const Reader r(source);
   r.keys(doc, "",

@@ -12,8 +12,8 @@ namespace psys {
 Simulation::Simulation(Scene scene, SimulationOptions options)
     : scene_(std::move(scene)),
       options_(options),
-      arena_(std::make_unique<tbb::task_arena>(options.threads > 0 ? options.threads
-                                                                   : int{tbb::task_arena::automatic})),
+      arena_(
+          std::make_unique<tbb::task_arena>(options.threads > 0 ? options.threads : int{tbb::task_arena::automatic})),
       forces_(std::make_unique<ForceSystem>(scene_, options.execution)),
       integrator_(make_integrator(options.integrator)) {}
 
@@ -81,8 +81,10 @@ std::optional<BlowUp> Simulation::check_state() const {
   b.time = time_;
   b.particle = i;
   b.particle_id = p.id[i];
-  if (!p.x[i].allFinite()) b.reason = "non-finite position";
-  else if (!p.v[i].allFinite()) b.reason = "non-finite velocity";
+  if (!p.x[i].allFinite())
+    b.reason = "non-finite position";
+  else if (!p.v[i].allFinite())
+    b.reason = "non-finite velocity";
   else
     b.reason = "escaped: |x| = " + std::to_string(p.x[i].norm()) + " > escape_radius " +
                std::to_string(scene_.params.escape_radius);

@@ -58,8 +58,7 @@ void print_parameters() {
   std::cout << "Scene parameters (scene files: \"parameters\"; command line: --set NAME=VALUE):\n";
   const Parameters defaults;
   for (const auto& p : parameter_table())
-    std::cout << "  " << p.name << " [" << p.unit << "] default " << defaults.*(p.member) << ": " << p.meaning
-              << "\n";
+    std::cout << "  " << p.name << " [" << p.unit << "] default " << defaults.*(p.member) << ": " << p.meaning << "\n";
 }
 
 nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
@@ -142,7 +141,8 @@ int run(const RunArgs& a) {
       last_energy_step = k;
       write_energy_row(energy_csv, k, sim.time(), e_last);
     }
-    if (trajectory_csv.is_open() && k % a.every == 0) write_trajectory_rows(trajectory_csv, sc.particles, k, sim.time());
+    if (trajectory_csv.is_open() && k % a.every == 0)
+      write_trajectory_rows(trajectory_csv, sc.particles, k, sim.time());
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (last_energy_step != sim.steps_taken()) {
@@ -179,15 +179,17 @@ int run(const RunArgs& a) {
     s["final_energy"] = energy_json(e_last);
     s["blew_up"] = blow.has_value();
     if (blow)
-      s["blow_up"] = {{"step", blow->step},         {"time", blow->time},  {"particle", blow->particle_id},
-                      {"reason", blow->reason},     {"last_good_step", sim.steps_taken()}};
+      s["blow_up"] = {{"step", blow->step},
+                      {"time", blow->time},
+                      {"particle", blow->particle_id},
+                      {"reason", blow->reason},
+                      {"last_good_step", sim.steps_taken()}};
     write_file_atomically(dir / "summary.json", s.dump(2) + "\n");
   }
 
   if (blow) {
-    std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time << "): particle "
-              << blow->particle_id << ": " << blow->reason << "; stopped, outputs hold steps 0.."
-              << sim.steps_taken() << "\n";
+    std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time << "): particle " << blow->particle_id
+              << ": " << blow->reason << "; stopped, outputs hold steps 0.." << sim.steps_taken() << "\n";
     return kBlowUp;
   }
   if (!a.quiet)
@@ -212,7 +214,8 @@ Command add_run_command(CLI::App& app) {
   sub->add_option("--collisions", a->collisions, "Plane collisions: none|force|impulse (default: the scene's)");
   sub->add_option("--area", a->area, "Triangle area forces: on|off (default: the scene's)");
   sub->add_option("--repulsion", a->repulsion, "Radius-limited repulsion: on|off (default: the scene's)");
-  sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable; see --help-parameters)");
+  sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable; see --help-parameters)")
+      ->allow_extra_args(false);  // one KEY=VALUE per --set, so SCENE can follow
   sub->add_flag("--help-parameters", a->help_parameters, "List the scene parameters and exit");
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
   sub->add_option("--out", a->out, "Output directory: summary.json, energy.csv, final.csv[, trajectory.csv]");

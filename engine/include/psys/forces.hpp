@@ -71,9 +71,9 @@ struct EnergyBreakdown {
 // The Jacobian blocks K = df/dx and D = df/dv of every element, in element order:
 // the input of matrix assembly, and of the finite-difference tests.
 struct JacobianBlocks {
-  std::vector<Mat2> particle_K, particle_D;  // [particles] diagonal blocks of the per-particle forces
-  std::vector<Mat2> spring_K, spring_D;      // [springs] the ii block; jj = ii, ij = ji = -ii
-  std::vector<Mat2> drag_K, drag_D;          // [drag springs] the block on the dragged particle
+  std::vector<Mat2> particle_K, particle_D;     // [particles] diagonal blocks of the per-particle forces
+  std::vector<Mat2> spring_K, spring_D;         // [springs] the ii block; jj = ii, ij = ji = -ii
+  std::vector<Mat2> drag_K, drag_D;             // [drag springs] the block on the dragged particle
   std::vector<std::array<Mat2, 9>> triangle_K;  // [triangles] block (a, b) at 3a + b, a, b corners
   std::vector<std::array<Index, 2>> pair_ij;    // [repulsion pairs] i < j, sorted
   std::vector<Mat2> pair_K;                     // [repulsion pairs] the ii block; ij = ji = -ii
@@ -110,6 +110,7 @@ class ForceSystem {
   // Per-element force slots (stage 1): spring s writes slot s (force on its first
   // particle; the second gets the negative); triangle t writes slots 3t..3t+2.
   std::vector<Vec2> spring_f_, triangle_f_;
+  std::vector<Vec2> drag_f_;  // drag spring d's force on its particle (stage 3)
   // Particle -> element incidence, CSR: particle p's entries are
   // [start[p], start[p+1]). Spring entries are 2s + side, triangle entries 3t + corner.
   std::vector<Index> spring_start_, spring_entry_;

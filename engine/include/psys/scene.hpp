@@ -24,22 +24,22 @@ std::string_view to_string(CollisionMode c);
 
 // Scene-wide parameters. Defaults are the course framework's (PHYSICS.md).
 struct Parameters {
-  double time_step = 0.001;            // h [s]
-  double gravity = 9.81;               // |g| [m/s^2], pointing along -y
-  double particle_mass = 0.1;          // default mass [kg]
-  double particle_radius = 0.03;       // default radius [m]
-  double viscous_damping = 0.1;        // d in f = -d v [kg/s]
-  double collision_stiffness = 1000.0; // k_col of force-based planes [N/m]
-  double spring_stiffness = 1000.0;    // default k_s [N/m]
-  double spring_damping = 1.0;         // default k_d [kg/s]
-  double area_stiffness = 100000.0;    // default k_A [N/m^3]
-  double center_strength = 20.0;       // C of the center force [N/m]
-  double restitution = 1.0;            // e of impulse-based planes, in [0, 1]
-  double repulsion_strength = 1.0;     // C of the radius-limited repulsion [N]
-  double repulsion_radius = 0.2;       // cut-off R of the repulsion [m]
-  double drag_stiffness = 1000.0;      // default k_s of drag springs [N/m]
-  double drag_damping = 1.0;           // default k_d of drag springs [kg/s]
-  double escape_radius = 100.0;        // a particle with |x| beyond this has escaped [m]
+  double time_step = 0.001;             // h [s]
+  double gravity = 9.81;                // |g| [m/s^2], pointing along -y
+  double particle_mass = 0.1;           // default mass [kg]
+  double particle_radius = 0.03;        // default radius [m]
+  double viscous_damping = 0.1;         // d in f = -d v [kg/s]
+  double collision_stiffness = 1000.0;  // k_col of force-based planes [N/m]
+  double spring_stiffness = 1000.0;     // default k_s [N/m]
+  double spring_damping = 1.0;          // default k_d [kg/s]
+  double area_stiffness = 100000.0;     // default k_A [N/m^3]
+  double center_strength = 20.0;        // C of the center force [N/m]
+  double restitution = 1.0;             // e of impulse-based planes, in [0, 1]
+  double repulsion_strength = 1.0;      // C of the radius-limited repulsion [N]
+  double repulsion_radius = 0.2;        // cut-off R of the repulsion [m]
+  double drag_stiffness = 1000.0;       // default k_s of drag springs [N/m]
+  double drag_damping = 1.0;            // default k_d of drag springs [kg/s]
+  double escape_radius = 100.0;         // a particle with |x| beyond this has escaped [m]
 };
 
 // Which forces are on.
@@ -52,13 +52,13 @@ struct Toggles {
 
 // Particles as separate contiguous arrays, one entry per particle.
 struct Particles {
-  std::vector<Vec2> x;             // position [m]
-  std::vector<Vec2> v;             // velocity [m/s]
-  std::vector<double> mass;        // m [kg] (> 0; kept for locked particles too)
-  std::vector<double> inv_mass;    // 1/m, 0 for locked particles
-  std::vector<double> radius;      // r [m], used by collisions
+  std::vector<Vec2> x;               // position [m]
+  std::vector<Vec2> v;               // velocity [m/s]
+  std::vector<double> mass;          // m [kg] (> 0; kept for locked particles too)
+  std::vector<double> inv_mass;      // 1/m, 0 for locked particles
+  std::vector<double> radius;        // r [m], used by collisions
   std::vector<std::uint8_t> locked;  // 1: never moves
-  std::vector<Index> id;           // the user's id (stable if the arrays are reordered)
+  std::vector<Index> id;             // the user's id (stable if the arrays are reordered)
 
   Index size() const { return static_cast<Index>(x.size()); }
   void add(const Vec2& position, const Vec2& velocity, double m, double r, bool is_locked);
@@ -85,8 +85,8 @@ struct Triangles {
 
 // Planes a x + b y + c = 0, stored normalised: n = (a, b)/|(a, b)|, offset = c/|(a, b)|.
 struct Planes {
-  std::vector<Vec2> normal;    // unit normal, pointing into the allowed side
-  std::vector<double> offset;  // c'
+  std::vector<Vec2> normal;                  // unit normal, pointing into the allowed side
+  std::vector<double> offset;                // c'
   std::vector<std::array<double, 3>> given;  // (a, b, c) as the user wrote them
 
   Index size() const { return static_cast<Index>(normal.size()); }
@@ -102,9 +102,9 @@ struct Keyframe {
 
 // Zero-rest-length damped springs pulling a particle towards a moving target.
 struct DragSprings {
-  std::vector<Index> particle;            // the particle pulled
-  std::vector<double> stiffness;          // k_s [N/m]
-  std::vector<double> damping;            // k_d [kg/s]
+  std::vector<Index> particle;              // the particle pulled
+  std::vector<double> stiffness;            // k_s [N/m]
+  std::vector<double> damping;              // k_d [kg/s]
   std::vector<std::vector<Keyframe>> path;  // target keyframes, sorted by time
 
   Index size() const { return static_cast<Index>(particle.size()); }

@@ -33,7 +33,7 @@ struct BlowUp {
   double time = 0.0;      // the time that step reached
   Index particle = 0;     // the first offending particle (its index, and id in the scene)
   Index particle_id = 0;
-  std::string reason;     // "non-finite position", "non-finite velocity", "escaped ..."
+  std::string reason;  // "non-finite position", "non-finite velocity", "escaped ..."
 };
 
 class Simulation {

@@ -13,8 +13,8 @@
 namespace psys::area {
 
 struct Gradient {
-  double A;                 // signed area
-  std::array<Vec2, 3> g;    // dA/dx_a
+  double A;               // signed area
+  std::array<Vec2, 3> g;  // dA/dx_a
 };
 
 inline Gradient gradient(const Vec2& x0, const Vec2& x1, const Vec2& x2) {
@@ -42,8 +42,10 @@ inline std::array<Mat2, 9> blocks(const Vec2& x0, const Vec2& x1, const Vec2& x2
   for (int a = 0; a < 3; ++a)
     for (int b = 0; b < 3; ++b) {
       Mat2 H = Mat2::Zero();
-      if (b == (a + 1) % 3) H = H01;
-      else if (a == (b + 1) % 3) H = H01.transpose();
+      if (b == (a + 1) % 3)
+        H = H01;
+      else if (a == (b + 1) % 3)
+        H = H01.transpose();
       K[3 * a + b] = -kA * (G.g[a] * G.g[b].transpose() + e * H);
     }
   return K;
