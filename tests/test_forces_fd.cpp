@@ -31,6 +31,7 @@
 #include <string>
 #include <vector>
 
+#include "forces/repulsion.hpp"
 #include "psys/forces.hpp"
 #include "psys/scene.hpp"
 
@@ -49,7 +50,7 @@ using psys::Vec2;
 
 constexpr double kStep = 1e-6;
 constexpr double kTol = 1e-5;
-constexpr double kMinFraction = 0.01;  // repulsion clamp, as a fraction of R (forces/repulsion.hpp)
+using psys::repulsion::kMinFraction;  // the repulsion clamp, as a fraction of R
 
 double uni(std::mt19937& g, double a, double b) { return std::uniform_real_distribution<double>(a, b)(g); }
 double log_uni(std::mt19937& g, double a, double b) { return std::exp(uni(g, std::log(a), std::log(b))); }
