@@ -15,6 +15,10 @@ add_library(psys_engine
   src/integrators/symplectic_euler.cpp
   src/integrators/midpoint.cpp
   src/integrators/verlet.cpp
+  src/integrators/implicit_euler.cpp
+  src/implicit/system_matrix.cpp
+  src/implicit/conjugate_gradient.cpp
+  src/block_csr.cpp
   src/scene.cpp
   src/scene_json.cpp
   src/presets.cpp

@@ -786,7 +786,7 @@ TEST(KernelFdDrag, BlocksMatchFiniteDifferencesWithMovingTarget) {
     v[0] = v0;
     const psys::ForceState st{t, x, v};
     Mat2 K, D;
-    psys::drag::element_blocks(s, st, 0, 1, &K, &D);
+    psys::drag::element_blocks(s, st, 0, 1, psys::JacobianMode::exact, &K, &D);
     EXPECT_TRUE(Matches(K, Kfd)) << "drag K, t = " << t << ", " << describe("x", x0) << ", " << describe("y", y.y);
     EXPECT_TRUE(Matches(D, Dfd)) << "drag D, t = " << t;
     // The force is the zero-rest-length spring with w = v_p - dy/dt.

@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <stdexcept>
 
 #include "psys/presets.hpp"
 #include "psys/simulation.hpp"
@@ -10,9 +11,11 @@
 namespace psys {
 namespace {
 
-TEST(Presets, AllSixExistAndRunWithEveryIntegrator) {
-  ASSERT_EQ(presets().size(), 6u);
+TEST(Presets, TheSixCourseScenesExistAndRunWithEveryIntegrator) {
+  int course = 0;
   for (const auto& info : presets()) {
+    if (info.sized) continue;
+    ++course;
     for (IntegratorKind kind : kAllIntegrators) {
       SCOPED_TRACE(std::string(info.name) + " " + std::string(to_string(kind)));
       auto scene = make_preset(info.name);
@@ -24,7 +27,36 @@ TEST(Presets, AllSixExistAndRunWithEveryIntegrator) {
       EXPECT_TRUE(std::isfinite(sim.energy().total()));
     }
   }
+  EXPECT_EQ(course, 6);
   EXPECT_FALSE(make_preset("nonexistent").has_value());
+  EXPECT_THROW(make_preset("octagon", {.n = 100}), std::invalid_argument);
+  EXPECT_THROW(make_preset("jelly", {.n = 1}), std::invalid_argument);
+}
+
+TEST(Presets, JellyLayout) {
+  const Scene s = make_jelly(100);
+  const Index side = 10;
+  ASSERT_EQ(s.particles.size(), side * side);
+  EXPECT_EQ(s.springs.size(), 2 * side * (side - 1) + 2 * (side - 1) * (side - 1));
+  EXPECT_EQ(s.triangles.size(), 2 * (side - 1) * (side - 1));
+  EXPECT_EQ(s.particles.x.front(), Vec2(-0.4, -0.4));
+  EXPECT_NEAR((s.particles.x.back() - Vec2(0.4, 0.4)).norm(), 0.0, 1e-12);
+  double mass = 0;
+  for (double m : s.particles.mass) mass += m;
+  EXPECT_NEAR(mass, 1.0, 1e-12);
+  for (double a : s.triangles.rest_area) EXPECT_GT(a, 0.0);
+  EXPECT_TRUE(s.toggles.area);
+  EXPECT_EQ(make_preset("jelly", {.n = 50'000})->particles.size(), 224 * 224);
+}
+
+TEST(Presets, JellyFallsAndSettlesOnTheFloorWithTheImplicitStep) {
+  Simulation sim(*make_preset("jelly", {.n = 400}), {IntegratorKind::implicit_euler});
+  const double E0 = sim.energy().total();
+  for (int k = 0; k < 1500; ++k) ASSERT_TRUE(sim.step()) << k;
+  double lowest = 1e9;
+  for (const Vec2& x : sim.scene().particles.x) lowest = std::min(lowest, x.y());
+  EXPECT_NEAR(lowest, -1.0 + sim.scene().params.particle_radius, 0.01);  // resting on the floor
+  EXPECT_LT(sim.energy().total(), E0);
 }
 
 TEST(Presets, CourseDefaults) {

@@ -54,7 +54,9 @@ TEST(SceneJson, EveryPresetRoundTripsAndRunsTheSame) {
     expect_same_scene(preset, loaded);
     EXPECT_EQ(scene_to_json(loaded), text);
 
-    Simulation a(preset, {IntegratorKind::verlet}), b(loaded, {IntegratorKind::verlet});
+    // The jelly is too stiff for explicit steps at its default time step.
+    const IntegratorKind kind = info.sized ? IntegratorKind::implicit_euler : IntegratorKind::verlet;
+    Simulation a(preset, {kind}), b(loaded, {kind});
     for (int k = 0; k < 200; ++k) {
       ASSERT_TRUE(a.step());
       ASSERT_TRUE(b.step());

@@ -7,6 +7,7 @@
 #include "forces/repulsion.hpp"
 #include "forces/spring.hpp"
 #include "parallel.hpp"
+#include "psys/detail/incidence.hpp"
 #include "psys/forces.hpp"
 
 namespace psys {
@@ -41,34 +42,14 @@ double EnergyBreakdown::potential_total() const {
   return u;
 }
 
-namespace {
-
-// Counting sort of element corners by particle: the CSR incidence used by the
-// gather. Entries of a particle come out in increasing entry order, which fixes the
-// summation order.
-template <std::size_t Arity>
-void build_incidence(Index particles, const std::vector<std::array<Index, Arity>>& elements, std::vector<Index>& start,
-                     std::vector<Index>& entry) {
-  start.assign(static_cast<std::size_t>(particles) + 1, 0);
-  for (const auto& e : elements)
-    for (Index p : e) ++start[p + 1];
-  for (Index p = 0; p < particles; ++p) start[p + 1] += start[p];
-  entry.resize(static_cast<std::size_t>(start[particles]));
-  std::vector<Index> fill(start.begin(), start.end() - 1);
-  for (std::size_t e = 0; e < elements.size(); ++e)
-    for (std::size_t a = 0; a < Arity; ++a) entry[fill[elements[e][a]]++] = static_cast<Index>(Arity * e + a);
-}
-
-}  // namespace
-
 ForceSystem::ForceSystem(const Scene& scene, Execution execution) : scene_(scene), exec_(execution) {
   rebuild_topology();
 }
 
 void ForceSystem::rebuild_topology() {
   const Index n = scene_.particles.size();
-  build_incidence(n, scene_.springs.ij, spring_start_, spring_entry_);
-  build_incidence(n, scene_.triangles.ijk, triangle_start_, triangle_entry_);
+  spring_incidence_.build(n, scene_.springs.ij);
+  triangle_incidence_.build(n, scene_.triangles.ijk);
   spring_f_.resize(scene_.springs.ij.size());
   triangle_f_.resize(3 * scene_.triangles.ijk.size());
 }
@@ -101,8 +82,8 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
     if (mask.has(ForceKind::plane)) plane::add_forces(r, f.data());
     if (springs)
       for (std::size_t i = b; i < e; ++i)
-        for (Index k = spring_start_[i]; k < spring_start_[i + 1]; ++k) {
-          const Index entry = spring_entry_[k];
+        for (Index k = spring_incidence_.start[i]; k < spring_incidence_.start[i + 1]; ++k) {
+          const Index entry = spring_incidence_.entry[k];
           const Vec2& fs = spring_f_[entry >> 1];
           if (entry & 1)
             f[i] -= fs;
@@ -111,7 +92,8 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
         }
     if (triangles)
       for (std::size_t i = b; i < e; ++i)
-        for (Index k = triangle_start_[i]; k < triangle_start_[i + 1]; ++k) f[i] += triangle_f_[triangle_entry_[k]];
+        for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
+          f[i] += triangle_f_[triangle_incidence_.entry[k]];
     if (mask.has(ForceKind::repulsion)) repulsion::add_forces_all_pairs(sc, s, r.begin, r.end, f.data());
   });
 
@@ -123,9 +105,11 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
   }
 }
 
-void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out) { jacobians(s, out, active_forces(scene_)); }
+void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, JacobianMode mode) {
+  jacobians(s, out, active_forces(scene_), mode);
+}
 
-void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask) {
+void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask, JacobianMode mode) {
   const Scene& sc = scene_;
   const std::size_t n = sc.particles.x.size();
   out.particle_K.resize(n);
@@ -145,26 +129,78 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
   out.spring_K.resize(ns);
   out.spring_D.resize(ns);
   detail::for_ranges(exec_, ns, [&](std::size_t b, std::size_t e) {
-    spring::element_blocks(sc, s, Index(b), Index(e), out.spring_K.data(), out.spring_D.data());
+    spring::element_blocks(sc, s, Index(b), Index(e), mode, out.spring_K.data(), out.spring_D.data());
   });
 
   const std::size_t nt = mask.has(ForceKind::area) ? sc.triangles.ijk.size() : 0;
   out.triangle_K.resize(nt);
   detail::for_ranges(exec_, nt, [&](std::size_t b, std::size_t e) {
-    area::element_blocks(sc, s, Index(b), Index(e), out.triangle_K.data());
+    area::element_blocks(sc, s, Index(b), Index(e), mode, out.triangle_K.data());
   });
 
   const std::size_t nd = mask.has(ForceKind::drag) ? sc.drags.particle.size() : 0;
   out.drag_K.resize(nd);
   out.drag_D.resize(nd);
-  drag::element_blocks(sc, s, 0, Index(nd), out.drag_K.data(), out.drag_D.data());
+  drag::element_blocks(sc, s, 0, Index(nd), mode, out.drag_K.data(), out.drag_D.data());
 
   if (mask.has(ForceKind::repulsion)) {
-    repulsion::pair_blocks_all_pairs(sc, s, out.pair_ij, out.pair_K);
+    repulsion::pair_blocks_all_pairs(sc, s, mode, out.pair_ij, out.pair_K);
   } else {
     out.pair_ij.clear();
     out.pair_K.clear();
   }
+  // Pairs come sorted (i < j, lexicographic), so filling rows in pair order lists
+  // each particle's partners in increasing order: first those below it, then above.
+  detail::Incidence pairs;
+  pairs.build(Index(n), out.pair_ij);
+  out.pair_start = std::move(pairs.start);
+  out.pair_entry = std::move(pairs.entry);
+  for (Index& e : out.pair_entry) e >>= 1;  // 2p + side -> p
+}
+
+void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2> v, std::span<Vec2> y) {
+  const Scene& sc = scene_;
+  const bool K = part == Part::K;
+  const auto& pd = K ? J.particle_K : J.particle_D;
+  const auto& sd = K ? J.spring_K : J.spring_D;
+  const auto& dd = K ? J.drag_K : J.drag_D;
+  const bool triangles = K && !J.triangle_K.empty();
+  const bool pairs = K && !J.pair_K.empty();
+  // Stage 1: each triangle's three output rows into its slots.
+  if (triangles) {
+    triangle_y_.resize(3 * J.triangle_K.size());
+    detail::for_ranges(exec_, J.triangle_K.size(), [&](std::size_t b, std::size_t e) {
+      for (std::size_t t = b; t < e; ++t) {
+        const auto& c = sc.triangles.ijk[t];
+        for (int a = 0; a < 3; ++a)
+          triangle_y_[3 * t + a] = J.triangle_K[t][3 * a + 0] * v[c[0]] + J.triangle_K[t][3 * a + 1] * v[c[1]] +
+                                   J.triangle_K[t][3 * a + 2] * v[c[2]];
+      }
+    });
+  }
+  // Stage 2: per particle, in the same fixed order as the force gather.
+  detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      Vec2 yi = pd[i] * v[i];
+      if (!sd.empty())
+        for (Index k = spring_incidence_.start[i]; k < spring_incidence_.start[i + 1]; ++k) {
+          const Index s = spring_incidence_.entry[k] >> 1;
+          const Index other = sc.springs.ij[s][(spring_incidence_.entry[k] & 1) ? 0 : 1];
+          yi += sd[s] * (v[i] - v[other]);
+        }
+      if (triangles)
+        for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
+          yi += triangle_y_[triangle_incidence_.entry[k]];
+      if (pairs)
+        for (Index k = J.pair_start[i]; k < J.pair_start[i + 1]; ++k) {
+          const auto& ij = J.pair_ij[J.pair_entry[k]];
+          yi += J.pair_K[J.pair_entry[k]] * (v[i] - v[ij[0] == Index(i) ? ij[1] : ij[0]]);
+        }
+      y[i] = yi;
+    }
+  });
+  // Drag springs, serially in index order.
+  for (std::size_t d = 0; d < dd.size(); ++d) y[sc.drags.particle[d]] += dd[d] * v[sc.drags.particle[d]];
 }
 
 EnergyBreakdown ForceSystem::energy(const ForceState& s) const {

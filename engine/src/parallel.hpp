@@ -6,7 +6,9 @@
 #include <oneapi/tbb/blocked_range.h>
 #include <oneapi/tbb/parallel_for.h>
 
+#include <algorithm>
 #include <cstddef>
+#include <type_traits>
 #include <vector>
 
 #include "psys/execution.hpp"
@@ -27,20 +29,21 @@ void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
 }
 
 // Sum of term(begin, end) over fixed blocks of kReductionBlock items, added in
-// block order: bit-identical for any thread count and either path.
+// block order: bit-identical for any thread count and either path. term may
+// return a double or an Eigen array (several sums in one pass).
 template <class Term>
-double deterministic_sum(const Execution& ex, std::size_t n, Term&& term) {
-  if (n == 0) return 0.0;
+auto deterministic_sum(const Execution& ex, std::size_t n, Term&& term) {
+  using T = std::decay_t<std::invoke_result_t<Term&, std::size_t, std::size_t>>;
   const std::size_t blocks = (n + kReductionBlock - 1) / kReductionBlock;
   auto block_sum = [&](std::size_t b) { return term(b * kReductionBlock, std::min(n, (b + 1) * kReductionBlock)); };
-  if (blocks == 1) return block_sum(0);
-  std::vector<double> partial(blocks);
+  if (blocks <= 1) return blocks == 1 ? T(block_sum(0)) : T(term(std::size_t{0}, std::size_t{0}));
+  std::vector<T> partial(blocks);
   const Execution by_block{std::max<std::size_t>(1, ex.grain / kReductionBlock), ex.serial_below / kReductionBlock};
   for_ranges(by_block, blocks, [&](std::size_t b0, std::size_t b1) {
     for (std::size_t b = b0; b < b1; ++b) partial[b] = block_sum(b);
   });
-  double sum = 0.0;
-  for (double p : partial) sum += p;
+  T sum = partial[0];
+  for (std::size_t b = 1; b < blocks; ++b) sum += partial[b];
   return sum;
 }
 

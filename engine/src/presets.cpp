@@ -1,22 +1,30 @@
 #include "psys/presets.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <numbers>
+#include <stdexcept>
+#include <string>
 
 namespace psys {
 
 namespace {
 
-constexpr std::array<PresetInfo, 6> kPresets = {{
-    {"single", "one particle at (-0.5, -0.5) thrown with velocity (14, -2); gravity, force collisions"},
-    {"circle", "100 particles on the circle of radius 0.9 moving tangentially; center force, force collisions"},
-    {"chain", "10 particles at (0.1 i, 0.8) joined by springs, particle 0 locked; gravity, force collisions"},
-    {"triangle", "3 particles, 3 springs and one area triangle; gravity, force collisions, area forces"},
+constexpr std::array<PresetInfo, 7> kPresets = {{
+    {"single", "one particle at (-0.5, -0.5) thrown with velocity (14, -2); gravity, force collisions", false},
+    {"circle", "100 particles on the circle of radius 0.9 moving tangentially; center force, force collisions", false},
+    {"chain", "10 particles at (0.1 i, 0.8) joined by springs, particle 0 locked; gravity, force collisions", false},
+    {"triangle", "3 particles, 3 springs and one area triangle; gravity, force collisions, area forces", false},
     {"octagon",
      "8 particles around a centre particle, springs and 8 area triangles, thrown with velocity (5, 5); "
-     "gravity, force collisions, area forces"},
-    {"origin", "one particle at rest at the origin; gravity, force collisions"},
+     "gravity, force collisions, area forces",
+     false},
+    {"origin", "one particle at rest at the origin; gravity, force collisions", false},
+    {"jelly",
+     "a soft block of about n particles (default 1024) with springs and area triangles falling onto the "
+     "floor; gravity, force collisions, area forces",
+     true},
 }};
 
 Scene base(std::string_view name) {
@@ -34,8 +42,44 @@ void add(Scene& s, Vec2 x, Vec2 v = Vec2::Zero(), bool locked = false) {
 
 std::span<const PresetInfo> presets() { return kPresets; }
 
-std::optional<Scene> make_preset(std::string_view name) {
+Scene make_jelly(Index n) {
+  const Index side = std::max<Index>(2, Index(std::lround(std::sqrt(double(n)))));
+  const double a = 0.8 / double(side - 1);
+  const double m = 1.0 / double(side) / double(side);
+  Scene s = base("jelly");
+  s.toggles.area = true;
+  s.params.particle_mass = m;
+  s.params.particle_radius = 0.5 * a;
+  s.params.viscous_damping = 1.0 * m;  // d/m = 1/s, as 0.1 / 0.1 in the course
+  s.params.spring_damping = 10.0 * m;  // k_d/m = 10/s, as 1 / 0.1 in the course
+  s.params.area_stiffness = s.params.spring_stiffness / (a * a);
+  auto id = [side](Index i, Index j) { return j * side + i; };  // column i, row j
+  for (Index j = 0; j < side; ++j)
+    for (Index i = 0; i < side; ++i) add(s, Vec2(-0.4 + a * double(i), -0.4 + a * double(j)));
+  for (Index j = 0; j < side; ++j)
+    for (Index i = 0; i < side; ++i) {
+      if (i + 1 < side) s.add_spring(id(i, j), id(i + 1, j));
+      if (j + 1 < side) s.add_spring(id(i, j), id(i, j + 1));
+      if (i + 1 < side && j + 1 < side) {
+        s.add_spring(id(i, j), id(i + 1, j + 1));
+        s.add_spring(id(i + 1, j), id(i, j + 1));
+        s.add_triangle(id(i, j), id(i + 1, j), id(i + 1, j + 1));
+        s.add_triangle(id(i, j), id(i + 1, j + 1), id(i, j + 1));
+      }
+    }
+  return s;
+}
+
+std::optional<Scene> make_preset(std::string_view name, const PresetOptions& options) {
   using std::numbers::pi;
+  const auto info = std::find_if(kPresets.begin(), kPresets.end(), [&](const PresetInfo& p) { return p.name == name; });
+  if (info == kPresets.end()) return std::nullopt;
+  if (options.n && !info->sized)
+    throw std::invalid_argument("preset " + std::string(name) + " has a fixed size (--n is for sized presets)");
+  if (options.n && (*options.n < 4 || *options.n > kMaxPresetParticles))
+    throw std::invalid_argument("--n must be in [4, " + std::to_string(kMaxPresetParticles) + "], got " +
+                                std::to_string(*options.n));
+  if (name == "jelly") return make_jelly(options.n.value_or(kDefaultJellyParticles));
   Scene s = base(name);
   if (name == "single") {
     add(s, {-0.5, -0.5}, {14.0, -2.0});

@@ -43,6 +43,8 @@ const ParameterInfo kParameters[] = {
     PSYS_PARAM(drag_stiffness, "N/m", "default drag spring stiffness", R::non_negative),
     PSYS_PARAM(drag_damping, "kg/s", "default drag spring damping", R::non_negative),
     PSYS_PARAM(escape_radius, "m", "a particle farther than this from the origin has escaped (blow-up)", R::positive),
+    PSYS_PARAM(cg_tolerance, "1", "implicit step: CG stops when |r| <= cg_tolerance |b|", R::positive),
+    PSYS_PARAM(cg_max_iterations, "1", "implicit step: CG iteration cap", R::positive_integer),
 };
 #undef PSYS_PARAM
 
@@ -118,6 +120,10 @@ class Reader {
         break;
       case R::unit_interval:
         if (!(v >= 0 && v <= 1)) fail(where, "must be in [0, 1], got " + fmt(v));
+        break;
+      case R::positive_integer:
+        if (!(v >= 1 && v <= 1e9 && v == std::floor(v)))
+          fail(where, "must be a whole number in [1, 10^9], got " + fmt(v));
         break;
     }
   }

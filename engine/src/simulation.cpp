@@ -1,5 +1,6 @@
 #include "psys/simulation.hpp"
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <limits>
@@ -15,7 +16,7 @@ Simulation::Simulation(Scene scene, SimulationOptions options)
       arena_(
           std::make_unique<tbb::task_arena>(options.threads > 0 ? options.threads : int{tbb::task_arena::automatic})),
       forces_(std::make_unique<ForceSystem>(scene_, options.execution)),
-      integrator_(make_integrator(options.integrator)) {}
+      integrator_(make_integrator(options.integrator, options.implicit)) {}
 
 Simulation::~Simulation() = default;
 
@@ -47,6 +48,26 @@ bool Simulation::step() {
   ++steps_;
   time_ = clock_base_ + double(steps_ - clock_base_step_) * clock_h_;
   blow_up_ = check_state();
+  if (const SolveReport* r = integrator_->last_solve()) {
+    ++solver_.steps;
+    solver_.cg_iterations += r->cg_iterations;
+    solver_.max_cg_iterations = std::max(solver_.max_cg_iterations, r->cg_iterations);
+    solver_.newton_iterations += r->newton_iterations;
+    solver_.worst_residual = std::max(solver_.worst_residual, r->relative_residual);
+    if (!r->converged) {
+      ++solver_.unconverged_steps;
+      if (options_.require_convergence && !blow_up_) {
+        BlowUp b;
+        b.step = steps_;
+        b.time = time_;
+        b.particle = b.particle_id = -1;  // no particle is at fault
+        b.reason = "CG did not converge: relative residual " + std::to_string(r->relative_residual) + " after " +
+                   std::to_string(r->cg_iterations) + " iterations (cg_tolerance " +
+                   std::to_string(scene_.params.cg_tolerance) + ")";
+        blow_up_ = b;
+      }
+    }
+  }
   if (!blow_up_) return true;
   if (options_.keep_last_good) {
     p.x = last_x_;

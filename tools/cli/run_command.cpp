@@ -32,6 +32,10 @@ struct RunArgs {
   std::int64_t energy_every = 1;
   std::size_t grain = Execution{}.grain;
   std::size_t serial_below = Execution{}.serial_below;
+  std::optional<Index> n;
+  std::string preconditioner = "block-jacobi";
+  int newton = 1;
+  bool require_convergence = false;
   bool quiet = false;
   bool help_parameters = false;
 };
@@ -93,11 +97,15 @@ int run(const RunArgs& a) {
   if (a.energy_every < 0) bad_option("--energy-every", "must be >= 0 (0: first and last step only)");
   if (a.grain == 0) bad_option("--grain", "must be >= 1");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
+  if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
+  const Preconditioner pc = parse_choice<Preconditioner>(
+      "--preconditioner", a.preconditioner,
+      std::array{Preconditioner::none, Preconditioner::jacobi, Preconditioner::block_jacobi});
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
   if (a.dt) overrides.emplace_back("time_step", *a.dt);
 
-  Scene scene = load_scene_argument(a.scene, overrides);
+  Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
   if (!a.external.empty())
     scene.toggles.external = parse_choice<ExternalForce>(
         "--external", a.external, std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
@@ -115,6 +123,9 @@ int run(const RunArgs& a) {
   opts.integrator = *kind;
   opts.threads = a.threads;
   opts.execution = Execution{a.grain, a.serial_below};
+  opts.implicit.preconditioner = pc;
+  opts.implicit.newton_iterations = a.newton;
+  opts.require_convergence = a.require_convergence;
   Simulation sim(std::move(scene), opts);
   const Scene& sc = sim.scene();
 
@@ -177,6 +188,19 @@ int run(const RunArgs& a) {
     s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
     s["initial_energy"] = energy_json(e0);
     s["final_energy"] = energy_json(e_last);
+    if (sim.integrator() == IntegratorKind::implicit_euler) {
+      const SolverSummary& ss = sim.solver_summary();
+      s["solver"] = {{"preconditioner", to_string(pc)},
+                     {"newton_iterations", a.newton},
+                     {"cg_tolerance", sc.params.cg_tolerance},
+                     {"cg_max_iterations", sc.params.cg_max_iterations},
+                     {"cg_iterations_mean", ss.mean_cg_iterations()},
+                     {"cg_iterations_max", ss.max_cg_iterations},
+                     {"cg_iterations_total", ss.cg_iterations},
+                     {"linear_solves", ss.newton_iterations},
+                     {"unconverged_steps", ss.unconverged_steps},
+                     {"worst_relative_residual", ss.worst_residual}};
+    }
     s["blew_up"] = blow.has_value();
     if (blow)
       s["blow_up"] = {{"step", blow->step},
@@ -206,7 +230,9 @@ Command add_run_command(CLI::App& app) {
   auto a = std::make_shared<RunArgs>();
   CLI::App* sub = app.add_subcommand("run", "Run a simulation (SCENE: a preset name or a scene file)");
   sub->add_option("SCENE", a->scene, "Preset name (see `psys scene --list`) or scene file (.json)");
-  sub->add_option("--integrator", a->integrator, "euler|symplectic-euler|midpoint|verlet")->capture_default_str();
+  sub->add_option("--n", a->n, "Particle count of a sized preset (jelly)");
+  sub->add_option("--integrator", a->integrator, "euler|symplectic-euler|midpoint|verlet|implicit-euler")
+      ->capture_default_str();
   sub->add_option("--dt", a->dt, "Time step h [s] (default: the scene's time_step)");
   auto* steps = sub->add_option("--steps", a->steps, "Number of steps (default 1000)");
   sub->add_option("--duration", a->duration, "Simulated time [s], rounded to whole steps")->excludes(steps);
@@ -222,6 +248,12 @@ Command add_run_command(CLI::App& app) {
   sub->add_option("--every", a->every, "Write trajectory.csv every K steps (0: none)")->capture_default_str();
   sub->add_option("--energy-every", a->energy_every, "Write energy.csv every K steps (0: first and last only)")
       ->capture_default_str();
+  sub->add_option("--preconditioner", a->preconditioner, "Implicit step: none|jacobi|block-jacobi")
+      ->capture_default_str();
+  sub->add_option("--newton", a->newton, "Implicit step: linear solves per step (1: linearised; more: Newton)")
+      ->capture_default_str();
+  sub->add_flag("--require-convergence", a->require_convergence,
+                "Implicit step: a CG solve that misses its tolerance stops the run (exit 3)");
   sub->add_option("--grain", a->grain, "Items per parallel task")->capture_default_str();
   sub->add_option("--serial-below", a->serial_below, "Stages with fewer items run serially")->capture_default_str();
   sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");

@@ -1,5 +1,6 @@
 // psys scene NAME [-o FILE.json] | psys scene --list
 #include <iostream>
+#include <optional>
 
 #include "cli/commands.hpp"
 #include "cli/scene_source.hpp"
@@ -12,6 +13,7 @@ struct SceneArgs {
   std::string name;
   std::string out;
   bool list = false;
+  std::optional<Index> n;
 };
 }  // namespace
 
@@ -21,12 +23,18 @@ Command add_scene_command(CLI::App& app) {
   sub->add_option("NAME", args->name, "Preset name");
   sub->add_option("-o,--output", args->out, "Scene file to write (default: standard output)");
   sub->add_flag("--list", args->list, "List the presets");
+  sub->add_option("--n", args->n, "Particle count of a sized preset (jelly)");
   return [args] {
     if (args->list || args->name.empty()) {
       for (const auto& p : presets()) std::cout << p.name << "\t" << p.description << "\n";
       return args->list ? kOk : kBadInput;
     }
-    auto scene = make_preset(args->name);
+    std::optional<Scene> scene;
+    try {
+      scene = make_preset(args->name, PresetOptions{args->n});
+    } catch (const std::invalid_argument& e) {
+      throw SceneError("--n", "", e.what());
+    }
     if (!scene) throw SceneError(args->name, "", "no such preset (see `psys scene --list`)");
     if (args->out.empty()) {
       std::cout << scene_to_json(*scene);

@@ -4,13 +4,20 @@
 #include <cmath>
 #include <filesystem>
 
-#include "psys/presets.hpp"
-
 namespace psys::cli {
 
-Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides) {
-  if (std::filesystem::exists(arg)) return load_scene_file(arg, overrides);
-  if (auto preset = make_preset(arg)) {
+Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides, const PresetOptions& options) {
+  if (std::filesystem::exists(arg)) {
+    if (options.n) throw SceneError("--n", "", "sizes a preset, not a scene file (" + arg + ")");
+    return load_scene_file(arg, overrides);
+  }
+  std::optional<Scene> preset;
+  try {
+    preset = make_preset(arg, options);
+  } catch (const std::invalid_argument& e) {
+    throw SceneError("--n", "", e.what());
+  }
+  if (preset) {
     if (overrides.empty()) return *preset;
     return scene_from_json(scene_to_json(*preset), "preset " + arg, overrides);
   }

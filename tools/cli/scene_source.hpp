@@ -3,6 +3,7 @@
 
 #include <string>
 
+#include "psys/presets.hpp"
 #include "psys/scene.hpp"
 #include "psys/scene_io.hpp"
 
@@ -11,7 +12,9 @@ namespace psys::cli {
 // A path that exists is read as a scene file; otherwise a preset name. `overrides`
 // (from --set) apply before the elements are resolved, for presets too. Throws
 // SceneError naming the argument when it is neither.
-Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides);
+// `preset` sizes a sized preset (--n); it is an error for a file.
+Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides,
+                          const PresetOptions& preset = {});
 
 // "name=value" -> (name, value); throws SceneError("--set", ...) on malformed input.
 std::pair<std::string, double> parse_override(const std::string& text);

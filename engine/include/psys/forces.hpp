@@ -19,6 +19,7 @@
 #include <string_view>
 #include <vector>
 
+#include "psys/detail/incidence.hpp"
 #include "psys/execution.hpp"
 #include "psys/math.hpp"
 #include "psys/scene.hpp"
@@ -68,6 +69,16 @@ struct EnergyBreakdown {
   double total() const { return kinetic + potential_total(); }
 };
 
+// exact: the true Jacobians (checked against finite differences).
+// solver: each element's blocks projected so that -K and -D are positive
+// semi-definite, which makes M - h D - h^2 K symmetric positive definite for CG:
+//   springs and drag springs: the non-symmetric damping term of K is dropped and
+//     (1 - L/l) is clamped at 0 (a compressed spring adds no negative stiffness);
+//   triangles: the (A - A0) H term is dropped, leaving -k_A g g^T;
+//   repulsion: the (phi/r)(I - n n^T) term is dropped, leaving phi'(r) n n^T.
+// The solver blocks agree with the exact ones to first order near rest.
+enum class JacobianMode { exact, solver };
+
 // The Jacobian blocks K = df/dx and D = df/dv of every element, in element order:
 // the input of matrix assembly, and of the finite-difference tests.
 struct JacobianBlocks {
@@ -77,6 +88,9 @@ struct JacobianBlocks {
   std::vector<std::array<Mat2, 9>> triangle_K;  // [triangles] block (a, b) at 3a + b, a, b corners
   std::vector<std::array<Index, 2>> pair_ij;    // [repulsion pairs] i < j, sorted
   std::vector<Mat2> pair_K;                     // [repulsion pairs] the ii block; ij = ji = -ii
+  // Particle -> pair incidence, CSR over particles: entries are pair indices, in
+  // increasing order of the partner particle.
+  std::vector<Index> pair_start, pair_entry;
 
   // Dense 2n x 2n matrices (tests and small systems only).
   Eigen::MatrixXd dense_K(const Scene& scene) const;
@@ -98,8 +112,12 @@ class ForceSystem {
   void forces(const ForceState& s, std::span<Vec2> f, ForceMask mask);
 
   // The Jacobian blocks of the active kinds (or of `mask`).
-  void jacobians(const ForceState& s, JacobianBlocks& out);
-  void jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask);
+  void jacobians(const ForceState& s, JacobianBlocks& out, JacobianMode mode = JacobianMode::exact);
+  void jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask, JacobianMode mode = JacobianMode::exact);
+
+  // y = K v (or D v) from the blocks, without forming a matrix. Deterministic.
+  enum class Part { K, D };
+  void apply(const JacobianBlocks& J, Part part, std::span<const Vec2> v, std::span<Vec2> y);
 
   // Kinetic energy and the potential of each active conservative kind.
   EnergyBreakdown energy(const ForceState& s) const;
@@ -110,11 +128,11 @@ class ForceSystem {
   // Per-element force slots (stage 1): spring s writes slot s (force on its first
   // particle; the second gets the negative); triangle t writes slots 3t..3t+2.
   std::vector<Vec2> spring_f_, triangle_f_;
-  std::vector<Vec2> drag_f_;  // drag spring d's force on its particle (stage 3)
-  // Particle -> element incidence, CSR: particle p's entries are
-  // [start[p], start[p+1]). Spring entries are 2s + side, triangle entries 3t + corner.
-  std::vector<Index> spring_start_, spring_entry_;
-  std::vector<Index> triangle_start_, triangle_entry_;
+  std::vector<Vec2> drag_f_;      // drag spring d's force on its particle (stage 3)
+  std::vector<Vec2> triangle_y_;  // scratch of apply(): the product of each triangle's blocks
+  // Particle -> element incidence (incidence.hpp): spring entries are 2s + side,
+  // triangle entries 3t + corner.
+  detail::Incidence spring_incidence_, triangle_incidence_;
 };
 
 }  // namespace psys

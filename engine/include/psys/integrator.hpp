@@ -8,15 +8,19 @@
 #include <vector>
 
 #include "psys/forces.hpp"
+#include "psys/implicit.hpp"
 #include "psys/scene.hpp"
 
 namespace psys {
 
-enum class IntegratorKind { explicit_euler, symplectic_euler, midpoint, verlet };
+enum class IntegratorKind { explicit_euler, symplectic_euler, midpoint, verlet, implicit_euler };
 inline constexpr IntegratorKind kAllIntegrators[] = {IntegratorKind::explicit_euler, IntegratorKind::symplectic_euler,
-                                                     IntegratorKind::midpoint, IntegratorKind::verlet};
+                                                     IntegratorKind::midpoint, IntegratorKind::verlet,
+                                                     IntegratorKind::implicit_euler};
+inline constexpr IntegratorKind kExplicitIntegrators[] = {
+    IntegratorKind::explicit_euler, IntegratorKind::symplectic_euler, IntegratorKind::midpoint, IntegratorKind::verlet};
 
-// Command-line names: euler, symplectic-euler, midpoint, verlet.
+// Command-line names: euler, symplectic-euler, midpoint, verlet, implicit-euler.
 std::string_view to_string(IntegratorKind k);
 std::optional<IntegratorKind> parse_integrator(std::string_view name);
 // Global order of accuracy in h.
@@ -30,6 +34,26 @@ struct StepContext {
   double h;             // step size
 };
 
+// Options of the implicit step (the CG tolerance and iteration cap are scene
+// parameters: cg_tolerance, cg_max_iterations).
+struct ImplicitSettings {
+  Preconditioner preconditioner = Preconditioner::block_jacobi;
+  // 1: the linearised step of Baraff & Witkin. More: Newton iterations on the same
+  // step, re-linearised at the new state, towards the fully implicit step.
+  int newton_iterations = 1;
+  // Newton stops early once |M dv - h f(x0 + h v', v')| <= newton_tolerance |h f0 + h^2 K v0|.
+  double newton_tolerance = 1e-8;
+  bool warm_start = true;  // start CG from the previous step's dv
+};
+
+// What the last step's linear solves did.
+struct SolveReport {
+  int cg_iterations = 0;         // summed over Newton iterations
+  int newton_iterations = 0;     // linear solves this step
+  double relative_residual = 0;  // the worst final CG residual of the step
+  bool converged = true;         // every solve reached its tolerance
+};
+
 class Integrator {
  public:
   virtual ~Integrator() = default;
@@ -39,8 +63,10 @@ class Integrator {
   // Forgets whatever a method carries from step to step (none of the explicit ones
   // carry anything; warm starts of the implicit step will).
   virtual void reset() {}
+  // The last step's linear solves, for methods that solve (nullptr otherwise).
+  virtual const SolveReport* last_solve() const { return nullptr; }
 };
 
-std::unique_ptr<Integrator> make_integrator(IntegratorKind kind);
+std::unique_ptr<Integrator> make_integrator(IntegratorKind kind, const ImplicitSettings& implicit = {});
 
 }  // namespace psys

@@ -14,10 +14,34 @@ namespace psys {
 struct PresetInfo {
   std::string_view name;
   std::string_view description;
+  bool sized;  // takes a particle count (PresetOptions::n)
 };
 std::span<const PresetInfo> presets();
 
-// The preset called `name`, or nullopt if there is none.
-std::optional<Scene> make_preset(std::string_view name);
+struct PresetOptions {
+  std::optional<Index> n;  // about how many particles a sized preset has (default: its own)
+};
+
+// The preset called `name`, or nullopt if there is none. Throws
+// std::invalid_argument if `options` do not fit it (a size for an unsized preset,
+// a size out of range).
+std::optional<Scene> make_preset(std::string_view name, const PresetOptions& options = {});
+
+// jelly: a soft square block of side x side particles (side = round(sqrt(n)),
+// at least 2) on a regular grid of spacing a = 0.8 / (side - 1) spanning
+// [-0.4, 0.4] x [-0.4, 0.4], at rest, falling under gravity onto the floor of
+// the box [-1, 1]^2 with force collisions. Springs: structural (horizontal,
+// vertical) and shear (both diagonals of every cell); triangles: every cell split
+// along its rising diagonal into two counter-clockwise triangles, area forces on.
+// The material does not change with n: the block weighs 1 kg (mass 1/side^2 per
+// particle, radius a/2); springs keep k_s = 1000 N/m (a 2D lattice's modulus does
+// not depend on its spacing), k_A = k_s / a^2; viscous and spring damping scale
+// with the particle mass so the damping rates (d/m = 1/s, k_d/m = 10/s) are the
+// course's. Collision stiffness stays 1000 N/m per particle. The explicit
+// stability limit shrinks like 1/side; the implicit step is what it is for.
+Scene make_jelly(Index n);
+inline constexpr Index kDefaultJellyParticles = 1024;
+// Sized presets refuse more particles than this (about 2 GB of scene and scratch).
+inline constexpr Index kMaxPresetParticles = 20'000'000;
 
 }  // namespace psys

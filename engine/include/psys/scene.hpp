@@ -40,6 +40,8 @@ struct Parameters {
   double drag_stiffness = 1000.0;       // default k_s of drag springs [N/m]
   double drag_damping = 1.0;            // default k_d of drag springs [kg/s]
   double escape_radius = 100.0;         // a particle with |x| beyond this has escaped [m]
+  double cg_tolerance = 1e-6;           // implicit step: CG stops at |r| <= this |b|
+  double cg_max_iterations = 1000;      // implicit step: CG iteration cap (a whole number)
 };
 
 // Which forces are on.

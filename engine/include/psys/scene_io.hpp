@@ -35,7 +35,7 @@ struct ParameterInfo {
   std::string_view unit;
   std::string_view meaning;
   double Parameters::*member;
-  enum class Range { any, positive, non_negative, unit_interval } range;
+  enum class Range { any, positive, non_negative, unit_interval, positive_integer } range;
 };
 std::span<const ParameterInfo> parameter_table();
 

@@ -25,13 +25,28 @@ struct SimulationOptions {
   // Keep a copy of the state before each step, so that a blow-up can report (and
   // the caller write) the last good state. Costs one copy of x and v per step.
   bool keep_last_good = true;
+  ImplicitSettings implicit{};
+  // A step whose linear solve did not reach its tolerance stops the run (as a
+  // blow-up does) instead of being counted and carried on from.
+  bool require_convergence = false;
+};
+
+// The linear solves of a run so far (implicit integrators).
+struct SolverSummary {
+  std::int64_t steps = 0;              // steps that solved
+  std::int64_t cg_iterations = 0;      // in total
+  int max_cg_iterations = 0;           // in one step
+  std::int64_t newton_iterations = 0;  // linear solves in total
+  std::int64_t unconverged_steps = 0;  // steps with a solve that missed its tolerance
+  double worst_residual = 0.0;         // largest final relative residual of any solve
+  double mean_cg_iterations() const { return steps ? double(cg_iterations) / double(steps) : 0.0; }
 };
 
 // Why a run stopped early.
 struct BlowUp {
   std::int64_t step = 0;  // the step whose result was invalid (1-based: the state after it)
   double time = 0.0;      // the time that step reached
-  Index particle = 0;     // the first offending particle (its index, and id in the scene)
+  Index particle = 0;     // the first offending particle (its index, and id in the scene); -1: none
   Index particle_id = 0;
   std::string reason;  // "non-finite position", "non-finite velocity", "escaped ..."
 };
@@ -57,6 +72,7 @@ class Simulation {
   double time() const { return time_; }
   std::int64_t steps_taken() const { return steps_; }
   const std::optional<BlowUp>& blow_up() const { return blow_up_; }
+  const SolverSummary& solver_summary() const { return solver_; }
   IntegratorKind integrator() const { return integrator_->kind(); }
   int threads() const;
 
@@ -79,6 +95,7 @@ class Simulation {
   std::int64_t clock_base_step_ = 0;
   std::int64_t steps_ = 0;
   std::optional<BlowUp> blow_up_;
+  SolverSummary solver_;
   std::vector<Vec2> last_x_, last_v_;
 };
 

@@ -13,11 +13,12 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
   }
 }
 
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, std::array<Mat2, 9>* K) {
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode,
+                    std::array<Mat2, 9>* K) {
   const auto& tr = scene.triangles;
   for (Index t = begin; t < end; ++t) {
     const auto [a, b, c] = tr.ijk[t];
-    K[t] = blocks(s.x[a], s.x[b], s.x[c], tr.stiffness[t], tr.rest_area[t]);
+    K[t] = blocks(s.x[a], s.x[b], s.x[c], tr.stiffness[t], tr.rest_area[t], mode);
   }
 }
 

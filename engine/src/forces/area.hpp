@@ -32,10 +32,11 @@ inline std::array<Vec2, 3> forces(const Vec2& x0, const Vec2& x1, const Vec2& x2
   return {c * G.g[0], c * G.g[1], c * G.g[2]};
 }
 
-// K_ab at index 3a + b.
-inline std::array<Mat2, 9> blocks(const Vec2& x0, const Vec2& x1, const Vec2& x2, double kA, double A0) {
+// K_ab at index 3a + b. Mode solver drops the (A - A0) H term (forces.hpp).
+inline std::array<Mat2, 9> blocks(const Vec2& x0, const Vec2& x1, const Vec2& x2, double kA, double A0,
+                                  JacobianMode mode = JacobianMode::exact) {
   const Gradient G = gradient(x0, x1, x2);
-  const double e = G.A - A0;
+  const double e = mode == JacobianMode::solver ? 0.0 : G.A - A0;
   Mat2 H01;  // H_01 = H_12 = H_20
   H01 << 0.0, 0.5, -0.5, 0.0;
   std::array<Mat2, 9> K;
@@ -58,7 +59,8 @@ inline double energy(const Vec2& x0, const Vec2& x1, const Vec2& x2, double kA, 
 
 // Range functions over triangles [begin, end); slot[3t + a] = force on corner a.
 void element_forces(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* slot);
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, std::array<Mat2, 9>* K);
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode,
+                    std::array<Mat2, 9>* K);
 double range_energy(const Scene& scene, const ForceState& s, Index begin, Index end);
 
 }  // namespace psys::area

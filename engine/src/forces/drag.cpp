@@ -13,12 +13,13 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
   }
 }
 
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, Mat2* K, Mat2* D) {
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
+                    Mat2* D) {
   const auto& dr = scene.drags;
   for (Index e = begin; e < end; ++e) {
     const Index p = dr.particle[e];
     const DragTarget y = drag_target(dr.path[e], s.t);
-    const spring::Blocks b = spring::blocks(s.x[p] - y.y, s.v[p] - y.dy, dr.stiffness[e], dr.damping[e], 0.0);
+    const spring::Blocks b = spring::blocks(s.x[p] - y.y, s.v[p] - y.dy, dr.stiffness[e], dr.damping[e], 0.0, mode);
     K[e] = b.K;
     D[e] = b.D;
   }

@@ -11,7 +11,8 @@ namespace psys::drag {
 
 // Over drag springs [begin, end): force on (and blocks of) the dragged particle.
 void element_forces(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* out);
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, Mat2* K, Mat2* D);
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
+                    Mat2* D);
 double range_energy(const Scene& scene, const ForceState& s, Index begin, Index end);
 
 }  // namespace psys::drag

@@ -13,8 +13,8 @@ void add_forces_all_pairs(const Scene& scene, const ForceState& s, Index begin, 
   }
 }
 
-void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, std::vector<std::array<Index, 2>>& ij,
-                           std::vector<Mat2>& K) {
+void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, JacobianMode mode,
+                           std::vector<std::array<Index, 2>>& ij, std::vector<Mat2>& K) {
   const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
   const Index n = scene.particles.size();
   ij.clear();
@@ -24,7 +24,7 @@ void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, std::vector<
       const Vec2 d = s.x[i] - s.x[j];
       if (d.squaredNorm() < R * R) {
         ij.push_back({i, j});
-        K.push_back(block(d, C, R));
+        K.push_back(block(d, C, R, mode));
       }
     }
 }

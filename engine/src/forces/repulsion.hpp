@@ -29,7 +29,8 @@ inline Vec2 force(const Vec2& d, double C, double R) {
   return (C * (R / rc - 1.0) / r) * d;
 }
 
-inline Mat2 block(const Vec2& d, double C, double R) {
+// Mode solver keeps only phi'(r) n n^T (forces.hpp).
+inline Mat2 block(const Vec2& d, double C, double R, JacobianMode mode = JacobianMode::exact) {
   const double r2 = d.squaredNorm();
   if (r2 >= R * R || r2 == 0.0) return Mat2::Zero();
   const double r = std::sqrt(r2);
@@ -39,6 +40,7 @@ inline Mat2 block(const Vec2& d, double C, double R) {
   const double rc = std::max(r, rmin);
   const double phi = C * (R / rc - 1.0);
   const double dphi = r > rmin ? -C * R / (r * r) : 0.0;
+  if (mode == JacobianMode::solver) return dphi * nn;
   return dphi * nn + (phi / r) * (Mat2::Identity() - nn);
 }
 
@@ -55,8 +57,8 @@ inline double energy(const Vec2& d, double C, double R) {
 // f[i] += sum over all j != i of the force of pair (i, j), for i in [begin, end).
 void add_forces_all_pairs(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* f);
 // All interacting pairs i < j in lexicographic order, with their K_ii blocks.
-void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, std::vector<std::array<Index, 2>>& ij,
-                           std::vector<Mat2>& K);
+void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, JacobianMode mode,
+                           std::vector<std::array<Index, 2>>& ij, std::vector<Mat2>& K);
 // Energy of the pairs (i, j > i) for i in [begin, end).
 double energy_all_pairs(const Scene& scene, const ForceState& s, Index begin, Index end);
 

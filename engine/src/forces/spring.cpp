@@ -10,11 +10,12 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
   }
 }
 
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, Mat2* K, Mat2* D) {
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
+                    Mat2* D) {
   const auto& sp = scene.springs;
   for (Index e = begin; e < end; ++e) {
     const auto [i, j] = sp.ij[e];
-    const Blocks b = blocks(s.x[i] - s.x[j], s.v[i] - s.v[j], sp.stiffness[e], sp.damping[e], sp.rest[e]);
+    const Blocks b = blocks(s.x[i] - s.x[j], s.v[i] - s.v[j], sp.stiffness[e], sp.damping[e], sp.rest[e], mode);
     K[e] = b.K;
     D[e] = b.D;
   }

@@ -5,6 +5,8 @@
 //   D_ii = -k_d u u^T,  and K_jj = K_ii, K_ij = K_ji = -K_ii (likewise D).
 // The same kernel with L = 0 and w = v_p - dy/dt is the drag spring.
 #pragma once
+#include <algorithm>
+
 #include "psys/forces.hpp"
 
 namespace psys::spring {
@@ -25,12 +27,16 @@ inline Vec2 force(const Vec2& d, const Vec2& w, double ks, double kd, double L) 
   return -(ks * (l - L) + kd * w.dot(u)) * u;
 }
 
-inline Blocks blocks(const Vec2& d, const Vec2& w, double ks, double kd, double L) {
+// mode solver: (1 - L/l) clamped at 0 and the damping term of K dropped, so that
+// -K and -D are positive semi-definite (forces.hpp, JacobianMode).
+inline Blocks blocks(const Vec2& d, const Vec2& w, double ks, double kd, double L,
+                     JacobianMode mode = JacobianMode::exact) {
   const double l = d.norm();
   if (l < kMinLength) return {-ks * Mat2::Identity(), Mat2::Zero()};
   const Vec2 u = d / l;
   const Mat2 uu = u * u.transpose();
   const Mat2 P = Mat2::Identity() - uu;
+  if (mode == JacobianMode::solver) return {-ks * (uu + std::max(0.0, 1.0 - L / l) * P), -kd * uu};
   const Mat2 K = -ks * (uu + (1.0 - L / l) * P) - (kd / l) * (w.dot(u) * P + u * (P * w).transpose());
   return {K, -kd * uu};
 }
@@ -42,7 +48,8 @@ inline double energy(const Vec2& d, double ks, double L) {
 
 // Range functions over springs [begin, end).
 void element_forces(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* slot);
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, Mat2* K, Mat2* D);
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
+                    Mat2* D);
 double range_energy(const Scene& scene, const ForceState& s, Index begin, Index end);
 
 }  // namespace psys::spring

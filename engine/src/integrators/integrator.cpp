@@ -10,6 +10,7 @@ std::string_view to_string(IntegratorKind k) {
     case IntegratorKind::symplectic_euler: return "symplectic-euler";
     case IntegratorKind::midpoint: return "midpoint";
     case IntegratorKind::verlet: return "verlet";
+    case IntegratorKind::implicit_euler: return "implicit-euler";
   }
   return "?";
 }
@@ -23,19 +24,21 @@ std::optional<IntegratorKind> parse_integrator(std::string_view name) {
 int order_of_accuracy(IntegratorKind k) {
   switch (k) {
     case IntegratorKind::explicit_euler:
-    case IntegratorKind::symplectic_euler: return 1;
+    case IntegratorKind::symplectic_euler:
+    case IntegratorKind::implicit_euler: return 1;
     case IntegratorKind::midpoint:
     case IntegratorKind::verlet: return 2;
   }
   return 0;
 }
 
-std::unique_ptr<Integrator> make_integrator(IntegratorKind kind) {
+std::unique_ptr<Integrator> make_integrator(IntegratorKind kind, const ImplicitSettings& implicit) {
   switch (kind) {
     case IntegratorKind::explicit_euler: return std::make_unique<detail::ExplicitEuler>();
     case IntegratorKind::symplectic_euler: return std::make_unique<detail::SymplecticEuler>();
     case IntegratorKind::midpoint: return std::make_unique<detail::Midpoint>();
     case IntegratorKind::verlet: return std::make_unique<detail::Verlet>();
+    case IntegratorKind::implicit_euler: return std::make_unique<detail::ImplicitEuler>(implicit);
   }
   return nullptr;
 }

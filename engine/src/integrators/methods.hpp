@@ -1,6 +1,9 @@
 // The integrator classes; each is defined in its own file.
 #pragma once
 
+#include <memory>
+
+#include "psys/implicit.hpp"
 #include "psys/integrator.hpp"
 
 namespace psys::detail {
@@ -45,6 +48,28 @@ class Verlet final : public Integrator {
 
  private:
   std::vector<Vec2> f0_, f1_;
+};
+
+// Linearised backward Euler (Baraff & Witkin 1998), with optional Newton iterations:
+//   (M - h D - h^2 K) dv = h (f0 + h K v0),  v' = v0 + dv,  x' = x0 + h v'
+// K and D are the solver Jacobians (JacobianMode::solver), so the matrix is SPD and
+// the system is solved with preconditioned CG, warm-started from the last dv.
+class ImplicitEuler final : public Integrator {
+ public:
+  explicit ImplicitEuler(const ImplicitSettings& settings) : settings_(settings) {}
+  IntegratorKind kind() const override { return IntegratorKind::implicit_euler; }
+  void step(const StepContext& c) override;
+  void reset() override;
+  const SolveReport* last_solve() const override { return &report_; }
+
+ private:
+  ImplicitSettings settings_;
+  SolveReport report_;
+  std::unique_ptr<SystemMatrix> matrix_;  // built on the first step, for that scene
+  const Scene* matrix_scene_ = nullptr;
+  ConjugateGradient cg_;
+  JacobianBlocks J_;
+  std::vector<Vec2> f_, Kv_, b_, dv_, delta_, x0_, v0_;
 };
 
 }  // namespace psys::detail

@@ -1,0 +1,87 @@
+// The implicit (backward) Euler step's linear algebra: the system matrix
+//   A = M - h D - h^2 K
+// in 2x2 block CSR, filled from the solver Jacobian blocks (JacobianMode::solver,
+// so A is symmetric positive definite), and a preconditioned conjugate gradient
+// solver. Locked particles are removed by the constraint filter: their rows and
+// columns act as the identity and their unknowns stay 0.
+#pragma once
+
+#include <span>
+#include <string_view>
+#include <vector>
+
+#include "psys/block_csr.hpp"
+#include "psys/detail/incidence.hpp"
+#include "psys/execution.hpp"
+#include "psys/forces.hpp"
+#include "psys/scene.hpp"
+
+namespace psys {
+
+enum class Preconditioner { none, jacobi, block_jacobi };
+std::string_view to_string(Preconditioner p);  // none, jacobi, block-jacobi
+
+// A = M - h D - h^2 K. The pattern of the fixed topology (diagonal, springs,
+// triangles) is built once and its values refilled each step through precomputed
+// slots; repulsion pairs, which change every step, form a second, off-diagonal
+// matrix rebuilt each step from the pair list (their diagonal parts go into the
+// fixed matrix's diagonal).
+//
+// Assembly is a row gather: row i adds, in a fixed order, its particle's diagonal
+// terms and the blocks of every spring, triangle, drag spring and pair it belongs
+// to, writing only row i's slots. Rows run in parallel without conflicts, and the
+// result does not depend on the thread count.
+class SystemMatrix {
+ public:
+  explicit SystemMatrix(const Scene& scene);
+  // After a change of springs, triangles or particles.
+  void rebuild_pattern();
+
+  void assemble(const Execution& ex, const JacobianBlocks& J, double h);
+
+  // y = A x with the constraint filter: rows of locked particles give 0. (Columns
+  // need no filter while x is 0 at locked particles, as in CG.)
+  void multiply(const Execution& ex, std::span<const Vec2> x, std::span<Vec2> y) const;
+  // y = A x over rows [begin, end) and the sum of x_i . y_i over them (CG's p.Ap).
+  double multiply_rows(std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) const;
+
+  const BlockCsr& fixed() const { return fixed_; }
+  const BlockCsr& pairs() const { return pairs_; }
+  const Mat2& diagonal(Index i) const { return fixed_.val[diag_slot_[i]]; }
+  bool locked(Index i) const { return scene_.particles.locked[i] != 0; }
+  Index rows() const { return fixed_.rows; }
+  // The filtered matrix, dense (tests and small systems): locked rows and columns
+  // are the identity.
+  Eigen::MatrixXd to_dense() const;
+
+ private:
+  const Scene& scene_;
+  BlockCsr fixed_, pairs_;
+  std::vector<Index> diag_slot_;  // [particles] slot of block (i, i)
+  detail::Incidence springs_, triangles_;
+  std::vector<Index> spring_slot_;    // [spring incidence entries] slot of (i, partner)
+  std::vector<Index> triangle_slot_;  // [3 * triangle incidence entries] slot of (i, corner b), b = 0..2
+};
+
+struct CgStats {
+  int iterations = 0;
+  double relative_residual = 0.0;  // |b - A x| / |b| (recursive residual) at the end
+  bool converged = true;
+};
+
+// Preconditioned conjugate gradients on a SystemMatrix. All dot products are
+// fixed-block sums added in order, so the iterates are bit-identical for any thread
+// count. Scratch vectors are kept across solves.
+class ConjugateGradient {
+ public:
+  // Solves A x = b to |r| <= tolerance |b|. x holds the initial guess (warm start)
+  // on entry; its locked entries are set to 0, as are b's.
+  CgStats solve(const Execution& ex, const SystemMatrix& A, Preconditioner pc, std::span<const Vec2> b,
+                std::span<Vec2> x, double tolerance, int max_iterations);
+
+ private:
+  std::vector<Vec2> r_, z_, p_, q_;
+  std::vector<Mat2> inv_diag_;
+};
+
+}  // namespace psys

@@ -1,0 +1,92 @@
+#include <cmath>
+
+#include "integrators/common.hpp"
+#include "integrators/methods.hpp"
+
+namespace psys::detail {
+
+void ImplicitEuler::reset() {
+  matrix_.reset();
+  matrix_scene_ = nullptr;
+  dv_.clear();
+}
+
+void ImplicitEuler::step(const StepContext& c) {
+  auto& p = c.scene.particles;
+  const std::size_t n = p.x.size();
+  const double h = c.h;
+  const Execution& ex = c.forces.execution();
+  const double tol = c.scene.params.cg_tolerance;
+  const int max_it = int(c.scene.params.cg_max_iterations);
+  if (!matrix_ || matrix_scene_ != &c.scene || matrix_->rows() != Index(n)) {
+    matrix_ = std::make_unique<SystemMatrix>(c.scene);
+    matrix_scene_ = &c.scene;
+    dv_.clear();
+  }
+  if (!settings_.warm_start || dv_.size() != n) dv_.assign(n, Vec2::Zero());
+  f_.resize(n);
+  Kv_.resize(n);
+  b_.resize(n);
+  report_ = SolveReport{};
+  auto record = [&](const CgStats& s) {
+    report_.cg_iterations += s.iterations;
+    ++report_.newton_iterations;
+    report_.relative_residual = std::max(report_.relative_residual, s.relative_residual);
+    report_.converged = report_.converged && s.converged;
+  };
+
+  // Linearised step at (x0, v0): A dv = h (f0 + h K v0).
+  const ForceState s0{c.t, p.x, p.v};
+  c.forces.jacobians(s0, J_, JacobianMode::solver);
+  c.forces.forces(s0, f_);
+  c.forces.apply(J_, ForceSystem::Part::K, p.v, Kv_);
+  const double b_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
+    double s = 0.0;
+    for (std::size_t i = bgn; i < end; ++i) {
+      b_[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * (f_[i] + h * Kv_[i]));
+      s += b_[i].squaredNorm();
+    }
+    return s;
+  });
+  matrix_->assemble(ex, J_, h);
+  record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, dv_, tol, max_it));
+
+  if (settings_.newton_iterations > 1) {
+    x0_ = p.x;
+    v0_ = p.v;
+    delta_.resize(n);
+    const double stop = settings_.newton_tolerance * std::sqrt(b_norm2);
+    for (int k = 1; k < settings_.newton_iterations; ++k) {
+      // The state the current dv gives, and the residual g = M dv - h f there.
+      for_free_particles(c, [&](std::size_t i) {
+        p.v[i] = v0_[i] + dv_[i];
+        p.x[i] = x0_[i] + h * p.v[i];
+      });
+      const ForceState sk{c.t + h, p.x, p.v};
+      c.forces.forces(sk, f_);
+      const double g_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
+        double s = 0.0;
+        for (std::size_t i = bgn; i < end; ++i) {
+          b_[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * f_[i] - p.mass[i] * dv_[i]);  // -g
+          s += b_[i].squaredNorm();
+        }
+        return s;
+      });
+      if (std::sqrt(g_norm2) <= stop) break;
+      c.forces.jacobians(sk, J_, JacobianMode::solver);
+      matrix_->assemble(ex, J_, h);
+      std::fill(delta_.begin(), delta_.end(), Vec2::Zero());
+      record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, delta_, tol, max_it));
+      for (std::size_t i = 0; i < n; ++i) dv_[i] += delta_[i];
+    }
+    p.x = x0_;
+    p.v = v0_;
+  }
+
+  for_free_particles(c, [&](std::size_t i) {
+    p.v[i] += dv_[i];
+    p.x[i] += h * p.v[i];
+  });
+}
+
+}  // namespace psys::detail
