@@ -181,6 +181,55 @@ TEST_F(Cli, BadInputExitsTwoAndWritesNothing) {
   }
 }
 
+TEST_F(Cli, ImplicitRunReportsItsSolves) {
+  const auto r = psys("run jelly --n 400 --integrator implicit-euler --steps 50 --preconditioner jacobi --out " +
+                      out("o"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto s = nlohmann::json::parse(read(fs::path(out("o")) / "summary.json"));
+  EXPECT_EQ(s["integrator"], "implicit-euler");
+  EXPECT_EQ(s["particles"], 400);
+  const auto& solver = s["solver"];
+  EXPECT_EQ(solver["preconditioner"], "jacobi");
+  EXPECT_GT(solver["cg_iterations_mean"].get<double>(), 0.0);
+  EXPECT_GE(solver["cg_iterations_max"].get<int>(), solver["cg_iterations_mean"].get<double>());
+  EXPECT_EQ(solver["linear_solves"], 50);
+  EXPECT_EQ(solver["unconverged_steps"], 0);
+  EXPECT_LE(solver["worst_relative_residual"].get<double>(), solver["cg_tolerance"].get<double>());
+}
+
+TEST_F(Cli, UnconvergedSolvesAreCountedOrStopTheRun) {
+  const std::string run = "run jelly --n 400 --integrator implicit-euler --steps 20 --set cg_max_iterations=1 ";
+  auto r = psys(run + "--out " + out("a"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto s = nlohmann::json::parse(read(fs::path(out("a")) / "summary.json"));
+  EXPECT_EQ(s["solver"]["unconverged_steps"], 20);
+  EXPECT_GT(s["solver"]["worst_relative_residual"].get<double>(), s["solver"]["cg_tolerance"].get<double>());
+
+  r = psys(run + "--require-convergence --out " + out("b"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("CG did not converge"), std::string::npos) << r.err;
+  const auto sb = nlohmann::json::parse(read(fs::path(out("b")) / "summary.json"));
+  EXPECT_EQ(sb["blew_up"], true);
+  EXPECT_EQ(sb["steps"], 0);
+}
+
+TEST_F(Cli, SizedPresets) {
+  ASSERT_EQ(psys("scene jelly --n 100 -o " + out("j.json")).code, 0);
+  EXPECT_EQ(nlohmann::json::parse(read(out("j.json")))["particles"].size(), 100u);
+  ASSERT_EQ(psys("run jelly --n 100 --integrator implicit-euler --steps 30 --out " + out("a")).code, 0);
+  ASSERT_EQ(psys("run " + out("j.json") + " --integrator implicit-euler --steps 30 --out " + out("b")).code, 0);
+  EXPECT_EQ(read(fs::path(out("a")) / "final.csv"), read(fs::path(out("b")) / "final.csv"));
+  for (const std::string& bad : std::vector<std::string>{"run octagon --n 100", "run jelly --n 2", "run " + out("j.json") + " --n 100",
+                                "run jelly --integrator implicit-euler --preconditioner ilu",
+                                "run jelly --integrator implicit-euler --newton 0",
+                                "run jelly --set cg_max_iterations=2.5"}) {
+    SCOPED_TRACE(bad);
+    const auto r = psys(bad + " --out " + out("bad"));
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_FALSE(fs::exists(out("bad")));
+  }
+}
+
 TEST_F(Cli, SceneCommand) {
   EXPECT_EQ(psys("scene --list").code, 0);
   EXPECT_NE(read(dir_ / "stdout.txt").find("octagon"), std::string::npos);
