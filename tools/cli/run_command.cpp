@@ -35,6 +35,7 @@ struct RunArgs {
   std::optional<Index> n;
   std::string preconditioner = "block-jacobi";
   int newton = 1;
+  std::string matrix_precision = "double";
   bool require_convergence = false;
   bool quiet = false;
   bool help_parameters = false;
@@ -98,6 +99,8 @@ int run(const RunArgs& a) {
   if (a.grain == 0) bad_option("--grain", "must be >= 1");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
+  if (a.matrix_precision != "double" && a.matrix_precision != "float")
+    bad_option("--matrix-precision", "expected double or float, got \"" + a.matrix_precision + "\"");
   const Preconditioner pc = parse_choice<Preconditioner>(
       "--preconditioner", a.preconditioner,
       std::array{Preconditioner::none, Preconditioner::jacobi, Preconditioner::block_jacobi});
@@ -125,6 +128,7 @@ int run(const RunArgs& a) {
   opts.execution = Execution{a.grain, a.serial_below};
   opts.implicit.preconditioner = pc;
   opts.implicit.newton_iterations = a.newton;
+  opts.implicit.single_precision_matrix = a.matrix_precision == "float";
   opts.require_convergence = a.require_convergence;
   Simulation sim(std::move(scene), opts);
   const Scene& sc = sim.scene();
@@ -192,6 +196,7 @@ int run(const RunArgs& a) {
       const SolverSummary& ss = sim.solver_summary();
       s["solver"] = {{"preconditioner", to_string(pc)},
                      {"newton_iterations", a.newton},
+                     {"matrix_precision", a.matrix_precision},
                      {"cg_tolerance", sc.params.cg_tolerance},
                      {"cg_max_iterations", sc.params.cg_max_iterations},
                      {"cg_iterations_mean", ss.mean_cg_iterations()},
@@ -251,6 +256,9 @@ Command add_run_command(CLI::App& app) {
   sub->add_option("--preconditioner", a->preconditioner, "Implicit step: none|jacobi|block-jacobi")
       ->capture_default_str();
   sub->add_option("--newton", a->newton, "Implicit step: linear solves per step (1: linearised; more: Newton)")
+      ->capture_default_str();
+  sub->add_option("--matrix-precision", a->matrix_precision,
+                  "Implicit step: system matrix values in double or float (vectors stay double)")
       ->capture_default_str();
   sub->add_flag("--require-convergence", a->require_convergence,
                 "Implicit step: a CG solve that misses its tolerance stops the run (exit 3)");

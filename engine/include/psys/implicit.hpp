@@ -39,6 +39,12 @@ class SystemMatrix {
 
   void assemble(const Execution& ex, const JacobianBlocks& J, double h);
 
+  // Single precision: multiply() uses float copies of the values (made by
+  // assemble), 20 instead of 36 bytes per block, with double vectors and sums.
+  // The operator is then the float-rounded matrix (relative change ~1e-7 per value).
+  void set_single_precision(bool on) { single_ = on; }
+  bool single_precision() const { return single_; }
+
   // y = A x with the constraint filter: rows of locked particles give 0. (Columns
   // need no filter while x is 0 at locked particles, as in CG.)
   void multiply(const Execution& ex, std::span<const Vec2> x, std::span<Vec2> y) const;
@@ -57,6 +63,8 @@ class SystemMatrix {
  private:
   const Scene& scene_;
   BlockCsr fixed_, pairs_;
+  bool single_ = false;
+  std::vector<Eigen::Matrix2f> fixed_f_, pairs_f_;  // float copies of the values (single precision)
   std::vector<Index> diag_slot_;  // [particles] slot of block (i, i)
   detail::Incidence springs_, triangles_;
   std::vector<Index> spring_slot_;    // [spring incidence entries] slot of (i, partner)

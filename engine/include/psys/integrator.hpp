@@ -44,6 +44,8 @@ struct ImplicitSettings {
   // Newton stops early once |M dv - h f(x0 + h v', v')| <= newton_tolerance |h f0 + h^2 K v0|.
   double newton_tolerance = 1e-8;
   bool warm_start = true;  // start CG from the previous step's dv
+  // Store the system matrix's values in single precision (SystemMatrix::set_single_precision).
+  bool single_precision_matrix = false;
 };
 
 // What the last step's linear solves did.

@@ -58,6 +58,10 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
   pairs_.row_start = J.pair_start;
   pairs_.col.resize(J.pair_entry.size());
   pairs_.val.resize(J.pair_entry.size());
+  if (single_) {
+    fixed_f_.resize(fixed_.val.size());
+    pairs_f_.resize(pairs_.val.size());
+  }
 
   detail::for_ranges(ex, std::size_t(n), [&](std::size_t b, std::size_t e) {
     for (Index i = Index(b); i < Index(e); ++i) {
@@ -88,10 +92,21 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
   // Drag springs, few by nature, serially in index order.
   for (std::size_t d = 0; d < J.drag_K.size(); ++d)
     fixed_.val[diag_slot_[scene_.drags.particle[d]]] -= h2 * J.drag_K[d] + h * J.drag_D[d];
+  if (single_)
+    detail::for_ranges(ex, std::size_t(n), [&](std::size_t b, std::size_t e) {
+      for (Index k = fixed_.row_start[b]; k < fixed_.row_start[e]; ++k) fixed_f_[k] = fixed_.val[k].cast<float>();
+      for (Index k = pairs_.row_start[b]; k < pairs_.row_start[e]; ++k) pairs_f_[k] = pairs_.val[k].cast<float>();
+    });
 }
 
-double SystemMatrix::multiply_rows(std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) const {
-  const auto& locked = scene_.particles.locked;
+namespace {
+
+// y_i = sum_k val[k] x[col[k]] over rows [begin, end) of both matrices; rows of
+// locked particles give 0. Returns sum x_i . y_i.
+template <class Block>
+double multiply_rows_with(const std::vector<std::uint8_t>& locked, const BlockCsr& fixed,
+                          const std::vector<Block>& fixed_val, const BlockCsr& pairs, const std::vector<Block>& pairs_val,
+                          std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) {
   double xy = 0.0;
   for (Index i = begin; i < end; ++i) {
     if (locked[i]) {
@@ -99,12 +114,22 @@ double SystemMatrix::multiply_rows(std::span<const Vec2> x, std::span<Vec2> y, I
       continue;
     }
     Vec2 acc = Vec2::Zero();
-    for (Index k = fixed_.row_start[i]; k < fixed_.row_start[i + 1]; ++k) acc += fixed_.val[k] * x[fixed_.col[k]];
-    for (Index k = pairs_.row_start[i]; k < pairs_.row_start[i + 1]; ++k) acc += pairs_.val[k] * x[pairs_.col[k]];
+    for (Index k = fixed.row_start[i]; k < fixed.row_start[i + 1]; ++k)
+      acc += fixed_val[k].template cast<double>() * x[fixed.col[k]];
+    for (Index k = pairs.row_start[i]; k < pairs.row_start[i + 1]; ++k)
+      acc += pairs_val[k].template cast<double>() * x[pairs.col[k]];
     y[i] = acc;
     xy += x[i].dot(acc);
   }
   return xy;
+}
+
+}  // namespace
+
+double SystemMatrix::multiply_rows(std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) const {
+  const auto& locked = scene_.particles.locked;
+  return single_ ? multiply_rows_with(locked, fixed_, fixed_f_, pairs_, pairs_f_, x, y, begin, end)
+                 : multiply_rows_with(locked, fixed_, fixed_.val, pairs_, pairs_.val, x, y, begin, end);
 }
 
 void SystemMatrix::multiply(const Execution& ex, std::span<const Vec2> x, std::span<Vec2> y) const {

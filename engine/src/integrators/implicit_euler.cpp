@@ -20,6 +20,7 @@ void ImplicitEuler::step(const StepContext& c) {
   const int max_it = int(c.scene.params.cg_max_iterations);
   if (!matrix_ || matrix_scene_ != &c.scene || matrix_->rows() != Index(n)) {
     matrix_ = std::make_unique<SystemMatrix>(c.scene);
+    matrix_->set_single_precision(settings_.single_precision_matrix);
     matrix_scene_ = &c.scene;
     dv_.clear();
   }
