@@ -4,7 +4,18 @@ add_executable(psys_bench bench_step.cpp)
 psys_target_defaults(psys_bench)
 target_link_libraries(psys_bench PRIVATE psys::engine benchmark::benchmark_main)
 
+# The implicit step's linear algebra against Eigen baselines (Eigen's parallel SpMV
+# needs OpenMP, so only this target links it). Has its own main (extra --psys_* flags).
+find_package(OpenMP REQUIRED)
+add_executable(psys_bench_implicit bench_implicit.cpp)
+psys_target_defaults(psys_bench_implicit)
+target_link_libraries(psys_bench_implicit PRIVATE psys::engine benchmark::benchmark OpenMP::OpenMP_CXX)
+
 if(PSYS_BUILD_TESTS)
   # Smoke test: every benchmark builds and runs one short iteration (no timing is asserted).
   add_test(NAME bench_smoke COMMAND psys_bench --benchmark_min_time=0.001 --benchmark_format=console)
+  # The same on the smallest jelly only; also fails if BM_Verify finds psys and Eigen disagree.
+  add_test(NAME bench_implicit_smoke
+           COMMAND psys_bench_implicit --psys_sizes=1000 --psys_triad_mib=8 --benchmark_min_time=0.001
+                   --benchmark_format=console)
 endif()

@@ -9,6 +9,7 @@ add_executable(psys_tests
   test_determinism.cpp
   test_scene_json.cpp
   test_presets.cpp
+  test_implicit.cpp
 )
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})

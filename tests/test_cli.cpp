@@ -182,8 +182,8 @@ TEST_F(Cli, BadInputExitsTwoAndWritesNothing) {
 }
 
 TEST_F(Cli, ImplicitRunReportsItsSolves) {
-  const auto r = psys("run jelly --n 400 --integrator implicit-euler --steps 50 --preconditioner jacobi --out " +
-                      out("o"));
+  const auto r =
+      psys("run jelly --n 400 --integrator implicit-euler --steps 50 --preconditioner jacobi --out " + out("o"));
   ASSERT_EQ(r.code, 0) << r.err;
   const auto s = nlohmann::json::parse(read(fs::path(out("o")) / "summary.json"));
   EXPECT_EQ(s["integrator"], "implicit-euler");
@@ -219,10 +219,10 @@ TEST_F(Cli, SizedPresets) {
   ASSERT_EQ(psys("run jelly --n 100 --integrator implicit-euler --steps 30 --out " + out("a")).code, 0);
   ASSERT_EQ(psys("run " + out("j.json") + " --integrator implicit-euler --steps 30 --out " + out("b")).code, 0);
   EXPECT_EQ(read(fs::path(out("a")) / "final.csv"), read(fs::path(out("b")) / "final.csv"));
-  for (const std::string& bad : std::vector<std::string>{"run octagon --n 100", "run jelly --n 2", "run " + out("j.json") + " --n 100",
-                                "run jelly --integrator implicit-euler --preconditioner ilu",
-                                "run jelly --integrator implicit-euler --newton 0",
-                                "run jelly --set cg_max_iterations=2.5"}) {
+  for (const std::string& bad : std::vector<std::string>{
+           "run octagon --n 100", "run jelly --n 2", "run " + out("j.json") + " --n 100",
+           "run jelly --integrator implicit-euler --preconditioner ilu",
+           "run jelly --integrator implicit-euler --newton 0", "run jelly --set cg_max_iterations=2.5"}) {
     SCOPED_TRACE(bad);
     const auto r = psys(bad + " --out " + out("bad"));
     EXPECT_EQ(r.code, 2) << r.err;

@@ -65,7 +65,7 @@ class SystemMatrix {
   BlockCsr fixed_, pairs_;
   bool single_ = false;
   std::vector<Eigen::Matrix2f> fixed_f_, pairs_f_;  // float copies of the values (single precision)
-  std::vector<Index> diag_slot_;  // [particles] slot of block (i, i)
+  std::vector<Index> diag_slot_;                    // [particles] slot of block (i, i)
   detail::Incidence springs_, triangles_;
   std::vector<Index> spring_slot_;    // [spring incidence entries] slot of (i, partner)
   std::vector<Index> triangle_slot_;  // [3 * triangle incidence entries] slot of (i, corner b), b = 0..2

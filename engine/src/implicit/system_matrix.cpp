@@ -105,8 +105,9 @@ namespace {
 // locked particles give 0. Returns sum x_i . y_i.
 template <class Block>
 double multiply_rows_with(const std::vector<std::uint8_t>& locked, const BlockCsr& fixed,
-                          const std::vector<Block>& fixed_val, const BlockCsr& pairs, const std::vector<Block>& pairs_val,
-                          std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) {
+                          const std::vector<Block>& fixed_val, const BlockCsr& pairs,
+                          const std::vector<Block>& pairs_val, std::span<const Vec2> x, std::span<Vec2> y, Index begin,
+                          Index end) {
   double xy = 0.0;
   for (Index i = begin; i < end; ++i) {
     if (locked[i]) {

@@ -36,15 +36,37 @@ void ImplicitEuler::step(const StepContext& c) {
     report_.converged = report_.converged && s.converged;
   };
 
-  // Linearised step at (x0, v0): A dv = h (f0 + h K v0).
+  // Linearised step at (x0, v0): A dv = h (f0 + h K v0) for the smooth forces.
+  // Penalty contacts are linearised at the predicted position x0 + h v0 instead: a
+  // particle that reaches a plane during the step then has the plane's stiffness
+  // in the matrix (linearised at x0, where it is not yet touching, it would have
+  // none and sink deep into the plane at large steps). Their terms are
+  //   h f_c(x0 + h v0) on the right and -h^2 K_c(x0 + h v0) in the matrix.
   const ForceState s0{c.t, p.x, p.v};
-  c.forces.jacobians(s0, J_, JacobianMode::solver);
-  c.forces.forces(s0, f_);
+  const ForceMask active = active_forces(c.scene);
+  const bool contacts = active.has(ForceKind::plane);
+  const ForceMask smooth = active.without(ForceKind::plane);
+  c.forces.jacobians(s0, J_, smooth, JacobianMode::solver);
+  c.forces.forces(s0, f_, smooth);
   c.forces.apply(J_, ForceSystem::Part::K, p.v, Kv_);
+  if (contacts) {
+    predicted_.resize(n);
+    contact_f_.resize(n);
+    for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
+      for (std::size_t i = bgn; i < end; ++i) predicted_[i] = p.x[i] + h * p.v[i];  // locked: v = 0
+    });
+    const ForceState sp{c.t + h, predicted_, p.v};
+    c.forces.forces(sp, contact_f_, ForceMask::only(ForceKind::plane));
+    c.forces.jacobians(sp, contact_J_, ForceMask::only(ForceKind::plane), JacobianMode::solver);
+    for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
+      for (std::size_t i = bgn; i < end; ++i) J_.particle_K[i] += contact_J_.particle_K[i];
+    });
+  }
   const double b_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
     double s = 0.0;
     for (std::size_t i = bgn; i < end; ++i) {
       b_[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * (f_[i] + h * Kv_[i]));
+      if (contacts && !p.locked[i]) b_[i] += h * contact_f_[i];
       s += b_[i].squaredNorm();
     }
     return s;

@@ -54,6 +54,8 @@ class Verlet final : public Integrator {
 //   (M - h D - h^2 K) dv = h (f0 + h K v0),  v' = v0 + dv,  x' = x0 + h v'
 // K and D are the solver Jacobians (JacobianMode::solver), so the matrix is SPD and
 // the system is solved with preconditioned CG, warm-started from the last dv.
+// Penalty plane contacts are linearised at the predicted position x0 + h v0
+// (implicit_euler.cpp says why).
 class ImplicitEuler final : public Integrator {
  public:
   explicit ImplicitEuler(const ImplicitSettings& settings) : settings_(settings) {}
@@ -68,8 +70,9 @@ class ImplicitEuler final : public Integrator {
   std::unique_ptr<SystemMatrix> matrix_;  // built on the first step, for that scene
   const Scene* matrix_scene_ = nullptr;
   ConjugateGradient cg_;
-  JacobianBlocks J_;
+  JacobianBlocks J_, contact_J_;
   std::vector<Vec2> f_, Kv_, b_, dv_, delta_, x0_, v0_;
+  std::vector<Vec2> predicted_, contact_f_;  // x0 + h v0, and the plane forces there
 };
 
 }  // namespace psys::detail
