@@ -11,7 +11,8 @@
 //   Eigen (b): "careful": the pattern built once, values refilled each step with
 //              coeffRef, the same CG.
 // Both baselines use psys's ForceSystem for forces, Jacobian blocks and K v (in a
-// task arena of the same thread count), the same right-hand side h (f0 + h K v0),
+// task arena of the same thread count), the same right-hand side h (f0 + h K v0)
+// (penalty plane contacts linearised at x0 + h v0, as ImplicitEuler::step does),
 // the same relative tolerance (scene cg_tolerance) and iteration cap, and warm
 // start from the previous dv, so only the linear algebra differs. BM_Verify checks
 // once per size, outside timing, that all three solve the same system to the
@@ -56,6 +57,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -171,9 +173,67 @@ void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
 // BM_Verify checks that it is bit-identical to Simulation::step.
 
 struct Phases {
-  double jacobians = 0, forces = 0, apply = 0, rhs = 0, build = 0, precond = 0, cg = 0, update = 0;
+  double jacobians = 0, forces = 0, apply = 0, contacts = 0, rhs = 0, build = 0, precond = 0, cg = 0, update = 0;
   std::int64_t cg_iterations = 0, unconverged = 0, steps = 0;
-  double total() const { return jacobians + forces + apply + rhs + build + precond + cg + update; }
+  double total() const { return jacobians + forces + apply + contacts + rhs + build + precond + cg + update; }
+};
+
+// The linearisation of ImplicitEuler::step, shared by all three steps: the smooth
+// forces and their solver blocks at (x0, v0); penalty plane contacts at the
+// predicted position x0 + h v0 (their forces go to the right-hand side, their
+// blocks into particle_K). Right-hand side b = h (f0 + h K v0) + h f_c.
+struct Linearisation {
+  JacobianBlocks J, contact_J;
+  std::vector<Vec2> f, Kv, predicted, contact_f;
+  bool contacts = false;
+
+  void compute(ForceSystem& fs, const Scene& sc, double t, Phases* ph) {
+    const auto& p = sc.particles;
+    const std::size_t n = p.x.size();
+    const double h = sc.params.time_step;
+    const Execution& ex = fs.execution();
+    const ForceMask active = active_forces(sc);
+    const ForceMask smooth = active.without(ForceKind::plane);
+    contacts = active.has(ForceKind::plane);
+    f.resize(n);
+    Kv.resize(n);
+    const ForceState s0{t, p.x, p.v};
+    const auto t0 = Clock::now();
+    fs.jacobians(s0, J, smooth, JacobianMode::solver);
+    const auto t1 = Clock::now();
+    fs.forces(s0, f, smooth);
+    const auto t2 = Clock::now();
+    fs.apply(J, ForceSystem::Part::K, p.v, Kv);
+    const auto t3 = Clock::now();
+    if (contacts) {
+      predicted.resize(n);
+      contact_f.resize(n);
+      for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) predicted[i] = p.x[i] + h * p.v[i];
+      });
+      const ForceState sp{t + h, predicted, p.v};
+      fs.forces(sp, contact_f, ForceMask::only(ForceKind::plane));
+      fs.jacobians(sp, contact_J, ForceMask::only(ForceKind::plane), JacobianMode::solver);
+      for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) J.particle_K[i] += contact_J.particle_K[i];
+      });
+    }
+    const auto t4 = Clock::now();
+    if (ph) {
+      ph->jacobians += seconds(t0, t1);
+      ph->forces += seconds(t1, t2);
+      ph->apply += seconds(t2, t3);
+      ph->contacts += seconds(t3, t4);
+    }
+  }
+  // Row i of the right-hand side, with the engine's arithmetic.
+  Vec2 rhs(const Scene& sc, std::size_t i) const {
+    if (sc.particles.locked[i]) return Vec2::Zero();
+    const double h = sc.params.time_step;
+    Vec2 b = Vec2(h * (f[i] + h * Kv[i]));
+    if (contacts) b += h * contact_f[i];
+    return b;
+  }
 };
 
 class PsysStepper {
@@ -183,10 +243,7 @@ class PsysStepper {
         fs_(scene_),
         A_(scene_),
         dv_(dv.empty() ? std::vector<Vec2>(s.particles.x.size(), Vec2::Zero()) : dv) {
-    const std::size_t n = scene_.particles.x.size();
-    f_.resize(n);
-    Kv_.resize(n);
-    b_.resize(n);
+    b_.resize(scene_.particles.x.size());
   }
 
   void step(Phases& ph) {
@@ -194,19 +251,13 @@ class PsysStepper {
     const std::size_t n = p.x.size();
     const double h = scene_.params.time_step;
     const Execution& ex = fs_.execution();
-    const auto t0 = Clock::now();
-    const ForceState s0{double(steps_) * h, p.x, p.v};
-    fs_.jacobians(s0, J_, JacobianMode::solver);
-    const auto t1 = Clock::now();
-    fs_.forces(s0, f_);
-    const auto t2 = Clock::now();
-    fs_.apply(J_, ForceSystem::Part::K, p.v, Kv_);
+    lin_.compute(fs_, scene_, double(steps_) * h, &ph);
     const auto t3 = Clock::now();
     for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-      for (std::size_t i = b; i < e; ++i) b_[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * (f_[i] + h * Kv_[i]));
+      for (std::size_t i = b; i < e; ++i) b_[i] = lin_.rhs(scene_, i);
     });
     const auto t4 = Clock::now();
-    A_.assemble(ex, J_, h);
+    A_.assemble(ex, lin_.J, h);
     const auto t5 = Clock::now();
     const CgStats st = cg_.solve(ex, A_, Preconditioner::block_jacobi, b_, dv_, scene_.params.cg_tolerance,
                                  int(scene_.params.cg_max_iterations));
@@ -220,9 +271,6 @@ class PsysStepper {
     });
     const auto t7 = Clock::now();
     ++steps_;
-    ph.jacobians += seconds(t0, t1);
-    ph.forces += seconds(t1, t2);
-    ph.apply += seconds(t2, t3);
     ph.rhs += seconds(t3, t4);
     ph.build += seconds(t4, t5);
     ph.cg += seconds(t5, t6);  // includes the block-Jacobi inverses and the initial residual
@@ -240,8 +288,8 @@ class PsysStepper {
   ForceSystem fs_;
   SystemMatrix A_;
   ConjugateGradient cg_;
-  JacobianBlocks J_;
-  std::vector<Vec2> f_, Kv_, b_, dv_;
+  Linearisation lin_;
+  std::vector<Vec2> b_, dv_;
   std::int64_t steps_ = 0;
 };
 
@@ -341,13 +389,14 @@ class EigenStepper {
  public:
   EigenStepper(const Scene& s, const std::vector<Vec2>& dv, EigenMode mode) : scene_(s), fs_(scene_), mode_(mode) {
     const std::size_t n = scene_.particles.x.size();
-    f_.resize(n);
-    Kv_.resize(n);
+    const auto& locked = scene_.particles.locked;
+    if (std::any_of(locked.begin(), locked.end(), [](std::uint8_t l) { return l != 0; }))
+      throw std::invalid_argument("the Eigen baselines do not filter locked particles");
     b_.resize(Eigen::Index(2 * n));
     dv_ = dv.empty() ? Eigen::VectorXd::Zero(Eigen::Index(2 * n)) : Eigen::VectorXd(flat(dv));
     if (mode_ == EigenMode::refill) {  // the pattern, once
-      fs_.jacobians(ForceState{0.0, scene_.particles.x, scene_.particles.v}, J_, JacobianMode::solver);
-      build_triplets(scene_, J_, scene_.params.time_step, triplets_, A_);
+      lin_.compute(fs_, scene_, 0.0, nullptr);
+      build_triplets(scene_, lin_.J, scene_.params.time_step, triplets_, A_);
       triplets_ = {};
       triplets_.shrink_to_fit();
     }
@@ -357,20 +406,14 @@ class EigenStepper {
     auto& p = scene_.particles;
     const std::size_t n = p.x.size();
     const double h = scene_.params.time_step;
-    const auto t0 = Clock::now();
-    const ForceState s0{double(steps_) * h, p.x, p.v};
-    fs_.jacobians(s0, J_, JacobianMode::solver);
-    const auto t1 = Clock::now();
-    fs_.forces(s0, f_);
-    const auto t2 = Clock::now();
-    fs_.apply(J_, ForceSystem::Part::K, p.v, Kv_);
+    lin_.compute(fs_, scene_, double(steps_) * h, &ph);
     const auto t3 = Clock::now();
-    for (std::size_t i = 0; i < n; ++i) b_.segment<2>(2 * Eigen::Index(i)) = h * (f_[i] + h * Kv_[i]);
+    for (std::size_t i = 0; i < n; ++i) b_.segment<2>(2 * Eigen::Index(i)) = lin_.rhs(scene_, i);
     const auto t4 = Clock::now();
     if (mode_ == EigenMode::triplets)
-      build_triplets(scene_, J_, h, triplets_, A_);
+      build_triplets(scene_, lin_.J, h, triplets_, A_);
     else
-      refill(scene_, J_, h, A_);
+      refill(scene_, lin_.J, h, A_);
     const auto t5 = Clock::now();
     cg_.setTolerance(scene_.params.cg_tolerance);
     cg_.setMaxIterations(Eigen::Index(scene_.params.cg_max_iterations));
@@ -378,15 +421,12 @@ class EigenStepper {
     const auto t6 = Clock::now();
     dv_ = cg_.solveWithGuess(b_, dv_);
     const auto t7 = Clock::now();
-    for (std::size_t i = 0; i < n; ++i) {  // jelly has no locked particles
+    for (std::size_t i = 0; i < n; ++i) {  // no locked particles (checked in the constructor)
       p.v[i] += dv_.segment<2>(2 * Eigen::Index(i));
       p.x[i] += h * p.v[i];
     }
     const auto t8 = Clock::now();
     ++steps_;
-    ph.jacobians += seconds(t0, t1);
-    ph.forces += seconds(t1, t2);
-    ph.apply += seconds(t2, t3);
     ph.rhs += seconds(t3, t4);
     ph.build += seconds(t4, t5);
     ph.precond += seconds(t5, t6);
@@ -404,8 +444,7 @@ class EigenStepper {
   Scene scene_;
   ForceSystem fs_;
   EigenMode mode_;
-  JacobianBlocks J_;
-  std::vector<Vec2> f_, Kv_;
+  Linearisation lin_;
   std::vector<Eigen::Triplet<double>> triplets_;
   SpMat A_;
   EigenCg cg_;
@@ -445,6 +484,7 @@ void per_step_counters(benchmark::State& state, const Phases& ph) {
   ms("ms_jacobians", ph.jacobians);
   ms("ms_forces", ph.forces);
   ms("ms_applyK", ph.apply);
+  ms("ms_contacts", ph.contacts);
   ms("ms_rhs", ph.rhs);
   ms("ms_matrix", ph.build);
   if (ph.precond > 0) ms("ms_cg_compute", ph.precond);
@@ -455,20 +495,17 @@ void per_step_counters(benchmark::State& state, const Phases& ph) {
 // A scene's matrix and blocks at the prepared state, for the component benchmarks.
 struct PsysSystem {
   explicit PsysSystem(Index n) : scene(prepared(n).scene), fs(scene), A(scene) {
-    const auto& p = scene.particles;
-    const double h = scene.params.time_step;
-    fs.jacobians(ForceState{0.0, p.x, p.v}, J, JacobianMode::solver);
-    std::vector<Vec2> f(p.x.size()), Kv(p.x.size());
-    fs.forces(ForceState{0.0, p.x, p.v}, f);
-    fs.apply(J, ForceSystem::Part::K, p.v, Kv);
-    b.resize(p.x.size());
-    for (std::size_t i = 0; i < b.size(); ++i) b[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * (f[i] + h * Kv[i]));
-    A.assemble(fs.execution(), J, h);
+    lin.compute(fs, scene, 0.0, nullptr);
+    b.resize(scene.particles.x.size());
+    for (std::size_t i = 0; i < b.size(); ++i) b[i] = lin.rhs(scene, i);
+    J = lin.J;
+    A.assemble(fs.execution(), J, scene.params.time_step);
   }
   Scene scene;
   ForceSystem fs;
   SystemMatrix A;
-  JacobianBlocks J;
+  Linearisation lin;
+  JacobianBlocks J;  // the step's blocks (lin.J); BM_PsysJacobiansAssemble overwrites it
   std::vector<Vec2> b;
 };
 
@@ -751,7 +788,8 @@ void BM_TriadTBB(benchmark::State& state) {
             double* __restrict a = t.a.data();
             const double* __restrict b = t.b.data();
             const double* __restrict c = t.c.data();
-            for (std::size_t i = r.begin(); i < r.end(); ++i) a[i] = b[i] + s * c[i];
+            const std::size_t end = r.end();
+            for (std::size_t i = r.begin(); i < end; ++i) a[i] = b[i] + s * c[i];
           },
           tbb::static_partitioner());
       benchmark::ClobberMemory();
@@ -792,6 +830,7 @@ void BM_TriadOMP(benchmark::State& state) {
 //   dx_a, dx_b        |x_eigen - x_psys| / |x_psys|
 //   step_bitwise      1 if PsysStepper's step equals Simulation::step bit for bit
 //   step_dv_a         |dv_eigen(a) - dv_sim| / |dv_sim| over one whole step
+//   ..._contact       the same from the state moved onto the floor (plane contacts)
 void BM_Verify(benchmark::State& state) {
   const Index n = Index(state.range(0));
   const Prepared& prep = prepared(n);
@@ -825,24 +864,40 @@ void BM_Verify(benchmark::State& state) {
       const double rp = res(xpsys), ra = res(xa), rb = res(xb);
       const double dxa = (xa - xpsys).norm() / xpsys.norm(), dxb = (xb - xpsys).norm() / xpsys.norm();
 
-      // One whole step from the prepared state with a cold start, three ways.
-      SimulationOptions opts{IntegratorKind::implicit_euler};
-      opts.threads = g_cpus;
-      opts.keep_last_good = false;
-      Simulation sim(prep.scene, opts);
-      sim.step();
-      PsysStepper mine(prep.scene, {});
-      Phases ph;
-      mine.step(ph);
-      const bool bitwise =
-          sim.scene().particles.x == mine.scene().particles.x && sim.scene().particles.v == mine.scene().particles.v;
-      EigenStepper ea(prep.scene, {}, EigenMode::triplets);
-      Phases eph;
-      ea.step(eph);
-      const Eigen::VectorXd v0 = flat(prep.scene.particles.v);
-      const Eigen::VectorXd dv_sim = flat(sim.scene().particles.v) - v0;
-      const Eigen::VectorXd dv_a = flat(ea.scene().particles.v) - v0;
-      const double step_dv = (dv_a - dv_sim).norm() / dv_sim.norm();
+      // One whole step with a cold start, three ways: from the prepared state, and
+      // from it moved down so that its bottom row presses into the floor (contacts).
+      struct StepCheck {
+        bool bitwise;
+        double dv_a;
+      };
+      auto check_step = [&](const Scene& from) {
+        SimulationOptions opts{IntegratorKind::implicit_euler};
+        opts.threads = g_cpus;
+        opts.keep_last_good = false;
+        Simulation sim(from, opts);
+        sim.step();
+        PsysStepper mine(from, {});
+        Phases ph;
+        mine.step(ph);
+        EigenStepper ea(from, {}, EigenMode::triplets);
+        Phases eph;
+        ea.step(eph);
+        const Eigen::VectorXd v0 = flat(from.particles.v);
+        const Eigen::VectorXd dv_sim = flat(sim.scene().particles.v) - v0;
+        const Eigen::VectorXd dv_a = flat(ea.scene().particles.v) - v0;
+        return StepCheck{
+            sim.scene().particles.x == mine.scene().particles.x && sim.scene().particles.v == mine.scene().particles.v,
+            (dv_a - dv_sim).norm() / dv_sim.norm()};
+      };
+      const StepCheck free_fall = check_step(prep.scene);
+      Scene pressed = prep.scene;
+      double bottom = 1e300;
+      for (std::size_t i = 0; i < pressed.particles.x.size(); ++i)
+        bottom = std::min(bottom, pressed.particles.x[i].y() - pressed.particles.radius[i]);
+      for (Vec2& x : pressed.particles.x) x.y() += -1.0 - bottom - 0.5 * pressed.particles.radius[0];
+      const StepCheck contact = check_step(pressed);
+      const bool bitwise = free_fall.bitwise && contact.bitwise;
+      const double step_dv = std::max(free_fall.dv_a, contact.dv_a);
 
       state.counters["matrix_rel_diff"] = matrix_diff;
       state.counters["refill_rel_diff"] = refill_diff;
@@ -854,7 +909,9 @@ void BM_Verify(benchmark::State& state) {
       state.counters["cg_iters_psys"] = ps.iterations;
       state.counters["cg_iters_eigen"] = double(ita);
       state.counters["step_bitwise"] = bitwise ? 1 : 0;
-      state.counters["step_dv_a"] = step_dv;
+      state.counters["step_dv_a"] = free_fall.dv_a;
+      state.counters["step_bitwise_contact"] = contact.bitwise ? 1 : 0;
+      state.counters["step_dv_a_contact"] = contact.dv_a;
       state.counters["prep_s"] = prep.prep_seconds;
       const bool ok = matrix_diff < 1e-12 && refill_diff < 1e-12 && rp < 2 * tol && ra < 2 * tol && rb < 2 * tol &&
                       dxa < 1e3 * tol && dxb < 1e3 * tol && bitwise && step_dv < 1e3 * tol && ps.converged &&

@@ -4,6 +4,8 @@
 // the order of accuracy.
 #include <gtest/gtest.h>
 
+#include "test_scenes.hpp"
+
 #include <Eigen/Eigenvalues>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
@@ -989,27 +991,7 @@ TEST(ImplicitConvergence, IterationCapIsReportedAndCanStopTheRun) {
 // 10. Order of accuracy and energy on the undamped oscillator (as in
 // test_integrators.cpp): particle 0 locked at the origin, particle 1 at (L + A, 0).
 
-struct Oscillator {
-  double k = 100.0, m = 1.0, L = 1.0, A = 0.1;
-  double omega() const { return std::sqrt(k / m); }
-  double x_exact(double t) const { return L + A * std::cos(omega() * t); }
-  double v_exact(double t) const { return -A * omega() * std::sin(omega() * t); }
-  Scene scene(double h) const {
-    Scene s;
-    s.name = "oscillator";
-    s.params.time_step = h;
-    s.params.viscous_damping = 0.0;
-    s.toggles.external = ExternalForce::none;
-    s.toggles.collisions = CollisionMode::none;
-    s.particles.add(Vec2(0.0, 0.0), Vec2::Zero(), m, 0.03, true);
-    s.particles.add(Vec2(L + A, 0.0), Vec2::Zero(), m, 0.03, false);
-    s.springs.ij.push_back({0, 1});
-    s.springs.rest.push_back(L);
-    s.springs.stiffness.push_back(k);
-    s.springs.damping.push_back(0.0);
-    return s;
-  }
-};
+using test::Oscillator;
 
 TEST(ImplicitOrder, FirstOrderAndDissipativeOnTheOscillator) {
   const Oscillator osc;
