@@ -630,15 +630,16 @@ void BM_PsysStep(benchmark::State& state) {
   state.counters["unconverged"] = double(sim->solver_summary().unconverged_steps);
 }
 
-// The same step through this file's copy of it, with its phases timed.
-void BM_PsysStepPhases(benchmark::State& state) {
-  const Index n = Index(state.range(0));
-  const Prepared& prep = prepared(n);
-  std::unique_ptr<PsysStepper> st;
-  Phases ph, untimed;
-  Arena(int(state.range(1))).run([&] {
-    auto restart = [&] {  // the prepared state and its warm start, plus one untimed step (allocations)
-      st = std::make_unique<PsysStepper>(prep.scene, prep.dv);
+// Times stepper->step(ph) once per iteration in an arena of `threads`, starting
+// from make() (the prepared state and its warm start, plus one untimed step for the
+// allocations) and starting over every kRestartEvery steps. Returns the stepper.
+template <class Make>
+auto run_steps_with_restarts(benchmark::State& state, int threads, Make&& make, Phases& ph) {
+  decltype(make()) st;
+  Phases untimed;
+  Arena(threads).run([&] {
+    auto restart = [&] {
+      st = make();
       st->step(untimed);
     };
     restart();
@@ -654,6 +655,16 @@ void BM_PsysStepPhases(benchmark::State& state) {
       ++since;
     }
   });
+  return st;
+}
+
+// The same step through this file's copy of it, with its phases timed.
+void BM_PsysStepPhases(benchmark::State& state) {
+  const Index n = Index(state.range(0));
+  const Prepared& prep = prepared(n);
+  Phases ph;
+  const auto st = run_steps_with_restarts(
+      state, int(state.range(1)), [&] { return std::make_unique<PsysStepper>(prep.scene, prep.dv); }, ph);
   common(state, st->scene().particles.size());
   per_step_counters(state, ph);
   state.counters["ms_total"] = 1e3 * ph.total() / double(std::max<std::int64_t>(1, ph.steps));
@@ -668,26 +679,9 @@ void BM_EigenStep(benchmark::State& state) {
   const int threads = int(state.range(1));
   const Prepared& prep = prepared(n);
   set_eigen_threads(threads);
-  std::unique_ptr<EigenStepper> st;
-  Phases ph, untimed;
-  Arena(threads).run([&] {
-    auto restart = [&] {  // the prepared state and its warm start, plus one untimed step
-      st = std::make_unique<EigenStepper>(prep.scene, prep.dv, Mode);
-      st->step(untimed);
-    };
-    restart();
-    std::int64_t since = 0;
-    for (auto _ : state) {
-      if (since == kRestartEvery) {
-        state.PauseTiming();
-        restart();
-        since = 0;
-        state.ResumeTiming();
-      }
-      st->step(ph);
-      ++since;
-    }
-  });
+  Phases ph;
+  const auto st = run_steps_with_restarts(
+      state, threads, [&] { return std::make_unique<EigenStepper>(prep.scene, prep.dv, Mode); }, ph);
   common(state, st->scene().particles.size());
   per_step_counters(state, ph);
   state.counters["nnz_per_row"] = double(st->matrix().nonZeros()) / double(st->matrix().rows());
