@@ -21,8 +21,13 @@ std::string_view to_string(Preconditioner p) {
   return "?";
 }
 
-CgStats ConjugateGradient::solve(const Execution& ex, const SystemMatrix& A, Preconditioner pc, std::span<const Vec2> b,
-                                 std::span<Vec2> x, double tolerance, int max_iterations) {
+CgStats ConjugateGradient::solve(const Execution& stage_ex, const SystemMatrix& A, Preconditioner pc,
+                                 std::span<const Vec2> b, std::span<Vec2> x, double tolerance, int max_iterations) {
+  // A CG pass moves about 4x the bytes per row that a force stage moves per
+  // particle (the SpMV reads ~9 blocks of 36 B a row), so it pays for a fork-join
+  // from a quarter of the stages' threshold (4096 rows by default).
+  Execution ex = stage_ex;
+  ex.serial_below = stage_ex.serial_below / 4;
   const std::size_t n = std::size_t(A.rows());
   r_.resize(n);
   z_.resize(n);
