@@ -169,7 +169,8 @@ void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
 
 // ---------------------------------------------------------------------------------
 // The psys implicit step through the public API: ImplicitEuler::step with its
-// defaults (block Jacobi, warm start, one linear solve), with its phases timed.
+// defaults (block Jacobi, one linear solve) but warm-started from the previous dv
+// like the Eigen baselines, with its phases timed.
 // BM_Verify checks that it is bit-identical to Simulation::step.
 
 struct Phases {
@@ -598,11 +599,16 @@ void BM_PsysCgIteration(benchmark::State& state) {
   state.counters["spmv_share_bytes"] = psys_spmv_bytes(s.A) / psys_cg_iteration_bytes(s.A);
 }
 
-// The whole step: Simulation::step with implicit Euler (block Jacobi, warm start).
+// The whole step: Simulation::step with implicit Euler (block Jacobi). Warm start
+// from the previous dv, as the Eigen baselines do (BM_PsysStep: the same linear
+// algebra problem), or psys's default linear extrapolation of the last two dv
+// (BM_PsysStepExtrapolated: what psys run does).
+template <ImplicitSettings::WarmStart Warm>
 void BM_PsysStep(benchmark::State& state) {
   const Index n = Index(state.range(0));
   const Prepared& prep = prepared(n);
   SimulationOptions opts{IntegratorKind::implicit_euler};
+  opts.implicit.warm_start = Warm;
   opts.threads = int(state.range(1));
   opts.keep_last_good = false;
   std::unique_ptr<Simulation> sim;
@@ -978,7 +984,8 @@ void register_all() {
   sized("BM_EigenSpMV", BM_EigenSpMV, true, 0);
   sized("BM_PsysCgIteration", BM_PsysCgIteration, true, 0);
   sized("BM_EigenCgIteration", BM_EigenCgIteration, true, 0);
-  sized("BM_PsysStep", BM_PsysStep, true, 1);
+  sized("BM_PsysStep", BM_PsysStep<ImplicitSettings::WarmStart::previous>, true, 1);
+  sized("BM_PsysStepExtrapolated", BM_PsysStep<ImplicitSettings::WarmStart::extrapolated>, true, 1);
   sized("BM_PsysStepPhases", BM_PsysStepPhases, true, 1);
   sized("BM_EigenStepTriplets", BM_EigenStep<EigenMode::triplets>, true, 2);
   sized("BM_EigenStepRefill", BM_EigenStep<EigenMode::refill>, true, 2);

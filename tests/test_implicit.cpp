@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <map>
 #include <numbers>
 #include <optional>
 #include <random>
@@ -1059,6 +1060,40 @@ TEST(ImplicitContacts, FastParticleDoesNotSinkIntoTheFloorAtLargeSteps) {
   std::printf("[ contact  ] deepest penetration at h = 0.05: %.4f m\n", -deepest);
   EXPECT_GT(deepest, -0.03);  // the centre never crosses the floor line
   EXPECT_GT(sim.scene().particles.x[0].y(), -1.0);
+}
+
+}  // namespace
+}  // namespace psys
+
+namespace psys {
+namespace {
+
+// The warm start changes only where CG starts: every mode reaches the tolerance,
+// the states agree to it, and the better guesses take fewer iterations on a falling,
+// landing jelly.
+TEST(ImplicitWarmStart, ExtrapolationTakesFewerIterationsAndReachesTheSameState) {
+  using Warm = ImplicitSettings::WarmStart;
+  std::map<Warm, double> mean;
+  std::map<Warm, std::vector<Vec2>> x;
+  for (Warm w : {Warm::none, Warm::previous, Warm::extrapolated}) {
+    SimulationOptions o{IntegratorKind::implicit_euler};
+    o.implicit.warm_start = w;
+    Scene s = make_jelly(900);
+    s.params.cg_tolerance = 1e-9;
+    Simulation sim(std::move(s), o);
+    for (int k = 0; k < 400; ++k) ASSERT_TRUE(sim.step());  // falls and lands at ~0.35 s
+    EXPECT_EQ(sim.solver_summary().unconverged_steps, 0);
+    mean[w] = sim.solver_summary().mean_cg_iterations();
+    x[w] = sim.scene().particles.x;
+  }
+  std::printf("[ warm     ] mean CG iterations: none %.1f, previous %.1f, extrapolated %.1f\n", mean[Warm::none],
+              mean[Warm::previous], mean[Warm::extrapolated]);
+  EXPECT_LT(mean[Warm::previous], mean[Warm::none]);
+  EXPECT_LT(mean[Warm::extrapolated], 0.9 * mean[Warm::previous]);
+  for (std::size_t i = 0; i < x[Warm::none].size(); ++i) {
+    EXPECT_NEAR((x[Warm::previous][i] - x[Warm::none][i]).norm(), 0.0, 1e-6);
+    EXPECT_NEAR((x[Warm::extrapolated][i] - x[Warm::none][i]).norm(), 0.0, 1e-6);
+  }
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <iostream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
 
@@ -36,6 +37,7 @@ struct RunArgs {
   std::string preconditioner = "block-jacobi";
   int newton = 1;
   std::string matrix_precision = "double";
+  std::string warm_start = "extrapolated";
   bool require_convergence = false;
   bool quiet = false;
   bool help_parameters = false;
@@ -99,6 +101,12 @@ int run(const RunArgs& a) {
   if (a.grain == 0) bad_option("--grain", "must be >= 1");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
+  using Warm = ImplicitSettings::WarmStart;
+  const std::map<std::string, Warm> warm_starts = {
+      {"none", Warm::none}, {"previous", Warm::previous}, {"extrapolated", Warm::extrapolated}};
+  if (!warm_starts.count(a.warm_start))
+    bad_option("--warm-start", "expected none, previous or extrapolated, got \"" + a.warm_start + "\"");
+  const Warm warm = warm_starts.at(a.warm_start);
   if (a.matrix_precision != "double" && a.matrix_precision != "float")
     bad_option("--matrix-precision", "expected double or float, got \"" + a.matrix_precision + "\"");
   const Preconditioner pc = parse_choice<Preconditioner>(
@@ -129,6 +137,7 @@ int run(const RunArgs& a) {
   opts.implicit.preconditioner = pc;
   opts.implicit.newton_iterations = a.newton;
   opts.implicit.single_precision_matrix = a.matrix_precision == "float";
+  opts.implicit.warm_start = warm;
   opts.require_convergence = a.require_convergence;
   Simulation sim(std::move(scene), opts);
   const Scene& sc = sim.scene();
@@ -197,6 +206,7 @@ int run(const RunArgs& a) {
       s["solver"] = {{"preconditioner", to_string(pc)},
                      {"newton_iterations", a.newton},
                      {"matrix_precision", a.matrix_precision},
+                     {"warm_start", a.warm_start},
                      {"cg_tolerance", sc.params.cg_tolerance},
                      {"cg_max_iterations", sc.params.cg_max_iterations},
                      {"cg_iterations_mean", ss.mean_cg_iterations()},
@@ -259,6 +269,9 @@ Command add_run_command(CLI::App& app) {
       ->capture_default_str();
   sub->add_option("--matrix-precision", a->matrix_precision,
                   "Implicit step: system matrix values in double or float (vectors stay double)")
+      ->capture_default_str();
+  sub->add_option("--warm-start", a->warm_start,
+                  "Implicit step: CG's first guess: none, previous (last dv) or extrapolated (2 dv[n-1] - dv[n-2])")
       ->capture_default_str();
   sub->add_flag("--require-convergence", a->require_convergence,
                 "Implicit step: a CG solve that misses its tolerance stops the run (exit 3)");

@@ -8,7 +8,7 @@ namespace psys::detail {
 void ImplicitEuler::reset() {
   matrix_.reset();
   matrix_scene_ = nullptr;
-  dv_.clear();
+  dv_history_ = 0;
 }
 
 void ImplicitEuler::step(const StepContext& c) {
@@ -22,9 +22,11 @@ void ImplicitEuler::step(const StepContext& c) {
     matrix_ = std::make_unique<SystemMatrix>(c.scene);
     matrix_->set_single_precision(settings_.single_precision_matrix);
     matrix_scene_ = &c.scene;
-    dv_.clear();
+    dv_history_ = 0;
   }
-  if (!settings_.warm_start || dv_.size() != n) dv_.assign(n, Vec2::Zero());
+  if (dv_.size() != n || settings_.warm_start == ImplicitSettings::WarmStart::none) dv_history_ = 0;
+  if (dv_history_ > 0 && h != dv_h_) dv_history_ = 0;  // the old solutions were for another step size
+  if (dv_history_ == 0) dv_.assign(n, Vec2::Zero());
   f_.resize(n);
   Kv_.resize(n);
   b_.resize(n);
@@ -72,6 +74,16 @@ void ImplicitEuler::step(const StepContext& c) {
     return s;
   });
   matrix_->assemble(ex, J_, h);
+  // Warm start: dv_ holds the last solution; extrapolate from the last two.
+  const bool extrapolate = settings_.warm_start == ImplicitSettings::WarmStart::extrapolated && dv_history_ >= 2;
+  dv_before_.resize(n);
+  for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
+    for (std::size_t i = bgn; i < end; ++i) {
+      const Vec2 last = dv_[i];
+      if (extrapolate) dv_[i] = 2.0 * last - dv_before_[i];
+      dv_before_[i] = last;
+    }
+  });
   record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, dv_, tol, max_it));
 
   if (settings_.newton_iterations > 1) {
@@ -110,6 +122,8 @@ void ImplicitEuler::step(const StepContext& c) {
     p.v[i] += dv_[i];
     p.x[i] += h * p.v[i];
   });
+  dv_h_ = h;
+  dv_history_ = settings_.warm_start == ImplicitSettings::WarmStart::none ? 0 : std::min(dv_history_ + 1, 2);
 }
 
 }  // namespace psys::detail
