@@ -23,6 +23,7 @@ add_library(psys_engine
   src/scene_json.cpp
   src/presets.cpp
   src/simulation.cpp
+  src/thread_pinning.cpp
 )
 add_library(psys::engine ALIAS psys_engine)
 set_target_properties(psys_engine PROPERTIES EXPORT_NAME engine OUTPUT_NAME psys)

@@ -105,6 +105,8 @@ TEST_F(Cli, OneAndTwoThreadsGiveIdenticalResults) {
     EXPECT_EQ(nlohmann::json::parse(read(fs::path(out("t2")) / "summary.json"))["threads"], 2);
     EXPECT_EQ(read(fs::path(out("t1")) / "final.csv"), read(fs::path(out("t2")) / "final.csv"));
     EXPECT_EQ(read(fs::path(out("t1")) / "energy.csv"), read(fs::path(out("t2")) / "energy.csv"));
+    ASSERT_EQ(psys(common + " --threads 2 --pin-threads --out " + out("t2p")).code, 0);
+    EXPECT_EQ(read(fs::path(out("t1")) / "final.csv"), read(fs::path(out("t2p")) / "final.csv"));
   }
 }
 

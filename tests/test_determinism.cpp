@@ -3,15 +3,19 @@
 #include <gtest/gtest.h>
 #include <oneapi/tbb/task_arena.h>
 
+#include <sched.h>
 #include <cmath>
+
 #include <cstring>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "psys/collisions.hpp"
 #include "psys/execution.hpp"
 #include "psys/forces.hpp"
 #include "psys/integrator.hpp"
+#include "psys/presets.hpp"
 #include "psys/scene.hpp"
 #include "psys/simulation.hpp"
 
@@ -242,3 +246,28 @@ TEST(DeterminismImpulse, ApplyImpulseCollisionsBitIdenticalInArenasOfOneAndTwo) 
 }
 
 }  // namespace
+
+namespace psys {
+namespace {
+
+// Pinning threads to CPUs changes where they run, never what they compute.
+TEST(DeterminismPinning, PinnedThreadsGiveTheSameResult) {
+  std::vector<std::vector<Vec2>> x;
+  for (bool pin : {false, true}) {
+    SimulationOptions o{IntegratorKind::implicit_euler};
+    o.threads = 2;
+    o.pin_threads = pin;
+    o.execution = Execution::always_parallel();
+    Simulation sim(make_jelly(400), o);
+    for (int k = 0; k < 20; ++k) ASSERT_TRUE(sim.step());
+    x.push_back(sim.scene().particles.x);
+  }
+  EXPECT_EQ(x[0], x[1]);
+  // The calling thread is not left pinned after the arena's work.
+  cpu_set_t mask;
+  ASSERT_EQ(sched_getaffinity(0, sizeof mask, &mask), 0);
+  EXPECT_EQ(CPU_COUNT(&mask), int(std::thread::hardware_concurrency()));
+}
+
+}  // namespace
+}  // namespace psys

@@ -7,6 +7,7 @@
 
 #include "parallel.hpp"
 #include "psys/collisions.hpp"
+#include "thread_pinning.hpp"
 
 namespace psys {
 
@@ -16,7 +17,12 @@ Simulation::Simulation(Scene scene, SimulationOptions options)
       arena_(
           std::make_unique<tbb::task_arena>(options.threads > 0 ? options.threads : int{tbb::task_arena::automatic})),
       forces_(std::make_unique<ForceSystem>(scene_, options.execution)),
-      integrator_(make_integrator(options.integrator, options.implicit)) {}
+      integrator_(make_integrator(options.integrator, options.implicit)) {
+  if (options.pin_threads) {
+    arena_->initialize();  // an observer needs an initialised arena
+    pinning_ = std::make_shared<detail::ThreadPinning>(*arena_);
+  }
+}
 
 Simulation::~Simulation() = default;
 

@@ -39,6 +39,7 @@ struct RunArgs {
   std::string matrix_precision = "double";
   std::string warm_start = "extrapolated";
   bool require_convergence = false;
+  bool pin_threads = false;
   bool quiet = false;
   bool help_parameters = false;
 };
@@ -133,6 +134,7 @@ int run(const RunArgs& a) {
   SimulationOptions opts;
   opts.integrator = *kind;
   opts.threads = a.threads;
+  opts.pin_threads = a.pin_threads;
   opts.execution = Execution{a.grain, a.serial_below};
   opts.implicit.preconditioner = pc;
   opts.implicit.newton_iterations = a.newton;
@@ -259,6 +261,7 @@ Command add_run_command(CLI::App& app) {
       ->allow_extra_args(false);  // one KEY=VALUE per --set, so SCENE can follow
   sub->add_flag("--help-parameters", a->help_parameters, "List the scene parameters and exit");
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
+  sub->add_flag("--pin-threads", a->pin_threads, "Pin each worker thread to its own CPU");
   sub->add_option("--out", a->out, "Output directory: summary.json, energy.csv, final.csv[, trajectory.csv]");
   sub->add_option("--every", a->every, "Write trajectory.csv every K steps (0: none)")->capture_default_str();
   sub->add_option("--energy-every", a->energy_every, "Write energy.csv every K steps (0: first and last only)")

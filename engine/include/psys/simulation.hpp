@@ -21,6 +21,9 @@ namespace psys {
 struct SimulationOptions {
   IntegratorKind integrator = IntegratorKind::symplectic_euler;
   int threads = 0;  // 0: as many as the machine has
+  // Pin arena slot i to the i-th allowed CPU while it works (thread_pinning.hpp);
+  // helps when another process competes for the CPUs. Results do not change.
+  bool pin_threads = false;
   Execution execution{};
   // Keep a copy of the state before each step, so that a blow-up can report (and
   // the caller write) the last good state. Costs one copy of x and v per step.
@@ -86,6 +89,7 @@ class Simulation {
   Scene scene_;
   SimulationOptions options_;
   std::unique_ptr<tbb::task_arena> arena_;
+  std::shared_ptr<void> pinning_;  // a detail::ThreadPinning observing arena_, if pin_threads
   std::unique_ptr<ForceSystem> forces_;
   std::unique_ptr<Integrator> integrator_;
   // time() = clock_base_ + (steps_ - clock_base_step_) * clock_h_: exact multiples of
