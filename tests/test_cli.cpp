@@ -224,7 +224,9 @@ TEST_F(Cli, SizedPresets) {
   for (const std::string& bad : std::vector<std::string>{
            "run octagon --n 100", "run jelly --n 2", "run " + out("j.json") + " --n 100",
            "run jelly --integrator implicit-euler --preconditioner ilu",
-           "run jelly --integrator implicit-euler --newton 0", "run jelly --set cg_max_iterations=2.5"}) {
+           "run jelly --integrator implicit-euler --newton 0", "run jelly --set cg_max_iterations=2.5",
+           "run jelly --integrator implicit-euler --warm-start guess",
+           "run jelly --integrator implicit-euler --matrix-precision half"}) {
     SCOPED_TRACE(bad);
     const auto r = psys(bad + " --out " + out("bad"));
     EXPECT_EQ(r.code, 2) << r.err;

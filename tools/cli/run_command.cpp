@@ -6,7 +6,6 @@
 #include <chrono>
 #include <cmath>
 #include <iostream>
-#include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
 
@@ -103,11 +102,8 @@ int run(const RunArgs& a) {
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
   using Warm = ImplicitSettings::WarmStart;
-  const std::map<std::string, Warm> warm_starts = {
-      {"none", Warm::none}, {"previous", Warm::previous}, {"extrapolated", Warm::extrapolated}};
-  if (!warm_starts.count(a.warm_start))
-    bad_option("--warm-start", "expected none, previous or extrapolated, got \"" + a.warm_start + "\"");
-  const Warm warm = warm_starts.at(a.warm_start);
+  const Warm warm =
+      parse_choice<Warm>("--warm-start", a.warm_start, std::array{Warm::none, Warm::previous, Warm::extrapolated});
   if (a.matrix_precision != "double" && a.matrix_precision != "float")
     bad_option("--matrix-precision", "expected double or float, got \"" + a.matrix_precision + "\"");
   const Preconditioner pc = parse_choice<Preconditioner>(

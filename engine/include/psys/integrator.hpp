@@ -17,8 +17,6 @@ enum class IntegratorKind { explicit_euler, symplectic_euler, midpoint, verlet, 
 inline constexpr IntegratorKind kAllIntegrators[] = {IntegratorKind::explicit_euler, IntegratorKind::symplectic_euler,
                                                      IntegratorKind::midpoint, IntegratorKind::verlet,
                                                      IntegratorKind::implicit_euler};
-inline constexpr IntegratorKind kExplicitIntegrators[] = {
-    IntegratorKind::explicit_euler, IntegratorKind::symplectic_euler, IntegratorKind::midpoint, IntegratorKind::verlet};
 
 // Command-line names: euler, symplectic-euler, midpoint, verlet, implicit-euler.
 std::string_view to_string(IntegratorKind k);
@@ -51,6 +49,8 @@ struct ImplicitSettings {
   // Store the system matrix's values in single precision (SystemMatrix::set_single_precision).
   bool single_precision_matrix = false;
 };
+
+std::string_view to_string(ImplicitSettings::WarmStart w);  // none, previous, extrapolated
 
 // What the last step's linear solves did.
 struct SolveReport {

@@ -15,6 +15,15 @@ std::string_view to_string(IntegratorKind k) {
   return "?";
 }
 
+std::string_view to_string(ImplicitSettings::WarmStart w) {
+  switch (w) {
+    case ImplicitSettings::WarmStart::none: return "none";
+    case ImplicitSettings::WarmStart::previous: return "previous";
+    case ImplicitSettings::WarmStart::extrapolated: return "extrapolated";
+  }
+  return "?";
+}
+
 std::optional<IntegratorKind> parse_integrator(std::string_view name) {
   for (IntegratorKind k : kAllIntegrators)
     if (to_string(k) == name) return k;
