@@ -7,6 +7,7 @@ add_library(psys_engine
   src/forces/drag.cpp
   src/forces/area.cpp
   src/forces/repulsion.cpp
+  src/grid.cpp
   src/force_system.cpp
   src/jacobian.cpp
   src/collisions_impulse.cpp

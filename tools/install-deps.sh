@@ -5,7 +5,7 @@ set -euo pipefail
 
 packages=(cmake g++ ninja-build pkg-config
           libeigen3-dev libtbb-dev libcli11-dev nlohmann-json3-dev
-          libgtest-dev libbenchmark-dev)
+          libgtest-dev libbenchmark-dev libnanoflann-dev)
 
 missing=()
 for p in "${packages[@]}"; do

@@ -42,6 +42,20 @@ double EnergyBreakdown::potential_total() const {
   return u;
 }
 
+std::int64_t max_candidate_pairs(Index particles) { return 128 * std::int64_t(particles) + (std::int64_t{1} << 24); }
+
+const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
+  grid_.build(exec_, s.x, scene_.params.repulsion_radius);
+  const Index n = Index(s.x.size());
+  if (grid_.candidate_pairs() > max_candidate_pairs(n))
+    throw TooManyPairs("repulsion: the " + std::to_string(n) + " particles are packed so densely that a pair sweep " +
+                       "would examine " + std::to_string(grid_.candidate_pairs()) + " candidate pairs (the limit is " +
+                       std::to_string(max_candidate_pairs(n)) + "); many particles sit within repulsion_radius " +
+                       std::to_string(scene_.params.repulsion_radius) + " of one another: spread them out or " +
+                       "lower repulsion_radius");
+  return grid_;
+}
+
 ForceSystem::ForceSystem(const Scene& scene, Execution execution) : scene_(scene), exec_(execution) {
   rebuild_topology();
 }
@@ -60,6 +74,8 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
   const Scene& sc = scene_;
   const bool springs = mask.has(ForceKind::spring) && sc.springs.size() > 0;
   const bool triangles = mask.has(ForceKind::area) && sc.triangles.size() > 0;
+  const bool repulsion = mask.has(ForceKind::repulsion) && sc.particles.size() > 1;
+  if (repulsion) build_grid(s);
 
   // Stage 1: element forces into their own slots.
   if (springs)
@@ -72,7 +88,7 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
     });
 
   // Stage 2: per particle, in a fixed order: per-particle kinds, springs, triangles,
-  // repulsion partners.
+  // then (over the grid's sorted positions) repulsion partners.
   detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
     const detail::ParticleRange r{sc, s, Index(b), Index(e)};
     for (std::size_t i = b; i < e; ++i) f[i].setZero();
@@ -94,8 +110,11 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
       for (std::size_t i = b; i < e; ++i)
         for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
           f[i] += triangle_f_[triangle_incidence_.entry[k]];
-    if (mask.has(ForceKind::repulsion)) repulsion::add_forces_all_pairs(sc, s, r.begin, r.end, f.data());
   });
+  if (repulsion)
+    detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
+      repulsion::add_forces_grid(sc, grid_, Index(b), Index(e), f.data());
+    });
 
   // Stage 3: drag springs, serially in index order.
   if (mask.has(ForceKind::drag) && sc.drags.size() > 0) {
@@ -143,19 +162,14 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
   out.drag_D.resize(nd);
   drag::element_blocks(sc, s, 0, Index(nd), mode, out.drag_K.data(), out.drag_D.data());
 
-  if (mask.has(ForceKind::repulsion)) {
-    repulsion::pair_blocks_all_pairs(sc, s, mode, out.pair_ij, out.pair_K);
+  if (mask.has(ForceKind::repulsion) && n > 1) {
+    repulsion::pair_blocks_grid(exec_, sc, s, build_grid(s), mode, out, pair_scratch_);
   } else {
     out.pair_ij.clear();
     out.pair_K.clear();
+    out.pair_start.assign(n + 1, 0);
+    out.pair_entry.clear();
   }
-  // Pairs come sorted (i < j, lexicographic), so filling rows in pair order lists
-  // each particle's partners in increasing order: first those below it, then above.
-  detail::Incidence pairs;
-  pairs.build(Index(n), out.pair_ij);
-  out.pair_start = std::move(pairs.start);
-  out.pair_entry = std::move(pairs.entry);
-  for (Index& e : out.pair_entry) e >>= 1;  // 2p + side -> p
 }
 
 void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2> v, std::span<Vec2> y) {
@@ -230,7 +244,12 @@ EnergyBreakdown ForceSystem::energy(const ForceState& s) const {
   if (mask.has(ForceKind::spring)) U[int(ForceKind::spring)] = element_sum(sc.springs.ij.size(), spring::range_energy);
   if (mask.has(ForceKind::area)) U[int(ForceKind::area)] = element_sum(sc.triangles.ijk.size(), area::range_energy);
   if (mask.has(ForceKind::drag)) U[int(ForceKind::drag)] = drag::range_energy(sc, s, 0, sc.drags.size());
-  if (mask.has(ForceKind::repulsion)) U[int(ForceKind::repulsion)] = element_sum(n, repulsion::energy_all_pairs);
+  if (mask.has(ForceKind::repulsion) && n > 1) {
+    build_grid(s);
+    U[int(ForceKind::repulsion)] = detail::deterministic_sum(exec_, n, [&](std::size_t b, std::size_t e) {
+      return repulsion::energy_grid(sc, grid_, Index(b), Index(e));
+    });
+  }
   return E;
 }
 

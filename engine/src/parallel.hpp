@@ -47,4 +47,35 @@ auto deterministic_sum(const Execution& ex, std::size_t n, Term&& term) {
   return sum;
 }
 
+// In place: v[0] = 0 and v[k + 1] holds count k on entry; on return v[k] is the sum
+// of counts 0 .. k-1 (so v is a CSR start array). Integer sums, so the split does
+// not matter; blocks of kScanBlock run in parallel above serial_below.
+template <class Int>
+void counts_to_starts(const Execution& ex, std::vector<Int>& v) {
+  constexpr std::size_t kScanBlock = 1u << 14;
+  const std::size_t n = v.size();
+  if (n < 2) return;
+  if (n < std::max<std::size_t>(ex.serial_below, 2 * kScanBlock)) {
+    for (std::size_t k = 1; k < n; ++k) v[k] += v[k - 1];
+    return;
+  }
+  const std::size_t blocks = (n + kScanBlock - 1) / kScanBlock;
+  std::vector<Int> offset(blocks + 1, 0);
+  const Execution by_block{1, 0};
+  for_ranges(by_block, blocks, [&](std::size_t b0, std::size_t b1) {
+    for (std::size_t b = b0; b < b1; ++b) {
+      Int s = 0;
+      for (std::size_t k = b * kScanBlock, e = std::min(n, k + kScanBlock); k < e; ++k) s += v[k];
+      offset[b + 1] = s;
+    }
+  });
+  for (std::size_t b = 1; b <= blocks; ++b) offset[b] += offset[b - 1];
+  for_ranges(by_block, blocks, [&](std::size_t b0, std::size_t b1) {
+    for (std::size_t b = b0; b < b1; ++b) {
+      Int s = offset[b];
+      for (std::size_t k = b * kScanBlock, e = std::min(n, k + kScanBlock); k < e; ++k) v[k] = s += v[k];
+    }
+  });
+}
+
 }  // namespace psys::detail

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <numbers>
 #include <stdexcept>
 #include <string>
@@ -11,7 +12,7 @@ namespace psys {
 
 namespace {
 
-constexpr std::array<PresetInfo, 7> kPresets = {{
+constexpr std::array<PresetInfo, 8> kPresets = {{
     {"single", "one particle at (-0.5, -0.5) thrown with velocity (14, -2); gravity, force collisions", false},
     {"circle", "100 particles on the circle of radius 0.9 moving tangentially; center force, force collisions", false},
     {"chain", "10 particles at (0.1 i, 0.8) joined by springs, particle 0 locked; gravity, force collisions", false},
@@ -25,6 +26,10 @@ constexpr std::array<PresetInfo, 7> kPresets = {{
      "a soft block of about n particles (default 1024) with springs and area triangles falling onto the "
      "floor; gravity, force collisions, area forces",
      true},
+    {"gas",
+     "n particles (default 1000) on a jittered lattice filling the box, pushing one another apart with the "
+     "radius-limited repulsion (about 15 neighbours each) until they settle into an even spread",
+     true},
 }};
 
 Scene base(std::string_view name) {
@@ -36,6 +41,16 @@ Scene base(std::string_view name) {
 
 void add(Scene& s, Vec2 x, Vec2 v = Vec2::Zero(), bool locked = false) {
   s.particles.add(x, v, s.params.particle_mass, s.params.particle_radius, locked);
+}
+
+// Uniform in [0, 1) from the k-th output of SplitMix64: the same numbers on every
+// platform (the standard library's distributions are implementation-defined).
+double unit_random(std::uint64_t seed, std::uint64_t k) {
+  std::uint64_t z = seed + (k + 1) * 0x9E3779B97F4A7C15ull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  z ^= z >> 31;
+  return double(z >> 11) * 0x1.0p-53;
 }
 
 }  // namespace
@@ -70,6 +85,25 @@ Scene make_jelly(Index n) {
   return s;
 }
 
+Scene make_gas(Index n) {
+  constexpr double kSide = 1.9, kNeighbours = 15.0;
+  constexpr std::uint64_t kSeed = 0x6761735f70737973ull;  // "gas_psys"
+  const Index cols = std::max<Index>(1, Index(std::ceil(std::sqrt(double(n)))));
+  const double a = kSide / double(cols);
+  Scene s = base("gas");
+  s.toggles.external = ExternalForce::none;
+  s.toggles.repulsion = true;
+  s.params.repulsion_radius = std::sqrt(kNeighbours * kSide * kSide / (std::numbers::pi * double(n)));
+  s.params.particle_radius = std::min(s.params.particle_radius, 0.25 * a);
+  for (Index k = 0; k < n; ++k) {
+    const Index i = k % cols, j = k / cols;
+    const double jx = 0.5 * (unit_random(kSeed, 2 * std::uint64_t(k)) - 0.5);
+    const double jy = 0.5 * (unit_random(kSeed, 2 * std::uint64_t(k) + 1) - 0.5);
+    add(s, Vec2(-0.5 * kSide + a * (double(i) + 0.5 + jx), -0.5 * kSide + a * (double(j) + 0.5 + jy)));
+  }
+  return s;
+}
+
 std::optional<Scene> make_preset(std::string_view name, const PresetOptions& options) {
   using std::numbers::pi;
   const auto info = std::find_if(kPresets.begin(), kPresets.end(), [&](const PresetInfo& p) { return p.name == name; });
@@ -80,6 +114,7 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
     throw std::invalid_argument("--n must be in [4, " + std::to_string(kMaxPresetParticles) + "], got " +
                                 std::to_string(*options.n));
   if (name == "jelly") return make_jelly(options.n.value_or(kDefaultJellyParticles));
+  if (name == "gas") return make_gas(options.n.value_or(kDefaultGasParticles));
   Scene s = base(name);
   if (name == "single") {
     add(s, {-0.5, -0.5}, {14.0, -2.0});

@@ -16,11 +16,13 @@
 #include <array>
 #include <cstdint>
 #include <span>
+#include <stdexcept>
 #include <string_view>
 #include <vector>
 
 #include "psys/detail/incidence.hpp"
 #include "psys/execution.hpp"
+#include "psys/grid.hpp"
 #include "psys/math.hpp"
 #include "psys/scene.hpp"
 
@@ -97,6 +99,27 @@ struct JacobianBlocks {
   Eigen::MatrixXd dense_D(const Scene& scene) const;
 };
 
+// Thrown when the particles are packed so densely within the repulsion radius that
+// one pair sweep would examine more than max_candidate_pairs(n) pairs (all n on one
+// point would need n^2): a clear stop instead of a run that never ends or fills
+// the memory with pairs.
+class TooManyPairs : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+// 128 per particle (about 3 times what an even spread with 15 neighbours needs)
+// plus 2^24, so that small scenes may cluster freely.
+std::int64_t max_candidate_pairs(Index particles);
+
+namespace detail {
+// Scratch of the repulsion's pair list (repulsion::pair_blocks_grid).
+struct PairScratch {
+  std::vector<Index> partner;      // [2 pairs] each particle's partners, sorted, CSR by pair_start
+  std::vector<Index> lower;        // [particles] how many of a particle's partners have a lower index
+  std::vector<Index> upper_start;  // [particles + 1] first pair (i, j > i) of each particle i
+};
+}  // namespace detail
+
 class ForceSystem {
  public:
   // Holds a reference to the scene; call rebuild_topology() after changing its
@@ -122,7 +145,14 @@ class ForceSystem {
   // Kinetic energy and the potential of each active conservative kind.
   EnergyBreakdown energy(const ForceState& s) const;
 
+  // The repulsion's grid as last built (at the state of the last evaluation that
+  // had the repulsion on).
+  const UniformGrid& grid() const { return grid_; }
+
  private:
+  // Builds grid_ at s.x with the repulsion radius; throws TooManyPairs.
+  const UniformGrid& build_grid(const ForceState& s) const;
+
   const Scene& scene_;
   Execution exec_;
   // Per-element force slots (stage 1): spring s writes slot s (force on its first
@@ -133,6 +163,9 @@ class ForceSystem {
   // Particle -> element incidence (incidence.hpp): spring entries are 2s + side,
   // triangle entries 3t + corner.
   detail::Incidence spring_incidence_, triangle_incidence_;
+  // Scratch, rebuilt by every evaluation with the repulsion on (also by energy()).
+  mutable UniformGrid grid_;
+  detail::PairScratch pair_scratch_;
 };
 
 }  // namespace psys

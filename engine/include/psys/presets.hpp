@@ -41,6 +41,17 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
 // stability limit shrinks like 1/side; the implicit step is what it is for.
 Scene make_jelly(Index n);
 inline constexpr Index kDefaultJellyParticles = 1024;
+
+// gas: exactly n particles at rest on a jittered square lattice filling
+// [-0.95, 0.95]^2 (spacing a = 1.9 / ceil(sqrt(n)), each point moved by up to a/4
+// in x and y by a fixed pseudo-random sequence, the same on every machine), with
+// the radius-limited repulsion on, no external force and force collisions with the
+// box. R = sqrt(15 A / (pi n)), A = 1.9^2, so that each particle has about 15
+// neighbours within R; C = 1 N, mass 0.1 kg, radius min(0.03, a/4) m, viscous
+// damping 0.1 kg/s (the course's defaults): the particles push apart and settle
+// into an even spread, as the report's 30, 100 and 250 did.
+Scene make_gas(Index n);
+inline constexpr Index kDefaultGasParticles = 1000;
 // Sized presets refuse more particles than this (about 2 GB of scene and scratch).
 inline constexpr Index kMaxPresetParticles = 20'000'000;
 

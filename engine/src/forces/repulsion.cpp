@@ -1,5 +1,9 @@
 #include "forces/repulsion.hpp"
 
+#include <algorithm>
+
+#include "parallel.hpp"
+
 namespace psys::repulsion {
 
 void add_forces_all_pairs(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* f) {
@@ -36,6 +40,104 @@ double energy_all_pairs(const Scene& scene, const ForceState& s, Index begin, In
   for (Index i = begin; i < end; ++i)
     for (Index j = i + 1; j < n; ++j) u += energy(s.x[i] - s.x[j], C, R);
   return u;
+}
+
+}  // namespace psys::repulsion
+
+namespace psys::repulsion {
+
+void add_forces_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end, Vec2* f) {
+  const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
+  const auto order = grid.order();
+  const double R2 = R * R;
+  UniformGrid::NeighbourBatch batch;
+  alignas(64) double scale[UniformGrid::kBatch];
+  for (Index k = begin; k < end; ++k) {
+    // Four partial sums (a fixed pattern, so still deterministic) keep the adds
+    // from waiting on one another. The scale loop has no branches, so it
+    // vectorises: a coincident pair (r2 = 0, no direction) is evaluated at r = R,
+    // where the scale is exactly 0.
+    double fx[4] = {0, 0, 0, 0}, fy[4] = {0, 0, 0, 0};
+    grid.for_each_neighbour_batch(k, batch, [&](const UniformGrid::NeighbourBatch& b) {
+      for (int q = 0; q < b.count; ++q) scale[q] = force_scale(b.r2[q] == 0.0 ? R2 : b.r2[q], C, R);
+      for (int q = 0; q < b.count; ++q) {
+        fx[q & 3] += scale[q] * b.dx[q];
+        fy[q & 3] += scale[q] * b.dy[q];
+      }
+    });
+    f[order[k]] += Vec2((fx[0] + fx[1]) + (fx[2] + fx[3]), (fy[0] + fy[1]) + (fy[2] + fy[3]));
+  }
+}
+
+double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end) {
+  const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
+  const auto order = grid.order();
+  double u = 0.0;
+  for (Index k = begin; k < end; ++k)
+    grid.for_each_neighbour(k, [&](Index m, const Vec2& d, double) {
+      if (order[m] > order[k]) u += energy(d, C, R);
+    });
+  return u;
+}
+
+void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState& s, const UniformGrid& grid,
+                      JacobianMode mode, JacobianBlocks& J, detail::PairScratch& w) {
+  const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
+  const std::size_t n = std::size_t(grid.particles());
+  const auto order = grid.order();
+  const auto rank = grid.rank();
+
+  // Every particle's partner count, then its partners, sorted by index.
+  J.pair_start.assign(n + 1, 0);
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      Index count = 0;
+      grid.for_each_neighbour(rank[i], [&](Index, const Vec2&, double) { ++count; });
+      J.pair_start[i + 1] = count;
+    }
+  });
+  detail::counts_to_starts(ex, J.pair_start);
+  w.partner.resize(std::size_t(J.pair_start[n]));
+  w.lower.resize(n);
+  w.upper_start.assign(n + 1, 0);
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      Index* first = w.partner.data() + J.pair_start[i];
+      Index* out = first;
+      grid.for_each_neighbour(rank[i], [&](Index m, const Vec2&, double) { *out++ = order[m]; });
+      std::sort(first, out);
+      w.lower[i] = Index(std::lower_bound(first, out, Index(i)) - first);
+      w.upper_start[i + 1] = Index(out - first) - w.lower[i];
+    }
+  });
+  detail::counts_to_starts(ex, w.upper_start);
+
+  // Pair p = (i, j > i) is the (p - upper_start[i])-th partner of i above i; the
+  // incidence entry of the lower side (j, i < j) finds i in j's sorted partners.
+  const std::size_t pairs = std::size_t(w.upper_start[n]);
+  J.pair_ij.resize(pairs);
+  J.pair_K.resize(pairs);
+  J.pair_entry.resize(w.partner.size());
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      const Index start = J.pair_start[i], count = J.pair_start[i + 1] - start;
+      for (Index q = 0; q < count; ++q) {
+        const Index j = w.partner[start + q];
+        Index p;
+        if (j > Index(i)) {
+          p = w.upper_start[i] + (q - w.lower[i]);
+          J.pair_ij[p] = {Index(i), j};
+          J.pair_K[p] = block(s.x[i] - s.x[j], C, R, mode);
+        } else {
+          const Index* first = w.partner.data() + J.pair_start[j];
+          const Index* last = w.partner.data() + J.pair_start[j + 1];
+          const Index pos = Index(std::lower_bound(first, last, Index(i)) - first);
+          p = w.upper_start[j] + (pos - w.lower[j]);
+        }
+        J.pair_entry[start + q] = p;
+      }
+    }
+  });
 }
 
 }  // namespace psys::repulsion

@@ -8,26 +8,34 @@
 // distance, along their true direction. A pair at exactly the same point has no
 // direction and exerts nothing.
 //
-// This file is the all-pairs evaluation, O(n^2): the oracle that any faster pair
-// search must reproduce.
+// The engine finds pairs with a uniform grid (grid.hpp; the *_grid functions). The
+// all-pairs evaluation, O(n^2), stays as the oracle the grid must reproduce.
 #pragma once
 #include <cmath>
 #include <vector>
 
 #include "psys/forces.hpp"
+#include "psys/grid.hpp"
 
 namespace psys::repulsion {
 
 // 1% of R: the force there is 99 C, stiff but finite.
 inline constexpr double kMinFraction = 0.01;
 
-inline Vec2 force(const Vec2& d, double C, double R) {
-  const double r2 = d.squaredNorm();
-  if (r2 >= R * R || r2 == 0.0) return Vec2::Zero();
+// f = scale * d for a pair at r2 = |d|^2 < R^2, r2 > 0: phi(rc) / r with the
+// clamped rc, written with one division.
+inline double force_scale(double r2, double C, double R) {
   const double r = std::sqrt(r2);
   const double rc = std::max(r, kMinFraction * R);
-  return (C * (R / rc - 1.0) / r) * d;
+  return C * (R - rc) / (rc * r);
 }
+
+// The force of a pair with r2 = |d|^2 already known.
+inline Vec2 force(const Vec2& d, double r2, double C, double R) {
+  if (r2 >= R * R || r2 == 0.0) return Vec2::Zero();
+  return force_scale(r2, C, R) * d;
+}
+inline Vec2 force(const Vec2& d, double C, double R) { return force(d, d.squaredNorm(), C, R); }
 
 // Mode solver keeps only phi'(r) n n^T (forces.hpp).
 inline Mat2 block(const Vec2& d, double C, double R, JacobianMode mode = JacobianMode::exact) {
@@ -61,5 +69,17 @@ void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, JacobianMode
                            std::vector<std::array<Index, 2>>& ij, std::vector<Mat2>& K);
 // Energy of the pairs (i, j > i) for i in [begin, end).
 double energy_all_pairs(const Scene& scene, const ForceState& s, Index begin, Index end);
+
+// The same over a grid built at s.x with radius R. Forces: f[order[k]] += the
+// repulsion on the particle at each sorted position k in [begin, end).
+void add_forces_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end, Vec2* f);
+// Energy of the pairs whose lower-index particle sits at sorted positions [begin, end).
+double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end);
+
+// J.pair_ij, pair_K, pair_start and pair_entry from the grid: the same pairs, in
+// the same order, as pair_blocks_all_pairs and Incidence would give. Parallel and
+// deterministic.
+void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState& s, const UniformGrid& grid,
+                      JacobianMode mode, JacobianBlocks& J, detail::PairScratch& scratch);
 
 }  // namespace psys::repulsion
