@@ -35,9 +35,11 @@
 //                                          thread i on CPU i mod #CPUs)
 // Run: build/release/bench/psys_bench_implicit --benchmark_filter=n:50000
 #include <benchmark/benchmark.h>
+
 #include <omp.h>
 #include <pthread.h>
 #include <sched.h>
+#include "bench_flags.hpp"
 
 #include <oneapi/tbb/blocked_range.h>
 #include <oneapi/tbb/parallel_for.h>
@@ -927,16 +929,6 @@ void BM_Verify(benchmark::State& state) {
 
 // ---------------------------------------------------------------------------------
 
-std::vector<std::int64_t> parse_list(std::string_view s) {
-  std::vector<std::int64_t> out;
-  while (!s.empty()) {
-    const auto comma = s.find(',');
-    out.push_back(std::stoll(std::string(s.substr(0, comma))));
-    s = comma == std::string_view::npos ? std::string_view{} : s.substr(comma + 1);
-  }
-  return out;
-}
-
 void register_all() {
   using Fn = void (*)(benchmark::State&);
   // Whole steps at the largest sizes run a fixed count; the rest run for the usual min time.
@@ -995,25 +987,17 @@ void register_all() {
 
 int main(int argc, char** argv) {
   g_cpus = std::max(1, int(std::thread::hardware_concurrency()));
-  std::vector<char*> rest;  // argv without this file's flags
-  for (int i = 0; i < argc; ++i) {
-    const std::string_view a = argv[i];
-    auto value = [&](std::string_view flag) -> std::optional<std::string_view> {
-      if (a.substr(0, flag.size()) == flag) return a.substr(flag.size());
-      return std::nullopt;
-    };
-    if (a == "--psys_pin") {
-      g_pin = true;
-    } else if (auto v = value("--psys_sizes=")) {
-      g_sizes = parse_list(*v);
-    } else if (auto w = value("--psys_threads=")) {
-      g_threads = parse_list(*w);
-    } else if (auto m = value("--psys_triad_mib=")) {
+  psys::bench::PsysFlags flags{g_sizes, g_threads, false};
+  std::vector<char*> rest = psys::bench::parse_psys_flags(argc, argv, flags, [](std::string_view a) {
+    if (auto m = psys::bench::flag_value(a, "--psys_triad_mib=")) {
       g_triad_mib = std::size_t(std::stoull(std::string(*m)));
-    } else {
-      rest.push_back(argv[i]);
+      return true;
     }
-  }
+    return false;
+  });
+  g_sizes = flags.sizes;
+  g_threads = flags.threads;
+  g_pin = flags.pin;
   int rest_argc = int(rest.size());
   if (g_pin) pin_all_threads();
   register_all();

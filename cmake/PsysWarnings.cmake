@@ -4,8 +4,10 @@ function(psys_target_defaults target)
   target_compile_features(${target} PUBLIC cxx_std_20)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
   # No errno from sqrt and friends (psys never reads errno): lets the compiler
-  # vectorise loops that take square roots, such as the repulsion's.
-  target_compile_options(${target} PRIVATE -fno-math-errno)
+  # vectorise loops that take square roots, such as the repulsion's. No fused
+  # multiply-adds behind our back: a build with -march=native computes the same
+  # numbers as the portable one, and scalar and SIMD paths agree bit for bit.
+  target_compile_options(${target} PRIVATE -fno-math-errno -ffp-contract=off)
   if(PSYS_NATIVE)
     target_compile_options(${target} PRIVATE -march=native)
   endif()

@@ -10,6 +10,7 @@ add_executable(psys_tests
   test_scene_json.cpp
   test_presets.cpp
   test_implicit.cpp
+  test_grid.cpp
 )
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})

@@ -234,6 +234,50 @@ TEST_F(Cli, SizedPresets) {
   }
 }
 
+// Reordered arrays do not show: final.csv lists the same ids in the same order, and
+// the same values to round-off, as a run that never reorders.
+TEST_F(Cli, ReorderingKeepsTheOutputsInIdOrder) {
+  ASSERT_EQ(psys("run bodies --steps 200 --every 50 --out " + out("r")).code, 0);
+  ASSERT_EQ(psys("run bodies --steps 200 --every 50 --reorder-every 0 --out " + out("p")).code, 0);
+  EXPECT_GT(nlohmann::json::parse(read(fs::path(out("r")) / "summary.json"))["reorders"].get<int>(), 0);
+  EXPECT_EQ(nlohmann::json::parse(read(fs::path(out("p")) / "summary.json"))["reorders"].get<int>(), 0);
+  for (const char* file : {"final.csv", "trajectory.csv"}) {
+    std::ifstream a(fs::path(out("r")) / file), b(fs::path(out("p")) / file);
+    std::string la, lb;
+    std::getline(a, la);
+    std::getline(b, lb);
+    int rows = 0, id_column = std::string(file) == "final.csv" ? 0 : 2;
+    double worst = 0;
+    while (std::getline(a, la) && std::getline(b, lb)) {
+      std::vector<double> va, vb;
+      std::stringstream sa(la), sb(lb);
+      for (std::string f; std::getline(sa, f, ',');) va.push_back(std::stod(f));
+      for (std::string f; std::getline(sb, f, ',');) vb.push_back(std::stod(f));
+      ASSERT_EQ(va.size(), vb.size());
+      ASSERT_EQ(va[id_column], vb[id_column]) << file << " row " << rows;
+      for (std::size_t c = id_column + 1; c < va.size(); ++c) worst = std::max(worst, std::abs(va[c] - vb[c]));
+      ++rows;
+    }
+    EXPECT_GE(rows, 900) << file;
+    EXPECT_LT(worst, 1e-9) << file;
+  }
+}
+
+TEST_F(Cli, ScenesTooDenseForThePairSweepAreRefused) {
+  std::string json = R"({"version": 1, "toggles": {"repulsion": true}, "particles": [)";
+  for (int i = 0; i < 6000; ++i) json += std::string(i ? "," : "") + R"({"x": [0.5, 0.5]})";
+  const std::string dense = write("dense.json", json + "]}");
+  const auto r = psys("run " + dense + " --steps 10 --out " + out("dense"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  for (const char* e : {"dense.json", "repulsion", "candidate pairs", "repulsion_radius"})
+    EXPECT_NE(r.err.find(e), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out("dense")));
+  const auto bad = psys("run gas --reorder-every -1 --out " + out("bad"));
+  EXPECT_EQ(bad.code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--reorder-every"), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(out("bad")));
+}
+
 TEST_F(Cli, SceneCommand) {
   EXPECT_EQ(psys("scene --list").code, 0);
   EXPECT_NE(read(dir_ / "stdout.txt").find("octagon"), std::string::npos);

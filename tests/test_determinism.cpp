@@ -271,3 +271,107 @@ TEST(DeterminismPinning, PinnedThreadsGiveTheSameResult) {
 
 }  // namespace
 }  // namespace psys
+
+namespace psys {
+namespace {
+
+// Periodic reordering of the particle arrays (SimulationOptions::reorder_every).
+struct ById {
+  std::vector<Vec2> x, v;
+  std::vector<Index> index_of_id;
+  std::int64_t reorders = 0;
+};
+
+ById run_by_id(const Scene& scene, IntegratorKind kind, int reorder_every, int threads, Execution exec, int steps) {
+  SimulationOptions o;
+  o.integrator = kind;
+  o.threads = threads;
+  o.execution = exec;
+  o.reorder_every = reorder_every;
+  Simulation sim(scene, o);
+  for (int k = 0; k < steps; ++k) EXPECT_TRUE(sim.step()) << "step " << k;
+  const auto& p = sim.scene().particles;
+  ById r;
+  r.x.resize(p.x.size());
+  r.v.resize(p.x.size());
+  r.index_of_id.assign(p.x.size(), -1);
+  for (Index i = 0; i < p.size(); ++i) {
+    r.x[p.id[i]] = p.x[i];
+    r.v[p.id[i]] = p.v[i];
+    r.index_of_id[p.id[i]] = i;
+  }
+  r.reorders = sim.reorders();
+  return r;
+}
+
+double max_difference(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
+  double d = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) d = std::max(d, (a[i] - b[i]).lpNorm<Eigen::Infinity>());
+  return d;
+}
+
+TEST(Reorder, PermuteParticlesRenumbersTheTopologyAndKeepsIds) {
+  Scene s = make_bodies(90);
+  s.drags.particle.push_back(3);
+  s.drags.stiffness.push_back(1.0);
+  s.drags.damping.push_back(0.0);
+  s.drags.path.push_back({{0.0, Vec2(0, 0)}});
+  const Scene before = s;
+  std::vector<Index> new_to_old(s.particles.x.size());
+  for (std::size_t k = 0; k < new_to_old.size(); ++k) new_to_old[k] = Index((k * 37 + 11) % new_to_old.size());
+  permute_particles(s, new_to_old);
+  for (std::size_t k = 0; k < new_to_old.size(); ++k) {
+    EXPECT_EQ(s.particles.x[k], before.particles.x[new_to_old[k]]);
+    EXPECT_EQ(s.particles.id[k], before.particles.id[new_to_old[k]]);
+    EXPECT_EQ(s.particles.mass[k], before.particles.mass[new_to_old[k]]);
+  }
+  // Every element joins the same particles (by id) as before, in the same order.
+  for (Index e = 0; e < s.springs.size(); ++e)
+    for (int c = 0; c < 2; ++c)
+      EXPECT_EQ(s.particles.id[s.springs.ij[e][c]], before.particles.id[before.springs.ij[e][c]]);
+  for (Index e = 0; e < s.triangles.size(); ++e)
+    for (int c = 0; c < 3; ++c)
+      EXPECT_EQ(s.particles.id[s.triangles.ijk[e][c]], before.particles.id[before.triangles.ijk[e][c]]);
+  EXPECT_EQ(s.particles.id[s.drags.particle[0]], 3);
+  std::vector<Index> bad(new_to_old.begin(), new_to_old.end() - 1);
+  EXPECT_THROW(permute_particles(s, bad), std::invalid_argument);
+}
+
+// Reordering changes the order of sums only: the same run by id to round-off,
+// explicit and implicit (whose warm start follows the particles).
+TEST(Reorder, ResultsMatchAnUnreorderedRunById) {
+  const Scene scene = make_bodies(900);
+  for (IntegratorKind kind :
+       {IntegratorKind::symplectic_euler, IntegratorKind::verlet, IntegratorKind::implicit_euler}) {
+    SCOPED_TRACE(std::string(to_string(kind)));
+    const ById plain = run_by_id(scene, kind, 0, 2, Execution{}, 300);
+    const ById reordered = run_by_id(scene, kind, 7, 2, Execution{}, 300);
+    EXPECT_EQ(plain.reorders, 0);
+    EXPECT_EQ(reordered.reorders, 300 / 7);
+    EXPECT_LT(max_difference(plain.x, reordered.x), 1e-9);
+    EXPECT_LT(max_difference(plain.v, reordered.v), 1e-7);
+    EXPECT_GT(max_difference(plain.x, scene.particles.x), 1e-3);  // they moved: the comparison means something
+    // The arrays really were permuted.
+    Index moved = 0;
+    for (std::size_t id = 0; id < reordered.index_of_id.size(); ++id) moved += reordered.index_of_id[id] != Index(id);
+    EXPECT_GT(moved, 100);
+  }
+}
+
+TEST(Reorder, BitIdenticalInArenasOfOneAndTwoAndSerial) {
+  const Scene scene = make_bodies(900);
+  for (IntegratorKind kind : {IntegratorKind::symplectic_euler, IntegratorKind::implicit_euler}) {
+    SCOPED_TRACE(std::string(to_string(kind)));
+    const ById one = run_by_id(scene, kind, 5, 1, Execution::always_parallel(), 60);
+    const ById two = run_by_id(scene, kind, 5, 2, Execution::always_parallel(), 60);
+    const ById serial = run_by_id(scene, kind, 5, 2, Execution{}, 60);  // 900 particles: the serial path
+    for (const ById* o : {&two, &serial}) {
+      EXPECT_EQ(one.index_of_id, o->index_of_id);
+      expect_bit_identical(one.x, o->x, "positions");
+      expect_bit_identical(one.v, o->v, "velocities");
+    }
+  }
+}
+
+}  // namespace
+}  // namespace psys

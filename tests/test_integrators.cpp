@@ -200,24 +200,35 @@ TEST(IntegratorEnergy, ExplicitEulerGainsEnergy) {
 // ---------------------------------------------------------------------------------
 // Locked particles.
 
+// Particles are followed by id: with the repulsion on, the simulation reorders
+// its arrays every 100 steps.
 void expect_locked_never_move(Scene scene, IntegratorKind kind, int steps) {
-  std::vector<Index> locked;
+  std::vector<Index> locked;  // ids
   for (Index i = 0; i < scene.particles.size(); ++i)
-    if (scene.particles.locked[i]) locked.push_back(i);
+    if (scene.particles.locked[i]) locked.push_back(scene.particles.id[i]);
   ASSERT_FALSE(locked.empty());
-  const std::vector<Vec2> x0 = scene.particles.x;
+  auto by_id = [](const Particles& p, const std::vector<Vec2>& values) {
+    std::vector<Vec2> out(values.size());
+    for (Index i = 0; i < p.size(); ++i) out[p.id[i]] = values[i];
+    return out;
+  };
+  const std::vector<Vec2> x0 = by_id(scene.particles, scene.particles.x);
   Simulation sim(std::move(scene), SimulationOptions{kind});
   for (int s = 0; s < steps; ++s) {
     ASSERT_TRUE(sim.step()) << "blow-up at step " << s << ": " << sim.blow_up()->reason;
-    for (Index i : locked) {
-      ASSERT_EQ(sim.scene().particles.x[i], x0[i]) << "locked particle " << i << " moved at step " << s + 1;
-      ASSERT_EQ(sim.scene().particles.v[i], Vec2::Zero()) << "locked particle " << i << " got a velocity";
+    const auto& p = sim.scene().particles;
+    const std::vector<Vec2> x = by_id(p, p.x), v = by_id(p, p.v);
+    for (Index id : locked) {
+      ASSERT_EQ(x[id], x0[id]) << "locked particle " << id << " moved at step " << s + 1;
+      ASSERT_EQ(v[id], Vec2::Zero()) << "locked particle " << id << " got a velocity";
     }
   }
   // The free particles did move (the test is not vacuous).
+  const auto& p = sim.scene().particles;
+  const std::vector<Vec2> x = by_id(p, p.x);
   double moved = 0.0;
-  for (Index i = 0; i < sim.scene().particles.size(); ++i)
-    if (!sim.scene().particles.locked[i]) moved = std::max(moved, (sim.scene().particles.x[i] - x0[i]).norm());
+  for (Index i = 0; i < p.size(); ++i)
+    if (!p.locked[i]) moved = std::max(moved, (x[p.id[i]] - x0[p.id[i]]).norm());
   EXPECT_GT(moved, 1e-3);
 }
 

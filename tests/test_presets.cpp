@@ -1,7 +1,9 @@
-// The six course presets: exact geometry from PHYSICS.md, and each one runs.
+// The presets: the six course scenes (exact geometry from PHYSICS.md), and the sized jelly, gas and bodies.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <stdexcept>
 
@@ -130,6 +132,117 @@ TEST(Presets, OctagonStaysInTheBox) {
     EXPECT_LT(std::abs(x.x()), 1.05);
     EXPECT_LT(std::abs(x.y()), 1.05);
   }
+}
+
+}  // namespace
+}  // namespace psys
+
+namespace psys {
+namespace {
+
+// Nearest-neighbour distances (brute force; small scenes only).
+std::vector<double> nearest_neighbour_distances(const std::vector<Vec2>& x) {
+  std::vector<double> d(x.size(), std::numeric_limits<double>::infinity());
+  for (std::size_t i = 0; i < x.size(); ++i)
+    for (std::size_t j = 0; j < x.size(); ++j)
+      if (i != j) d[i] = std::min(d[i], (x[i] - x[j]).norm());
+  return d;
+}
+
+struct Spread {
+  double mean, cv, min_over_mean;
+};
+Spread spread(const std::vector<Vec2>& x) {
+  const auto d = nearest_neighbour_distances(x);
+  double mean = 0, var = 0;
+  for (double v : d) mean += v / double(d.size());
+  for (double v : d) var += (v - mean) * (v - mean) / double(d.size());
+  return {mean, std::sqrt(var) / mean, *std::min_element(d.begin(), d.end()) / mean};
+}
+
+TEST(Presets, GasLayout) {
+  for (Index n : {30, 100, 250, 10000}) {
+    const Scene s = make_gas(n);
+    ASSERT_EQ(s.particles.size(), n);
+    EXPECT_TRUE(s.toggles.repulsion);
+    EXPECT_EQ(s.toggles.external, ExternalForce::none);
+    for (const Vec2& x : s.particles.x) EXPECT_LT(x.lpNorm<Eigen::Infinity>(), 0.95 + 1e-12);
+    // About 15 neighbours within R on average (the lattice's density, minus the edges).
+    const double R = s.params.repulsion_radius;
+    std::int64_t pairs = 0;
+    for (Index i = 0; i < n; ++i)
+      for (Index j = i + 1; j < n; ++j) pairs += (s.particles.x[i] - s.particles.x[j]).norm() < R;
+    const double neighbours = 2.0 * double(pairs) / double(n);
+    if (n >= 10000) {
+      EXPECT_NEAR(neighbours, 15.0, 2.0) << n;
+    }
+    EXPECT_GT(neighbours, 5.0) << n;
+  }
+  // The same numbers everywhere: the jitter is not from the standard distributions.
+  EXPECT_EQ(make_gas(100).particles.x, make_gas(100).particles.x);
+}
+
+// The report ran the repulsion on 30, 100 and 250 particles and saw them settle
+// into an even spread: the jittered start's uneven spacing evens out.
+TEST(Presets, GasSettlesIntoAnEvenSpread) {
+  for (Index n : {30, 100, 250}) {
+    SCOPED_TRACE(n);
+    Simulation sim(make_gas(n), {IntegratorKind::symplectic_euler});
+    const Spread before = spread(sim.scene().particles.x);
+    for (int k = 0; k < 10000; ++k) ASSERT_TRUE(sim.step()) << "step " << k;
+    const Spread after = spread(sim.scene().particles.x);
+    const EnergyBreakdown e = sim.energy();
+    EXPECT_LT(e.kinetic, 1e-3 * e.potential_total());  // at rest
+    EXPECT_LT(after.cv, 0.1);                          // even spacing (the start has 0.14-0.21)
+    EXPECT_LT(after.cv, 0.5 * before.cv);
+    EXPECT_GT(after.min_over_mean, 0.8);       // nobody crowded (the start has 0.7)
+    EXPECT_GT(after.mean, 1.2 * before.mean);  // spread out to fill the box
+    for (const Vec2& x : sim.scene().particles.x) EXPECT_LT(x.lpNorm<Eigen::Infinity>(), 1.0);
+  }
+}
+
+TEST(Presets, BodiesLayout) {
+  const Scene s = make_bodies(900);
+  ASSERT_EQ(s.particles.size(), 900);
+  EXPECT_EQ(s.springs.size(), 16 * 100);
+  EXPECT_EQ(s.triangles.size(), 8 * 100);
+  EXPECT_TRUE(s.toggles.repulsion && s.toggles.area);
+  // No body pushes on itself at rest: R is shorter than every spring.
+  for (double L : s.springs.rest) EXPECT_GT(L, s.params.repulsion_radius);
+  // ... and no two bodies start within reach of each other.
+  for (Index i = 0; i < s.particles.size(); ++i)
+    for (Index j = i + 1; j < s.particles.size(); ++j)
+      if (i / 9 != j / 9) {
+        EXPECT_GT((s.particles.x[i] - s.particles.x[j]).norm(), s.params.repulsion_radius);
+      }
+}
+
+// The bodies fall, collide through the repulsion and pile up on the floor without
+// passing through one another or losing their shape.
+TEST(Presets, BodiesPileUpWithoutInterpenetrating) {
+  const Scene start = make_bodies(kDefaultBodiesParticles);
+  const double r = (start.particles.x[0] - start.particles.x[8]).norm();
+  Simulation sim(Scene(start), {IntegratorKind::symplectic_euler});
+  const auto steps = std::int64_t(std::ceil(3.0 / start.params.time_step));
+  for (std::int64_t k = 0; k < steps; ++k) ASSERT_TRUE(sim.step()) << "step " << k;
+  // Compare by id: the simulation reorders its arrays.
+  const auto& p = sim.scene().particles;
+  std::vector<Vec2> x(p.x.size());
+  for (Index i = 0; i < p.size(); ++i) x[p.id[i]] = p.x[i];
+  const Index bodies = p.size() / 9;
+  double lowest = 1.0;
+  for (Index a = 0; a < bodies; ++a) {
+    lowest = std::min(lowest, x[9 * a + 8].y());
+    double area = 0;
+    for (int k = 0; k < 8; ++k)
+      area += 0.5 * (x[9 * a + k].x() * x[9 * a + (k + 1) % 8].y() - x[9 * a + (k + 1) % 8].x() * x[9 * a + k].y());
+    EXPECT_NEAR(area, 2.0 * std::sqrt(2.0) * r * r, 0.15 * 2.0 * std::sqrt(2.0) * r * r) << "body " << a;
+    for (Index b = a + 1; b < bodies; ++b)
+      EXPECT_GT((x[9 * a + 8] - x[9 * b + 8]).norm(), 1.5 * r) << "bodies " << a << " and " << b << " overlap";
+  }
+  EXPECT_LT(lowest, -1.0 + 1.5 * r);  // they reached the floor
+  EXPECT_LT(sim.energy().kinetic, 0.01);
+  EXPECT_GT(sim.reorders(), 0);
 }
 
 }  // namespace

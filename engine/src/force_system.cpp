@@ -87,8 +87,8 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
       area::element_forces(sc, s, Index(b), Index(e), triangle_f_.data());
     });
 
-  // Stage 2: per particle, in a fixed order: per-particle kinds, springs, triangles,
-  // then (over the grid's sorted positions) repulsion partners.
+  // Stage 2: per particle, in a fixed order: per-particle kinds, springs, triangles;
+  // then the repulsion over the grid (its own fixed order).
   detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
     const detail::ParticleRange r{sc, s, Index(b), Index(e)};
     for (std::size_t i = b; i < e; ++i) f[i].setZero();
@@ -111,10 +111,7 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
         for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
           f[i] += triangle_f_[triangle_incidence_.entry[k]];
   });
-  if (repulsion)
-    detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
-      repulsion::add_forces_grid(sc, grid_, Index(b), Index(e), f.data());
-    });
+  if (repulsion) repulsion::add_forces_grid(exec_, sc, grid_, sorted_f_, f.data());
 
   // Stage 3: drag springs, serially in index order.
   if (mask.has(ForceKind::drag) && sc.drags.size() > 0) {
@@ -246,9 +243,8 @@ EnergyBreakdown ForceSystem::energy(const ForceState& s) const {
   if (mask.has(ForceKind::drag)) U[int(ForceKind::drag)] = drag::range_energy(sc, s, 0, sc.drags.size());
   if (mask.has(ForceKind::repulsion) && n > 1) {
     build_grid(s);
-    U[int(ForceKind::repulsion)] = detail::deterministic_sum(exec_, n, [&](std::size_t b, std::size_t e) {
-      return repulsion::energy_grid(sc, grid_, Index(b), Index(e));
-    });
+    U[int(ForceKind::repulsion)] = detail::deterministic_sum(
+        exec_, n, [&](std::size_t b, std::size_t e) { return repulsion::energy_grid(sc, grid_, Index(b), Index(e)); });
   }
   return E;
 }

@@ -1,9 +1,10 @@
 #include "psys/grid.hpp"
 
+#include <oneapi/tbb/parallel_for.h>
 #include <oneapi/tbb/parallel_reduce.h>
+#include <oneapi/tbb/task_arena.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -53,13 +54,17 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
   const std::size_t n = x.size();
   radius_ = radius;
 
-  // Cells of side `radius`, enlarged while the bounding box would need more than
-  // kMaxCellsPerParticle cells per particle.
+  // Cells of side radius / kCellsPerRadius, enlarged while the bounding box would
+  // need more than kMaxCellsPerParticle cells per particle.
   Bounds b = finite_bounds(ex, x);
   if (!(b.lo.x() <= b.hi.x())) b.lo = b.hi = Vec2::Zero();  // no finite position
   const double w = b.hi.x() - b.lo.x(), h = b.hi.y() - b.lo.y();
   const double max_cells = kMaxCellsPerParticle * double(n) + 16.0;
-  double cell = radius;
+  // A margin of 1e-6: the computed cell coordinate (x - lo) / cell is off by a few
+  // ulps of itself (< 1e-8 cells even with 10^7 cells a side), so two particles
+  // closer than the radius must be less than kCellsPerRadius cells apart in exact
+  // arithmetic by more than that, or rounding could put them one cell too far.
+  double cell = radius / kCellsPerRadius * (1.0 + 1e-6);
   auto cells_for = [&](double c) { return (std::floor(w / c) + 1.0) * (std::floor(h / c) + 1.0); };
   if (!(cells_for(cell) <= max_cells)) {
     cell = std::max({cell, std::sqrt(w * h / max_cells), w / max_cells, h / max_cells});
@@ -67,49 +72,67 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
   }
   lo_ = b.lo;
   cell_size_ = cell;
-  inv_cell_ = std::isfinite(cell) ? 1.0 / cell : 0.0;
-  nx_ = std::isfinite(cell) ? Index(std::floor(w / cell)) + 1 : 1;
-  ny_ = std::isfinite(cell) ? Index(std::floor(h / cell)) + 1 : 1;
+  const bool finite_cell = std::isfinite(cell);
+  inv_cell_ = finite_cell ? 1.0 / cell : 0.0;
+  nx_ = finite_cell ? Index(std::floor(w / cell)) + 1 : 1;
+  ny_ = finite_cell ? Index(std::floor(h / cell)) + 1 : 1;
+  reach_ = finite_cell ? std::max<Index>(1, Index(std::ceil(radius / cell))) : 1;
   const std::size_t cells = std::size_t(nx_) * std::size_t(ny_);
 
-  // Cell of every particle, and the count of every cell (atomic increments: the
-  // counts do not depend on their order).
+  // A stable counting sort over a few contiguous chunks of particles, one per
+  // thread: each chunk counts its particles per cell, the counts become each
+  // chunk's first slot in each cell, and each chunk scatters its particles in
+  // index order. The result is the unique stable order whatever the chunk count.
+  const std::size_t chunks =
+      n < ex.serial_below ? 1 : std::size_t(std::max(1, tbb::this_task_arena::max_concurrency()));
+  const std::size_t chunk_size = (n + chunks - 1) / chunks;
   particle_cell_.resize(n);
-  cell_start_.assign(cells + 1, 0);
+  chunk_count_.resize(chunks * cells);
   const double cx_max = double(nx_ - 1), cy_max = double(ny_ - 1);
-  detail::for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
-    for (std::size_t i = bgn; i < end; ++i) {
-      Index c = 0;
+  auto each_chunk = [&](auto&& fn) {
+    if (chunks == 1) return fn(std::size_t{0});
+    tbb::parallel_for(std::size_t{0}, chunks, [&](std::size_t p) { fn(p); });
+  };
+  each_chunk([&](std::size_t p) {
+    Index* count = chunk_count_.data() + p * cells;
+    std::fill(count, count + cells, 0);
+    for (std::size_t i = p * chunk_size, e = std::min(n, (p + 1) * chunk_size); i < e; ++i) {
+      Index c = 0;  // non-finite positions
       if (x[i].allFinite()) {
         const Index cx = Index(std::min(cx_max, (x[i].x() - lo_.x()) * inv_cell_));
         const Index cy = Index(std::min(cy_max, (x[i].y() - lo_.y()) * inv_cell_));
         c = cy * nx_ + cx;
       }
       particle_cell_[i] = c;
-      std::atomic_ref<Index>(cell_start_[c + 1]).fetch_add(1, std::memory_order_relaxed);
+      ++count[c];
+    }
+  });
+  cell_start_.resize(cells + 1);
+  cell_start_[0] = 0;
+  detail::for_ranges(ex, cells, [&](std::size_t c0, std::size_t c1) {
+    for (std::size_t c = c0; c < c1; ++c) {
+      Index total = 0;
+      for (std::size_t p = 0; p < chunks; ++p) total += chunk_count_[p * cells + c];
+      cell_start_[c + 1] = total;
     }
   });
   detail::counts_to_starts(ex, cell_start_);
-
-  // Scatter into the cells, then sort each cell by particle index: the order inside
-  // a cell is then unique, however the scatter interleaved.
-  fill_.assign(cell_start_.begin(), cell_start_.end() - 1);
-  order_.resize(n);
-  detail::for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
-    for (std::size_t i = bgn; i < end; ++i) {
-      const Index slot = std::atomic_ref<Index>(fill_[particle_cell_[i]]).fetch_add(1, std::memory_order_relaxed);
-      order_[slot] = Index(i);
+  detail::for_ranges(ex, cells, [&](std::size_t c0, std::size_t c1) {
+    for (std::size_t c = c0; c < c1; ++c) {
+      Index slot = cell_start_[c];
+      for (std::size_t p = 0; p < chunks; ++p) {
+        const Index count = chunk_count_[p * cells + c];
+        chunk_count_[p * cells + c] = slot;
+        slot += count;
+      }
     }
   });
-  if (n >= ex.serial_below)  // a serial scatter is already in index order
-    detail::for_ranges(ex, cells, [&](std::size_t c0, std::size_t c1) {
-      for (std::size_t c = c0; c < c1; ++c) {
-        Index* first = order_.data() + cell_start_[c];
-        Index* last = order_.data() + cell_start_[c + 1];
-        for (Index* p = first + 1; p < last; ++p)  // insertion sort: cells hold a handful
-          for (Index* q = p; q > first && q[-1] > q[0]; --q) std::swap(q[-1], q[0]);
-      }
-    });
+  order_.resize(n);
+  each_chunk([&](std::size_t p) {
+    Index* slot = chunk_count_.data() + p * cells;
+    for (std::size_t i = p * chunk_size, e = std::min(n, (p + 1) * chunk_size); i < e; ++i)
+      order_[slot[particle_cell_[i]]++] = Index(i);
+  });
 
   sorted_x_.resize(n);
   cell_.resize(n);
@@ -129,9 +152,9 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
       const Index in_cell = cell_start_[c + 1] - cell_start_[c];
       if (in_cell == 0) continue;
       const Index cy = Index(c) / nx_, cx = Index(c) - cy * nx_;
-      const Index x0 = std::max<Index>(cx - 1, 0), x1 = std::min<Index>(cx + 1, nx_ - 1);
+      const Index x0 = std::max<Index>(cx - reach_, 0), x1 = std::min<Index>(cx + reach_, nx_ - 1);
       std::int64_t block = 0;
-      for (Index y = std::max<Index>(cy - 1, 0); y <= std::min<Index>(cy + 1, ny_ - 1); ++y)
+      for (Index y = std::max<Index>(cy - reach_, 0); y <= std::min<Index>(cy + reach_, ny_ - 1); ++y)
         block += cell_start_[y * nx_ + x1 + 1] - cell_start_[y * nx_ + x0];
       sum += std::int64_t(in_cell) * block;
     }

@@ -12,7 +12,7 @@ namespace psys {
 
 namespace {
 
-constexpr std::array<PresetInfo, 8> kPresets = {{
+constexpr std::array<PresetInfo, 9> kPresets = {{
     {"single", "one particle at (-0.5, -0.5) thrown with velocity (14, -2); gravity, force collisions", false},
     {"circle", "100 particles on the circle of radius 0.9 moving tangentially; center force, force collisions", false},
     {"chain", "10 particles at (0.1 i, 0.8) joined by springs, particle 0 locked; gravity, force collisions", false},
@@ -29,6 +29,10 @@ constexpr std::array<PresetInfo, 8> kPresets = {{
     {"gas",
      "n particles (default 1000) on a jittered lattice filling the box, pushing one another apart with the "
      "radius-limited repulsion (about 15 neighbours each) until they settle into an even spread",
+     true},
+    {"bodies",
+     "about n / 9 small soft octagons (default 100) falling into the box and piling up, colliding with one "
+     "another through the radius-limited repulsion; gravity, force collisions, area forces",
      true},
 }};
 
@@ -104,6 +108,60 @@ Scene make_gas(Index n) {
   return s;
 }
 
+Scene make_bodies(Index n) {
+  using std::numbers::pi;
+  constexpr std::uint64_t kSeed = 0x626f64696573ull;  // "bodies"
+  constexpr double kW = 1.9, kH = 1.45, kTop = 0.95;  // the lattice: [-0.95, 0.95] x [-0.5, 0.95]
+  // R = kReach r is just short of the octagon's edge (2 sin(pi/8) r = 0.765 r), so
+  // a body does not push on itself, while a particle of another body cannot slip
+  // between two of its neighbours; C holds kHold times the weight of a column of
+  // bodies.
+  constexpr double kReach = 0.75, kHold = 50.0;
+  const Index bodies = std::max<Index>(1, Index(std::lround(double(n) / 9.0)));
+  const Index cols = std::max<Index>(1, Index(std::ceil(std::sqrt(double(bodies) * kW / kH))));
+  const Index rows = (bodies + cols - 1) / cols;
+  const double pitch = std::min(kW / double(cols), kH / double(rows));
+  const double r = 0.35 * pitch;
+  const double g = Parameters{}.gravity;
+  const double w = std::max(100.0, std::sqrt(double(rows) * g / (0.05 * r)));
+
+  Scene s = base("bodies");
+  s.toggles.area = true;
+  s.toggles.repulsion = true;
+  auto& P = s.params;
+  P.particle_mass = 0.1 * (r / 0.2) * (r / 0.2);
+  P.spring_stiffness = P.particle_mass * w * w;
+  P.spring_damping = 0.1 * std::sqrt(P.spring_stiffness * P.particle_mass);
+  P.area_stiffness = 4.0 * P.spring_stiffness / (r * r);
+  P.viscous_damping = 5.0 * P.particle_mass;
+  P.collision_stiffness = P.spring_stiffness;
+  P.repulsion_radius = kReach * r;
+  P.repulsion_strength = std::max(P.spring_stiffness * P.repulsion_radius, kHold * double(rows) * P.particle_mass * g);
+  P.particle_radius = 0.3 * P.repulsion_radius;
+  // The stiffest contact a step must resolve: a pair pressed to R / 4, 16 C / R.
+  const double w_contact = std::sqrt(16.0 * P.repulsion_strength / P.repulsion_radius / P.particle_mass);
+  P.time_step = std::min({0.001, 0.25 / w, 0.5 / w_contact});
+
+  for (Index b = 0; b < bodies; ++b) {
+    const Index i = b % cols, j = b / cols;
+    const Vec2 c(-0.5 * kW + pitch * (double(i) + 0.5), kTop - pitch * (double(j) + 0.5));
+    const double turn = 2.0 * pi * unit_random(kSeed, 3 * std::uint64_t(b));
+    const Vec2 v(unit_random(kSeed, 3 * std::uint64_t(b) + 1) - 0.5,
+                 unit_random(kSeed, 3 * std::uint64_t(b) + 2) - 0.5);
+    const Index first = s.particles.size();
+    for (int k = 0; k < 8; ++k) {
+      const double a = turn + k * pi / 4;
+      add(s, c + r * Vec2(std::cos(a), std::sin(a)), v);
+    }
+    add(s, c, v);
+    const Index centre = first + 8;
+    for (Index k = 0; k < 8; ++k) s.add_spring(first + k, first + (k + 1) % 8);
+    for (Index k = 0; k < 8; ++k) s.add_spring(first + k, centre);
+    for (Index k = 0; k < 8; ++k) s.add_triangle(first + k, first + (k + 1) % 8, centre);
+  }
+  return s;
+}
+
 std::optional<Scene> make_preset(std::string_view name, const PresetOptions& options) {
   using std::numbers::pi;
   const auto info = std::find_if(kPresets.begin(), kPresets.end(), [&](const PresetInfo& p) { return p.name == name; });
@@ -115,6 +173,7 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
                                 std::to_string(*options.n));
   if (name == "jelly") return make_jelly(options.n.value_or(kDefaultJellyParticles));
   if (name == "gas") return make_gas(options.n.value_or(kDefaultGasParticles));
+  if (name == "bodies") return make_bodies(options.n.value_or(kDefaultBodiesParticles));
   Scene s = base(name);
   if (name == "single") {
     add(s, {-0.5, -0.5}, {14.0, -2.0});

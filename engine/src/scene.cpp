@@ -1,5 +1,7 @@
 #include "psys/scene.hpp"
 
+#include <stdexcept>
+
 #include <algorithm>
 #include <cmath>
 
@@ -75,6 +77,29 @@ void Scene::add_box_walls() {
   planes.add(0, -1, 1);  // ceiling y = 1
   planes.add(1, 0, 1);   // left wall x = -1
   planes.add(-1, 0, 1);  // right wall x = 1
+}
+
+}  // namespace psys
+
+namespace psys {
+
+void permute_particles(Scene& scene, std::span<const Index> new_to_old) {
+  auto& p = scene.particles;
+  if (new_to_old.size() != p.x.size()) throw std::invalid_argument("permute_particles: wrong permutation size");
+  std::vector<Index> old_to_new(new_to_old.size());
+  for (std::size_t k = 0; k < new_to_old.size(); ++k) old_to_new[new_to_old[k]] = Index(k);
+  permute(p.x, new_to_old);
+  permute(p.v, new_to_old);
+  permute(p.mass, new_to_old);
+  permute(p.inv_mass, new_to_old);
+  permute(p.radius, new_to_old);
+  permute(p.locked, new_to_old);
+  permute(p.id, new_to_old);
+  for (auto& e : scene.springs.ij)
+    for (Index& i : e) i = old_to_new[i];
+  for (auto& e : scene.triangles.ijk)
+    for (Index& i : e) i = old_to_new[i];
+  for (Index& i : scene.drags.particle) i = old_to_new[i];
 }
 
 }  // namespace psys

@@ -41,8 +41,14 @@ bool Simulation::step() {
     last_v_ = p.v;
   }
   const double h = scene_.params.time_step;
+  std::optional<std::string> too_dense;
   arena_->execute([&] {
-    integrator_->step(StepContext{scene_, *forces_, time_, h});
+    try {
+      integrator_->step(StepContext{scene_, *forces_, time_, h});
+    } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
+      too_dense = e.what();
+      return;
+    }
     if (scene_.toggles.collisions == CollisionMode::impulse) apply_impulse_collisions(scene_, options_.execution);
   });
   if (h != clock_h_) {
@@ -53,7 +59,15 @@ bool Simulation::step() {
   const double t_before = time_;
   ++steps_;
   time_ = clock_base_ + double(steps_ - clock_base_step_) * clock_h_;
-  blow_up_ = check_state();
+  blow_up_ = too_dense ? std::nullopt : check_state();
+  if (too_dense) {  // the cause, whatever the half-done step left in x and v
+    BlowUp b;
+    b.step = steps_;
+    b.time = time_;
+    b.particle = b.particle_id = -1;
+    b.reason = *too_dense;
+    blow_up_ = b;
+  }
   if (const SolveReport* r = integrator_->last_solve()) {
     ++solver_.steps;
     solver_.cg_iterations += r->cg_iterations;
@@ -74,7 +88,11 @@ bool Simulation::step() {
       }
     }
   }
-  if (!blow_up_) return true;
+  if (!blow_up_) {
+    if (options_.reorder_every > 0 && steps_ % options_.reorder_every == 0 && scene_.toggles.repulsion)
+      reorder_particles();
+    return true;
+  }
   if (options_.keep_last_good) {
     p.x = last_x_;
     p.v = last_v_;
@@ -116,6 +134,18 @@ std::optional<BlowUp> Simulation::check_state() const {
     b.reason = "escaped: |x| = " + std::to_string(p.x[i].norm()) + " > escape_radius " +
                std::to_string(scene_.params.escape_radius);
   return b;
+}
+
+void Simulation::reorder_particles() {
+  const auto& p = scene_.particles;
+  if (p.size() < 2 || !(scene_.params.repulsion_radius > 0.0)) return;
+  UniformGrid grid;
+  arena_->execute([&] { grid.build(options_.execution, p.x, scene_.params.repulsion_radius); });
+  const std::vector<Index> new_to_old(grid.order().begin(), grid.order().end());
+  permute_particles(scene_, new_to_old);
+  forces_->rebuild_topology();
+  integrator_->permute(new_to_old);
+  ++reorders_;
 }
 
 EnergyBreakdown Simulation::energy() const {

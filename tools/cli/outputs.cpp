@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <charconv>
 #include <stdexcept>
 
@@ -55,17 +56,27 @@ namespace {
 void particle_fields(CsvFile& f, const Particles& p, Index i) {
   f.field(std::int64_t{p.id[i]}).field(p.x[i].x()).field(p.x[i].y()).field(p.v[i].x()).field(p.v[i].y()).end_row();
 }
+
+// Particle indices in increasing id: rows stay in the user's order when the
+// simulation has reordered its arrays.
+std::vector<Index> by_id(const Particles& p) {
+  std::vector<Index> order(p.x.size());
+  for (Index i = 0; i < p.size(); ++i) order[i] = i;
+  if (!std::is_sorted(p.id.begin(), p.id.end()))
+    std::sort(order.begin(), order.end(), [&](Index a, Index b) { return p.id[a] < p.id[b]; });
+  return order;
+}
 }  // namespace
 
 void write_trajectory_rows(CsvFile& f, const Particles& p, std::int64_t step, double t) {
-  for (Index i = 0; i < p.size(); ++i) particle_fields(f.field(step).field(t), p, i);
+  for (Index i : by_id(p)) particle_fields(f.field(step).field(t), p, i);
 }
 
 void write_final_csv(const std::filesystem::path& path, const Particles& p) {
   std::filesystem::path tmp = path;
   tmp += ".tmp";
   CsvFile f(tmp, "id,x,y,vx,vy");
-  for (Index i = 0; i < p.size(); ++i) particle_fields(f, p, i);
+  for (Index i : by_id(p)) particle_fields(f, p, i);
   f.close();
   std::filesystem::rename(tmp, path);
 }

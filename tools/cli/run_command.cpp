@@ -39,6 +39,7 @@ struct RunArgs {
   std::string warm_start = "extrapolated";
   bool require_convergence = false;
   bool pin_threads = false;
+  int reorder_every = SimulationOptions{}.reorder_every;
   bool quiet = false;
   bool help_parameters = false;
 };
@@ -99,6 +100,7 @@ int run(const RunArgs& a) {
   if (a.every < 0) bad_option("--every", "must be >= 0 (0: no trajectory)");
   if (a.energy_every < 0) bad_option("--energy-every", "must be >= 0 (0: first and last step only)");
   if (a.grain == 0) bad_option("--grain", "must be >= 1");
+  if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
   using Warm = ImplicitSettings::WarmStart;
@@ -131,6 +133,7 @@ int run(const RunArgs& a) {
   opts.integrator = *kind;
   opts.threads = a.threads;
   opts.pin_threads = a.pin_threads;
+  opts.reorder_every = a.reorder_every;
   opts.execution = Execution{a.grain, a.serial_below};
   opts.implicit.preconditioner = pc;
   opts.implicit.newton_iterations = a.newton;
@@ -139,6 +142,12 @@ int run(const RunArgs& a) {
   opts.require_convergence = a.require_convergence;
   Simulation sim(std::move(scene), opts);
   const Scene& sc = sim.scene();
+  EnergyBreakdown e0;
+  try {
+    e0 = sim.energy();  // also the first pair sweep: a scene packed too densely is refused here
+  } catch (const TooManyPairs& e) {
+    throw SceneError(a.scene, "", e.what());
+  }
 
   // Everything is valid: outputs may be created from here on.
   const std::filesystem::path dir = a.out;
@@ -148,31 +157,40 @@ int run(const RunArgs& a) {
     energy_csv = CsvFile(dir / "energy.csv", "step,time,kinetic,potential,total");
     if (a.every > 0) trajectory_csv = CsvFile(dir / "trajectory.csv", "step,time,id,x,y,vx,vy");
   }
-  const EnergyBreakdown e0 = sim.energy();
   if (energy_csv.is_open()) write_energy_row(energy_csv, 0, 0.0, e0);
   if (trajectory_csv.is_open()) write_trajectory_rows(trajectory_csv, sc.particles, 0, 0.0);
 
   const auto start = std::chrono::steady_clock::now();
   EnergyBreakdown e_last = e0;
   std::int64_t last_energy_step = 0;
+  // An energy evaluation can meet a state packed too densely for the pair sweep
+  // before the next step does: that stops the run as a blow-up would.
+  std::optional<BlowUp> energy_failure;
+  auto measure_energy = [&] {
+    try {
+      e_last = sim.energy();
+      last_energy_step = sim.steps_taken();
+      return true;
+    } catch (const TooManyPairs& e) {
+      energy_failure = BlowUp{sim.steps_taken(), sim.time(), -1, -1, e.what()};
+      return false;
+    }
+  };
   while (sim.steps_taken() < steps) {
     if (!sim.step()) break;
     const std::int64_t k = sim.steps_taken();
     if (energy_csv.is_open() && ((a.energy_every > 0 && k % a.energy_every == 0) || k == steps)) {
-      e_last = sim.energy();
-      last_energy_step = k;
+      if (!measure_energy()) break;
       write_energy_row(energy_csv, k, sim.time(), e_last);
     }
     if (trajectory_csv.is_open() && k % a.every == 0)
       write_trajectory_rows(trajectory_csv, sc.particles, k, sim.time());
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  if (last_energy_step != sim.steps_taken()) {
-    e_last = sim.energy();
-    if (energy_csv.is_open()) write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
-  }
+  if (last_energy_step != sim.steps_taken() && !energy_failure && measure_energy() && energy_csv.is_open())
+    write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
 
-  const auto& blow = sim.blow_up();
+  const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure;
   if (!a.out.empty()) {
     energy_csv.close();
     trajectory_csv.close();
@@ -195,6 +213,7 @@ int run(const RunArgs& a) {
                     {"area", sc.toggles.area},
                     {"repulsion", sc.toggles.repulsion}};
     s["threads"] = sim.threads();
+    s["reorders"] = sim.reorders();
     s["wall_seconds"] = wall;
     s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
     s["initial_energy"] = energy_json(e0);
@@ -225,8 +244,9 @@ int run(const RunArgs& a) {
   }
 
   if (blow) {
-    std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time << "): particle " << blow->particle_id
-              << ": " << blow->reason << "; stopped, outputs hold steps 0.." << sim.steps_taken() << "\n";
+    std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time
+              << "): " << (blow->particle_id >= 0 ? "particle " + std::to_string(blow->particle_id) + ": " : "")
+              << blow->reason << "; stopped, outputs hold steps 0.." << sim.steps_taken() << "\n";
     return kBlowUp;
   }
   if (!a.quiet)
@@ -258,6 +278,10 @@ Command add_run_command(CLI::App& app) {
   sub->add_flag("--help-parameters", a->help_parameters, "List the scene parameters and exit");
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
   sub->add_flag("--pin-threads", a->pin_threads, "Pin each worker thread to its own CPU");
+  sub->add_option("--reorder-every", a->reorder_every,
+                  "With the repulsion on, sort the particle arrays by grid cell every K steps (0: never); "
+                  "outputs keep the ids")
+      ->capture_default_str();
   sub->add_option("--out", a->out, "Output directory: summary.json, energy.csv, final.csv[, trajectory.csv]");
   sub->add_option("--every", a->every, "Write trajectory.csv every K steps (0: none)")->capture_default_str();
   sub->add_option("--energy-every", a->energy_every, "Write energy.csv every K steps (0: first and last only)")

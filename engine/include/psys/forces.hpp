@@ -165,6 +165,7 @@ class ForceSystem {
   detail::Incidence spring_incidence_, triangle_incidence_;
   // Scratch, rebuilt by every evaluation with the repulsion on (also by energy()).
   mutable UniformGrid grid_;
+  std::vector<Vec2> sorted_f_;  // repulsion forces in the grid's sorted order
   detail::PairScratch pair_scratch_;
 };
 

@@ -4,6 +4,7 @@
 
 #include <memory>
 #include <optional>
+#include <span>
 #include <string_view>
 #include <vector>
 
@@ -69,6 +70,9 @@ class Integrator {
   // Forgets whatever a method carries from step to step (none of the explicit ones
   // carry anything; warm starts of the implicit step will).
   virtual void reset() {}
+  // The particles were reordered (permute_particles): per-particle state carried
+  // between steps must follow them. Scratch needs nothing.
+  virtual void permute(std::span<const Index> new_to_old) { (void)new_to_old; }
   // The last step's linear solves, for methods that solve (nullptr otherwise).
   virtual const SolveReport* last_solve() const { return nullptr; }
 };

@@ -52,6 +52,27 @@ inline constexpr Index kDefaultJellyParticles = 1024;
 // into an even spread, as the report's 30, 100 and 250 did.
 Scene make_gas(Index n);
 inline constexpr Index kDefaultGasParticles = 1000;
+
+// bodies: about n / 9 small soft octagons (the octagon preset's 9 particles, 16
+// springs and 8 area triangles each, radius r) on a lattice filling the upper
+// three quarters of the box, each turned by a random angle and thrown with a small
+// random velocity, falling under gravity onto the floor and onto one another. The
+// repulsion is what makes the bodies collide: R = 0.75 r, just short of the
+// octagon's edge (0.765 r), so that a body does not push on itself while a
+// particle of another body cannot slip between two of its neighbours.
+// The material is the octagon's scaled to the body size: mass 0.1 (r / 0.2)^2 kg
+// per particle (constant density); springs of natural frequency
+// w = max(100, sqrt(rows g / (0.05 r))) rad/s, rows the lattice's rows of bodies
+// (the bottom body sags by ~5% under the pile), k_s = m w^2, k_d = 0.1 sqrt(k_s m) (the course's 5% damping ratio),
+// k_A = 4 k_s / r^2 (the octagon's k_A r^2 / k_s), walls as stiff as springs.
+// Viscous damping d / m = 5/s (a thick medium: bodies land at under 2 m/s and do
+// not punch through one another). C = max(k_s R, 50 x the weight of a column of
+// bodies), so that the bottom of the pile holds. dt = min(0.001, 0.25 / w,
+// 0.5 / w_c), w_c = sqrt(16 C / (R m)) the stiffest contact (a pair pressed to
+// R / 4): 3.5e-4 s at the default 100 bodies, smaller for larger n (deeper piles
+// need stiffer contacts).
+Scene make_bodies(Index n);
+inline constexpr Index kDefaultBodiesParticles = 900;
 // Sized presets refuse more particles than this (about 2 GB of scene and scratch).
 inline constexpr Index kMaxPresetParticles = 20'000'000;
 

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <array>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -138,5 +139,19 @@ struct Scene {
 };
 
 double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2);
+
+// Reorders the particle arrays so that new index k holds old particle
+// new_to_old[k] (a permutation), and renumbers everything that refers to particles
+// (springs, triangles, drag springs). Ids travel with their particles.
+void permute_particles(Scene& scene, std::span<const Index> new_to_old);
+
+// v[k] = old v[new_to_old[k]] (per-particle state kept outside the scene).
+template <class T>
+void permute(std::vector<T>& v, std::span<const Index> new_to_old) {
+  if (v.size() != new_to_old.size()) return;
+  std::vector<T> old(std::move(v));
+  v.resize(old.size());
+  for (std::size_t k = 0; k < new_to_old.size(); ++k) v[k] = old[new_to_old[k]];
+}
 
 }  // namespace psys

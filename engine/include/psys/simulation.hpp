@@ -29,6 +29,11 @@ struct SimulationOptions {
   // the caller write) the last good state. Costs one copy of x and v per step.
   bool keep_last_good = true;
   ImplicitSettings implicit{};
+  // With the repulsion on, every this many steps the particle arrays are sorted by
+  // grid cell (permute_particles), so that neighbours sit close in memory; ids
+  // stay with their particles. 0: never. Results change only by round-off (the
+  // order of sums), and the same way for any thread count.
+  int reorder_every = 100;
   // A step whose linear solve did not reach its tolerance stops the run (as a
   // blow-up does) instead of being counted and carried on from.
   bool require_convergence = false;
@@ -51,7 +56,7 @@ struct BlowUp {
   double time = 0.0;      // the time that step reached
   Index particle = 0;     // the first offending particle (its index, and id in the scene); -1: none
   Index particle_id = 0;
-  std::string reason;  // "non-finite position", "non-finite velocity", "escaped ..."
+  std::string reason;  // "non-finite position", "non-finite velocity", "escaped ...", "repulsion: ..."
 };
 
 class Simulation {
@@ -82,6 +87,10 @@ class Simulation {
   EnergyBreakdown energy() const;
   // Total force on every particle at the current state.
   std::vector<Vec2> current_forces();
+  // Sorts the particle arrays by grid cell now (step() does it every
+  // options.reorder_every steps when the repulsion is on).
+  void reorder_particles();
+  std::int64_t reorders() const { return reorders_; }
 
  private:
   std::optional<BlowUp> check_state() const;
@@ -101,6 +110,7 @@ class Simulation {
   std::optional<BlowUp> blow_up_;
   SolverSummary solver_;
   std::vector<Vec2> last_x_, last_v_;
+  std::int64_t reorders_ = 0;
 };
 
 }  // namespace psys

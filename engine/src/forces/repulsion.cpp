@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include <oneapi/tbb/parallel_for.h>
+
 #include "parallel.hpp"
 
 namespace psys::repulsion {
@@ -46,36 +48,77 @@ double energy_all_pairs(const Scene& scene, const ForceState& s, Index begin, In
 
 namespace psys::repulsion {
 
-void add_forces_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end, Vec2* f) {
-  const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
-  const auto order = grid.order();
+namespace {
+
+// scale[q] = force_scale(dx[q]^2 + dy[q]^2) for q < count, without branches so
+// that it vectorises: a coincident pair (r2 = 0, no direction) is evaluated at
+// r = R, where the scale is exactly 0. Restrict pointers and plain values, so
+// nothing the stores could alias is reloaded.
+inline void pair_scales(const double* __restrict dx, const double* __restrict dy, double* __restrict scale, int count,
+                        double C, double R) {
   const double R2 = R * R;
-  UniformGrid::NeighbourBatch batch;
-  alignas(64) double scale[UniformGrid::kBatch];
-  for (Index k = begin; k < end; ++k) {
-    // Four partial sums (a fixed pattern, so still deterministic) keep the adds
-    // from waiting on one another. The scale loop has no branches, so it
-    // vectorises: a coincident pair (r2 = 0, no direction) is evaluated at r = R,
-    // where the scale is exactly 0.
-    double fx[4] = {0, 0, 0, 0}, fy[4] = {0, 0, 0, 0};
-    grid.for_each_neighbour_batch(k, batch, [&](const UniformGrid::NeighbourBatch& b) {
-      for (int q = 0; q < b.count; ++q) scale[q] = force_scale(b.r2[q] == 0.0 ? R2 : b.r2[q], C, R);
-      for (int q = 0; q < b.count; ++q) {
-        fx[q & 3] += scale[q] * b.dx[q];
-        fy[q & 3] += scale[q] * b.dy[q];
-      }
-    });
-    f[order[k]] += Vec2((fx[0] + fx[1]) + (fx[2] + fx[3]), (fy[0] + fy[1]) + (fy[2] + fy[3]));
+  for (int q = 0; q < count; ++q) {
+    const double r2 = dx[q] * dx[q] + dy[q] * dy[q];
+    scale[q] = force_scale(r2 == 0.0 ? R2 : r2, C, R);
   }
+}
+
+}  // namespace
+
+void add_forces_grid(const Execution& ex, const Scene& scene, const UniformGrid& grid, std::vector<Vec2>& fs, Vec2* f) {
+  const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
+  const std::size_t n = std::size_t(grid.particles());
+  const auto order = grid.order();
+  const Vec2* sx = grid.sorted_x().data();
+  fs.assign(n, Vec2::Zero());
+
+  // Every pair once, from its first sorted position, writing both sides; bands
+  // run serially inside, every other band in parallel (grid.hpp).
+  auto band = [&](Index b) {
+    alignas(64) double dx[UniformGrid::kBatch], dy[UniformGrid::kBatch], scale[UniformGrid::kBatch];
+    for (Index k = grid.band_begin(b), e = grid.band_begin(b + 1); k < e; ++k) {
+      const double xk = sx[k].x(), yk = sx[k].y();
+      // Four partial sums (a fixed pattern, so still deterministic) keep the adds
+      // from waiting on one another.
+      double fx[4] = {0, 0, 0, 0}, fy[4] = {0, 0, 0, 0};
+      grid.for_each_upper_neighbour_batch(k, [&](const Index* m, int count) {
+        for (int q = 0; q < count; ++q) {
+          dx[q] = xk - sx[m[q]].x();
+          dy[q] = yk - sx[m[q]].y();
+        }
+        pair_scales(dx, dy, scale, count, C, R);
+        for (int q = 0; q < count; ++q) {
+          const double gx = scale[q] * dx[q], gy = scale[q] * dy[q];
+          fx[q & 3] += gx;
+          fy[q & 3] += gy;
+          fs[m[q]] -= Vec2(gx, gy);
+        }
+      });
+      fs[k] += Vec2((fx[0] + fx[1]) + (fx[2] + fx[3]), (fy[0] + fy[1]) + (fy[2] + fy[3]));
+    }
+  };
+  // Even bands, then odd ones, also when serial: the order in which a particle's
+  // force adds up must not depend on the path.
+  const Index bands = grid.bands();
+  for (Index parity = 0; parity < 2; ++parity) {
+    const Index count = (bands - parity + 1) / 2;
+    if (n < ex.serial_below)
+      for (Index i = 0; i < count; ++i) band(2 * i + parity);
+    else
+      tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
+  }
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) f[order[k]] += fs[k];
+  });
 }
 
 double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end) {
   const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
-  const auto order = grid.order();
+  const Vec2* sx = grid.sorted_x().data();
   double u = 0.0;
   for (Index k = begin; k < end; ++k)
-    grid.for_each_neighbour(k, [&](Index m, const Vec2& d, double) {
-      if (order[m] > order[k]) u += energy(d, C, R);
+    grid.for_each_upper_neighbour_batch(k, [&](const Index* m, int count) {
+      for (int q = 0; q < count; ++q) u += energy(sx[k] - sx[m[q]], C, R);
     });
   return u;
 }

@@ -70,10 +70,11 @@ void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, JacobianMode
 // Energy of the pairs (i, j > i) for i in [begin, end).
 double energy_all_pairs(const Scene& scene, const ForceState& s, Index begin, Index end);
 
-// The same over a grid built at s.x with radius R. Forces: f[order[k]] += the
-// repulsion on the particle at each sorted position k in [begin, end).
-void add_forces_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end, Vec2* f);
-// Energy of the pairs whose lower-index particle sits at sorted positions [begin, end).
+// The same over a grid built at s.x with radius R. Forces: f[i] += the repulsion
+// on every particle i, each pair evaluated once (a half sweep) and summed in a
+// fixed order; fs is scratch (forces in sorted order).
+void add_forces_grid(const Execution& ex, const Scene& scene, const UniformGrid& grid, std::vector<Vec2>& fs, Vec2* f);
+// Energy of the pairs whose first sorted position is in [begin, end).
 double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end);
 
 // J.pair_ij, pair_K, pair_start and pair_entry from the grid: the same pairs, in

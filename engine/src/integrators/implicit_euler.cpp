@@ -11,6 +11,14 @@ void ImplicitEuler::reset() {
   dv_history_ = 0;
 }
 
+void ImplicitEuler::permute(std::span<const Index> new_to_old) {
+  // The warm start follows the particles; the matrix pattern is rebuilt for the
+  // renumbered topology (the scene has already been permuted).
+  psys::permute(dv_, new_to_old);
+  psys::permute(dv_before_, new_to_old);
+  if (matrix_) matrix_->rebuild_pattern();
+}
+
 void ImplicitEuler::step(const StepContext& c) {
   auto& p = c.scene.particles;
   const std::size_t n = p.x.size();

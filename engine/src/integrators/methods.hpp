@@ -62,6 +62,7 @@ class ImplicitEuler final : public Integrator {
   IntegratorKind kind() const override { return IntegratorKind::implicit_euler; }
   void step(const StepContext& c) override;
   void reset() override;
+  void permute(std::span<const Index> new_to_old) override;
   const SolveReport* last_solve() const override { return &report_; }
 
  private:
