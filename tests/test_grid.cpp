@@ -351,7 +351,7 @@ void check_invariants(const UniformGrid& g, std::span<const Vec2> x, double R, c
   EXPECT_EQ(unsorted, 0) << "particles not in increasing index within a cell";
 
   // candidate_pairs: (particles in the cell) x (particles in the block of cells
-  // within reach of it: 3 x 3 for cells of side >= R).
+  // within reach of it: (2 reach + 1)^2 cells).
   std::int64_t candidates = 0;
   const Index nx = g.cells_x(), ny = g.cells_y();
   for (Index cy = 0; cy < ny; ++cy)
@@ -461,7 +461,7 @@ TEST(GridPairs, BoundaryHugging) {
 }
 
 // Pairs just inside R whose positions, binned by (x - lo) / cell with rounding, can
-// land further apart than a sweep reaches (two cells apart, for cells of side R):
+// land further apart than a sweep reaches (reach + 1 cells apart):
 // a = lo + k R rounded, moved a few ulps either way, and b the largest double with
 // (b - a)^2 < R^2 or a little below. 30 particles at the minimum keep
 // the cell cap away, so cells have their natural side. Cases found by a search like

@@ -76,15 +76,19 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
   inv_cell_ = finite_cell ? 1.0 / cell : 0.0;
   nx_ = finite_cell ? Index(std::floor(w / cell)) + 1 : 1;
   ny_ = finite_cell ? Index(std::floor(h / cell)) + 1 : 1;
-  reach_ = finite_cell ? std::max<Index>(1, Index(std::ceil(radius / cell))) : 1;
+  // The same margin for enlarged cells: R / cell just below a whole number k must
+  // not give reach k.
+  reach_ = finite_cell ? std::max<Index>(1, Index(std::ceil(radius * (1.0 + 1e-6) / cell))) : 1;
   const std::size_t cells = std::size_t(nx_) * std::size_t(ny_);
 
   // A stable counting sort over a few contiguous chunks of particles, one per
   // thread: each chunk counts its particles per cell, the counts become each
   // chunk's first slot in each cell, and each chunk scatters its particles in
   // index order. The result is the unique stable order whatever the chunk count.
+  // At most kMaxChunks: their histograms take chunks x cells of memory.
+  constexpr int kMaxChunks = 8;
   const std::size_t chunks =
-      n < ex.serial_below ? 1 : std::size_t(std::max(1, tbb::this_task_arena::max_concurrency()));
+      n < ex.serial_below ? 1 : std::size_t(std::clamp(tbb::this_task_arena::max_concurrency(), 1, kMaxChunks));
   const std::size_t chunk_size = (n + chunks - 1) / chunks;
   particle_cell_.resize(n);
   chunk_count_.resize(chunks * cells);

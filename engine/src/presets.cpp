@@ -114,8 +114,8 @@ Scene make_bodies(Index n) {
   constexpr double kW = 1.9, kH = 1.45, kTop = 0.95;  // the lattice: [-0.95, 0.95] x [-0.5, 0.95]
   // R = kReach r is just short of the octagon's edge (2 sin(pi/8) r = 0.765 r), so
   // a body does not push on itself, while a particle of another body cannot slip
-  // between two of its neighbours; C holds kHold times the weight of a column of
-  // bodies.
+  // between two of its neighbours; C holds kHold times rows m g
+  // (the weight of one particle per row of bodies).
   constexpr double kReach = 0.75, kHold = 50.0;
   const Index bodies = std::max<Index>(1, Index(std::lround(double(n) / 9.0)));
   const Index cols = std::max<Index>(1, Index(std::ceil(std::sqrt(double(bodies) * kW / kH))));

@@ -6,7 +6,8 @@
 //      share a slot, so this runs in parallel without conflicts);
 //   2. particle gather: every particle sums, in a fixed order, its per-particle
 //      forces (gravity, center, damping, planes), the slots of the elements it
-//      belongs to, and its repulsion partners;
+//      belongs to; then the repulsion, over the uniform grid (grid.hpp), every
+//      pair once, in bands that never write the same particle at the same time;
 //   3. drag springs, few by nature, are added serially in index order.
 // No floating-point value is ever summed in an order that depends on threads, so
 // the result is bit-identical with any number of threads.
@@ -107,7 +108,8 @@ class TooManyPairs : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
-// 128 per particle (about 3 times what an even spread with 15 neighbours needs)
+// 128 per particle (about 4 times the 30 a full sweep of an even spread with 15
+// neighbours examines)
 // plus 2^24, so that small scenes may cluster freely.
 std::int64_t max_candidate_pairs(Index particles);
 

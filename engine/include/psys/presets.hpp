@@ -66,10 +66,11 @@ inline constexpr Index kDefaultGasParticles = 1000;
 // (the bottom body sags by ~5% under the pile), k_s = m w^2, k_d = 0.1 sqrt(k_s m) (the course's 5% damping ratio),
 // k_A = 4 k_s / r^2 (the octagon's k_A r^2 / k_s), walls as stiff as springs.
 // Viscous damping d / m = 5/s (a thick medium: bodies land at under 2 m/s and do
-// not punch through one another). C = max(k_s R, 50 x the weight of a column of
-// bodies), so that the bottom of the pile holds. dt = min(0.001, 0.25 / w,
+// not punch through one another). C = max(k_s R, 50 rows m g: fifty times the
+// weight of one particle per row of bodies), so that the bottom of the pile
+// holds. dt = min(0.001, 0.25 / w,
 // 0.5 / w_c), w_c = sqrt(16 C / (R m)) the stiffest contact (a pair pressed to
-// R / 4): 3.5e-4 s at the default 100 bodies, smaller for larger n (deeper piles
+// R / 4): 3.8e-4 s at the default 100 bodies, smaller for larger n (deeper piles
 // need stiffer contacts).
 Scene make_bodies(Index n);
 inline constexpr Index kDefaultBodiesParticles = 900;

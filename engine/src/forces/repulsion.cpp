@@ -1,6 +1,8 @@
 #include "forces/repulsion.hpp"
 
 #include <algorithm>
+#include <limits>
+#include <string>
 
 #include <oneapi/tbb/parallel_for.h>
 
@@ -139,6 +141,16 @@ void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState&
       J.pair_start[i + 1] = count;
     }
   });
+  // The list's offsets are Index (32 bits): refuse a list that would not fit
+  // (the candidate guard allows more at n above ~16M).
+  const auto entries = detail::deterministic_sum(ex, n, [&](std::size_t b, std::size_t e) {
+    std::int64_t sum = 0;
+    for (std::size_t i = b; i < e; ++i) sum += J.pair_start[i + 1];
+    return sum;
+  });
+  if (entries > std::int64_t(std::numeric_limits<Index>::max()))
+    throw TooManyPairs("repulsion: the implicit step's pair list would hold " + std::to_string(entries / 2) +
+                       " pairs, more than it can index (2^30); lower repulsion_radius or use fewer particles");
   detail::counts_to_starts(ex, J.pair_start);
   w.partner.resize(std::size_t(J.pair_start[n]));
   w.lower.resize(n);
