@@ -18,6 +18,7 @@
 #include "psys/presets.hpp"
 #include "psys/scene.hpp"
 #include "psys/simulation.hpp"
+#include "test_arena.hpp"
 
 namespace {
 
@@ -159,6 +160,7 @@ Evaluation evaluate_in_arena(const Scene& scene, int threads, Execution exec, co
   e.f.resize(x.size());
   e.f_springs.resize(x.size());
   arena.execute([&] {
+    test_support::all_threads_running();  // else the "2-thread" run may be a 1-thread one
     ForceSystem fs(scene, exec);
     const ForceState s{t, x, v};
     fs.forces(s, e.f);
@@ -235,7 +237,10 @@ TEST(DeterminismImpulse, ApplyImpulseCollisionsBitIdenticalInArenasOfOneAndTwo) 
   }
   {
     tbb::task_arena arena(2);
-    arena.execute([&] { apply_impulse_collisions(b, Execution::always_parallel()); });
+    arena.execute([&] {
+      test_support::all_threads_running();
+      apply_impulse_collisions(b, Execution::always_parallel());
+    });
   }
   apply_impulse_collisions(c, Execution{});
   EXPECT_NE(first_difference(a.particles.x, base.particles.x), -1) << "no particle was projected";

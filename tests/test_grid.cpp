@@ -46,58 +46,16 @@
 #include "psys/grid.hpp"
 #include "psys/presets.hpp"
 #include "psys/scene.hpp"
+#include "test_arena.hpp"
 
 namespace {
 
 using namespace psys;
+using namespace psys::test_support;
 
 using Pair = std::pair<Index, Index>;
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-// Returns once every thread of the current arena is running (or after timeout
-// seconds): a fresh arena's workers may otherwise join only after the work it was
-// made for is over, and a "2-thread" test would run on one thread.
-bool all_threads_running(double timeout = 0.25) {
-  const int threads = tbb::this_task_arena::max_concurrency();
-  if (threads < 2 || tbb::info::default_concurrency() < threads) return false;
-  std::atomic<int> arrived{0};
-  std::atomic<bool> all{false};
-  const auto t0 = std::chrono::steady_clock::now();
-  tbb::parallel_for(
-      0, threads,
-      [&](int) {
-        ++arrived;
-        while (arrived.load() < threads &&
-               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() < timeout) {
-        }
-        if (arrived.load() >= threads) all = true;
-      },
-      tbb::simple_partitioner());
-  return all;
-}
-
-// Every thread of the current arena spins for `seconds`: the workers stay awake and
-// take part in the next parallel stage at once, as between the stages of a step.
-void keep_threads_busy(double seconds) {
-  const auto t0 = std::chrono::steady_clock::now();
-  tbb::parallel_for(
-      0, tbb::this_task_arena::max_concurrency(),
-      [&](int) {
-        while (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() < seconds) {
-        }
-      },
-      tbb::simple_partitioner());
-}
-
-template <class Fn>
-void in_arena(int threads, Fn&& fn) {
-  tbb::task_arena arena(threads);
-  arena.execute([&] {
-    all_threads_running();
-    fn();
-  });
-}
 
 // --- positions -------------------------------------------------------------------
 
