@@ -155,11 +155,9 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
     for (std::size_t c = c0; c < c1; ++c) {
       const Index in_cell = cell_start_[c + 1] - cell_start_[c];
       if (in_cell == 0) continue;
-      const Index cy = Index(c) / nx_, cx = Index(c) - cy * nx_;
-      const Index x0 = std::max<Index>(cx - reach_, 0), x1 = std::min<Index>(cx + reach_, nx_ - 1);
+      const Block bl = block_of(Index(c));
       std::int64_t block = 0;
-      for (Index y = std::max<Index>(cy - reach_, 0); y <= std::min<Index>(cy + reach_, ny_ - 1); ++y)
-        block += cell_start_[y * nx_ + x1 + 1] - cell_start_[y * nx_ + x0];
+      for (Index y = bl.y0; y <= bl.y1; ++y) block += cell_start_[y * nx_ + bl.x1 + 1] - cell_start_[y * nx_ + bl.x0];
       sum += std::int64_t(in_cell) * block;
     }
     return sum;

@@ -59,16 +59,10 @@ bool Simulation::step() {
   const double t_before = time_;
   ++steps_;
   time_ = clock_base_ + double(steps_ - clock_base_step_) * clock_h_;
-  blow_up_ = too_dense ? std::nullopt : check_state();
-  if (too_dense) {  // the cause, whatever the half-done step left in x and v
-    BlowUp b;
-    b.step = steps_;
-    b.time = time_;
-    b.particle = b.particle_id = -1;
-    b.reason = *too_dense;
-    blow_up_ = b;
-  }
-  if (const SolveReport* r = integrator_->last_solve()) {
+  // A step cut short by TooManyPairs stops for that reason, whatever it left in x
+  // and v, and its partial solves are not counted.
+  blow_up_ = too_dense ? stop_without_particle(*too_dense) : check_state();
+  if (const SolveReport* r = too_dense ? nullptr : integrator_->last_solve()) {
     ++solver_.steps;
     solver_.cg_iterations += r->cg_iterations;
     solver_.max_cg_iterations = std::max(solver_.max_cg_iterations, r->cg_iterations);
@@ -76,16 +70,11 @@ bool Simulation::step() {
     solver_.worst_residual = std::max(solver_.worst_residual, r->relative_residual);
     if (!r->converged) {
       ++solver_.unconverged_steps;
-      if (options_.require_convergence && !blow_up_) {
-        BlowUp b;
-        b.step = steps_;
-        b.time = time_;
-        b.particle = b.particle_id = -1;  // no particle is at fault
-        b.reason = "CG did not converge: relative residual " + std::to_string(r->relative_residual) + " after " +
-                   std::to_string(r->cg_iterations) + " iterations (cg_tolerance " +
-                   std::to_string(scene_.params.cg_tolerance) + ")";
-        blow_up_ = b;
-      }
+      if (options_.require_convergence && !blow_up_)
+        blow_up_ =
+            stop_without_particle("CG did not converge: relative residual " + std::to_string(r->relative_residual) +
+                                  " after " + std::to_string(r->cg_iterations) + " iterations (cg_tolerance " +
+                                  std::to_string(scene_.params.cg_tolerance) + ")");
     }
   }
   if (!blow_up_) {
@@ -100,6 +89,10 @@ bool Simulation::step() {
     time_ = t_before;
   }
   return false;
+}
+
+BlowUp Simulation::stop_without_particle(std::string reason) const {
+  return BlowUp{steps_, time_, -1, -1, std::move(reason)};  // no particle is at fault
 }
 
 std::optional<BlowUp> Simulation::check_state() const {

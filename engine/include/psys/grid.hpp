@@ -99,16 +99,25 @@ class UniformGrid {
   }
 
  private:
+  // The block of cell c: the cells within reach of it, columns [x0, x1] and rows
+  // [y0, y1], clipped to the grid; row is c's own.
+  struct Block {
+    Index row, x0, x1, y0, y1;
+  };
+  Block block_of(Index c) const {
+    const Index cy = c / nx_, cx = c - cy * nx_;
+    return {cy, std::max<Index>(cx - reach_, 0), std::min<Index>(cx + reach_, nx_ - 1), std::max<Index>(cy - reach_, 0),
+            std::min<Index>(cy + reach_, ny_ - 1)};
+  }
+
   // Candidates are compacted without branching on the distance test (a third to a
   // half pass it, unpredictably); only the index is stored, in a local buffer the
   // compiler can keep the count of in a register, so each candidate costs a load,
   // a few flops and one store.
   template <class BatchFn>
   void sweep(Index k, bool upper, BatchFn& batch_fn) const {
-    const Index c = cell_[k];
-    const Index cy = c / nx_, cx = c - cy * nx_;
-    const Index x0 = cx > reach_ ? cx - reach_ : 0, x1 = cx + reach_ < nx_ ? cx + reach_ : nx_ - 1;
-    const Index y0 = upper ? cy : (cy > reach_ ? cy - reach_ : 0), y1 = cy + reach_ < ny_ ? cy + reach_ : ny_ - 1;
+    const Block b = block_of(cell_[k]);
+    const Index cy = b.row, x0 = b.x0, x1 = b.x1, y0 = upper ? b.row : b.y0, y1 = b.y1;
     const double xk = sorted_x_[k].x(), yk = sorted_x_[k].y();
     const double r2max = radius_ * radius_;
     const Vec2* sx = sorted_x_.data();

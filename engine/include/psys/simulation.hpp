@@ -94,6 +94,8 @@ class Simulation {
 
  private:
   std::optional<BlowUp> check_state() const;
+  // A stop at the current step that no particle caused (a solve, the pair sweep).
+  BlowUp stop_without_particle(std::string reason) const;
 
   Scene scene_;
   SimulationOptions options_;
