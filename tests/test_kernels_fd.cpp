@@ -22,6 +22,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "forces/area.hpp"
@@ -46,13 +47,16 @@ constexpr double kTol = 1e-5;
 
 // --- finite differences -------------------------------------------------------------
 
-// Central-difference Jacobian of f: R^m -> R^k at x with step h.
-template <class F>
-MatrixXd fd_jacobian(F&& f, const VectorXd& x, double h) {
-  const VectorXd f0 = f(x);
-  MatrixXd J(f0.size(), x.size());
+// Central-difference Jacobian of f: R^m -> R^k at x with step h. x and f(x) are
+// Eigen vectors, dynamic (VectorXd) or fixed (Vec2), and the result is shaped to
+// match (MatrixXd, Mat2).
+template <class F, class V>
+auto fd_jacobian(F&& f, const V& x, double h) {
+  using Out = std::decay_t<decltype(f(x))>;
+  using Jac = Eigen::Matrix<double, Out::RowsAtCompileTime, V::RowsAtCompileTime>;
+  Jac J = Jac::Zero(f(x).size(), x.size());
   for (Eigen::Index c = 0; c < x.size(); ++c) {
-    VectorXd xp = x, xm = x;
+    V xp = x, xm = x;
     xp[c] += h;
     xm[c] -= h;
     J.col(c) = (f(xp) - f(xm)) / (2.0 * h);
@@ -60,37 +64,12 @@ MatrixXd fd_jacobian(F&& f, const VectorXd& x, double h) {
   return J;
 }
 
-// Central-difference gradient of a scalar u: R^m -> R at x with step h.
-template <class U>
-VectorXd fd_gradient(U&& u, const VectorXd& x, double h) {
-  VectorXd g(x.size());
+// Central-difference gradient of a scalar u: R^m -> R at x with step h, shaped as x.
+template <class U, class V>
+V fd_gradient(U&& u, const V& x, double h) {
+  V g = V::Zero(x.size());
   for (Eigen::Index c = 0; c < x.size(); ++c) {
-    VectorXd xp = x, xm = x;
-    xp[c] += h;
-    xm[c] -= h;
-    g[c] = (u(xp) - u(xm)) / (2.0 * h);
-  }
-  return g;
-}
-
-// The same for functions of one Vec2.
-template <class F>
-Mat2 fd_jacobian2(F&& f, const Vec2& x, double h) {
-  Mat2 J;
-  for (int c = 0; c < 2; ++c) {
-    Vec2 xp = x, xm = x;
-    xp[c] += h;
-    xm[c] -= h;
-    J.col(c) = (f(xp) - f(xm)) / (2.0 * h);
-  }
-  return J;
-}
-
-template <class U>
-Vec2 fd_gradient2(U&& u, const Vec2& x, double h) {
-  Vec2 g;
-  for (int c = 0; c < 2; ++c) {
-    Vec2 xp = x, xm = x;
+    V xp = x, xm = x;
     xp[c] += h;
     xm[c] -= h;
     g[c] = (u(xp) - u(xm)) / (2.0 * h);
@@ -180,8 +159,8 @@ TEST(KernelFdSpring, BlocksMatchFiniteDifferences) {
     const std::array<std::array<double, 2>, 3> coeffs = {{{s.ks, s.kd}, {s.ks, 0.0}, {0.0, s.kd}}};
     for (const auto& [ks, kd] : coeffs) {
       const psys::spring::Blocks b = psys::spring::blocks(s.d, s.w, ks, kd, s.L);
-      const Mat2 K = fd_jacobian2([&](const Vec2& d) { return psys::spring::force(d, s.w, ks, kd, s.L); }, s.d, hx);
-      const Mat2 D = fd_jacobian2([&](const Vec2& w) { return psys::spring::force(s.d, w, ks, kd, s.L); }, s.w, hv);
+      const Mat2 K = fd_jacobian([&](const Vec2& d) { return psys::spring::force(d, s.w, ks, kd, s.L); }, s.d, hx);
+      const Mat2 D = fd_jacobian([&](const Vec2& w) { return psys::spring::force(s.d, w, ks, kd, s.L); }, s.w, hv);
       EXPECT_TRUE(Matches(b.K, K)) << "K_ii, ks = " << ks << ", kd = " << kd << "; " << describe(s);
       EXPECT_TRUE(Matches(b.D, D)) << "D_ii, ks = " << ks << ", kd = " << kd << "; " << describe(s);
     }
@@ -225,7 +204,7 @@ TEST(KernelFdSpring, ForceIsMinusEnergyGradient) {
     const SpringCase s = random_spring(g, c);
     const Vec2 f = psys::spring::force(s.d, Vec2::Zero(), s.ks, s.kd, s.L);
     const Vec2 grad =
-        fd_gradient2([&](const Vec2& d) { return psys::spring::energy(d, s.ks, s.L); }, s.d, kRelStep * s.d.norm());
+        fd_gradient([&](const Vec2& d) { return psys::spring::energy(d, s.ks, s.L); }, s.d, kRelStep * s.d.norm());
     EXPECT_TRUE(Matches(f, -grad)) << describe(s);
   }
 }
@@ -401,7 +380,7 @@ TEST(KernelFdRepulsion, BlockMatchesFiniteDifferences) {
     const PairCase p = random_pair(g, c);
     const Mat2 K = psys::repulsion::block(p.d, p.C, p.R);
     const Mat2 Kfd =
-        fd_jacobian2([&](const Vec2& d) { return psys::repulsion::force(d, p.C, p.R); }, p.d, kRelStep * p.d.norm());
+        fd_jacobian([&](const Vec2& d) { return psys::repulsion::force(d, p.C, p.R); }, p.d, kRelStep * p.d.norm());
     EXPECT_TRUE(Matches(K, Kfd)) << describe(p);
   }
 }
@@ -431,7 +410,7 @@ TEST(KernelFdRepulsion, ForceIsMinusEnergyGradient) {
     const PairCase p = random_pair(g, c);
     const Vec2 f = psys::repulsion::force(p.d, p.C, p.R);
     const Vec2 grad =
-        fd_gradient2([&](const Vec2& d) { return psys::repulsion::energy(d, p.C, p.R); }, p.d, kRelStep * p.d.norm());
+        fd_gradient([&](const Vec2& d) { return psys::repulsion::energy(d, p.C, p.R); }, p.d, kRelStep * p.d.norm());
     EXPECT_TRUE(Matches(f, -grad)) << describe(p);
   }
 }
@@ -488,9 +467,9 @@ TEST(KernelFdTolerance, CatchesSignAndFactorTwoErrors) {
     const Mat2 P = Mat2::Identity() - u * u.transpose();
     const psys::spring::Blocks b = psys::spring::blocks(d, w, ks, kd, L);
     const Mat2 Kd = psys::spring::blocks(d, w, 0.0, kd, L).K;  // damping part of K
-    const Mat2 Kfd = fd_jacobian2([&](const Vec2& x) { return psys::spring::force(x, w, ks, kd, L); }, d, kRelStep * l);
+    const Mat2 Kfd = fd_jacobian([&](const Vec2& x) { return psys::spring::force(x, w, ks, kd, L); }, d, kRelStep * l);
     const Mat2 Dfd =
-        fd_jacobian2([&](const Vec2& v) { return psys::spring::force(d, v, ks, kd, L); }, w, kRelStep * w.norm());
+        fd_jacobian([&](const Vec2& v) { return psys::spring::force(d, v, ks, kd, L); }, w, kRelStep * w.norm());
     ASSERT_TRUE(Matches(b.K, Kfd));
     EXPECT_GT(rel_err(-b.K, Kfd), kMargin);
     EXPECT_GT(rel_err(b.K - 2.0 * Kd, Kfd), kMargin) << "damping part of K with the wrong sign";
@@ -534,7 +513,7 @@ TEST(KernelFdTolerance, CatchesSignAndFactorTwoErrors) {
       const Mat2 nn = n * n.transpose();
       const double phi = C * (R / std::max(r, psys::repulsion::kMinFraction * R) - 1.0);
       const Mat2 B = psys::repulsion::block(dd, C, R);
-      const Mat2 Bfd = fd_jacobian2([&](const Vec2& x) { return psys::repulsion::force(x, C, R); }, dd, kRelStep * r);
+      const Mat2 Bfd = fd_jacobian([&](const Vec2& x) { return psys::repulsion::force(x, C, R); }, dd, kRelStep * r);
       ASSERT_TRUE(Matches(B, Bfd));
       EXPECT_GT(rel_err(B + (phi / r) * (Mat2::Identity() - nn), Bfd), kMargin) << "P term twice, q = " << q;
       EXPECT_GT(rel_err(-B, Bfd), kMargin) << "q = " << q;
@@ -778,9 +757,9 @@ TEST(KernelFdDrag, BlocksMatchFiniteDifferencesWithMovingTarget) {
     };
     const Vec2 x0 = s.particles.x[0], v0 = s.particles.v[0];
     const double l = (x0 - y.y).norm();
-    const Mat2 Kfd = fd_jacobian2([&](const Vec2& xp) { return force_at(xp, v0); }, x0, kRelStep * std::max(l, 1e-3));
+    const Mat2 Kfd = fd_jacobian([&](const Vec2& xp) { return force_at(xp, v0); }, x0, kRelStep * std::max(l, 1e-3));
     const Mat2 Dfd =
-        fd_jacobian2([&](const Vec2& vp) { return force_at(x0, vp); }, v0, kRelStep * std::max(1.0, v0.norm()));
+        fd_jacobian([&](const Vec2& vp) { return force_at(x0, vp); }, v0, kRelStep * std::max(1.0, v0.norm()));
     const Vec2 f0 = force_at(x0, v0);
     x[0] = x0;
     v[0] = v0;
@@ -793,7 +772,7 @@ TEST(KernelFdDrag, BlocksMatchFiniteDifferencesWithMovingTarget) {
     EXPECT_TRUE(
         Matches(psys::spring::force(x0 - y.y, v0 - y.dy, s.drags.stiffness[0], s.drags.damping[0], 0.0), f0, 1e-12));
     // Energy: 1/2 k_s |x_p - y(t)|^2, with f = -dU/dx_p at fixed t.
-    const Vec2 grad = fd_gradient2(
+    const Vec2 grad = fd_gradient(
         [&](const Vec2& xp) {
           x[0] = xp;
           const psys::ForceState se{t, x, v};
