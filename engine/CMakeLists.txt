@@ -24,6 +24,7 @@ add_library(psys_engine
   src/scene_json.cpp
   src/presets.cpp
   src/simulation.cpp
+  src/profile.cpp
   src/thread_pinning.cpp
 )
 add_library(psys::engine ALIAS psys_engine)

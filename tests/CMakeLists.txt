@@ -11,6 +11,7 @@ add_executable(psys_tests
   test_presets.cpp
   test_implicit.cpp
   test_grid.cpp
+  test_profile.cpp
 )
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
@@ -21,7 +22,8 @@ gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
 if(TARGET psys)
   add_executable(psys_cli_tests test_cli.cpp)
   psys_target_defaults(psys_cli_tests)
-  target_compile_definitions(psys_cli_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>")
+  target_compile_definitions(psys_cli_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>"
+                                                    PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   target_link_libraries(psys_cli_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
   add_dependencies(psys_cli_tests psys)
   gtest_discover_tests(psys_cli_tests DISCOVERY_TIMEOUT 60)

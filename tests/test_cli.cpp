@@ -3,12 +3,17 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 #include <string>
+#include <tuple>
+#include <vector>
 
 namespace fs = std::filesystem;
 
@@ -288,6 +293,181 @@ TEST_F(Cli, SceneCommand) {
   const auto doc = nlohmann::json::parse(read(out("c.json")));
   EXPECT_EQ(doc["version"], 1);
   EXPECT_EQ(doc["particles"].size(), 100u);
+}
+
+// --profile: a phase table on stdout and the same phases in summary.json, adding up
+// (with what no phase covers) to the loop's wall time.
+TEST_F(Cli, RunProfilePrintsPhasesAndWritesThem) {
+  const auto r = psys("run gas --n 3000 --steps 20 --energy-every 5 --every 10 --profile --out " + out("o"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string table = read(dir_ / "stdout.txt");
+  for (const char* e : {"phase", "per step", "force/repulsion", "grid_build", "output", "(unattributed)", "wall"})
+    EXPECT_NE(table.find(e), std::string::npos) << e << "\n" << table;
+  const auto s = nlohmann::json::parse(read(fs::path(out("o")) / "summary.json"));
+  ASSERT_TRUE(s.contains("profile")) << s.dump(2);
+  const auto& p = s["profile"];
+  EXPECT_EQ(p["steps"], 20);
+  const double wall = p["wall_seconds"];
+  double sum = 0.0;
+  for (const auto& [name, ph] : p["phases"].items()) {
+    EXPECT_GE(ph["seconds"].get<double>(), 0.0) << name;
+    EXPECT_GT(ph["calls"].get<int>(), 0) << name;
+    EXPECT_NEAR(ph["share"].get<double>(), ph["seconds"].get<double>() / wall, 1e-12) << name;
+    EXPECT_NEAR(ph["per_step_seconds"].get<double>(), ph["seconds"].get<double>() / 20, 1e-12) << name;
+    sum += ph["seconds"].get<double>();
+  }
+  for (const char* ph :
+       {"force/repulsion", "force/damping", "force/plane", "grid_build", "integration", "check", "energy", "output"})
+    EXPECT_TRUE(p["phases"].contains(ph)) << ph;
+  EXPECT_LE(sum, wall);
+  EXPECT_LE(p["step_seconds"].get<double>(), wall);
+  EXPECT_NEAR(p["unattributed_seconds"].get<double>(), wall - sum, 1e-9);
+  EXPECT_LT(p["unattributed_seconds"].get<double>(), 0.05 * wall);
+  // Without --profile there is no profile.
+  ASSERT_EQ(psys("run gas --n 300 --steps 5 --out " + out("plain")).code, 0);
+  EXPECT_FALSE(nlohmann::json::parse(read(fs::path(out("plain")) / "summary.json")).contains("profile"));
+}
+
+// --trace: Chrome trace-event JSON: complete ("X") events with name, cat, ts, dur,
+// pid, tid and the step in args, one "step" event per step, every phase event
+// inside its step.
+TEST_F(Cli, RunTraceIsTraceEventJson) {
+  const auto r = psys("run jelly --n 400 --integrator implicit-euler --steps 6 --trace " + out("t/trace.json"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto doc = nlohmann::json::parse(read(out("t/trace.json")));
+  EXPECT_EQ(doc["displayTimeUnit"], "ms");
+  EXPECT_EQ(doc["otherData"]["steps"], 6);
+  EXPECT_EQ(doc["otherData"]["trace_truncated"], false);
+  ASSERT_TRUE(doc["traceEvents"].is_array());
+  std::map<std::int64_t, std::pair<double, double>> steps;  // step -> [ts, ts + dur]
+  std::vector<nlohmann::json> phases;
+  std::set<std::string> names;
+  for (const auto& e : doc["traceEvents"]) {
+    ASSERT_TRUE(e["ph"].is_string()) << e;
+    if (e["ph"] == "M") continue;
+    ASSERT_EQ(e["ph"], "X") << e;
+    ASSERT_TRUE(e["name"].is_string() && e["cat"].is_string()) << e;
+    ASSERT_TRUE(e["ts"].is_number() && e["dur"].is_number()) << e;
+    ASSERT_TRUE(e["pid"].is_number_integer() && e["tid"].is_number_integer()) << e;
+    EXPECT_GE(e["ts"].get<double>(), 0.0);
+    EXPECT_GE(e["dur"].get<double>(), 0.0);
+    const std::int64_t k = e["args"]["step"];
+    if (e["name"] == "step") {
+      EXPECT_TRUE(
+          steps.emplace(k, std::pair{e["ts"].get<double>(), e["ts"].get<double>() + e["dur"].get<double>()}).second);
+    } else {
+      phases.push_back(e);
+      names.insert(e["name"].get<std::string>());
+    }
+  }
+  ASSERT_EQ(steps.size(), 6u);
+  EXPECT_EQ(steps.begin()->first, 1);
+  for (const char* n :
+       {"force/spring", "jacobian/spring", "jacobian/area", "assembly", "preconditioner", "cg", "integration", "check"})
+    EXPECT_TRUE(names.count(n)) << n;
+  for (const auto& e : phases) {
+    const auto it = steps.find(e["args"]["step"].get<std::int64_t>());
+    ASSERT_NE(it, steps.end()) << e;
+    // Times are written in microseconds to 3 decimals.
+    EXPECT_GE(e["ts"].get<double>(), it->second.first - 1e-3) << e;
+    EXPECT_LE(e["ts"].get<double>() + e["dur"].get<double>(), it->second.second + 2e-3) << e;
+  }
+  // A trace path that is a directory is refused up front.
+  fs::create_directories(out("tdir"));
+  const auto bad = psys("run octagon --steps 5 --trace " + out("tdir") + " --out " + out("bad"));
+  EXPECT_EQ(bad.code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--trace"), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(out("bad")));
+}
+
+// psys scale: one CSV row per integrator, size and thread count, in that order.
+TEST_F(Cli, ScaleWritesOneRowPerRun) {
+  const auto r = psys("scale gas --n 100,300 --threads 1,2 --steps 3 --integrator symplectic-euler,verlet --out " +
+                      out("s/gas.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("[8/8]"), std::string::npos) << r.err;  // progress
+  std::ifstream in(out("s/gas.csv"));
+  std::string header;
+  ASSERT_TRUE(std::getline(in, header));
+  std::vector<std::string> columns;
+  for (std::stringstream hs(header); std::getline(hs, columns.emplace_back(), ',');) {
+  }
+  columns.pop_back();
+  auto col = [&](const std::string& name) {
+    const auto it = std::find(columns.begin(), columns.end(), name);
+    EXPECT_NE(it, columns.end()) << name;
+    return std::size_t(it - columns.begin());
+  };
+  std::vector<std::tuple<std::string, std::string, std::string>> runs;
+  for (std::string line; std::getline(in, line);) {
+    std::vector<std::string> f;
+    for (std::stringstream ls(line); std::getline(ls, f.emplace_back(), ',');) {
+    }
+    f.pop_back();
+    ASSERT_EQ(f.size(), columns.size()) << line;
+    runs.emplace_back(f[col("integrator")], f[col("n")], f[col("threads")]);
+    EXPECT_EQ(f[col("status")], "ok");
+    EXPECT_EQ(f[col("steps")], "3");
+    EXPECT_GT(std::stod(f[col("seconds_per_step")]), 0.0);
+    EXPECT_NEAR(std::stod(f[col("particle_steps_per_second")]) * std::stod(f[col("seconds_per_particle_step")]), 1.0,
+                1e-4);
+    double shares = 0.0;
+    for (std::size_t k = 0; k < columns.size(); ++k)
+      if (columns[k].rfind("share_", 0) == 0 && columns[k] != "share_unattributed") {
+        const double v = std::stod(f[k]);
+        EXPECT_GE(v, 0.0) << columns[k];
+        shares += v;
+      }
+    EXPECT_GT(std::stod(f[col("share_force/repulsion")]), 0.0);
+    EXPECT_LE(shares, 1.0 + 1e-5);
+    EXPECT_GT(shares, 0.5);
+  }
+  const std::vector<std::tuple<std::string, std::string, std::string>> expected = {
+      {"symplectic-euler", "100", "1"}, {"symplectic-euler", "100", "2"},
+      {"symplectic-euler", "300", "1"}, {"symplectic-euler", "300", "2"},
+      {"verlet", "100", "1"},           {"verlet", "100", "2"},
+      {"verlet", "300", "1"},           {"verlet", "300", "2"}};
+  EXPECT_EQ(runs, expected);
+
+  // The plotting tool draws the three PNG files from it.
+  if (std::system("/usr/bin/python3 -c 'import matplotlib' 2>/dev/null") != 0)
+    GTEST_SKIP() << "python3-matplotlib is not installed (tools/install-deps.sh installs it)";
+  const std::string plot = std::string(PSYS_SOURCE_DIR) + "/tools/plot_scale.py " + out("s/gas.csv") + " --out " +
+                           out("plots") + " > " + out("plot.txt") + " 2>&1";
+  ASSERT_EQ(std::system(plot.c_str()), 0) << read(out("plot.txt"));
+  for (const char* png : {"gas-time.png", "gas-per-particle.png", "gas-phases.png"}) {
+    const std::string bytes = read(fs::path(out("plots")) / png);
+    ASSERT_GT(bytes.size(), 24u) << png;
+    EXPECT_EQ(bytes.substr(1, 3), "PNG") << png;
+    const auto be32 = [&](std::size_t at) {
+      return (std::uint32_t(std::uint8_t(bytes[at])) << 24) | (std::uint32_t(std::uint8_t(bytes[at + 1])) << 16) |
+             (std::uint32_t(std::uint8_t(bytes[at + 2])) << 8) | std::uint32_t(std::uint8_t(bytes[at + 3]));
+    };
+    EXPECT_GE(be32(16), 400u) << png;  // IHDR width
+    EXPECT_GE(be32(20), 300u) << png;  // IHDR height
+  }
+}
+
+TEST_F(Cli, ScaleRefusesBadInputBeforeRunning) {
+  struct Bad {
+    std::string args, names;
+  };
+  const Bad cases[] = {
+      {"gas --n 100,abc --steps 2", "--n"},
+      {"gas --n 100,,300 --steps 2", "--n"},
+      {"gas --n 2 --steps 2", "--n"},
+      {"gas --n 100 --threads -1 --steps 2", "--threads"},
+      {"gas --n 100 --integrator euler,rk4 --steps 2", "rk4"},
+      {"gas --n 100 --steps 0", "--steps"},
+      {"octagon --n 100 --steps 2", "sized preset"},
+      {"gas --n 100 --steps 2 --set nosuch=1", "nosuch"},
+  };
+  for (const Bad& b : cases) {
+    const auto r = psys("scale " + b.args + " --out " + out("bad/s.csv"));
+    EXPECT_EQ(r.code, 2) << b.args << "\n" << r.err;
+    EXPECT_NE(r.err.find(b.names), std::string::npos) << b.args << "\n" << r.err;
+    EXPECT_FALSE(fs::exists(out("bad"))) << b.args;
+  }
 }
 
 }  // namespace

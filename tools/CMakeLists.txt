@@ -4,6 +4,9 @@ add_executable(psys
   cli/scene_command.cpp
   cli/scene_source.cpp
   cli/outputs.cpp
+  cli/profile_report.cpp
+  cli/options.cpp
+  cli/scale_command.cpp
 )
 psys_target_defaults(psys)
 target_include_directories(psys PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

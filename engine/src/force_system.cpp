@@ -9,6 +9,7 @@
 #include "parallel.hpp"
 #include "psys/detail/incidence.hpp"
 #include "psys/forces.hpp"
+#include "psys/profile.hpp"
 
 namespace psys {
 
@@ -42,9 +43,20 @@ double EnergyBreakdown::potential_total() const {
   return u;
 }
 
+namespace {
+// Where a shared stage's time goes when none of its timed pieces ran (zeroing the
+// output only): the first kind evaluated.
+Phase first_phase(ForceMask mask, Phase (*phase_of)(ForceKind)) {
+  for (ForceKind k : kAllForceKinds)
+    if (mask.has(k)) return phase_of(k);
+  return Phase::integration;
+}
+}  // namespace
+
 std::int64_t max_candidate_pairs(Index particles) { return 128 * std::int64_t(particles) + (std::int64_t{1} << 24); }
 
 const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
+  const PhaseScope timed(profiler_, Phase::grid_build);
   grid_.build(exec_, s.x, scene_.params.repulsion_radius);
   const Index n = Index(s.x.size());
   if (grid_.candidate_pairs() > max_candidate_pairs(n))
@@ -78,43 +90,58 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
   if (repulsion) build_grid(s);
 
   // Stage 1: element forces into their own slots.
-  if (springs)
+  if (springs) {
+    const PhaseScope timed(profiler_, Phase::force_spring);
     detail::for_ranges(exec_, sc.springs.ij.size(), [&](std::size_t b, std::size_t e) {
       spring::element_forces(sc, s, Index(b), Index(e), spring_f_.data());
     });
-  if (triangles)
+  }
+  if (triangles) {
+    const PhaseScope timed(profiler_, Phase::force_area);
     detail::for_ranges(exec_, sc.triangles.ijk.size(), [&](std::size_t b, std::size_t e) {
       area::element_forces(sc, s, Index(b), Index(e), triangle_f_.data());
     });
+  }
 
   // Stage 2: per particle, in a fixed order: per-particle kinds, springs, triangles;
   // then the repulsion over the grid (its own fixed order).
-  detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
-    const detail::ParticleRange r{sc, s, Index(b), Index(e)};
-    for (std::size_t i = b; i < e; ++i) f[i].setZero();
-    if (mask.has(ForceKind::gravity)) gravity::add_forces(r, f.data());
-    if (mask.has(ForceKind::center)) center::add_forces(r, f.data());
-    if (mask.has(ForceKind::damping)) damping::add_forces(r, f.data());
-    if (mask.has(ForceKind::plane)) plane::add_forces(r, f.data());
-    if (springs)
-      for (std::size_t i = b; i < e; ++i)
-        for (Index k = spring_incidence_.start[i]; k < spring_incidence_.start[i + 1]; ++k) {
-          const Index entry = spring_incidence_.entry[k];
-          const Vec2& fs = spring_f_[entry >> 1];
-          if (entry & 1)
-            f[i] -= fs;
-          else
-            f[i] += fs;
-        }
-    if (triangles)
-      for (std::size_t i = b; i < e; ++i)
-        for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
-          f[i] += triangle_f_[triangle_incidence_.entry[k]];
-  });
-  if (repulsion) repulsion::add_forces_grid(exec_, sc, grid_, sorted_f_, f.data());
+  {
+    SharedPhases timed(profiler_, first_phase(mask, force_phase));
+    detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
+      const detail::ParticleRange r{sc, s, Index(b), Index(e)};
+      for (std::size_t i = b; i < e; ++i) f[i].setZero();
+      if (mask.has(ForceKind::gravity)) timed.time(Phase::force_gravity, [&] { gravity::add_forces(r, f.data()); });
+      if (mask.has(ForceKind::center)) timed.time(Phase::force_center, [&] { center::add_forces(r, f.data()); });
+      if (mask.has(ForceKind::damping)) timed.time(Phase::force_damping, [&] { damping::add_forces(r, f.data()); });
+      if (mask.has(ForceKind::plane)) timed.time(Phase::force_plane, [&] { plane::add_forces(r, f.data()); });
+      if (springs)
+        timed.time(Phase::force_spring, [&] {
+          for (std::size_t i = b; i < e; ++i)
+            for (Index k = spring_incidence_.start[i]; k < spring_incidence_.start[i + 1]; ++k) {
+              const Index entry = spring_incidence_.entry[k];
+              const Vec2& fs = spring_f_[entry >> 1];
+              if (entry & 1)
+                f[i] -= fs;
+              else
+                f[i] += fs;
+            }
+        });
+      if (triangles)
+        timed.time(Phase::force_area, [&] {
+          for (std::size_t i = b; i < e; ++i)
+            for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
+              f[i] += triangle_f_[triangle_incidence_.entry[k]];
+        });
+    });
+  }
+  if (repulsion) {
+    const PhaseScope timed(profiler_, Phase::force_repulsion);
+    repulsion::add_forces_grid(exec_, sc, grid_, sorted_f_, f.data());
+  }
 
   // Stage 3: drag springs, serially in index order.
   if (mask.has(ForceKind::drag) && sc.drags.size() > 0) {
+    const PhaseScope timed(profiler_, Phase::force_drag);
     drag_f_.resize(sc.drags.particle.size());
     drag::element_forces(sc, s, 0, sc.drags.size(), drag_f_.data());
     for (Index d = 0; d < sc.drags.size(); ++d) f[sc.drags.particle[d]] += drag_f_[d];
@@ -130,37 +157,54 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
   const std::size_t n = sc.particles.x.size();
   out.particle_K.resize(n);
   out.particle_D.resize(n);
-  detail::for_ranges(exec_, n, [&](std::size_t b, std::size_t e) {
-    const detail::ParticleRange r{sc, s, Index(b), Index(e)};
-    for (std::size_t i = b; i < e; ++i) {
-      out.particle_K[i].setZero();
-      out.particle_D[i].setZero();
-    }
-    if (mask.has(ForceKind::center)) center::add_blocks(r, out.particle_K.data());
-    if (mask.has(ForceKind::damping)) damping::add_blocks(r, out.particle_D.data());
-    if (mask.has(ForceKind::plane)) plane::add_blocks(r, out.particle_K.data());
-  });
+  {
+    SharedPhases timed(profiler_, first_phase(mask, jacobian_phase));
+    detail::for_ranges(exec_, n, [&](std::size_t b, std::size_t e) {
+      const detail::ParticleRange r{sc, s, Index(b), Index(e)};
+      for (std::size_t i = b; i < e; ++i) {
+        out.particle_K[i].setZero();
+        out.particle_D[i].setZero();
+      }
+      if (mask.has(ForceKind::center))
+        timed.time(Phase::jacobian_center, [&] { center::add_blocks(r, out.particle_K.data()); });
+      if (mask.has(ForceKind::damping))
+        timed.time(Phase::jacobian_damping, [&] { damping::add_blocks(r, out.particle_D.data()); });
+      if (mask.has(ForceKind::plane))
+        timed.time(Phase::jacobian_plane, [&] { plane::add_blocks(r, out.particle_K.data()); });
+    });
+  }
 
   const std::size_t ns = mask.has(ForceKind::spring) ? sc.springs.ij.size() : 0;
   out.spring_K.resize(ns);
   out.spring_D.resize(ns);
-  detail::for_ranges(exec_, ns, [&](std::size_t b, std::size_t e) {
-    spring::element_blocks(sc, s, Index(b), Index(e), mode, out.spring_K.data(), out.spring_D.data());
-  });
+  if (ns > 0) {
+    const PhaseScope timed(profiler_, Phase::jacobian_spring);
+    detail::for_ranges(exec_, ns, [&](std::size_t b, std::size_t e) {
+      spring::element_blocks(sc, s, Index(b), Index(e), mode, out.spring_K.data(), out.spring_D.data());
+    });
+  }
 
   const std::size_t nt = mask.has(ForceKind::area) ? sc.triangles.ijk.size() : 0;
   out.triangle_K.resize(nt);
-  detail::for_ranges(exec_, nt, [&](std::size_t b, std::size_t e) {
-    area::element_blocks(sc, s, Index(b), Index(e), mode, out.triangle_K.data());
-  });
+  if (nt > 0) {
+    const PhaseScope timed(profiler_, Phase::jacobian_area);
+    detail::for_ranges(exec_, nt, [&](std::size_t b, std::size_t e) {
+      area::element_blocks(sc, s, Index(b), Index(e), mode, out.triangle_K.data());
+    });
+  }
 
   const std::size_t nd = mask.has(ForceKind::drag) ? sc.drags.particle.size() : 0;
   out.drag_K.resize(nd);
   out.drag_D.resize(nd);
-  drag::element_blocks(sc, s, 0, Index(nd), mode, out.drag_K.data(), out.drag_D.data());
+  if (nd > 0) {
+    const PhaseScope timed(profiler_, Phase::jacobian_drag);
+    drag::element_blocks(sc, s, 0, Index(nd), mode, out.drag_K.data(), out.drag_D.data());
+  }
 
   if (mask.has(ForceKind::repulsion) && n > 1) {
-    repulsion::pair_blocks_grid(exec_, sc, s, build_grid(s), mode, out, pair_scratch_);
+    const UniformGrid& grid = build_grid(s);
+    const PhaseScope timed(profiler_, Phase::jacobian_repulsion);
+    repulsion::pair_blocks_grid(exec_, sc, s, grid, mode, out, pair_scratch_);
   } else {
     out.pair_ij.clear();
     out.pair_K.clear();
@@ -170,6 +214,7 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
 }
 
 void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2> v, std::span<Vec2> y) {
+  const PhaseScope timed(profiler_, Phase::jacobian_product);
   const Scene& sc = scene_;
   const bool K = part == Part::K;
   const auto& pd = K ? J.particle_K : J.particle_D;
@@ -215,6 +260,7 @@ void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2
 }
 
 EnergyBreakdown ForceSystem::energy(const ForceState& s) const {
+  const PhaseScope timed(profiler_, Phase::energy);
   const Scene& sc = scene_;
   const ForceMask mask = active_forces(sc);
   const std::size_t n = sc.particles.x.size();

@@ -33,10 +33,26 @@ void Simulation::topology_changed() {
   integrator_->reset();
 }
 
+void Simulation::set_profiler(Profiler* p) {
+  profiler_ = p;
+  forces_->set_profiler(p);
+}
+
 bool Simulation::step() {
   if (blow_up_) return false;
+  // Ends the step's timing on every way out.
+  struct StepTiming {
+    Profiler* p;
+    StepTiming(Profiler* prof, std::int64_t step) : p(prof) {
+      if (p) p->begin_step(step);
+    }
+    ~StepTiming() {
+      if (p) p->end_step();
+    }
+  } const step_timing(profiler_, steps_ + 1);
   auto& p = scene_.particles;
   if (options_.keep_last_good) {
+    const PhaseScope timed(profiler_, Phase::check);
     last_x_ = p.x;
     last_v_ = p.v;
   }
@@ -44,12 +60,16 @@ bool Simulation::step() {
   std::optional<std::string> too_dense;
   arena_->execute([&] {
     try {
+      const PhaseScope timed(profiler_, Phase::integration);
       integrator_->step(StepContext{scene_, *forces_, time_, h});
     } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
       too_dense = e.what();
       return;
     }
-    if (scene_.toggles.collisions == CollisionMode::impulse) apply_impulse_collisions(scene_, options_.execution);
+    if (scene_.toggles.collisions == CollisionMode::impulse) {
+      const PhaseScope timed(profiler_, Phase::collisions);
+      apply_impulse_collisions(scene_, options_.execution);
+    }
   });
   if (h != clock_h_) {
     clock_base_ = time_;
@@ -61,7 +81,10 @@ bool Simulation::step() {
   time_ = clock_base_ + double(steps_ - clock_base_step_) * clock_h_;
   // A step cut short by TooManyPairs stops for that reason, whatever it left in x
   // and v, and its partial solves are not counted.
-  blow_up_ = too_dense ? stop_without_particle(*too_dense) : check_state();
+  {
+    const PhaseScope timed(profiler_, Phase::check);
+    blow_up_ = too_dense ? stop_without_particle(*too_dense) : check_state();
+  }
   if (const SolveReport* r = too_dense ? nullptr : integrator_->last_solve()) {
     ++solver_.steps;
     solver_.cg_iterations += r->cg_iterations;
@@ -83,6 +106,7 @@ bool Simulation::step() {
     return true;
   }
   if (options_.keep_last_good) {
+    const PhaseScope timed(profiler_, Phase::check);
     p.x = last_x_;
     p.v = last_v_;
     --steps_;
@@ -132,6 +156,7 @@ std::optional<BlowUp> Simulation::check_state() const {
 void Simulation::reorder_particles() {
   const auto& p = scene_.particles;
   if (p.size() < 2 || !(scene_.params.repulsion_radius > 0.0)) return;
+  const PhaseScope timed(profiler_, Phase::reorder);
   UniformGrid grid;
   arena_->execute([&] { grid.build(options_.execution, p.x, scene_.params.repulsion_radius); });
   const std::vector<Index> new_to_old(grid.order().begin(), grid.order().end());

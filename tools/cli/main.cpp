@@ -1,4 +1,4 @@
-// psys: run a simulation, write a preset as a scene file.
+// psys: run a simulation, time it at several sizes, write a preset as a scene file.
 #include <iostream>
 #include <map>
 
@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   };
   add(add_run_command);
   add(add_scene_command);
+  add(add_scale_command);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

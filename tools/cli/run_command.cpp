@@ -10,7 +10,9 @@
 #include <optional>
 
 #include "cli/commands.hpp"
+#include "cli/options.hpp"
 #include "cli/outputs.hpp"
+#include "cli/profile_report.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/simulation.hpp"
 
@@ -42,19 +44,9 @@ struct RunArgs {
   int reorder_every = SimulationOptions{}.reorder_every;
   bool quiet = false;
   bool help_parameters = false;
+  bool profile = false;
+  std::string trace;
 };
-
-[[noreturn]] void bad_option(const std::string& option, const std::string& what) { throw SceneError(option, "", what); }
-
-template <class E, class Values>
-E parse_choice(const std::string& option, const std::string& value, const Values& values) {
-  std::string list;
-  for (E e : values) {
-    if (to_string(e) == value) return e;
-    list += (list.empty() ? "" : "|") + std::string(to_string(e));
-  }
-  bad_option(option, "unknown value \"" + value + "\" (expected " + list + ")");
-}
 
 bool parse_on_off(const std::string& option, const std::string& value) {
   if (value == "on") return true;
@@ -86,12 +78,7 @@ int run(const RunArgs& a) {
     return kOk;
   }
   // Options first.
-  const auto kind = parse_integrator(a.integrator);
-  if (!kind) {
-    std::string list;
-    for (auto k : kAllIntegrators) list += (list.empty() ? "" : "|") + std::string(to_string(k));
-    bad_option("--integrator", "unknown integrator \"" + a.integrator + "\" (expected " + list + ")");
-  }
+  const IntegratorKind kind = parse_integrator_option("--integrator", a.integrator);
   if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
   if (a.steps && *a.steps < 0) bad_option("--steps", "must be >= 0");
   if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
@@ -102,6 +89,8 @@ int run(const RunArgs& a) {
   if (a.grain == 0) bad_option("--grain", "must be >= 1");
   if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
+  if (!a.trace.empty() && std::filesystem::is_directory(a.trace))
+    bad_option("--trace", a.trace + " is a directory (give a file name)");
   if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
   using Warm = ImplicitSettings::WarmStart;
   const Warm warm =
@@ -130,7 +119,7 @@ int run(const RunArgs& a) {
   if (a.duration && double(steps) > 1e12) bad_option("--duration", "needs more than 10^12 steps at this dt");
 
   SimulationOptions opts;
-  opts.integrator = *kind;
+  opts.integrator = kind;
   opts.threads = a.threads;
   opts.pin_threads = a.pin_threads;
   opts.reorder_every = a.reorder_every;
@@ -160,6 +149,12 @@ int run(const RunArgs& a) {
   if (energy_csv.is_open()) write_energy_row(energy_csv, 0, 0.0, e0);
   if (trajectory_csv.is_open()) write_trajectory_rows(trajectory_csv, sc.particles, 0, 0.0);
 
+  // Profiling covers the step loop, with its energy rows and output writes.
+  std::optional<Profiler> profiler;
+  if (a.profile || !a.trace.empty()) profiler.emplace(!a.trace.empty());
+  Profiler* const prof = profiler ? &*profiler : nullptr;
+  sim.set_profiler(prof);
+
   const auto start = std::chrono::steady_clock::now();
   EnergyBreakdown e_last = e0;
   std::int64_t last_energy_step = 0;
@@ -181,12 +176,17 @@ int run(const RunArgs& a) {
     const std::int64_t k = sim.steps_taken();
     if (energy_csv.is_open() && ((a.energy_every > 0 && k % a.energy_every == 0) || k == steps)) {
       if (!measure_energy()) break;
+      const PhaseScope timed(prof, Phase::output);
       write_energy_row(energy_csv, k, sim.time(), e_last);
     }
-    if (trajectory_csv.is_open() && k % a.every == 0)
+    if (trajectory_csv.is_open() && k % a.every == 0) {
+      const PhaseScope timed(prof, Phase::output);
       write_trajectory_rows(trajectory_csv, sc.particles, k, sim.time());
+    }
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  sim.set_profiler(nullptr);
+  const ProfiledRun profiled{wall, sim.steps_taken()};
   if (last_energy_step != sim.steps_taken() && !energy_failure && measure_energy() && energy_csv.is_open())
     write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
 
@@ -216,6 +216,7 @@ int run(const RunArgs& a) {
     s["reorders"] = sim.reorders();
     s["wall_seconds"] = wall;
     s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
+    if (a.profile) s["profile"] = profile_json(*profiler, profiled);
     s["initial_energy"] = energy_json(e0);
     s["final_energy"] = energy_json(e_last);
     if (sim.integrator() == IntegratorKind::implicit_euler) {
@@ -242,6 +243,16 @@ int run(const RunArgs& a) {
                       {"last_good_step", sim.steps_taken()}};
     write_file_atomically(dir / "summary.json", s.dump(2) + "\n");
   }
+
+  if (!a.trace.empty())
+    write_chrome_trace(a.trace, *profiler,
+                       {{"scene", sc.name},
+                        {"integrator", std::string(to_string(sim.integrator()))},
+                        {"particles", sc.particles.size()},
+                        {"threads", sim.threads()},
+                        {"dt", h},
+                        {"steps", sim.steps_taken()}});
+  if (a.profile) print_profile_table(std::cout, *profiler, profiled);
 
   if (blow) {
     std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time
@@ -300,6 +311,10 @@ Command add_run_command(CLI::App& app) {
                 "Implicit step: a CG solve that misses its tolerance stops the run (exit 3)");
   sub->add_option("--grain", a->grain, "Items per parallel task")->capture_default_str();
   sub->add_option("--serial-below", a->serial_below, "Stages with fewer items run serially")->capture_default_str();
+  sub->add_flag("--profile", a->profile,
+                "Time every phase of the steps; print a table at the end and add it to summary.json");
+  sub->add_option("--trace", a->trace,
+                  "Write the phases of every step as a Chrome / Perfetto trace (trace-event JSON) to FILE");
   sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
   sub->callback([a] {
     if (a->scene.empty() && !a->help_parameters) throw CLI::RequiredError("SCENE");

@@ -29,6 +29,8 @@
 
 namespace psys {
 
+class Profiler;
+
 enum class ForceKind : int { gravity, center, damping, plane, spring, drag, area, repulsion };
 inline constexpr int kForceKindCount = 8;
 inline constexpr std::array<ForceKind, kForceKindCount> kAllForceKinds = {
@@ -151,6 +153,10 @@ class ForceSystem {
   // had the repulsion on).
   const UniformGrid& grid() const { return grid_; }
 
+  // Phase timings of every evaluation go to `p` (profile.hpp); nullptr: none.
+  void set_profiler(Profiler* p) { profiler_ = p; }
+  Profiler* profiler() const { return profiler_; }
+
  private:
   // Builds grid_ at s.x with the repulsion radius; throws TooManyPairs.
   const UniformGrid& build_grid(const ForceState& s) const;
@@ -169,6 +175,7 @@ class ForceSystem {
   mutable UniformGrid grid_;
   std::vector<Vec2> sorted_f_;  // repulsion forces in the grid's sorted order
   detail::PairScratch pair_scratch_;
+  Profiler* profiler_ = nullptr;
 };
 
 }  // namespace psys

@@ -18,6 +18,8 @@
 
 namespace psys {
 
+class Profiler;
+
 enum class Preconditioner { none, jacobi, block_jacobi };
 std::string_view to_string(Preconditioner p);  // none, jacobi, block-jacobi
 
@@ -83,9 +85,10 @@ struct CgStats {
 class ConjugateGradient {
  public:
   // Solves A x = b to |r| <= tolerance |b|. x holds the initial guess (warm start)
-  // on entry; its locked entries are set to 0, as are b's.
+  // on entry; its locked entries are set to 0, as are b's. Times the
+  // preconditioner and the iterations into `profiler` (if any).
   CgStats solve(const Execution& ex, const SystemMatrix& A, Preconditioner pc, std::span<const Vec2> b,
-                std::span<Vec2> x, double tolerance, int max_iterations);
+                std::span<Vec2> x, double tolerance, int max_iterations, Profiler* profiler = nullptr);
 
  private:
   std::vector<Vec2> r_, z_, p_, q_;

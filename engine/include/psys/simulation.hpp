@@ -14,6 +14,7 @@
 #include "psys/execution.hpp"
 #include "psys/forces.hpp"
 #include "psys/integrator.hpp"
+#include "psys/profile.hpp"
 #include "psys/scene.hpp"
 
 namespace psys {
@@ -92,6 +93,11 @@ class Simulation {
   void reorder_particles();
   std::int64_t reorders() const { return reorders_; }
 
+  // Times every phase of the following steps and energy evaluations into `p`
+  // (not owned; nullptr: no profiling, the default).
+  void set_profiler(Profiler* p);
+  Profiler* profiler() const { return profiler_; }
+
  private:
   std::optional<BlowUp> check_state() const;
   // A stop at the current step that no particle caused (a solve, the pair sweep).
@@ -113,6 +119,7 @@ class Simulation {
   SolverSummary solver_;
   std::vector<Vec2> last_x_, last_v_;
   std::int64_t reorders_ = 0;
+  Profiler* profiler_ = nullptr;
 };
 
 }  // namespace psys

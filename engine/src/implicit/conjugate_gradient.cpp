@@ -6,9 +6,11 @@
 // Every reduction is a fixed-block sum, so the iterates do not depend on threads.
 #include <Eigen/LU>  // Matrix2d::inverse
 #include <cmath>
+#include <optional>
 
 #include "parallel.hpp"
 #include "psys/implicit.hpp"
+#include "psys/profile.hpp"
 
 namespace psys {
 
@@ -22,7 +24,8 @@ std::string_view to_string(Preconditioner p) {
 }
 
 CgStats ConjugateGradient::solve(const Execution& stage_ex, const SystemMatrix& A, Preconditioner pc,
-                                 std::span<const Vec2> b, std::span<Vec2> x, double tolerance, int max_iterations) {
+                                 std::span<const Vec2> b, std::span<Vec2> x, double tolerance, int max_iterations,
+                                 Profiler* profiler) {
   // A CG pass moves about 4x the bytes per row that a force stage moves per
   // particle (the SpMV reads ~9 blocks of 36 B a row), so it pays for a fork-join
   // from a quarter of the stages' threshold (4096 rows by default).
@@ -37,6 +40,7 @@ CgStats ConjugateGradient::solve(const Execution& stage_ex, const SystemMatrix& 
 
   // Preconditioner (0 for locked particles: that keeps r, z and p at 0 there),
   // the filtered initial residual r = b - A x, z = P r, p = z.
+  std::optional<PhaseScope> timed(std::in_place, profiler, Phase::preconditioner);
   detail::for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
     for (std::size_t i = bgn; i < end; ++i) {
       if (A.locked(Index(i))) {
@@ -52,6 +56,7 @@ CgStats ConjugateGradient::solve(const Execution& stage_ex, const SystemMatrix& 
       }
     }
   });
+  timed.emplace(profiler, Phase::cg);
   A.multiply(ex, x, q_);
   const Eigen::Array3d init = detail::deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
     Eigen::Array3d s = Eigen::Array3d::Zero();  // b.b, r.r, r.z

@@ -2,6 +2,7 @@
 
 #include "integrators/common.hpp"
 #include "integrators/methods.hpp"
+#include "psys/profile.hpp"
 
 namespace psys::detail {
 
@@ -26,7 +27,13 @@ void ImplicitEuler::step(const StepContext& c) {
   const Execution& ex = c.forces.execution();
   const double tol = c.scene.params.cg_tolerance;
   const int max_it = int(c.scene.params.cg_max_iterations);
+  Profiler* const prof = c.forces.profiler();
+  auto assemble = [&] {
+    const PhaseScope timed(prof, Phase::assembly);
+    matrix_->assemble(ex, J_, h);
+  };
   if (!matrix_ || matrix_scene_ != &c.scene || matrix_->rows() != Index(n)) {
+    const PhaseScope timed(prof, Phase::assembly);  // the pattern
     matrix_ = std::make_unique<SystemMatrix>(c.scene);
     matrix_->set_single_precision(settings_.single_precision_matrix);
     matrix_scene_ = &c.scene;
@@ -81,7 +88,7 @@ void ImplicitEuler::step(const StepContext& c) {
     }
     return s;
   });
-  matrix_->assemble(ex, J_, h);
+  assemble();
   // Warm start: dv_ holds the last solution; extrapolate from the last two.
   const bool extrapolate = settings_.warm_start == ImplicitSettings::WarmStart::extrapolated && dv_history_ >= 2;
   dv_before_.resize(n);
@@ -92,7 +99,7 @@ void ImplicitEuler::step(const StepContext& c) {
       dv_before_[i] = last;
     }
   });
-  record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, dv_, tol, max_it));
+  record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, dv_, tol, max_it, prof));
 
   if (settings_.newton_iterations > 1) {
     x0_ = p.x;
@@ -117,9 +124,9 @@ void ImplicitEuler::step(const StepContext& c) {
       });
       if (std::sqrt(g_norm2) <= stop) break;
       c.forces.jacobians(sk, J_, JacobianMode::solver);
-      matrix_->assemble(ex, J_, h);
+      assemble();
       std::fill(delta_.begin(), delta_.end(), Vec2::Zero());
-      record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, delta_, tol, max_it));
+      record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, delta_, tol, max_it, prof));
       for (std::size_t i = 0; i < n; ++i) dv_[i] += delta_[i];
     }
     p.x = x0_;

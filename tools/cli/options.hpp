@@ -1,0 +1,38 @@
+// Checks of command-line values shared by the subcommands: every rejection is a
+// SceneError naming the option (exit 2, nothing written).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "psys/integrator.hpp"
+#include "psys/scene_io.hpp"
+
+namespace psys::cli {
+
+[[noreturn]] inline void bad_option(const std::string& option, const std::string& what) {
+  throw SceneError(option, "", what);
+}
+
+// The value of `values` whose to_string is `value`; otherwise an error listing them.
+template <class E, class Values>
+E parse_choice(const std::string& option, const std::string& value, const Values& values) {
+  std::string list;
+  for (E e : values) {
+    if (to_string(e) == value) return e;
+    list += (list.empty() ? "" : "|") + std::string(to_string(e));
+  }
+  bad_option(option, "unknown value \"" + value + "\" (expected " + list + ")");
+}
+
+inline IntegratorKind parse_integrator_option(const std::string& option, const std::string& name) {
+  return parse_choice<IntegratorKind>(option, name, kAllIntegrators);
+}
+
+// "a,b,c" -> {"a", "b", "c"}; empty items are an error.
+std::vector<std::string> split_list(const std::string& option, const std::string& text);
+// "1000,1e4,100000" -> integers >= `min`, each an exact integer.
+std::vector<std::int64_t> parse_int_list(const std::string& option, const std::string& text, std::int64_t min);
+
+}  // namespace psys::cli

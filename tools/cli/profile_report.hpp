@@ -1,0 +1,33 @@
+// Reports of a Profiler (psys/profile.hpp): the phase table printed by
+// `psys run --profile`, its summary.json form, and the Chrome / Perfetto
+// trace-event file of `--trace FILE`.
+#pragma once
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <ostream>
+
+#include "psys/profile.hpp"
+
+namespace psys::cli {
+
+// What the phases are measured against: the wall time of the timed loop and the
+// number of steps it took.
+struct ProfiledRun {
+  double wall_seconds = 0.0;
+  std::int64_t steps = 0;
+};
+
+// {"wall_seconds", "steps", "step_seconds", "unattributed_seconds",
+//  "phases": {"force/spring": {"seconds", "per_step_seconds", "share", "calls"}, ...}}
+// with every phase that took any time, in Phase order; share = seconds / wall.
+nlohmann::ordered_json profile_json(const Profiler& p, const ProfiledRun& run);
+
+// The same as a table, largest phase first.
+void print_profile_table(std::ostream& out, const Profiler& p, const ProfiledRun& run);
+
+// The trace as Chrome trace-event JSON ("X" complete events on one track, times in
+// microseconds; metadata goes to "otherData"), written atomically.
+void write_chrome_trace(const std::filesystem::path& path, const Profiler& p, const nlohmann::ordered_json& metadata);
+
+}  // namespace psys::cli

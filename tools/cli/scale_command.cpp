@@ -1,0 +1,220 @@
+// psys scale PRESET --n 1000,10000,... [--integrator a,b] [--threads 1,2] --steps K:
+// the same sized preset at each size, integrator and thread count; a CSV row per
+// run with the time per step, the throughput and the share of every phase.
+//
+// Every option is checked before anything runs. The CSV is rewritten atomically
+// after each run, so a scaling run stopped at any point leaves the rows it
+// finished.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+#include "cli/commands.hpp"
+#include "cli/options.hpp"
+#include "cli/outputs.hpp"
+#include "cli/scene_source.hpp"
+#include "psys/simulation.hpp"
+
+namespace psys::cli {
+
+namespace {
+
+struct ScaleArgs {
+  std::string scene;
+  std::string sizes;
+  std::string integrators = "symplectic-euler";
+  std::string threads = "0";
+  std::int64_t steps = 20;
+  std::int64_t warmup = 2;
+  std::optional<double> dt;
+  std::vector<std::string> sets;
+  std::string out;
+  bool pin_threads = false;
+  int reorder_every = SimulationOptions{}.reorder_every;
+  bool quiet = false;
+};
+
+struct RunResult {
+  Index particles = 0;
+  int threads = 0;
+  std::int64_t steps = 0;
+  double wall = 0.0;  // of the timed steps
+  double cg_per_step = 0.0;
+  std::string status = "ok";
+  std::array<double, kPhaseCount> seconds{};
+};
+
+std::string csv_header() {
+  std::string h =
+      "scene,integrator,n,particles,threads,steps,seconds_per_step,particle_steps_per_second,"
+      "seconds_per_particle_step,cg_iterations_per_step,status";
+  for (int k = 0; k < kPhaseCount; ++k) h += ",share_" + std::string(to_string(Phase(k)));
+  return h + ",share_unattributed";
+}
+
+// Six significant digits: these are measurements, not state to read back.
+std::string number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+std::string csv_quote(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return q + "\"";
+}
+
+std::string csv_row(const std::string& scene, IntegratorKind integrator, std::int64_t n, const RunResult& r) {
+  const double per_step = r.steps > 0 ? r.wall / double(r.steps) : 0.0;
+  const double particle_steps = double(r.particles) * double(r.steps);
+  std::string row = csv_quote(scene) + "," + std::string(to_string(integrator)) + "," + std::to_string(n) + "," +
+                    std::to_string(r.particles) + "," + std::to_string(r.threads) + "," + std::to_string(r.steps) +
+                    "," + number(per_step) + "," + number(r.wall > 0 ? particle_steps / r.wall : 0.0) + "," +
+                    number(particle_steps > 0 ? r.wall / particle_steps : 0.0) + "," + number(r.cg_per_step) + "," +
+                    csv_quote(r.status);
+  double attributed = 0.0;
+  for (int k = 0; k < kPhaseCount; ++k) {
+    const double share = r.wall > 0 ? r.seconds[k] / r.wall : 0.0;
+    attributed += share;
+    row += "," + number(share);
+  }
+  return row + "," + number(r.wall > 0 ? 1.0 - attributed : 0.0);
+}
+
+RunResult run_one(Scene scene, const SimulationOptions& opts, const ScaleArgs& a) {
+  Simulation sim(std::move(scene), opts);
+  RunResult r;
+  r.particles = sim.scene().particles.size();
+  r.threads = sim.threads();
+  for (std::int64_t k = 0; k < a.warmup; ++k)
+    if (!sim.step()) break;
+  Profiler prof;
+  sim.set_profiler(&prof);
+  const auto start = std::chrono::steady_clock::now();
+  const std::int64_t first = sim.steps_taken();
+  const SolverSummary before = sim.solver_summary();
+  if (!sim.blow_up())
+    for (std::int64_t k = 0; k < a.steps; ++k)
+      if (!sim.step()) break;
+  r.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  sim.set_profiler(nullptr);
+  r.steps = sim.steps_taken() - first;
+  if (r.steps > 0) r.cg_per_step = double(sim.solver_summary().cg_iterations - before.cg_iterations) / double(r.steps);
+  for (int k = 0; k < kPhaseCount; ++k) r.seconds[k] = prof.seconds(Phase(k));
+  if (const auto& b = sim.blow_up())
+    r.status = "blew up at step " + std::to_string(b->step) + ": " +
+               (b->particle_id >= 0 ? "particle " + std::to_string(b->particle_id) + ": " : "") + b->reason;
+  return r;
+}
+
+int scale(const ScaleArgs& a) {
+  // Options first: nothing runs or is written until all of them are valid.
+  std::vector<IntegratorKind> integrators;
+  for (const std::string& name : split_list("--integrator", a.integrators))
+    integrators.push_back(parse_integrator_option("--integrator", name));
+  const std::vector<std::int64_t> sizes = parse_int_list("--n", a.sizes, 1);
+  std::vector<int> threads;
+  for (std::int64_t t : parse_int_list("--threads", a.threads, 0)) {
+    if (t > 1024) bad_option("--threads", "at most 1024");
+    threads.push_back(int(t));
+  }
+  if (a.steps < 1) bad_option("--steps", "must be >= 1");
+  if (a.warmup < 0) bad_option("--warmup", "must be >= 0");
+  if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
+  if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
+  const auto preset =
+      std::find_if(presets().begin(), presets().end(), [&](const PresetInfo& p) { return p.name == a.scene; });
+  if (preset == presets().end() || !preset->sized) {
+    std::string sized;
+    for (const PresetInfo& p : presets())
+      if (p.sized) sized += (sized.empty() ? "" : "|") + std::string(p.name);
+    bad_option(a.scene, "psys scale runs a sized preset (" + sized + ") at each --n");
+  }
+  if (sizes.empty()) bad_option("--n", "give at least one size");
+  ParameterOverrides overrides;
+  for (const auto& s : a.sets) overrides.push_back(parse_override(s));
+  if (a.dt) overrides.emplace_back("time_step", *a.dt);
+  // The sizes the presets accept (make_preset), checked before the first run.
+  for (std::int64_t n : sizes)
+    if (n < 4 || n > kMaxPresetParticles)
+      bad_option("--n",
+                 std::to_string(n) + " is outside the presets' sizes [4, " + std::to_string(kMaxPresetParticles) + "]");
+  (void)load_scene_argument(a.scene, overrides, PresetOptions{Index(sizes.front())});  // checks the --set values
+  const std::filesystem::path out =
+      a.out.empty() ? std::filesystem::path("out") / ("scale-" + a.scene + ".csv") : std::filesystem::path(a.out);
+  if (std::filesystem::is_directory(out)) bad_option("--out", out.string() + " is a directory");
+  if (out.has_parent_path()) std::filesystem::create_directories(out.parent_path());
+
+  const std::size_t total = integrators.size() * sizes.size() * threads.size();
+  std::size_t done = 0;
+  bool any_blew_up = false;
+  std::string csv = csv_header() + "\n";
+  for (IntegratorKind integrator : integrators)
+    for (std::int64_t n : sizes)
+      for (int t : threads) {
+        ++done;
+        if (!a.quiet) {
+          std::fprintf(stderr, "[%zu/%zu] %s n=%lld threads=%d %s ... ", done, total, a.scene.c_str(),
+                       static_cast<long long>(n), t, std::string(to_string(integrator)).c_str());
+          std::fflush(stderr);
+        }
+        Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
+        SimulationOptions opts;
+        opts.integrator = integrator;
+        opts.threads = t;
+        opts.pin_threads = a.pin_threads;
+        opts.reorder_every = a.reorder_every;
+        opts.keep_last_good = false;  // the state after a blow-up is not used
+        RunResult r;
+        try {
+          r = run_one(std::move(scene), opts, a);
+        } catch (const TooManyPairs& e) {
+          throw SceneError(a.scene, "", e.what());
+        }
+        any_blew_up = any_blew_up || r.status != "ok";
+        csv += csv_row(a.scene, integrator, n, r) + "\n";
+        write_file_atomically(out, csv);
+        if (!a.quiet) {
+          const double per_step = r.steps > 0 ? r.wall / double(r.steps) : 0.0;
+          std::fprintf(stderr, "%.4g ms/step, %.3g particle-steps/s (%lld steps)%s%s\n", per_step * 1e3,
+                       r.wall > 0 ? double(r.particles) * double(r.steps) / r.wall : 0.0,
+                       static_cast<long long>(r.steps), r.status == "ok" ? "" : ": ",
+                       r.status == "ok" ? "" : r.status.c_str());
+        }
+      }
+  if (!a.quiet) std::cerr << "wrote " << out.string() << " (" << total << " rows)\n";
+  if (any_blew_up) {
+    std::cerr << "psys: some runs blew up (see the status column of " << out.string() << ")\n";
+    return kBlowUp;
+  }
+  return kOk;
+}
+
+}  // namespace
+
+Command add_scale_command(CLI::App& app) {
+  auto a = std::make_shared<ScaleArgs>();
+  CLI::App* sub = app.add_subcommand("scale", "Time a sized preset at several sizes, integrators and thread counts");
+  sub->add_option("SCENE", a->scene, "A sized preset: jelly, gas or bodies")->required();
+  sub->add_option("--n", a->sizes, "Particle counts, comma-separated (1000,10000,1e5)")->required();
+  sub->add_option("--integrator", a->integrators, "Integrators, comma-separated")->capture_default_str();
+  sub->add_option("--threads", a->threads, "Thread counts, comma-separated (0: all cores)")->capture_default_str();
+  sub->add_option("--steps", a->steps, "Timed steps per run")->capture_default_str();
+  sub->add_option("--warmup", a->warmup, "Untimed steps before them (first-touch allocations, caches)")
+      ->capture_default_str();
+  sub->add_option("--dt", a->dt, "Time step h [s] (default: the preset's)");
+  sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable)")->allow_extra_args(false);
+  sub->add_flag("--pin-threads", a->pin_threads, "Pin each worker thread to its own CPU");
+  sub->add_option("--reorder-every", a->reorder_every, "Sort particles by grid cell every K steps (0: never)")
+      ->capture_default_str();
+  sub->add_option("--out", a->out, "CSV file (default: out/scale-SCENE.csv)");
+  sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr");
+  return [a] { return scale(*a); };
+}
+
+}  // namespace psys::cli

@@ -1,0 +1,150 @@
+#!/usr/bin/python3
+"""Plots the CSV of `psys scale` (matplotlib, Debian's python3-matplotlib).
+
+    tools/plot_scale.py out/scale-gas.csv [more.csv ...] [--out DIR] [--threads T]
+
+Writes three PNG files into DIR (default: the first CSV's directory), named after
+the first CSV:
+  <stem>-time.png          seconds per step against particles, log-log, one line
+                           per integrator and thread count;
+  <stem>-per-particle.png  seconds per particle-step against particles (flat is
+                           linear scaling);
+  <stem>-phases.png        the phase shares of every run at one thread count
+                           (--threads; default: the largest in the data) as
+                           stacked bars, one bar per integrator and size.
+Rows whose status is not "ok" are drawn hollow and listed on stderr.
+"""
+import argparse
+import csv
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, no display
+import matplotlib.pyplot as plt  # noqa: E402
+
+REQUIRED = ["scene", "integrator", "particles", "threads", "seconds_per_step", "seconds_per_particle_step", "status"]
+
+
+def fail(msg):
+    print(f"plot_scale.py: error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+def read_rows(path):
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
+            if missing:
+                fail(f"{path}: not a psys scale CSV (missing column(s) {', '.join(missing)})")
+            rows = list(reader)
+    except OSError as e:
+        fail(f"{path}: {e.strerror}")
+    if not rows:
+        fail(f"{path}: no rows")
+    for line, r in enumerate(rows, start=2):
+        try:
+            r["particles"] = int(r["particles"])
+            r["threads"] = int(r["threads"])
+            r["seconds_per_step"] = float(r["seconds_per_step"])
+            r["seconds_per_particle_step"] = float(r["seconds_per_particle_step"])
+            r["shares"] = {k[len("share_"):]: float(v) for k, v in r.items() if k.startswith("share_")}
+        except (TypeError, ValueError) as e:
+            fail(f"{path}: line {line}: {e}")
+    return rows
+
+
+def series(rows):
+    """(integrator, threads) -> rows sorted by particles."""
+    out = {}
+    for r in rows:
+        out.setdefault((r["integrator"], r["threads"]), []).append(r)
+    for v in out.values():
+        v.sort(key=lambda r: r["particles"])
+    return out
+
+
+def line_plot(rows, key, ylabel, title, path):
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    integrators = sorted({r["integrator"] for r in rows})
+    colours = {name: plt.cm.tab10(i % 10) for i, name in enumerate(integrators)}
+    styles = ["-", "--", ":", "-."]
+    thread_counts = sorted({r["threads"] for r in rows})
+    for (integrator, threads), rs in sorted(series(rows).items()):
+        xs = [r["particles"] for r in rs]
+        ys = [r[key] for r in rs]
+        style = styles[thread_counts.index(threads) % len(styles)]
+        ax.plot(xs, ys, style, color=colours[integrator], label=f"{integrator}, {threads} thread{'s' if threads != 1 else ''}")
+        ok = [r["status"] == "ok" for r in rs]
+        ax.scatter([x for x, o in zip(xs, ok) if o], [y for y, o in zip(ys, ok) if o], color=colours[integrator], s=18)
+        ax.scatter([x for x, o in zip(xs, ok) if not o], [y for y, o in zip(ys, ok) if not o], facecolors="none",
+                   edgecolors=colours[integrator], s=40)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("particles")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def phase_plot(rows, threads, title, path):
+    rs = sorted([r for r in rows if r["threads"] == threads], key=lambda r: (r["integrator"], r["particles"]))
+    if not rs:
+        fail(f"no rows with {threads} threads")
+    phases = [p for p in rs[0]["shares"] if any(r["shares"].get(p, 0.0) > 0.005 for r in rs)]
+    other = [p for p in rs[0]["shares"] if p not in phases]
+    labels = [f"{r['integrator']}\n{r['particles']:,}" for r in rs]
+    fig, ax = plt.subplots(figsize=(max(7, 0.8 * len(rs) + 3), 5), dpi=110)
+    bottom = [0.0] * len(rs)
+    cmap = plt.cm.tab20
+    for i, p in enumerate(phases + ["other"]):
+        if p == "other":
+            vals = [sum(max(r["shares"].get(q, 0.0), 0.0) for q in other) for r in rs]
+        else:
+            vals = [max(r["shares"].get(p, 0.0), 0.0) for r in rs]
+        ax.bar(range(len(rs)), vals, bottom=bottom, color=cmap(i % 20), label=p, width=0.7)
+        bottom = [b + v for b, v in zip(bottom, vals)]
+    ax.set_xticks(range(len(rs)))
+    ax.set_xticklabels(labels, fontsize=7)
+    ax.set_ylabel("share of step time")
+    ax.set_ylim(0, 1.05)
+    ax.set_title(f"{title}, {threads} thread{'s' if threads != 1 else ''}")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("csv", nargs="+", help="CSV files written by psys scale")
+    ap.add_argument("--out", help="directory of the PNG files (default: the first CSV's)")
+    ap.add_argument("--threads", type=int, help="thread count of the phase plot (default: the largest)")
+    a = ap.parse_args()
+    rows = [r for path in a.csv for r in read_rows(path)]
+    for r in rows:
+        if r["status"] != "ok":
+            print(f"plot_scale.py: {r['integrator']} n={r['particles']} threads={r['threads']}: {r['status']}",
+                  file=sys.stderr)
+    out_dir = a.out or os.path.dirname(os.path.abspath(a.csv[0]))
+    os.makedirs(out_dir, exist_ok=True)
+    stem = os.path.splitext(os.path.basename(a.csv[0]))[0]
+    scenes = ", ".join(sorted({r["scene"] for r in rows}))
+    threads = a.threads if a.threads is not None else max(r["threads"] for r in rows)
+    paths = [os.path.join(out_dir, f"{stem}-{kind}.png") for kind in ("time", "per-particle", "phases")]
+    line_plot(rows, "seconds_per_step", "seconds per step", f"psys scale: {scenes}", paths[0])
+    line_plot(rows, "seconds_per_particle_step", "seconds per particle-step", f"psys scale: {scenes}, per particle",
+              paths[1])
+    phase_plot(rows, threads, f"psys scale: {scenes}, phases", paths[2])
+    for p in paths:
+        print(p)
+
+
+if __name__ == "__main__":
+    main()
