@@ -37,6 +37,8 @@ std::string name_of(const Case& c) {
   return s;
 }
 
+void PrintTo(const Case& c, std::ostream* os) { *os << name_of(c); }
+
 class ProfileSteps : public ::testing::TestWithParam<Case> {};
 
 Simulation make_sim(const Case& c, bool pin_serial_below_zero) {

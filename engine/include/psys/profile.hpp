@@ -100,12 +100,14 @@ class Profiler {
 
  private:
   friend class PhaseScope;
+  friend class SharedPhases;
   void record(TraceEvent e);
   std::int64_t since_origin(Clock::time_point t) const {
     return std::chrono::duration_cast<std::chrono::nanoseconds>(t - origin_).count();
   }
 
   std::array<std::int64_t, kPhaseCount> ns_{}, calls_{};
+  std::array<std::atomic<std::int64_t>, kPhaseCount> shared_ns_{};  // the open SharedPhases' weights
   class PhaseScope* open_ = nullptr;  // innermost open scope
   std::int64_t steps_ = 0, step_ns_ = 0;
   std::int64_t current_step_ = 0;
@@ -150,26 +152,26 @@ class PhaseScope {
 // the same proportion; with no weight at all, everything goes to `fallback`.
 class SharedPhases : public PhaseScope {
  public:
-  SharedPhases(Profiler* p, Phase fallback) : PhaseScope(p, fallback), on_(p != nullptr) {
-    for (auto& w : thread_ns_) w.store(0, std::memory_order_relaxed);
-    weights_ = &thread_ns_;
+  SharedPhases(Profiler* p, Phase fallback) : PhaseScope(p, fallback), ns_(p ? &p->shared_ns_ : nullptr) {
+    if (!ns_) return;  // off: nothing to set up
+    for (auto& w : *ns_) w.store(0, std::memory_order_relaxed);
+    weights_ = ns_;
   }
-  ~SharedPhases() { close(); }  // while the weights are alive
+  ~SharedPhases() { close(); }
   template <class Fn>
   void time(Phase phase, Fn&& fn) {
-    if (!on_) {
+    if (!ns_) {
       fn();
       return;
     }
     const auto t0 = Profiler::Clock::now();
     fn();
     const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(Profiler::Clock::now() - t0).count();
-    thread_ns_[int(phase)].fetch_add(ns, std::memory_order_relaxed);
+    (*ns_)[int(phase)].fetch_add(ns, std::memory_order_relaxed);
   }
 
  private:
-  bool on_;
-  std::array<std::atomic<std::int64_t>, kPhaseCount> thread_ns_;
+  std::array<std::atomic<std::int64_t>, kPhaseCount>* ns_;  // the profiler's (shared loops never nest)
 };
 
 }  // namespace psys
