@@ -1,8 +1,12 @@
 find_package(benchmark REQUIRED)
 
-add_executable(psys_bench bench_step.cpp)
+# The suite (issue 5): triad, forces and Jacobians per kind, whole steps; tools/bench
+# runs it and tools/bench_table.py tabulates it. Has its own main (--psys_* flags);
+# uses the engine's internal thread pinning (bench_arena.hpp).
+add_executable(psys_bench bench_suite.cpp)
 psys_target_defaults(psys_bench)
-target_link_libraries(psys_bench PRIVATE psys::engine benchmark::benchmark_main)
+target_include_directories(psys_bench PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
+target_link_libraries(psys_bench PRIVATE psys::engine benchmark::benchmark)
 
 # The implicit step's linear algebra against Eigen baselines (Eigen's parallel SpMV
 # needs OpenMP, so only this target links it). Has its own main (extra --psys_* flags).
@@ -27,8 +31,24 @@ else()
 endif()
 
 if(PSYS_BUILD_TESTS)
-  # Smoke test: every benchmark builds and runs one short iteration (no timing is asserted).
-  add_test(NAME bench_smoke COMMAND psys_bench --benchmark_min_time=0.001 --benchmark_format=console)
+  # Smoke test: every benchmark of the suite runs one short iteration on the smallest
+  # size (no timing is asserted).
+  add_test(NAME bench_smoke COMMAND psys_bench --psys_sizes=1000 --psys_triad_mib=8 --benchmark_min_time=0.001
+                                    --benchmark_format=console)
+  # A couple of benchmarks to JSON, then tools/bench_table.py on it: fails if the table
+  # tool fails or prints no benchmark rows.
+  add_test(NAME bench_table_smoke
+           COMMAND bash -c [=[
+set -euo pipefail
+"$1" --psys_sizes=1000 --psys_triad_mib=8 --benchmark_min_time=0.01 \
+  --benchmark_filter='^BM_(Triad|Force/spring|Step/verlet/jelly)/' --benchmark_out="$3" --benchmark_out_format=json \
+  >/dev/null
+table=$("$2" "$3")
+printf '%s\n' "$table"
+rows=$(grep -c '^| BM_' <<<"$table" || true)
+[ "$rows" -ge 6 ] || { echo "bench_table_smoke: expected >= 6 table rows, got $rows" >&2; exit 1; }
+]=] bench_table_smoke $<TARGET_FILE:psys_bench> ${PROJECT_SOURCE_DIR}/tools/bench_table.py
+                   ${CMAKE_CURRENT_BINARY_DIR}/bench_table_smoke.json)
   # The same on the smallest jelly only; also fails if BM_Verify finds psys and Eigen disagree.
   add_test(NAME bench_implicit_smoke
            COMMAND psys_bench_implicit --psys_sizes=1000 --psys_triad_mib=8 --benchmark_min_time=0.001

@@ -3,7 +3,7 @@
 //
 //   psys:      assembly (solver Jacobians + SystemMatrix::assemble, and assemble
 //              alone), SpMV, one block-Jacobi PCG iteration, the whole step
-//              (Simulation::step) and the step's phases.
+//              (Simulation::step), with the engine's phase timers as ms_<phase> counters.
 //   Eigen (a): "straightforward": every step, triplets of M - h D - h^2 K from the
 //              same psys solver blocks, setFromTriplets into a RowMajor
 //              SparseMatrix, Eigen::ConjugateGradient<..., Lower|Upper> with its
@@ -619,11 +619,15 @@ void BM_PsysStep(benchmark::State& state) {
     sim->step();
   };
   restart();
+  // The engine's own phase timers (profile.hpp): ms_<phase> per step.
+  Profiler profiler;
+  sim->set_profiler(&profiler);
   std::int64_t cg = 0, steps = 0, since = 0;
   for (auto _ : state) {
     if (since == kRestartEvery) {
       state.PauseTiming();
       restart();
+      sim->set_profiler(&profiler);
       since = 0;
       state.ResumeTiming();
     }
@@ -636,6 +640,10 @@ void BM_PsysStep(benchmark::State& state) {
   common(state, sim->scene().particles.size());
   state.counters["cg_iters"] = double(cg) / double(std::max<std::int64_t>(1, steps));
   state.counters["unconverged"] = double(sim->solver_summary().unconverged_steps);
+  for (int k = 0; k < kPhaseCount; ++k)
+    if (profiler.calls(Phase(k)) > 0)
+      state.counters["ms_" + std::string(to_string(Phase(k)))] =
+          1e3 * profiler.seconds(Phase(k)) / double(std::max<std::int64_t>(1, profiler.steps()));
 }
 
 // Times stepper->step(ph) once per iteration in an arena of `threads`, starting
@@ -664,18 +672,6 @@ auto run_steps_with_restarts(benchmark::State& state, int threads, Make&& make, 
     }
   });
   return st;
-}
-
-// The same step through this file's copy of it, with its phases timed.
-void BM_PsysStepPhases(benchmark::State& state) {
-  const Index n = Index(state.range(0));
-  const Prepared& prep = prepared(n);
-  Phases ph;
-  const auto st = run_steps_with_restarts(
-      state, int(state.range(1)), [&] { return std::make_unique<PsysStepper>(prep.scene, prep.dv); }, ph);
-  common(state, st->scene().particles.size());
-  per_step_counters(state, ph);
-  state.counters["ms_total"] = 1e3 * ph.total() / double(std::max<std::int64_t>(1, ph.steps));
 }
 
 // ---------------------------------------------------------------------------------
@@ -978,7 +974,6 @@ void register_all() {
   sized("BM_EigenCgIteration", BM_EigenCgIteration, true, 0);
   sized("BM_PsysStep", BM_PsysStep<ImplicitSettings::WarmStart::previous>, true, 1);
   sized("BM_PsysStepExtrapolated", BM_PsysStep<ImplicitSettings::WarmStart::extrapolated>, true, 1);
-  sized("BM_PsysStepPhases", BM_PsysStepPhases, true, 1);
   sized("BM_EigenStepTriplets", BM_EigenStep<EigenMode::triplets>, true, 2);
   sized("BM_EigenStepRefill", BM_EigenStep<EigenMode::refill>, true, 2);
 }

@@ -99,7 +99,7 @@ def phase_plot(rows, threads, title, path):
         fail(f"no rows with {threads} threads")
     phases = [p for p in rs[0]["shares"] if any(r["shares"].get(p, 0.0) > 0.005 for r in rs)]
     other = [p for p in rs[0]["shares"] if p not in phases]
-    labels = [f"{r['integrator']}\n{r['particles']:,}" for r in rs]
+    labels = [f"{r['integrator']} {r['particles']:,}" for r in rs]
     fig, ax = plt.subplots(figsize=(max(7, 0.8 * len(rs) + 3), 5), dpi=110)
     bottom = [0.0] * len(rs)
     cmap = plt.cm.tab20
@@ -111,7 +111,7 @@ def phase_plot(rows, threads, title, path):
         ax.bar(range(len(rs)), vals, bottom=bottom, color=cmap(i % 20), label=p, width=0.7)
         bottom = [b + v for b, v in zip(bottom, vals)]
     ax.set_xticks(range(len(rs)))
-    ax.set_xticklabels(labels, fontsize=7)
+    ax.set_xticklabels(labels, fontsize=7, rotation=40, ha="right")
     ax.set_ylabel("share of step time")
     ax.set_ylim(0, 1.05)
     ax.set_title(f"{title}, {threads} thread{'s' if threads != 1 else ''}")

@@ -58,19 +58,22 @@ bool Simulation::step() {
   }
   const double h = scene_.params.time_step;
   std::optional<std::string> too_dense;
-  arena_->execute([&] {
-    try {
-      const PhaseScope timed(profiler_, Phase::integration);
-      integrator_->step(StepContext{scene_, *forces_, time_, h});
-    } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
-      too_dense = e.what();
-      return;
-    }
-    if (scene_.toggles.collisions == CollisionMode::impulse) {
-      const PhaseScope timed(profiler_, Phase::collisions);
-      apply_impulse_collisions(scene_, options_.execution);
-    }
-  });
+  {
+    // Entering the arena is part of integration (the first step starts TBB's threads).
+    const PhaseScope integrating(profiler_, Phase::integration);
+    arena_->execute([&] {
+      try {
+        integrator_->step(StepContext{scene_, *forces_, time_, h});
+      } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
+        too_dense = e.what();
+        return;
+      }
+      if (scene_.toggles.collisions == CollisionMode::impulse) {
+        const PhaseScope timed(profiler_, Phase::collisions);
+        apply_impulse_collisions(scene_, options_.execution);
+      }
+    });
+  }
   if (h != clock_h_) {
     clock_base_ = time_;
     clock_base_step_ = steps_;

@@ -108,7 +108,7 @@ class Profiler {
 
   std::array<std::int64_t, kPhaseCount> ns_{}, calls_{};
   std::array<std::atomic<std::int64_t>, kPhaseCount> shared_ns_{};  // the open SharedPhases' weights
-  class PhaseScope* open_ = nullptr;  // innermost open scope
+  class PhaseScope* open_ = nullptr;                                // innermost open scope
   std::int64_t steps_ = 0, step_ns_ = 0;
   std::int64_t current_step_ = 0;
   Clock::time_point step_begin_{};
