@@ -457,7 +457,14 @@ TEST_F(Cli, ScaleRefusesBadInputBeforeRunning) {
       {"gas --n 100,,300 --steps 2", "--n"},
       {"gas --n 2 --steps 2", "--n"},
       {"gas --n 100 --threads -1 --steps 2", "--threads"},
+      {"gas --n 100 --integrator euler,rk4 --steps 2", "--integrator"},
       {"gas --n 100 --integrator euler,rk4 --steps 2", "rk4"},
+      {"gas --n 100 --threads 2000 --steps 2", "--threads"},
+      {"gas --n 3e7 --steps 2", "--n"},
+      {"gas --n 100 --dt 0 --steps 2", "--dt"},
+      {"gas --n 100 --warmup -1 --steps 2", "--warmup"},
+      // Packed too densely for the pair sweep at the second size: refused, not run.
+      {"gas --n 100,6000 --steps 2 --set repulsion_radius=2", "candidate pairs"},
       {"gas --n 100 --steps 0", "--steps"},
       {"octagon --n 100 --steps 2", "sized preset"},
       {"gas --n 100 --steps 2 --set nosuch=1", "nosuch"},
@@ -468,6 +475,25 @@ TEST_F(Cli, ScaleRefusesBadInputBeforeRunning) {
     EXPECT_NE(r.err.find(b.names), std::string::npos) << b.args << "\n" << r.err;
     EXPECT_FALSE(fs::exists(out("bad"))) << b.args;
   }
+  fs::create_directories(out("adir"));
+  const auto dir = psys("scale gas --n 100 --steps 2 --out " + out("adir"));
+  EXPECT_EQ(dir.code, 2) << dir.err;
+  EXPECT_NE(dir.err.find("--out"), std::string::npos) << dir.err;
+}
+
+// A run that blows up is a row with its status and no timings, and the command
+// exits 3 after the other runs.
+TEST_F(Cli, ScaleRecordsBlowUps) {
+  const auto r =
+      psys("scale gas --n 100 --integrator euler,implicit-euler --threads 1 --steps 50 --dt 0.5 --out " + out("s.csv"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("blew up"), std::string::npos) << r.err;
+  std::ifstream in(out("s.csv"));
+  std::string header, euler, implicit;
+  ASSERT_TRUE(std::getline(in, header) && std::getline(in, euler) && std::getline(in, implicit));
+  EXPECT_NE(euler.find("euler,100,100,1,"), std::string::npos) << euler;
+  EXPECT_NE(euler.find(",,,,,blew up at step"), std::string::npos) << euler;  // no timings
+  EXPECT_NE(implicit.find(",ok,"), std::string::npos) << implicit;
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <map>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -181,19 +182,29 @@ TEST(Profile, NestedScopesAreExclusive) {
 }
 
 // A shared loop's time is divided in proportion to the thread time of its pieces,
-// and the shares add up to the loop's time exactly.
+// and the shares add up to the loop's time exactly. The pieces' durations are
+// measured here too (a preemption lengthens a piece for both), so the proportion
+// is checked tightly whatever the machine is doing.
 TEST(Profile, SharedPhasesApportionTheLoop) {
   Profiler prof(true);
+  Clock::duration gravity{}, spring{};
+  auto piece = [](Clock::duration& total, std::chrono::microseconds d) {
+    const auto t0 = Clock::now();
+    spin_for(d);
+    total += Clock::now() - t0;
+  };
   {
     SharedPhases shared(&prof, Phase::integration);
     for (int chunk = 0; chunk < 4; ++chunk) {
-      shared.time(Phase::force_gravity, [] { spin_for(std::chrono::microseconds(250)); });
-      shared.time(Phase::force_spring, [] { spin_for(std::chrono::microseconds(750)); });
+      shared.time(Phase::force_gravity, [&] { piece(gravity, std::chrono::microseconds(250)); });
+      shared.time(Phase::force_spring, [&] { piece(spring, std::chrono::microseconds(750)); });
     }
   }
   const double g = prof.seconds(Phase::force_gravity), s = prof.seconds(Phase::force_spring);
   EXPECT_EQ(prof.seconds(Phase::integration), 0.0);  // nothing fell back
-  EXPECT_NEAR(g / (g + s), 0.25, 0.1);
+  const double expected =
+      std::chrono::duration<double>(gravity).count() / std::chrono::duration<double>(gravity + spring).count();
+  EXPECT_NEAR(g / (g + s), expected, 0.01);
   double slices = 0;
   for (const TraceEvent& e : prof.trace()) {
     EXPECT_EQ(e.kind, TraceEvent::Kind::apportioned);
@@ -201,6 +212,44 @@ TEST(Profile, SharedPhasesApportionTheLoop) {
   }
   EXPECT_NEAR(slices, g + s, 2e-9);
   EXPECT_GE(g + s, 4e-3);
+}
+
+// An exception through open scopes (TooManyPairs in the middle of a step) closes
+// them: the step is still timed, nothing is counted twice, and the next step's
+// scopes start at the top level again.
+TEST(Profile, ExceptionsCloseTheScopes) {
+  Profiler prof(true);
+  try {
+    const PhaseScope outer(&prof, Phase::integration);
+    const PhaseScope inner(&prof, Phase::grid_build);
+    spin_for(std::chrono::microseconds(100));
+    throw std::runtime_error("mid-step");
+  } catch (const std::runtime_error&) {
+  }
+  { const PhaseScope after(&prof, Phase::check); }
+  ASSERT_EQ(prof.trace().size(), 3u);
+  const TraceEvent& outer = prof.trace()[1];
+  EXPECT_EQ(outer.phase, Phase::integration);
+  const TraceEvent& after = prof.trace()[2];
+  EXPECT_EQ(after.phase, Phase::check);
+  EXPECT_GE(after.begin_ns, outer.begin_ns + outer.duration_ns);  // not nested in the closed scope
+  EXPECT_NEAR(prof.seconds(Phase::integration) + prof.seconds(Phase::grid_build), double(outer.duration_ns) * 1e-9,
+              2e-9);
+
+  // Through a Simulation: a scene packed too densely stops the step with TooManyPairs.
+  Scene dense;
+  dense.toggles.repulsion = true;
+  dense.params.repulsion_radius = 0.5;
+  for (int i = 0; i < 6000; ++i) dense.particles.add(Vec2(0.1, 0.1), Vec2::Zero(), 1.0, 0.01, false);
+  Simulation sim(dense, SimulationOptions{});
+  sim.set_profiler(&prof);
+  prof.reset();
+  EXPECT_FALSE(sim.step());
+  ASSERT_TRUE(sim.blow_up());
+  EXPECT_NE(sim.blow_up()->reason.find("repulsion"), std::string::npos);
+  EXPECT_EQ(prof.steps(), 1);
+  EXPECT_LE(prof.total_seconds(), prof.step_seconds() * (1 + 1e-9));
+  EXPECT_GT(prof.calls(Phase::grid_build), 0);
 }
 
 // Off, scopes and shared loops record nothing (and still run their work).

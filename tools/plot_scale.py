@@ -12,7 +12,8 @@ the first CSV:
   <stem>-phases.png        the phase shares of every run at one thread count
                            (--threads; default: the largest in the data) as
                            stacked bars, one bar per integrator and size.
-Rows whose status is not "ok" are drawn hollow and listed on stderr.
+Rows whose status is not "ok" (runs that blew up) are left out and listed on
+stderr.
 """
 import argparse
 import csv
@@ -45,6 +46,8 @@ def read_rows(path):
     if not rows:
         fail(f"{path}: no rows")
     for line, r in enumerate(rows, start=2):
+        if r["status"] != "ok":  # a run that blew up has no timings
+            continue
         try:
             r["particles"] = int(r["particles"])
             r["threads"] = int(r["threads"])
@@ -77,10 +80,7 @@ def line_plot(rows, key, ylabel, title, path):
         ys = [r[key] for r in rs]
         style = styles[thread_counts.index(threads) % len(styles)]
         ax.plot(xs, ys, style, color=colours[integrator], label=f"{integrator}, {threads} thread{'s' if threads != 1 else ''}")
-        ok = [r["status"] == "ok" for r in rs]
-        ax.scatter([x for x, o in zip(xs, ok) if o], [y for y, o in zip(ys, ok) if o], color=colours[integrator], s=18)
-        ax.scatter([x for x, o in zip(xs, ok) if not o], [y for y, o in zip(ys, ok) if not o], facecolors="none",
-                   edgecolors=colours[integrator], s=40)
+        ax.scatter(xs, ys, color=colours[integrator], s=18)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("particles")
@@ -127,11 +127,16 @@ def main():
     ap.add_argument("--out", help="directory of the PNG files (default: the first CSV's)")
     ap.add_argument("--threads", type=int, help="thread count of the phase plot (default: the largest)")
     a = ap.parse_args()
-    rows = [r for path in a.csv for r in read_rows(path)]
-    for r in rows:
-        if r["status"] != "ok":
-            print(f"plot_scale.py: {r['integrator']} n={r['particles']} threads={r['threads']}: {r['status']}",
-                  file=sys.stderr)
+    rows = []
+    for path in a.csv:
+        for r in read_rows(path):
+            if r["status"] == "ok":
+                rows.append(r)
+            else:
+                print(f"plot_scale.py: {path}: {r['integrator']} n={r['particles']} threads={r['threads']} "
+                      f"left out: {r['status']}", file=sys.stderr)
+    if not rows:
+        fail("no run finished (every status says it blew up)")
     out_dir = a.out or os.path.dirname(os.path.abspath(a.csv[0]))
     os.makedirs(out_dir, exist_ok=True)
     stem = os.path.splitext(os.path.basename(a.csv[0]))[0]

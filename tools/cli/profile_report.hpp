@@ -20,7 +20,9 @@ struct ProfiledRun {
 
 // {"wall_seconds", "steps", "step_seconds", "unattributed_seconds",
 //  "phases": {"force/spring": {"seconds", "per_step_seconds", "share", "calls"}, ...}}
-// with every phase that took any time, in Phase order; share = seconds / wall.
+// with every phase that was entered, in Phase order; share = seconds / wall;
+// calls = timed intervals (force/spring and force/area have two per evaluation:
+// the element stage and the gather).
 nlohmann::ordered_json profile_json(const Profiler& p, const ProfiledRun& run);
 
 // The same as a table, largest phase first.

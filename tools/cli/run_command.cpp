@@ -252,6 +252,9 @@ int run(const RunArgs& a) {
                         {"threads", sim.threads()},
                         {"dt", h},
                         {"steps", sim.steps_taken()}});
+  if (profiler && profiler->trace_truncated())
+    std::cerr << "psys: warning: the trace kept only the first " << profiler->trace().size()
+              << " intervals (trace_truncated in its otherData)\n";
   if (a.profile) print_profile_table(std::cout, *profiler, profiled);
 
   if (blow) {

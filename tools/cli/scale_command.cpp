@@ -69,7 +69,16 @@ std::string csv_quote(const std::string& s) {
   return q + "\"";
 }
 
+// A run that blew up keeps its counts and status but no timings: they would time
+// a broken simulation.
 std::string csv_row(const std::string& scene, IntegratorKind integrator, std::int64_t n, const RunResult& r) {
+  if (r.status != "ok") {
+    std::string row = csv_quote(scene) + "," + std::string(to_string(integrator)) + "," + std::to_string(n) + "," +
+                      std::to_string(r.particles) + "," + std::to_string(r.threads) + "," + std::to_string(r.steps) +
+                      ",,,,," + csv_quote(r.status);
+    for (int k = 0; k <= kPhaseCount; ++k) row += ",";
+    return row;
+  }
   const double per_step = r.steps > 0 ? r.wall / double(r.steps) : 0.0;
   const double particle_steps = double(r.particles) * double(r.steps);
   std::string row = csv_quote(scene) + "," + std::string(to_string(integrator)) + "," + std::to_string(n) + "," +
@@ -144,11 +153,23 @@ int scale(const ScaleArgs& a) {
     if (n < 4 || n > kMaxPresetParticles)
       bad_option("--n",
                  std::to_string(n) + " is outside the presets' sizes [4, " + std::to_string(kMaxPresetParticles) + "]");
-  (void)load_scene_argument(a.scene, overrides, PresetOptions{Index(sizes.front())});  // checks the --set values
+  // Every size is built once before the first run: the --set values are checked,
+  // and a size packed too densely for the pair sweep is refused (as psys run does)
+  // instead of being recorded as a blow-up.
+  for (std::int64_t n : sizes) {
+    const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
+    try {
+      (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
+    } catch (const TooManyPairs& e) {
+      throw SceneError(a.scene, "--n " + std::to_string(n), e.what());
+    }
+  }
   const std::filesystem::path out =
       a.out.empty() ? std::filesystem::path("out") / ("scale-" + a.scene + ".csv") : std::filesystem::path(a.out);
   if (std::filesystem::is_directory(out)) bad_option("--out", out.string() + " is a directory");
-  if (out.has_parent_path()) std::filesystem::create_directories(out.parent_path());
+  std::error_code made;
+  if (out.has_parent_path()) std::filesystem::create_directories(out.parent_path(), made);
+  if (made) bad_option("--out", "cannot create the directory of " + out.string() + ": " + made.message());
 
   const std::size_t total = integrators.size() * sizes.size() * threads.size();
   std::size_t done = 0;
@@ -169,13 +190,8 @@ int scale(const ScaleArgs& a) {
         opts.threads = t;
         opts.pin_threads = a.pin_threads;
         opts.reorder_every = a.reorder_every;
-        opts.keep_last_good = false;  // the state after a blow-up is not used
-        RunResult r;
-        try {
-          r = run_one(std::move(scene), opts, a);
-        } catch (const TooManyPairs& e) {
-          throw SceneError(a.scene, "", e.what());
-        }
+        opts.keep_last_good = false;                             // the state after a blow-up is not used
+        const RunResult r = run_one(std::move(scene), opts, a);  // a mid-run TooManyPairs is a blow-up
         any_blew_up = any_blew_up || r.status != "ok";
         csv += csv_row(a.scene, integrator, n, r) + "\n";
         write_file_atomically(out, csv);

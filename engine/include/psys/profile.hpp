@@ -17,8 +17,8 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <deque>
 #include <string_view>
-#include <vector>
 
 #include "psys/forces.hpp"
 
@@ -90,7 +90,7 @@ class Profiler {
   void reset();
 
   bool tracing() const { return trace_; }
-  const std::vector<TraceEvent>& trace() const { return events_; }
+  const std::deque<TraceEvent>& trace() const { return events_; }
   bool trace_truncated() const { return truncated_; }
   Clock::time_point origin() const { return origin_; }
 
@@ -115,7 +115,7 @@ class Profiler {
   bool trace_;
   std::size_t max_events_;
   bool truncated_ = false;
-  std::vector<TraceEvent> events_;
+  std::deque<TraceEvent> events_;  // grows without copying (a vector's doubling would stall a step)
   Clock::time_point origin_;
 };
 
