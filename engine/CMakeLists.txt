@@ -25,6 +25,7 @@ add_library(psys_engine
   src/presets.cpp
   src/simulation.cpp
   src/profile.cpp
+  src/stability.cpp
   src/thread_pinning.cpp
 )
 add_library(psys::engine ALIAS psys_engine)

@@ -12,11 +12,31 @@ add_executable(psys_tests
   test_implicit.cpp
   test_grid.cpp
   test_profile.cpp
+  test_stability.cpp
 )
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main)
 gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
+
+# VTK export: the writer compiled in directly; tests/check_vtk.py (python3's
+# xml.etree) parses and decodes what it writes.
+add_executable(psys_vtk_tests test_vtk.cpp ${PROJECT_SOURCE_DIR}/tools/cli/vtk_output.cpp)
+psys_target_defaults(psys_vtk_tests)
+target_include_directories(psys_vtk_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
+target_compile_definitions(psys_vtk_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(psys_vtk_tests PRIVATE psys::engine GTest::gtest_main nlohmann_json::nlohmann_json)
+gtest_discover_tests(psys_vtk_tests DISCOVERY_TIMEOUT 60)
+
+# Rendering: the frame renderer and the video assembly compiled in directly; the
+# tests read the PNGs back with cairo and check pixel colours.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+add_executable(psys_render_tests test_render.cpp ${PROJECT_SOURCE_DIR}/tools/cli/render.cpp)
+psys_target_defaults(psys_render_tests)
+target_include_directories(psys_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
+target_link_libraries(psys_render_tests PRIVATE psys::engine PkgConfig::CAIRO GTest::gtest_main)
+gtest_discover_tests(psys_render_tests DISCOVERY_TIMEOUT 60)
 
 # Command-line tests: run the psys program as a user would.
 if(TARGET psys)

@@ -496,4 +496,87 @@ TEST_F(Cli, ScaleRecordsBlowUps) {
   EXPECT_NE(implicit.find(",ok,"), std::string::npos) << implicit;
 }
 
+// Frames: --render PNGs and --vtk files at step 0, every --frame-every steps and
+// the last step; summary.json counts them.
+TEST_F(Cli, RunWritesRenderedAndParaViewFrames) {
+  const auto r = psys("run octagon --steps 100 --frame-every 40 --render " + out("png") +
+                      " --render-size 200x150 --vtk " + out("vtk") + " --out " + out("o"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (const char* f : {"frame_000000.png", "frame_000001.png", "frame_000002.png", "frame_000003.png"})
+    EXPECT_TRUE(fs::exists(fs::path(out("png")) / f)) << f;  // steps 0, 40, 80, 100
+  EXPECT_FALSE(fs::exists(fs::path(out("png")) / "frame_000004.png"));
+  const std::string png = read(fs::path(out("png")) / "frame_000000.png");
+  ASSERT_GT(png.size(), 24u);
+  EXPECT_EQ(png.substr(1, 3), "PNG");
+  EXPECT_EQ(std::uint8_t(png[19]), 200u);  // IHDR width (low byte)
+  EXPECT_EQ(std::uint8_t(png[23]), 150u);  // IHDR height (low byte)
+  for (const char* f : {"frame_000000.vtp", "frame_000003.vtp", "series.pvd"})
+    EXPECT_TRUE(fs::exists(fs::path(out("vtk")) / f)) << f;
+  const std::string pvd = read(fs::path(out("vtk")) / "series.pvd");
+  EXPECT_NE(pvd.find("timestep=\"0.1\""), std::string::npos) << pvd;
+  const auto s = nlohmann::json::parse(read(fs::path(out("o")) / "summary.json"));
+  EXPECT_EQ(s["frames"]["count"], 4);
+  EXPECT_EQ(s["frames"]["every_steps"], 40);
+}
+
+TEST_F(Cli, FrameOptionsAreCheckedBeforeAnythingIsWritten) {
+  std::ofstream(out("afile")) << "x";
+  struct Bad {
+    std::string args, names;
+  };
+  const Bad cases[] = {
+      {"--render " + out("png") + " --video " + out("v.avi"), "--video"},
+      {"--video " + out("v.mp4"), "--render"},
+      {"--render " + out("png") + " --render-size 100", "--render-size"},
+      {"--render " + out("png") + " --render-size 10x10", "--render-size"},
+      {"--render " + out("afile"), "--render"},
+      {"--vtk " + out("afile"), "--vtk"},
+      {"--vtk " + out("vtk") + " --frame-every -1", "--frame-every"},
+      {"--show-forces", "--show-forces"},
+      {"--render " + out("png") + " --fps 0", "--fps"},
+  };
+  for (const Bad& b : cases) {
+    const auto r = psys("run octagon --steps 10 --out " + out("o") + " " + b.args);
+    EXPECT_EQ(r.code, 2) << b.args << "\n" << r.err;
+    EXPECT_NE(r.err.find(b.names), std::string::npos) << b.args << "\n" << r.err;
+    for (const char* d : {"o", "png", "vtk"}) EXPECT_FALSE(fs::exists(out(d))) << b.args << ": " << d;
+  }
+}
+
+// psys stability: a row per integrator in stability.csv, an energy series per
+// integrator at the shared step, a table on stdout; the ordering on the octagon.
+TEST_F(Cli, StabilityWritesTheTableAndTheEnergySeries) {
+  const auto r = psys(
+      "stability octagon --integrators euler,verlet,implicit-euler --dt-range 1e-4:0.5 --duration 1 "
+      "--ratio 1.05 --out " +
+      out("st"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string table = read(dir_ / "stdout.txt");
+  for (const char* e : {"largest stable", "euler", "verlet", "implicit-euler"})
+    EXPECT_NE(table.find(e), std::string::npos) << table;
+  std::ifstream in(fs::path(out("st")) / "stability.csv");
+  std::string header, line;
+  ASSERT_TRUE(std::getline(in, header));
+  EXPECT_EQ(header.rfind("integrator,bracket,stable_dt,unstable_dt,runs", 0), 0u) << header;
+  std::map<std::string, double> limit;
+  while (std::getline(in, line)) {
+    const auto c1 = line.find(','), c2 = line.find(',', c1 + 1), c3 = line.find(',', c2 + 1);
+    limit[line.substr(0, c1)] = std::stod(line.substr(c2 + 1, c3 - c2 - 1));
+  }
+  ASSERT_EQ(limit.size(), 3u);
+  EXPECT_LT(limit["euler"], limit["verlet"]);
+  EXPECT_GT(limit["implicit-euler"], 10 * limit["verlet"]);
+  std::set<std::string> series;
+  std::ifstream en(fs::path(out("st")) / "energy.csv");
+  for (std::getline(en, line); std::getline(en, line);) series.insert(line.substr(0, line.find(',')));
+  EXPECT_EQ(series, (std::set<std::string>{"euler", "verlet", "implicit-euler"}));
+
+  for (const char* bad : {"--dt-range 0.1:0.01", "--dt-range 1e-3", "--dt-range 0:1", "--integrators rk4", "--ratio 1",
+                          "--duration -1"}) {
+    const auto b = psys(std::string("stability octagon ") + bad + " --out " + out("bad"));
+    EXPECT_EQ(b.code, 2) << bad << "\n" << b.err;
+    EXPECT_FALSE(fs::exists(out("bad"))) << bad;
+  }
+}
+
 }  // namespace

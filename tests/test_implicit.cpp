@@ -27,6 +27,7 @@
 #include "psys/presets.hpp"
 #include "psys/scene.hpp"
 #include "psys/simulation.hpp"
+#include "psys/stability.hpp"
 
 namespace {
 
@@ -630,46 +631,18 @@ TEST(ImplicitPcg, ZeroRhsWarmStartAndIterationCap) {
 // ---------------------------------------------------------------------------------
 // 5. Stability: implicit Euler at 20x the largest stable Verlet step on the octagon.
 
-struct StabilityRun {
-  bool finished = false;  // step() was true all the way
-  double E0 = 0, E_end = 0, E_max = 0;
-  int steps = 0;
-};
-
-constexpr double kStabilityDuration = 2.0;  // [s]
-// "Stable": no blow-up over kStabilityDuration, the final energy not above the
-// initial one plus 1% of |E0| (round-off and the small, bounded energy oscillation of
-// a stable symplectic method; the scene is damped, so a stable run loses far more
-// than that), and no transient above 1.5 E0 (E0 > 0 is checked: gravity's zero is at
-// y = 0 and the octagon starts with 22.5 J of kinetic energy).
-constexpr double kEndMargin = 0.01;
-constexpr double kMaxFactor = 1.5;
-// The linearised implicit step's bound at 20x the Verlet limit (see the test).
+// "Stable" is psys/stability.hpp's criterion with its defaults: no blow-up over
+// 2 s, the final energy not above E0 + 1% |E0| (the scene is damped, so a stable
+// run loses far more than that) and no transient above E0 + 50% |E0|.
+// The linearised implicit step's transient bound at 20x the Verlet limit (see the test).
 constexpr double kLinearisedMaxFactor = 2.0;
 
 StabilityRun run_octagon(IntegratorKind kind, double h, const ImplicitSettings& implicit = {}) {
-  Scene s = *make_preset("octagon");
-  s.params.time_step = h;
   SimulationOptions o;
-  o.integrator = kind;
   o.implicit = implicit;
-  Simulation sim(std::move(s), o);
-  StabilityRun r;
-  r.E0 = r.E_max = sim.energy().total();
-  const int steps = int(std::lround(kStabilityDuration / h));
-  for (int i = 0; i < steps; ++i) {
-    if (!sim.step()) return r;
-    r.E_max = std::max(r.E_max, sim.energy().total());
-    ++r.steps;
-  }
-  r.E_end = sim.energy().total();
-  r.finished = true;
-  return r;
-}
-
-bool is_stable(const StabilityRun& r) {
-  return r.finished && std::isfinite(r.E_end) && r.E_end <= r.E0 + kEndMargin * std::abs(r.E0) &&
-         r.E_max <= kMaxFactor * r.E0;
+  StabilityCriterion wide;  // judged by the test itself: only the energies are wanted
+  wide.max_growth = wide.end_growth = 1e300;
+  return run_for_stability(*make_preset("octagon"), kind, h, wide, o);
 }
 
 TEST(ImplicitStability, OctagonStableAtTwentyTimesTheLargestStableVerletStep) {
@@ -679,22 +652,14 @@ TEST(ImplicitStability, OctagonStableAtTwentyTimesTheLargestStableVerletStep) {
   ASSERT_EQ(probe.toggles.collisions, CollisionMode::force);
   ASSERT_TRUE(probe.toggles.area);
 
-  double lo = 1e-4, hi = 0.1;
-  const StabilityRun rlo = run_octagon(IntegratorKind::verlet, lo), rhi = run_octagon(IntegratorKind::verlet, hi);
-  ASSERT_GT(rlo.E0, 0.0);
-  ASSERT_TRUE(is_stable(rlo)) << "Verlet unstable at " << lo;
-  ASSERT_FALSE(is_stable(rhi)) << "Verlet stable at " << hi;
-  // Bisection on a log scale down to a ratio of 1.005.
-  while (hi / lo > 1.005) {
-    const double mid = std::sqrt(lo * hi);
-    (is_stable(run_octagon(IntegratorKind::verlet, mid)) ? lo : hi) = mid;
-  }
-  const StabilityRun v = run_octagon(IntegratorKind::verlet, lo);
-  const StabilityRun vbad = run_octagon(IntegratorKind::verlet, hi);
-  std::printf(
-      "[ stable   ] largest stable Verlet dt = %.5f s (unstable at %.5f): E0 = %.4f J, E_end = %.4f J, E_max = "
-      "%.4f J; at %.5f: finished=%d E_end = %.4g E_max = %.4g\n",
-      lo, hi, v.E0, v.E_end, v.E_max, hi, int(vbad.finished), vbad.E_end, vbad.E_max);
+  const StabilityCriterion c;
+  const StabilityLimit L = find_stability_limit(probe, IntegratorKind::verlet, 1e-4, 0.1, c, 1.005);
+  ASSERT_EQ(L.bracket, StabilityLimit::Bracket::found);
+  const double lo = L.stable_h;
+  const StabilityRun& v = L.at_stable;
+  ASSERT_GT(v.E0, 0.0);
+  std::printf("[ stable   ] largest stable Verlet dt = %.5f s (unstable at %.5f: %s): E0 = %.4f J, E_end = %.4f J\n",
+              lo, L.unstable_h, L.at_unstable.why.c_str(), v.E0, v.E_end);
   // A loose sanity range around the report's figures (stable at 0.002, problems at 0.004).
   EXPECT_GT(lo, 5e-4);
   EXPECT_LT(lo, 0.02);
@@ -712,19 +677,19 @@ TEST(ImplicitStability, OctagonStableAtTwentyTimesTheLargestStableVerletStep) {
     is.newton_iterations = newton;
     const StabilityRun im = run_octagon(IntegratorKind::implicit_euler, h_impl, is);
     std::printf(
-        "[ stable   ] implicit Euler (newton %d) dt = %.5f s (20x): finished=%d after %d steps, E0 = %.4f J, E_end = "
+        "[ stable   ] implicit Euler (newton %d) dt = %.5f s (20x): finished=%d after %lld steps, E0 = %.4f J, E_end = "
         "%.4f J, E_max = %.4f J\n",
-        newton, h_impl, int(im.finished), im.steps, im.E0, im.E_end, im.E_max);
+        newton, h_impl, int(im.finished), static_cast<long long>(im.steps), im.E0, im.E_end, im.E_max);
     SCOPED_TRACE("newton " + std::to_string(newton));
-    EXPECT_TRUE(im.finished) << "implicit Euler blew up at dt = " << h_impl;
-    EXPECT_LE(im.E_end, im.E0 + kEndMargin * std::abs(im.E0));
-    EXPECT_LE(im.E_max, (newton == 1 ? kLinearisedMaxFactor : 1.0 + kEndMargin) * im.E0);
+    EXPECT_TRUE(im.finished) << "implicit Euler blew up at dt = " << h_impl << ": " << im.why;
+    EXPECT_LE(im.E_end, im.E0 + c.end_growth * std::abs(im.E0));
+    EXPECT_LE(im.E_max, (newton == 1 ? kLinearisedMaxFactor : 1.0 + c.end_growth) * im.E0);
   }
   const StabilityRun ten = run_octagon(IntegratorKind::implicit_euler, 10.0 * lo);
   std::printf("[ stable   ] implicit Euler (newton 1) dt = %.5f s (10x): E_end = %.4f J, E_max = %.4f J\n", 10.0 * lo,
               ten.E_end, ten.E_max);
   EXPECT_TRUE(ten.finished);
-  EXPECT_LE(ten.E_max, (1.0 + kEndMargin) * ten.E0);
+  EXPECT_LE(ten.E_max, (1.0 + c.end_growth) * ten.E0);
 }
 
 // ---------------------------------------------------------------------------------

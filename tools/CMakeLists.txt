@@ -7,7 +7,14 @@ add_executable(psys
   cli/profile_report.cpp
   cli/options.cpp
   cli/scale_command.cpp
+  cli/stability_command.cpp
+  cli/render.cpp
+  cli/vtk_output.cpp
 )
 psys_target_defaults(psys)
 target_include_directories(psys PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(psys PRIVATE psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json)
+# Rendered frames (cli/render.cpp) are drawn with cairo.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+target_link_libraries(psys PRIVATE PkgConfig::CAIRO)

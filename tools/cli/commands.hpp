@@ -19,5 +19,6 @@ using Command = std::function<int()>;
 Command add_run_command(CLI::App& app);
 Command add_scene_command(CLI::App& app);
 Command add_scale_command(CLI::App& app);
+Command add_stability_command(CLI::App& app);
 
 }  // namespace psys::cli

@@ -1,4 +1,5 @@
-// psys: run a simulation, time it at several sizes, write a preset as a scene file.
+// psys: run a simulation, time it at several sizes, find each integrator's largest stable step, write a preset as a
+// scene file.
 #include <iostream>
 #include <map>
 
@@ -19,6 +20,7 @@ int main(int argc, char** argv) {
   add(add_run_command);
   add(add_scene_command);
   add(add_scale_command);
+  add(add_stability_command);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -8,12 +8,15 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <sstream>
 
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
 #include "cli/profile_report.hpp"
+#include "cli/render.hpp"
 #include "cli/scene_source.hpp"
+#include "cli/vtk_output.hpp"
 #include "psys/simulation.hpp"
 
 namespace psys::cli {
@@ -46,6 +49,10 @@ struct RunArgs {
   bool help_parameters = false;
   bool profile = false;
   std::string trace;
+  std::string vtk, render, video, render_size = "800x800";
+  std::int64_t frame_every = 0;  // 0: steps per 1/30 s of simulated time
+  int fps = 30;
+  bool show_forces = false;
 };
 
 bool parse_on_off(const std::string& option, const std::string& value) {
@@ -89,6 +96,25 @@ int run(const RunArgs& a) {
   if (a.grain == 0) bad_option("--grain", "must be >= 1");
   if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
+  if (a.frame_every < 0) bad_option("--frame-every", "must be >= 0 (0: every 1/30 s of simulated time)");
+  if (a.fps < 1 || a.fps > 240) bad_option("--fps", "must be in [1, 240]");
+  int render_w = 0, render_h = 0;
+  {
+    char x = 0;
+    std::istringstream in(a.render_size);
+    if (!(in >> render_w >> x >> render_h) || x != 'x' || !in.eof() || render_w < 16 || render_h < 16 ||
+        render_w > 16384 || render_h > 16384)
+      bad_option("--render-size", "expected WxH with 16 <= W, H <= 16384, got \"" + a.render_size + "\"");
+  }
+  if (!a.video.empty()) {
+    const std::string ext = std::filesystem::path(a.video).extension().string();
+    if (ext != ".mp4" && ext != ".gif") bad_option("--video", "must end in .mp4 or .gif, got \"" + a.video + "\"");
+    if (a.render.empty()) bad_option("--video", "needs --render DIR (the frames it is made of)");
+  }
+  if (a.show_forces && a.render.empty()) bad_option("--show-forces", "needs --render DIR");
+  for (const auto& [option, path] : {std::pair{"--vtk", a.vtk}, std::pair{"--render", a.render}})
+    if (!path.empty() && std::filesystem::exists(path) && !std::filesystem::is_directory(path))
+      bad_option(option, path + " exists and is not a directory");
   if (!a.trace.empty() && std::filesystem::is_directory(a.trace))
     bad_option("--trace", a.trace + " is a directory (give a file name)");
   if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
@@ -149,6 +175,36 @@ int run(const RunArgs& a) {
   if (energy_csv.is_open()) write_energy_row(energy_csv, 0, 0.0, e0);
   if (trajectory_csv.is_open()) write_trajectory_rows(trajectory_csv, sc.particles, 0, 0.0);
 
+  // Frames (ParaView files, rendered PNGs) at step 0, every frame_every steps and
+  // at the last step.
+  const std::int64_t frame_every =
+      a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
+  std::optional<VtkSeries> vtk;
+  if (!a.vtk.empty()) vtk.emplace(a.vtk);
+  std::optional<FrameRenderer> renderer;
+  if (!a.render.empty()) {
+    std::filesystem::create_directories(a.render);
+    RenderOptions ro;
+    ro.width = render_w;
+    ro.height = render_h;
+    ro.show_forces = a.show_forces;
+    renderer.emplace(ro);
+  }
+  std::int64_t frames = 0, last_frame_step = -1;
+  auto write_frame = [&](const EnergyBreakdown& e) {
+    const std::int64_t k = sim.steps_taken();
+    std::vector<Vec2> forces;
+    if (vtk || a.show_forces) forces = sim.current_forces();
+    if (vtk) vtk->write_frame(sc, forces, k, sim.time());
+    if (renderer)
+      renderer->render_png(sc, forces,
+                           FrameInfo{sc.name, std::string(to_string(sim.integrator())), h, sim.time(), e.total(), k},
+                           frame_path(a.render, frames));
+    ++frames;
+    last_frame_step = k;
+  };
+  if (vtk || renderer) write_frame(e0);
+
   // Profiling covers the step loop, with its energy rows and output writes.
   std::optional<Profiler> profiler;
   if (a.profile || !a.trace.empty()) profiler.emplace(!a.trace.empty());
@@ -183,12 +239,23 @@ int run(const RunArgs& a) {
       const PhaseScope timed(prof, Phase::output);
       write_trajectory_rows(trajectory_csv, sc.particles, k, sim.time());
     }
+    if ((vtk || renderer) && (k % frame_every == 0 || k == steps)) {
+      if (renderer && last_energy_step != k && !measure_energy()) break;
+      const PhaseScope timed(prof, Phase::output);
+      write_frame(e_last);
+    }
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   sim.set_profiler(nullptr);
   const ProfiledRun profiled{wall, sim.steps_taken()};
   if (last_energy_step != sim.steps_taken() && !energy_failure && measure_energy() && energy_csv.is_open())
     write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
+  // A run that stopped early ends with a frame of its last good state.
+  if ((vtk || renderer) && last_frame_step != sim.steps_taken() && !energy_failure) write_frame(e_last);
+  std::string video_problem;
+  if (!a.video.empty() && !assemble_video(a.render, a.video, a.fps, video_problem))
+    std::cerr << "psys: warning: --video " << a.video << " not made: " << video_problem << " (the frames are in "
+              << a.render << ")\n";
 
   const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure;
   if (!a.out.empty()) {
@@ -214,6 +281,13 @@ int run(const RunArgs& a) {
                     {"repulsion", sc.toggles.repulsion}};
     s["threads"] = sim.threads();
     s["reorders"] = sim.reorders();
+    if (frames > 0)
+      s["frames"] = {{"count", frames},
+                     {"every_steps", frame_every},
+                     {"vtk", a.vtk.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(a.vtk)},
+                     {"render", a.render.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(a.render)},
+                     {"video", a.video.empty() || !video_problem.empty() ? nlohmann::ordered_json()
+                                                                         : nlohmann::ordered_json(a.video)}};
     s["wall_seconds"] = wall;
     s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
     if (a.profile) s["profile"] = profile_json(*profiler, profiled);
@@ -318,6 +392,15 @@ Command add_run_command(CLI::App& app) {
                 "Time every phase of the steps; print a table at the end and add it to summary.json");
   sub->add_option("--trace", a->trace,
                   "Write the phases of every step as a Chrome / Perfetto trace (trace-event JSON) to FILE");
+  sub->add_option("--vtk", a->vtk,
+                  "Write ParaView files into DIR: one .vtp per frame (binary) and series.pvd with their times");
+  sub->add_option("--render", a->render, "Draw frames into DIR as PNG (frame_000000.png, ...)");
+  sub->add_option("--render-size", a->render_size, "Frame size WxH in pixels")->capture_default_str();
+  sub->add_flag("--show-forces", a->show_forces, "Draw force arrows on the rendered frames");
+  sub->add_option("--frame-every", a->frame_every,
+                  "Steps between frames (default: 1/30 s of simulated time; the last step always has one)");
+  sub->add_option("--video", a->video, "Assemble the rendered frames into FILE (.mp4 or .gif) with ffmpeg");
+  sub->add_option("--fps", a->fps, "Frames per second of --video")->capture_default_str();
   sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
   sub->callback([a] {
     if (a->scene.empty() && !a->help_parameters) throw CLI::RequiredError("SCENE");

@@ -1,0 +1,194 @@
+// psys stability SCENE [--integrators a,b,...] [--dt-range A:B]: the report's
+// stability study. For each integrator, the largest step at which a fixed-length
+// run stays stable (psys/stability.hpp), by bisection on a log scale; then every
+// integrator once more at one shared step with its energy recorded, for a plot
+// (tools/plot_stability.py).
+//
+// Outputs (DIR, default out/stability-SCENE): stability.csv (one row per
+// integrator), energy.csv (time series at the shared step). The table goes to
+// stdout. Every option is checked before anything runs or is written.
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+#include "cli/commands.hpp"
+#include "cli/options.hpp"
+#include "cli/outputs.hpp"
+#include "cli/scene_source.hpp"
+#include "psys/stability.hpp"
+
+namespace psys::cli {
+
+namespace {
+
+struct StabilityArgs {
+  std::string scene;
+  std::optional<Index> n;
+  std::string integrators = "euler,symplectic-euler,midpoint,verlet,implicit-euler";
+  std::string dt_range = "1e-5:0.1";
+  double duration = StabilityCriterion{}.duration;
+  double max_growth = StabilityCriterion{}.max_growth;
+  double end_growth = StabilityCriterion{}.end_growth;
+  double ratio = 1.01;
+  std::optional<double> plot_dt;
+  std::vector<std::string> sets;
+  int threads = 1;
+  std::string out;
+  bool quiet = false;
+};
+
+std::string number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+std::string csv_quote(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return q + "\"";
+}
+
+std::pair<double, double> parse_range(const std::string& text) {
+  const auto colon = text.find(':');
+  if (colon == std::string::npos) bad_option("--dt-range", "expected A:B, got \"" + text + "\"");
+  double a = 0, b = 0;
+  try {
+    std::size_t ea = 0, eb = 0;
+    a = std::stod(text.substr(0, colon), &ea);
+    b = std::stod(text.substr(colon + 1), &eb);
+    if (ea != colon || eb != text.size() - colon - 1) throw std::invalid_argument("trailing");
+  } catch (const std::exception&) {
+    bad_option("--dt-range", "expected two numbers A:B, got \"" + text + "\"");
+  }
+  if (!(std::isfinite(a) && std::isfinite(b) && a > 0 && b > a))
+    bad_option("--dt-range", "needs 0 < A < B, got \"" + text + "\"");
+  return {a, b};
+}
+
+std::string bracket_text(const StabilityLimit& L) {
+  switch (L.bracket) {
+    case StabilityLimit::Bracket::found: return "found";
+    case StabilityLimit::Bracket::stable_at_top: return "stable at the top of the range";
+    case StabilityLimit::Bracket::unstable_at_bottom: return "unstable at the bottom of the range";
+  }
+  return "?";
+}
+
+int stability(const StabilityArgs& a) {
+  std::vector<IntegratorKind> integrators;
+  for (const std::string& name : split_list("--integrators", a.integrators))
+    integrators.push_back(parse_integrator_option("--integrators", name));
+  const auto [lo, hi] = parse_range(a.dt_range);
+  if (!(std::isfinite(a.duration) && a.duration > 0)) bad_option("--duration", "must be a positive number of seconds");
+  if (!(std::isfinite(a.max_growth) && a.max_growth >= 0)) bad_option("--max-growth", "must be >= 0");
+  if (!(std::isfinite(a.end_growth) && a.end_growth >= 0)) bad_option("--end-growth", "must be >= 0");
+  if (!(std::isfinite(a.ratio) && a.ratio > 1.0 && a.ratio <= 2.0)) bad_option("--ratio", "must be in (1, 2]");
+  if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0)) bad_option("--plot-dt", "must be > 0");
+  if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
+  if (a.duration / lo > 1e8) bad_option("--dt-range", "the smallest step needs more than 10^8 steps per run");
+  ParameterOverrides overrides;
+  for (const auto& s : a.sets) overrides.push_back(parse_override(s));
+  const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
+  try {
+    (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
+  } catch (const TooManyPairs& e) {
+    throw SceneError(a.scene, "", e.what());
+  }
+  const std::filesystem::path dir =
+      a.out.empty() ? std::filesystem::path("out") / ("stability-" + scene.name) : std::filesystem::path(a.out);
+
+  StabilityCriterion c;
+  c.duration = a.duration;
+  c.max_growth = a.max_growth;
+  c.end_growth = a.end_growth;
+  SimulationOptions opts;
+  opts.threads = a.threads;
+
+  std::vector<StabilityLimit> limits;
+  for (IntegratorKind k : integrators) {
+    if (!a.quiet) std::cerr << to_string(k) << ":";
+    limits.push_back(find_stability_limit(scene, k, lo, hi, c, a.ratio, opts, [&](const StabilityRun& r) {
+      if (!a.quiet) std::cerr << " " << number(r.h) << (r.stable ? "+" : "-") << std::flush;
+    }));
+    if (!a.quiet) std::cerr << "\n";
+  }
+
+  // The shared step of the energy plot: the largest stable step of the explicit
+  // methods (where the others fail and the implicit one is well inside its range).
+  double shared = a.plot_dt.value_or(0.0);
+  if (!a.plot_dt) {
+    for (std::size_t i = 0; i < integrators.size(); ++i)
+      if (integrators[i] != IntegratorKind::implicit_euler) shared = std::max(shared, limits[i].stable_h);
+    if (shared == 0.0) shared = lo;
+  }
+  std::string energy_csv = "integrator,dt,time,energy\n";
+  for (IntegratorKind k : integrators) {
+    const StabilityRun r = run_for_stability(scene, k, shared, c, opts, true);
+    energy_csv += std::string(to_string(k)) + "," + number(shared) + ",0," + number(r.E0) + "\n";
+    for (const auto& [t, E] : r.energy)
+      energy_csv += std::string(to_string(k)) + "," + number(shared) + "," + number(t) + "," + number(E) + "\n";
+  }
+
+  std::string table = "integrator,bracket,stable_dt,unstable_dt,runs,E0,E_end,E_max,unstable_because\n";
+  std::ostringstream text;
+  char line[256];
+  const std::string note = "(dt in s; runs of " + number(a.duration) + " s)";
+  std::snprintf(line, sizeof line, "%-18s %14s %14s %6s  %s\n", "integrator", "largest stable", "first unstable",
+                "runs", note.c_str());
+  text << line;
+  for (std::size_t i = 0; i < integrators.size(); ++i) {
+    const StabilityLimit& L = limits[i];
+    const std::string name(to_string(integrators[i]));
+    const std::string stable =
+        L.bracket == StabilityLimit::Bracket::unstable_at_bottom ? "< " + number(lo) : number(L.stable_h);
+    const std::string unstable =
+        L.bracket == StabilityLimit::Bracket::stable_at_top ? "> " + number(hi) : number(L.unstable_h);
+    std::snprintf(line, sizeof line, "%-18s %14s %14s %6d  %s\n", name.c_str(), stable.c_str(), unstable.c_str(),
+                  L.runs, L.bracket == StabilityLimit::Bracket::found ? "" : bracket_text(L).c_str());
+    text << line;
+    const StabilityRun& s = L.at_stable;
+    table += name + "," + csv_quote(bracket_text(L)) + "," +
+             (L.bracket == StabilityLimit::Bracket::unstable_at_bottom ? "" : number(L.stable_h)) + "," +
+             (L.bracket == StabilityLimit::Bracket::stable_at_top ? "" : number(L.unstable_h)) + "," +
+             std::to_string(L.runs) + "," + number(s.E0) + "," + number(s.E_end) + "," + number(s.E_max) + "," +
+             csv_quote(L.at_unstable.why) + "\n";
+  }
+  text << "energy against time at the shared dt = " << number(shared) << " s: " << (dir / "energy.csv").string()
+       << "\n";
+
+  std::filesystem::create_directories(dir);
+  write_file_atomically(dir / "stability.csv", table);
+  write_file_atomically(dir / "energy.csv", energy_csv);
+  std::cout << text.str();
+  return kOk;
+}
+
+}  // namespace
+
+Command add_stability_command(CLI::App& app) {
+  auto a = std::make_shared<StabilityArgs>();
+  CLI::App* sub = app.add_subcommand(
+      "stability", "Largest stable time step of each integrator on a scene (bisection), and their energy at one step");
+  sub->add_option("SCENE", a->scene, "Preset name or scene file")->required();
+  sub->add_option("--n", a->n, "Particle count of a sized preset");
+  sub->add_option("--integrators", a->integrators, "Integrators, comma-separated")->capture_default_str();
+  sub->add_option("--dt-range", a->dt_range, "A:B, the steps [s] searched (log-scale bisection)")
+      ->capture_default_str();
+  sub->add_option("--duration", a->duration, "Simulated time of every run [s]")->capture_default_str();
+  sub->add_option("--max-growth", a->max_growth, "Stable: energy never above E0 + G |E0|")->capture_default_str();
+  sub->add_option("--end-growth", a->end_growth, "Stable: energy at the end at most E0 + G |E0|")
+      ->capture_default_str();
+  sub->add_option("--ratio", a->ratio, "Bisect until first unstable / largest stable <= this")->capture_default_str();
+  sub->add_option("--plot-dt", a->plot_dt,
+                  "The shared step of energy.csv (default: the largest stable step of the explicit integrators)");
+  sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable)")->allow_extra_args(false);
+  sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
+  sub->add_option("--out", a->out, "Output directory (default out/stability-SCENE)");
+  sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr");
+  return [a] { return stability(*a); };
+}
+
+}  // namespace psys::cli
