@@ -519,6 +519,31 @@ TEST_F(Cli, RunWritesRenderedAndParaViewFrames) {
   EXPECT_EQ(s["frames"]["every_steps"], 40);
 }
 
+// A run that blows up after frames: energy.csv still ends with the last good
+// step, the last frame shows it, and frames of an earlier run in the same
+// directory are gone (they would end up in --video).
+TEST_F(Cli, FramesOfARunThatBlowsUp) {
+  ASSERT_EQ(psys("run octagon --steps 300 --frame-every 10 --render " + out("png") + " --render-size 64x64").code, 0);
+  ASSERT_TRUE(fs::exists(fs::path(out("png")) / "frame_000030.png"));
+  const auto r = psys("run octagon --integrator euler --dt 0.003 --energy-every 0 --frame-every 7 --render " +
+                      out("png") + " --render-size 64x64 --out " + out("o"));
+  ASSERT_EQ(r.code, 3) << r.err;
+  const auto s = nlohmann::json::parse(read(fs::path(out("o")) / "summary.json"));
+  const int last_good = s["steps"];
+  std::ifstream in(fs::path(out("o")) / "energy.csv");
+  std::string line, last;
+  while (std::getline(in, line)) last = line;
+  EXPECT_EQ(last.substr(0, last.find(',')), std::to_string(last_good)) << last;
+  const int frames = s["frames"]["count"];
+  EXPECT_EQ(frames, last_good / 7 + 1 + (last_good % 7 ? 1 : 0));
+  const std::string last_name = std::to_string(frames - 1);
+  EXPECT_TRUE(
+      fs::exists(fs::path(out("png")) / ("frame_" + std::string(6 - last_name.size(), '0') + last_name + ".png")));
+  std::size_t pngs = 0;
+  for (const auto& f : fs::directory_iterator(out("png"))) pngs += f.path().extension() == ".png";
+  EXPECT_EQ(pngs, std::size_t(frames));  // none left from the 31-frame run
+}
+
 TEST_F(Cli, FrameOptionsAreCheckedBeforeAnythingIsWritten) {
   std::ofstream(out("afile")) << "x";
   struct Bad {
@@ -531,6 +556,7 @@ TEST_F(Cli, FrameOptionsAreCheckedBeforeAnythingIsWritten) {
       {"--render " + out("png") + " --render-size 10x10", "--render-size"},
       {"--render " + out("afile"), "--render"},
       {"--vtk " + out("afile"), "--vtk"},
+      {"--vtk " + out("afile") + "/sub", "--vtk"},
       {"--vtk " + out("vtk") + " --frame-every -1", "--frame-every"},
       {"--show-forces", "--show-forces"},
       {"--render " + out("png") + " --fps 0", "--fps"},
@@ -571,8 +597,13 @@ TEST_F(Cli, StabilityWritesTheTableAndTheEnergySeries) {
   for (std::getline(en, line); std::getline(en, line);) series.insert(line.substr(0, line.find(',')));
   EXPECT_EQ(series, (std::set<std::string>{"euler", "verlet", "implicit-euler"}));
 
+  std::ofstream(out("afile")) << "x";
+  const auto file_out = psys("stability octagon --out " + out("afile"));
+  EXPECT_EQ(file_out.code, 2) << file_out.err;
+  EXPECT_NE(file_out.err.find("--out"), std::string::npos) << file_out.err;
+  EXPECT_EQ(file_out.err.find("euler:"), std::string::npos) << "ran before refusing: " << file_out.err;
   for (const char* bad : {"--dt-range 0.1:0.01", "--dt-range 1e-3", "--dt-range 0:1", "--integrators rk4", "--ratio 1",
-                          "--duration -1"}) {
+                          "--duration -1", "--plot-dt 1e-9"}) {
     const auto b = psys(std::string("stability octagon ") + bad + " --out " + out("bad"));
     EXPECT_EQ(b.code, 2) << bad << "\n" << b.err;
     EXPECT_FALSE(fs::exists(out("bad"))) << bad;

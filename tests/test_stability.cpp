@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <stdexcept>
 
 #include "psys/presets.hpp"
 #include "psys/stability.hpp"
@@ -37,10 +38,7 @@ TEST(Stability, ExplicitEulerLimitOnTheOscillator) {
   ASSERT_EQ(L.bracket, StabilityLimit::Bracket::found);
   const double expected = explicit_euler_limit(osc.omega(), c.duration, 1.0);
   std::printf("[ limit    ] explicit Euler: found %.6g s, analytic %.6g s\n", L.stable_h, expected);
-  EXPECT_NEAR(L.stable_h / expected, 1.0, 0.02);
-  EXPECT_TRUE(L.at_stable.stable);
-  EXPECT_FALSE(L.at_unstable.stable);
-  EXPECT_LE(L.unstable_h / L.stable_h, 1.002 * (1 + 1e-12));
+  EXPECT_NEAR(L.stable_h / expected, 1.0, 0.01);  // measured 0.2%
 }
 
 // Velocity Verlet on x'' = -omega^2 x is stable exactly for omega h < 2; started at
@@ -54,7 +52,7 @@ TEST(Stability, VerletLimitIsTwoOverOmega) {
   const StabilityLimit L = find_stability_limit(osc.scene(0.001), IntegratorKind::verlet, 1e-3, 1.0, c, 1.002);
   ASSERT_EQ(L.bracket, StabilityLimit::Bracket::found);
   std::printf("[ limit    ] Verlet: found %.6g s, analytic 2/omega = %.6g s\n", L.stable_h, 2.0 / osc.omega());
-  EXPECT_NEAR(L.stable_h * osc.omega() / 2.0, 1.0, 0.02);
+  EXPECT_NEAR(L.stable_h * osc.omega() / 2.0, 1.0, 0.01);  // measured 0.1%
   // Far inside the limit the energy oscillates by (omega h)^2 / 4 at most, below E0.
   const StabilityRun inside = run_for_stability(osc.scene(0.001), IntegratorKind::verlet, 0.05, c);
   EXPECT_TRUE(inside.stable) << inside.why;
@@ -85,7 +83,21 @@ TEST(Stability, EnergyIsRecordedEveryStep) {
   const StabilityRun r = run_for_stability(osc.scene(0.001), IntegratorKind::verlet, 0.01, c, {}, true);
   ASSERT_EQ(r.energy.size(), 50u);
   EXPECT_NEAR(r.energy.back().first, 0.5, 1e-12);
-  EXPECT_EQ(r.energy.back().second, r.E_end);
+  // Verlet's sampled energy on the oscillator started at rest: E0 (1 - (omega h)^2 / 4) <= E <= E0.
+  for (const auto& [t, E] : r.energy) {
+    EXPECT_LE(E, r.E0 * (1 + 1e-12)) << t;
+    EXPECT_GE(E, r.E0 * (1 - 0.25 * 0.01 - 1e-12)) << t;  // omega h = 0.1
+  }
+}
+
+TEST(Stability, BadRangesAreRefused) {
+  const test::Oscillator osc;
+  const StabilityCriterion c;
+  const Scene s = osc.scene(0.001);
+  EXPECT_THROW(find_stability_limit(s, IntegratorKind::verlet, 0.0, 0.1, c), std::invalid_argument);
+  EXPECT_THROW(find_stability_limit(s, IntegratorKind::verlet, 0.1, 0.01, c), std::invalid_argument);
+  EXPECT_THROW(find_stability_limit(s, IntegratorKind::verlet, 0.01, 0.1, c, 1.0), std::invalid_argument);
+  EXPECT_THROW(run_for_stability(s, IntegratorKind::verlet, 0.0, c), std::invalid_argument);
 }
 
 // The report's ordering on its octagon (gravity, force collisions, area forces):

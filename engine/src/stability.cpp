@@ -3,11 +3,14 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <stdexcept>
 
 namespace psys {
 
 StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h, const StabilityCriterion& c,
                                SimulationOptions options, bool record_energy) {
+  if (!(h > 0.0 && std::isfinite(h)) || !(c.duration > 0.0))
+    throw std::invalid_argument("run_for_stability: needs h > 0 and duration > 0");
   Scene s = scene;
   s.params.time_step = h;
   options.integrator = kind;
@@ -61,6 +64,10 @@ StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h
 StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, double lo, double hi,
                                     const StabilityCriterion& c, double ratio, SimulationOptions options,
                                     const std::function<void(const StabilityRun&)>& progress) {
+  if (!(lo > 0.0 && hi > lo && std::isfinite(hi)))
+    throw std::invalid_argument("find_stability_limit: needs 0 < lo < hi, got " + std::to_string(lo) + ", " +
+                                std::to_string(hi));
+  if (!(ratio > 1.0 + 1e-9)) throw std::invalid_argument("find_stability_limit: ratio must be > 1");
   StabilityLimit L;
   auto run = [&](double h) {
     StabilityRun r = run_for_stability(scene, kind, h, c, options);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cstdio>
 #include <stdexcept>
 
 namespace psys::cli {
@@ -79,6 +80,19 @@ void write_final_csv(const std::filesystem::path& path, const Particles& p) {
   for (Index i : by_id(p)) particle_fields(f, p, i);
   f.close();
   std::filesystem::rename(tmp, path);
+}
+
+std::string measured(double v, int digits) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+  return buf;
+}
+
+std::string csv_quote(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return q + "\"";
 }
 
 void write_file_atomically(const std::filesystem::path& path, const std::string& text) {

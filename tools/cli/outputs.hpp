@@ -40,6 +40,12 @@ void write_trajectory_rows(CsvFile& f, const Particles& p, std::int64_t step, do
 // final.csv: `id,x,y,vx,vy`, written atomically.
 void write_final_csv(const std::filesystem::path& path, const Particles& p);
 
+// A measured value in 6 significant digits (timings, shares: not state to read
+// back), or 9 with `digits`.
+std::string measured(double v, int digits = 6);
+// A CSV field, quoted if it holds a comma, a quote or a newline.
+std::string csv_quote(const std::string& s);
+
 // Writes `text` to `path` through a temporary file and a rename, so a reader never
 // sees half of it.
 void write_file_atomically(const std::filesystem::path& path, const std::string& text);

@@ -164,7 +164,31 @@ int run(const RunArgs& a) {
     throw SceneError(a.scene, "", e.what());
   }
 
-  // Everything is valid: outputs may be created from here on.
+  // Everything is valid: outputs may be created from here on. The frame writers
+  // first: their directories are the ones most likely to be refused.
+  // Frames (ParaView files, rendered PNGs) at step 0, every frame_every steps and
+  // at the last step.
+  const std::int64_t frame_every =
+      a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
+  std::optional<VtkSeries> vtk;
+  std::optional<FrameRenderer> renderer;
+  try {
+    if (!a.vtk.empty()) vtk.emplace(a.vtk);
+    if (!a.render.empty()) {
+      std::filesystem::create_directories(a.render);
+      // Frames of an earlier run in the same directory would end up in --video.
+      for (const auto& f : std::filesystem::directory_iterator(a.render))
+        if (f.path().filename().string().rfind("frame_", 0) == 0 && f.path().extension() == ".png")
+          std::filesystem::remove(f.path());
+      RenderOptions ro;
+      ro.width = render_w;
+      ro.height = render_h;
+      ro.show_forces = a.show_forces;
+      renderer.emplace(ro);
+    }
+  } catch (const std::exception& e) {
+    throw SceneError(vtk || a.vtk.empty() ? "--render" : "--vtk", "", e.what());
+  }
   const std::filesystem::path dir = a.out;
   CsvFile energy_csv, trajectory_csv;
   if (!a.out.empty()) {
@@ -175,33 +199,31 @@ int run(const RunArgs& a) {
   if (energy_csv.is_open()) write_energy_row(energy_csv, 0, 0.0, e0);
   if (trajectory_csv.is_open()) write_trajectory_rows(trajectory_csv, sc.particles, 0, 0.0);
 
-  // Frames (ParaView files, rendered PNGs) at step 0, every frame_every steps and
-  // at the last step.
-  const std::int64_t frame_every =
-      a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
-  std::optional<VtkSeries> vtk;
-  if (!a.vtk.empty()) vtk.emplace(a.vtk);
-  std::optional<FrameRenderer> renderer;
-  if (!a.render.empty()) {
-    std::filesystem::create_directories(a.render);
-    RenderOptions ro;
-    ro.width = render_w;
-    ro.height = render_h;
-    ro.show_forces = a.show_forces;
-    renderer.emplace(ro);
-  }
   std::int64_t frames = 0, last_frame_step = -1;
+  // A frame that cannot be written (disk full) stops the run; the other outputs
+  // are still closed and summary.json says why.
+  std::string output_error;
+  std::optional<BlowUp> frame_failure;  // the frame's force evaluation met a too-dense state
   auto write_frame = [&](const EnergyBreakdown& e) {
     const std::int64_t k = sim.steps_taken();
-    std::vector<Vec2> forces;
-    if (vtk || a.show_forces) forces = sim.current_forces();
-    if (vtk) vtk->write_frame(sc, forces, k, sim.time());
-    if (renderer)
-      renderer->render_png(sc, forces,
-                           FrameInfo{sc.name, std::string(to_string(sim.integrator())), h, sim.time(), e.total(), k},
-                           frame_path(a.render, frames));
+    try {
+      std::vector<Vec2> forces;
+      if (vtk || a.show_forces) forces = sim.current_forces();
+      if (vtk) vtk->write_frame(sc, forces, k, sim.time());
+      if (renderer)
+        renderer->render_png(sc, forces,
+                             FrameInfo{sc.name, std::string(to_string(sim.integrator())), h, sim.time(), e.total(), k},
+                             frame_path(a.render, frames));
+    } catch (const TooManyPairs& ex) {
+      frame_failure = BlowUp{k, sim.time(), -1, -1, ex.what()};
+      return false;
+    } catch (const std::exception& ex) {
+      output_error = ex.what();
+      return false;
+    }
     ++frames;
     last_frame_step = k;
+    return true;
   };
   if (vtk || renderer) write_frame(e0);
 
@@ -213,7 +235,7 @@ int run(const RunArgs& a) {
 
   const auto start = std::chrono::steady_clock::now();
   EnergyBreakdown e_last = e0;
-  std::int64_t last_energy_step = 0;
+  std::int64_t last_energy_step = 0, last_energy_row = 0;
   // An energy evaluation can meet a state packed too densely for the pair sweep
   // before the next step does: that stops the run as a blow-up would.
   std::optional<BlowUp> energy_failure;
@@ -234,6 +256,7 @@ int run(const RunArgs& a) {
       if (!measure_energy()) break;
       const PhaseScope timed(prof, Phase::output);
       write_energy_row(energy_csv, k, sim.time(), e_last);
+      last_energy_row = k;
     }
     if (trajectory_csv.is_open() && k % a.every == 0) {
       const PhaseScope timed(prof, Phase::output);
@@ -242,22 +265,24 @@ int run(const RunArgs& a) {
     if ((vtk || renderer) && (k % frame_every == 0 || k == steps)) {
       if (renderer && last_energy_step != k && !measure_energy()) break;
       const PhaseScope timed(prof, Phase::output);
-      write_frame(e_last);
+      if (!write_frame(e_last)) break;
     }
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   sim.set_profiler(nullptr);
   const ProfiledRun profiled{wall, sim.steps_taken()};
-  if (last_energy_step != sim.steps_taken() && !energy_failure && measure_energy() && energy_csv.is_open())
+  if (last_energy_row != sim.steps_taken() && !energy_failure && energy_csv.is_open() &&
+      (last_energy_step == sim.steps_taken() || measure_energy()))
     write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
   // A run that stopped early ends with a frame of its last good state.
-  if ((vtk || renderer) && last_frame_step != sim.steps_taken() && !energy_failure) write_frame(e_last);
+  if ((vtk || renderer) && last_frame_step != sim.steps_taken() && !energy_failure && !frame_failure &&
+      output_error.empty())
+    write_frame(e_last);
   std::string video_problem;
-  if (!a.video.empty() && !assemble_video(a.render, a.video, a.fps, video_problem))
-    std::cerr << "psys: warning: --video " << a.video << " not made: " << video_problem << " (the frames are in "
-              << a.render << ")\n";
+  if (!a.video.empty() && output_error.empty() && !assemble_video(a.render, a.video, a.fps, video_problem))
+    std::cerr << "psys: warning: --video " << a.video << " not made: " << video_problem << "\n";
 
-  const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure;
+  const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure ? energy_failure : frame_failure;
   if (!a.out.empty()) {
     energy_csv.close();
     trajectory_csv.close();
@@ -308,6 +333,7 @@ int run(const RunArgs& a) {
                      {"unconverged_steps", ss.unconverged_steps},
                      {"worst_relative_residual", ss.worst_residual}};
     }
+    if (!output_error.empty()) s["output_error"] = output_error;
     s["blew_up"] = blow.has_value();
     if (blow)
       s["blow_up"] = {{"step", blow->step},
@@ -331,6 +357,11 @@ int run(const RunArgs& a) {
               << " intervals (trace_truncated in its otherData)\n";
   if (a.profile) print_profile_table(std::cout, *profiler, profiled);
 
+  if (!output_error.empty()) {
+    std::cerr << "psys: error: a frame could not be written: " << output_error << "; stopped at step "
+              << sim.steps_taken() << (a.out.empty() ? "" : ", the other outputs are complete up to it") << "\n";
+    return kInternalError;
+  }
   if (blow) {
     std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time
               << "): " << (blow->particle_id >= 0 ? "particle " + std::to_string(blow->particle_id) + ": " : "")

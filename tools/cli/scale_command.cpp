@@ -55,20 +55,6 @@ std::string csv_header() {
   return h + ",share_unattributed";
 }
 
-// Six significant digits: these are measurements, not state to read back.
-std::string number(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.6g", v);
-  return buf;
-}
-
-std::string csv_quote(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
-  std::string q = "\"";
-  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return q + "\"";
-}
-
 // A run that blew up keeps its counts and status but no timings: they would time
 // a broken simulation.
 std::string csv_row(const std::string& scene, IntegratorKind integrator, std::int64_t n, const RunResult& r) {
@@ -83,16 +69,16 @@ std::string csv_row(const std::string& scene, IntegratorKind integrator, std::in
   const double particle_steps = double(r.particles) * double(r.steps);
   std::string row = csv_quote(scene) + "," + std::string(to_string(integrator)) + "," + std::to_string(n) + "," +
                     std::to_string(r.particles) + "," + std::to_string(r.threads) + "," + std::to_string(r.steps) +
-                    "," + number(per_step) + "," + number(r.wall > 0 ? particle_steps / r.wall : 0.0) + "," +
-                    number(particle_steps > 0 ? r.wall / particle_steps : 0.0) + "," + number(r.cg_per_step) + "," +
+                    "," + measured(per_step) + "," + measured(r.wall > 0 ? particle_steps / r.wall : 0.0) + "," +
+                    measured(particle_steps > 0 ? r.wall / particle_steps : 0.0) + "," + measured(r.cg_per_step) + "," +
                     csv_quote(r.status);
   double attributed = 0.0;
   for (int k = 0; k < kPhaseCount; ++k) {
     const double share = r.wall > 0 ? r.seconds[k] / r.wall : 0.0;
     attributed += share;
-    row += "," + number(share);
+    row += "," + measured(share);
   }
-  return row + "," + number(r.wall > 0 ? 1.0 - attributed : 0.0);
+  return row + "," + measured(r.wall > 0 ? 1.0 - attributed : 0.0);
 }
 
 RunResult run_one(Scene scene, const SimulationOptions& opts, const ScaleArgs& a) {

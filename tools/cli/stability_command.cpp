@@ -6,7 +6,8 @@
 //
 // Outputs (DIR, default out/stability-SCENE): stability.csv (one row per
 // integrator), energy.csv (time series at the shared step). The table goes to
-// stdout. Every option is checked before anything runs or is written.
+// stdout. Every option and the output directory are checked before anything runs
+// or is written.
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -37,19 +38,6 @@ struct StabilityArgs {
   std::string out;
   bool quiet = false;
 };
-
-std::string number(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.6g", v);
-  return buf;
-}
-
-std::string csv_quote(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
-  std::string q = "\"";
-  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
-  return q + "\"";
-}
 
 std::pair<double, double> parse_range(const std::string& text) {
   const auto colon = text.find(':');
@@ -91,6 +79,7 @@ int stability(const StabilityArgs& a) {
   if (a.duration / lo > 1e8) bad_option("--dt-range", "the smallest step needs more than 10^8 steps per run");
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
+  if (a.plot_dt && a.duration / *a.plot_dt > 1e7) bad_option("--plot-dt", "needs more than 10^7 steps per run");
   const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
   try {
     (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
@@ -99,6 +88,8 @@ int stability(const StabilityArgs& a) {
   }
   const std::filesystem::path dir =
       a.out.empty() ? std::filesystem::path("out") / ("stability-" + scene.name) : std::filesystem::path(a.out);
+  if (std::filesystem::exists(dir) && !std::filesystem::is_directory(dir))
+    bad_option("--out", dir.string() + " exists and is not a directory");
 
   StabilityCriterion c;
   c.duration = a.duration;
@@ -111,31 +102,35 @@ int stability(const StabilityArgs& a) {
   for (IntegratorKind k : integrators) {
     if (!a.quiet) std::cerr << to_string(k) << ":";
     limits.push_back(find_stability_limit(scene, k, lo, hi, c, a.ratio, opts, [&](const StabilityRun& r) {
-      if (!a.quiet) std::cerr << " " << number(r.h) << (r.stable ? "+" : "-") << std::flush;
+      if (!a.quiet) std::cerr << " " << measured(r.h) << (r.stable ? "+" : "-") << std::flush;
     }));
     if (!a.quiet) std::cerr << "\n";
   }
 
   // The shared step of the energy plot: the largest stable step of the explicit
-  // methods (where the others fail and the implicit one is well inside its range).
+  // methods (where the others fail and the implicit one is well inside its range);
+  // with only implicit ones, theirs.
   double shared = a.plot_dt.value_or(0.0);
   if (!a.plot_dt) {
     for (std::size_t i = 0; i < integrators.size(); ++i)
       if (integrators[i] != IntegratorKind::implicit_euler) shared = std::max(shared, limits[i].stable_h);
+    if (shared == 0.0)
+      for (const StabilityLimit& L : limits) shared = std::max(shared, L.stable_h);
     if (shared == 0.0) shared = lo;
   }
   std::string energy_csv = "integrator,dt,time,energy\n";
   for (IntegratorKind k : integrators) {
     const StabilityRun r = run_for_stability(scene, k, shared, c, opts, true);
-    energy_csv += std::string(to_string(k)) + "," + number(shared) + ",0," + number(r.E0) + "\n";
+    energy_csv += std::string(to_string(k)) + "," + measured(shared, 9) + ",0," + measured(r.E0, 9) + "\n";
     for (const auto& [t, E] : r.energy)
-      energy_csv += std::string(to_string(k)) + "," + number(shared) + "," + number(t) + "," + number(E) + "\n";
+      energy_csv +=
+          std::string(to_string(k)) + "," + measured(shared, 9) + "," + measured(t, 9) + "," + measured(E, 9) + "\n";
   }
 
   std::string table = "integrator,bracket,stable_dt,unstable_dt,runs,E0,E_end,E_max,unstable_because\n";
   std::ostringstream text;
   char line[256];
-  const std::string note = "(dt in s; runs of " + number(a.duration) + " s)";
+  const std::string note = "(dt in s; runs of " + measured(a.duration) + " s)";
   std::snprintf(line, sizeof line, "%-18s %14s %14s %6s  %s\n", "integrator", "largest stable", "first unstable",
                 "runs", note.c_str());
   text << line;
@@ -143,20 +138,22 @@ int stability(const StabilityArgs& a) {
     const StabilityLimit& L = limits[i];
     const std::string name(to_string(integrators[i]));
     const std::string stable =
-        L.bracket == StabilityLimit::Bracket::unstable_at_bottom ? "< " + number(lo) : number(L.stable_h);
+        L.bracket == StabilityLimit::Bracket::unstable_at_bottom ? "< " + measured(lo) : measured(L.stable_h);
     const std::string unstable =
-        L.bracket == StabilityLimit::Bracket::stable_at_top ? "> " + number(hi) : number(L.unstable_h);
+        L.bracket == StabilityLimit::Bracket::stable_at_top ? "> " + measured(hi) : measured(L.unstable_h);
     std::snprintf(line, sizeof line, "%-18s %14s %14s %6d  %s\n", name.c_str(), stable.c_str(), unstable.c_str(),
                   L.runs, L.bracket == StabilityLimit::Bracket::found ? "" : bracket_text(L).c_str());
     text << line;
+    // The energies of the run at the largest stable step (none if there is none).
     const StabilityRun& s = L.at_stable;
-    table += name + "," + csv_quote(bracket_text(L)) + "," +
-             (L.bracket == StabilityLimit::Bracket::unstable_at_bottom ? "" : number(L.stable_h)) + "," +
-             (L.bracket == StabilityLimit::Bracket::stable_at_top ? "" : number(L.unstable_h)) + "," +
-             std::to_string(L.runs) + "," + number(s.E0) + "," + number(s.E_end) + "," + number(s.E_max) + "," +
+    const bool none = L.bracket == StabilityLimit::Bracket::unstable_at_bottom;
+    table += name + "," + csv_quote(bracket_text(L)) + "," + (none ? "" : measured(L.stable_h)) + "," +
+             (L.bracket == StabilityLimit::Bracket::stable_at_top ? "" : measured(L.unstable_h)) + "," +
+             std::to_string(L.runs) + "," +
+             (none ? std::string(",,") : measured(s.E0) + "," + measured(s.E_end) + "," + measured(s.E_max)) + "," +
              csv_quote(L.at_unstable.why) + "\n";
   }
-  text << "energy against time at the shared dt = " << number(shared) << " s: " << (dir / "energy.csv").string()
+  text << "energy against time at the shared dt = " << measured(shared) << " s: " << (dir / "energy.csv").string()
        << "\n";
 
   std::filesystem::create_directories(dir);

@@ -4,6 +4,8 @@
 // "Stable" (StabilityCriterion): the run reaches `duration` without a blow-up
 // (non-finite or escaped particle, a pair sweep refused), and its total energy
 // never rises above E0 + max_growth |E0| and ends at most E0 + end_growth |E0|.
+// The bounds scale with |E0|, so they depend on where the potential's zero is
+// (gravity's is y = 0): a scene with E0 near 0 needs its own bounds.
 // A damped scene loses energy when it is integrated stably, so the defaults (50%
 // transient, 1% at the end) separate the two cleanly; an undamped one keeps it
 // only up to the method's bounded oscillation (Verlet: E_max / E0 up to
@@ -57,6 +59,7 @@ struct StabilityLimit {
 // unstable_h / stable_h <= ratio. Stability is assumed to hold below the limit and
 // fail above it (true of the methods here on these scenes; a scene where it is not
 // monotone gives one of its limits). `progress` (optional) sees every run.
+// Throws std::invalid_argument unless 0 < lo < hi and ratio > 1.
 StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, double lo, double hi,
                                     const StabilityCriterion& criterion, double ratio = 1.01,
                                     SimulationOptions options = {},
