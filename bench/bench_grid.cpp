@@ -33,6 +33,7 @@
 // Run: build/release/bench/psys_bench_grid --benchmark_filter=n:100000
 #include <benchmark/benchmark.h>
 
+#include "bench_arena.hpp"
 #include "bench_flags.hpp"
 
 #include <oneapi/tbb/blocked_range.h>
@@ -83,23 +84,6 @@ bool g_pin = false;
 // 2-5% faster.
 std::size_t g_leaf = 20;
 
-// A task arena of `threads` threads; with --psys_pin its threads are pinned to CPUs
-// while they are in it.
-class Arena {
- public:
-  explicit Arena(int threads) : arena_(threads) {
-    arena_.initialize();
-    if (g_pin) pinning_.emplace(arena_);
-  }
-  template <class F>
-  void run(F&& f) {
-    arena_.execute(std::forward<F>(f));
-  }
-
- private:
-  tbb::task_arena arena_;
-  std::optional<detail::ThreadPinning> pinning_;  // destroyed before the arena
-};
 
 // make_gas(n), built once per size (a million particles take a while).
 const Scene& gas(Index n) {
@@ -216,7 +200,7 @@ void BM_GridBuild(benchmark::State& state) {
   const Index n = Index(state.range(0));
   const Scene& s = gas(n);
   UniformGrid grid;
-  Arena(int(state.range(1))).run([&] {
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
     grid.build(Execution{}, s.particles.x, s.params.repulsion_radius);  // buffers grown outside timing
     for (auto _ : state) {
       grid.build(Execution{}, s.particles.x, s.params.repulsion_radius);
@@ -231,7 +215,7 @@ void BM_GridPairs(benchmark::State& state) {
   const Scene& s = gas(n);
   UniformGrid grid;
   std::int64_t neighbours = 0;
-  Arena(int(state.range(1))).run([&] {
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
     grid.build(Execution{}, s.particles.x, s.params.repulsion_radius);
     for (auto _ : state) {
       grid.build(Execution{}, s.particles.x, s.params.repulsion_radius);
@@ -247,7 +231,7 @@ void BM_GridForce(benchmark::State& state) {
   const Scene& s = gas(n);
   ForceSystem fs(s);
   std::vector<Vec2> f(static_cast<std::size_t>(n));
-  Arena(int(state.range(1))).run([&] {
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
     fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));  // grid buffers grown outside timing
     for (auto _ : state) {
       fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
@@ -261,7 +245,7 @@ void BM_AllPairsForce(benchmark::State& state) {
   const Index n = Index(state.range(0));
   const Scene& s = gas(n);
   std::vector<Vec2> f(static_cast<std::size_t>(n));
-  Arena(int(state.range(1))).run([&] {
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
     for (auto _ : state) {
       all_pairs_forces(s, f);
       benchmark::DoNotOptimize(f.data());
@@ -275,7 +259,7 @@ void BM_NanoflannBuild(benchmark::State& state) {
   const Index n = Index(state.range(0));
   const Scene& s = gas(n);
   NanoflannRepulsion nf(s.particles.x, g_leaf);
-  Arena(int(state.range(1))).run([&] {
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
     for (auto _ : state) nf.build();
   });
   state.SetItemsProcessed(std::int64_t(state.iterations()) * n);
@@ -287,7 +271,7 @@ void BM_NanoflannForce(benchmark::State& state) {
   NanoflannRepulsion nf(s.particles.x, g_leaf);
   std::vector<Vec2> f(static_cast<std::size_t>(n));
   std::int64_t pairs = 0;
-  Arena(int(state.range(1))).run([&] {
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
     for (auto _ : state) {
       nf.build();
       pairs = nf.forces(s.params.repulsion_strength, s.params.repulsion_radius, f);
@@ -336,7 +320,7 @@ bool verify(std::string& summary) {
   bool ok = true;
   char line[256];
   const int threads = int(*std::max_element(g_threads.begin(), g_threads.end()));
-  Arena(threads).run([&] {
+  bench::Arena(threads, g_pin).run([&] {
     ForceSystem fs(s);
     fs.forces(at_rest(s), f_grid, ForceMask::only(ForceKind::repulsion));
     pairs_grid = count_neighbours(Execution{}, fs.grid()) / 2;
@@ -351,7 +335,7 @@ bool verify(std::string& summary) {
 #ifdef PSYS_HAVE_NANOFLANN
   std::vector<Vec2> f_nf(n);
   std::int64_t pairs_nf = 0;
-  Arena(threads).run([&] {
+  bench::Arena(threads, g_pin).run([&] {
     NanoflannRepulsion nf(s.particles.x, g_leaf);
     nf.build();
     pairs_nf = nf.forces(s.params.repulsion_strength, s.params.repulsion_radius, f_nf);
