@@ -1,9 +1,54 @@
 #include "cli/options.hpp"
 
+#include <array>
 #include <cmath>
 #include <cstdlib>
 
 namespace psys::cli {
+
+void add_engine_options(CLI::App& sub, EngineArgs& a) {
+  sub.add_flag("--pin-threads", a.pin_threads, "Pin each worker thread to its own CPU");
+  sub.add_option("--reorder-every", a.reorder_every,
+                 "With the repulsion on, sort the particle arrays by grid cell every K steps (0: never); "
+                 "outputs keep the ids")
+      ->capture_default_str();
+  sub.add_option("--preconditioner", a.preconditioner, "Implicit step: none|jacobi|block-jacobi")
+      ->capture_default_str();
+  sub.add_option("--newton", a.newton, "Implicit step: linear solves per step (1: linearised; more: Newton)")
+      ->capture_default_str();
+  sub.add_option("--matrix-precision", a.matrix_precision,
+                 "Implicit step: system matrix values in double or float (vectors stay double)")
+      ->capture_default_str();
+  sub.add_option("--warm-start", a.warm_start,
+                 "Implicit step: CG's first guess: none, previous (last dv) or extrapolated (2 dv[n-1] - dv[n-2])")
+      ->capture_default_str();
+  sub.add_flag("--require-convergence", a.require_convergence,
+               "Implicit step: a CG solve that misses its tolerance stops the run (exit 3)");
+  sub.add_option("--grain", a.grain, "Items per parallel task")->capture_default_str();
+  sub.add_option("--serial-below", a.serial_below, "Stages with fewer items run serially")->capture_default_str();
+}
+
+SimulationOptions engine_options(const EngineArgs& a) {
+  if (a.grain == 0) bad_option("--grain", "must be >= 1");
+  if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
+  if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
+  if (a.matrix_precision != "double" && a.matrix_precision != "float")
+    bad_option("--matrix-precision", "expected double or float, got \"" + a.matrix_precision + "\"");
+  using Warm = ImplicitSettings::WarmStart;
+  SimulationOptions o;
+  o.pin_threads = a.pin_threads;
+  o.reorder_every = a.reorder_every;
+  o.execution = Execution{a.grain, a.serial_below};
+  o.implicit.preconditioner = parse_choice<Preconditioner>(
+      "--preconditioner", a.preconditioner,
+      std::array{Preconditioner::none, Preconditioner::jacobi, Preconditioner::block_jacobi});
+  o.implicit.newton_iterations = a.newton;
+  o.implicit.single_precision_matrix = a.matrix_precision == "float";
+  o.implicit.warm_start =
+      parse_choice<Warm>("--warm-start", a.warm_start, std::array{Warm::none, Warm::previous, Warm::extrapolated});
+  o.require_convergence = a.require_convergence;
+  return o;
+}
 
 std::vector<std::string> split_list(const std::string& option, const std::string& text) {
   std::vector<std::string> out;

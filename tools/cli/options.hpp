@@ -2,12 +2,14 @@
 // SceneError naming the option (exit 2, nothing written).
 #pragma once
 
+#include <CLI/CLI.hpp>
 #include <cstdint>
 #include <string>
 #include <vector>
 
 #include "psys/integrator.hpp"
 #include "psys/scene_io.hpp"
+#include "psys/simulation.hpp"
 
 namespace psys::cli {
 
@@ -29,6 +31,25 @@ E parse_choice(const std::string& option, const std::string& value, const Values
 inline IntegratorKind parse_integrator_option(const std::string& option, const std::string& name) {
   return parse_choice<IntegratorKind>(option, name, kAllIntegrators);
 }
+
+// How the engine runs, whatever is simulated (psys run and psys scale): thread
+// pinning, reordering, task sizes and the implicit step's settings. The thread
+// count is each command's own (one value for run, a list for scale).
+struct EngineArgs {
+  bool pin_threads = false;
+  int reorder_every = SimulationOptions{}.reorder_every;
+  std::size_t grain = Execution{}.grain;
+  std::size_t serial_below = Execution{}.serial_below;
+  std::string preconditioner = "block-jacobi";
+  int newton = 1;
+  std::string matrix_precision = "double";
+  std::string warm_start = "extrapolated";
+  bool require_convergence = false;
+};
+void add_engine_options(CLI::App& sub, EngineArgs& a);
+// Checks the values (SceneError naming the option) and returns the simulation
+// options they make (integrator and threads left at their defaults).
+SimulationOptions engine_options(const EngineArgs& a);
 
 // "a,b,c" -> {"a", "b", "c"}; empty items are an error.
 std::vector<std::string> split_list(const std::string& option, const std::string& text);

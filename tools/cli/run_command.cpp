@@ -35,16 +35,8 @@ struct RunArgs {
   std::string out;
   std::int64_t every = 0;
   std::int64_t energy_every = 1;
-  std::size_t grain = Execution{}.grain;
-  std::size_t serial_below = Execution{}.serial_below;
   std::optional<Index> n;
-  std::string preconditioner = "block-jacobi";
-  int newton = 1;
-  std::string matrix_precision = "double";
-  std::string warm_start = "extrapolated";
-  bool require_convergence = false;
-  bool pin_threads = false;
-  int reorder_every = SimulationOptions{}.reorder_every;
+  EngineArgs engine;
   bool quiet = false;
   bool help_parameters = false;
   bool profile = false;
@@ -93,8 +85,6 @@ int run(const RunArgs& a) {
   if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
   if (a.every < 0) bad_option("--every", "must be >= 0 (0: no trajectory)");
   if (a.energy_every < 0) bad_option("--energy-every", "must be >= 0 (0: first and last step only)");
-  if (a.grain == 0) bad_option("--grain", "must be >= 1");
-  if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.frame_every < 0) bad_option("--frame-every", "must be >= 0 (0: every 1/30 s of simulated time)");
   if (a.fps < 1 || a.fps > 240) bad_option("--fps", "must be in [1, 240]");
@@ -117,15 +107,7 @@ int run(const RunArgs& a) {
       bad_option(option, path + " exists and is not a directory");
   if (!a.trace.empty() && std::filesystem::is_directory(a.trace))
     bad_option("--trace", a.trace + " is a directory (give a file name)");
-  if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
-  using Warm = ImplicitSettings::WarmStart;
-  const Warm warm =
-      parse_choice<Warm>("--warm-start", a.warm_start, std::array{Warm::none, Warm::previous, Warm::extrapolated});
-  if (a.matrix_precision != "double" && a.matrix_precision != "float")
-    bad_option("--matrix-precision", "expected double or float, got \"" + a.matrix_precision + "\"");
-  const Preconditioner pc = parse_choice<Preconditioner>(
-      "--preconditioner", a.preconditioner,
-      std::array{Preconditioner::none, Preconditioner::jacobi, Preconditioner::block_jacobi});
+  SimulationOptions opts = engine_options(a.engine);
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
   if (a.dt) overrides.emplace_back("time_step", *a.dt);
@@ -144,17 +126,8 @@ int run(const RunArgs& a) {
   const std::int64_t steps = a.steps ? *a.steps : a.duration ? std::llround(*a.duration / h) : 1000;
   if (a.duration && double(steps) > 1e12) bad_option("--duration", "needs more than 10^12 steps at this dt");
 
-  SimulationOptions opts;
   opts.integrator = kind;
   opts.threads = a.threads;
-  opts.pin_threads = a.pin_threads;
-  opts.reorder_every = a.reorder_every;
-  opts.execution = Execution{a.grain, a.serial_below};
-  opts.implicit.preconditioner = pc;
-  opts.implicit.newton_iterations = a.newton;
-  opts.implicit.single_precision_matrix = a.matrix_precision == "float";
-  opts.implicit.warm_start = warm;
-  opts.require_convergence = a.require_convergence;
   Simulation sim(std::move(scene), opts);
   const Scene& sc = sim.scene();
   EnergyBreakdown e0;
@@ -320,10 +293,10 @@ int run(const RunArgs& a) {
     s["final_energy"] = energy_json(e_last);
     if (sim.integrator() == IntegratorKind::implicit_euler) {
       const SolverSummary& ss = sim.solver_summary();
-      s["solver"] = {{"preconditioner", to_string(pc)},
-                     {"newton_iterations", a.newton},
-                     {"matrix_precision", a.matrix_precision},
-                     {"warm_start", a.warm_start},
+      s["solver"] = {{"preconditioner", to_string(opts.implicit.preconditioner)},
+                     {"newton_iterations", opts.implicit.newton_iterations},
+                     {"matrix_precision", a.engine.matrix_precision},
+                     {"warm_start", to_string(opts.implicit.warm_start)},
                      {"cg_tolerance", sc.params.cg_tolerance},
                      {"cg_max_iterations", sc.params.cg_max_iterations},
                      {"cg_iterations_mean", ss.mean_cg_iterations()},
@@ -396,29 +369,11 @@ Command add_run_command(CLI::App& app) {
       ->allow_extra_args(false);  // one KEY=VALUE per --set, so SCENE can follow
   sub->add_flag("--help-parameters", a->help_parameters, "List the scene parameters and exit");
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
-  sub->add_flag("--pin-threads", a->pin_threads, "Pin each worker thread to its own CPU");
-  sub->add_option("--reorder-every", a->reorder_every,
-                  "With the repulsion on, sort the particle arrays by grid cell every K steps (0: never); "
-                  "outputs keep the ids")
-      ->capture_default_str();
+  add_engine_options(*sub, a->engine);
   sub->add_option("--out", a->out, "Output directory: summary.json, energy.csv, final.csv[, trajectory.csv]");
   sub->add_option("--every", a->every, "Write trajectory.csv every K steps (0: none)")->capture_default_str();
   sub->add_option("--energy-every", a->energy_every, "Write energy.csv every K steps (0: first and last only)")
       ->capture_default_str();
-  sub->add_option("--preconditioner", a->preconditioner, "Implicit step: none|jacobi|block-jacobi")
-      ->capture_default_str();
-  sub->add_option("--newton", a->newton, "Implicit step: linear solves per step (1: linearised; more: Newton)")
-      ->capture_default_str();
-  sub->add_option("--matrix-precision", a->matrix_precision,
-                  "Implicit step: system matrix values in double or float (vectors stay double)")
-      ->capture_default_str();
-  sub->add_option("--warm-start", a->warm_start,
-                  "Implicit step: CG's first guess: none, previous (last dv) or extrapolated (2 dv[n-1] - dv[n-2])")
-      ->capture_default_str();
-  sub->add_flag("--require-convergence", a->require_convergence,
-                "Implicit step: a CG solve that misses its tolerance stops the run (exit 3)");
-  sub->add_option("--grain", a->grain, "Items per parallel task")->capture_default_str();
-  sub->add_option("--serial-below", a->serial_below, "Stages with fewer items run serially")->capture_default_str();
   sub->add_flag("--profile", a->profile,
                 "Time every phase of the steps; print a table at the end and add it to summary.json");
   sub->add_option("--trace", a->trace,

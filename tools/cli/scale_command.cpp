@@ -32,8 +32,7 @@ struct ScaleArgs {
   std::optional<double> dt;
   std::vector<std::string> sets;
   std::string out;
-  bool pin_threads = false;
-  int reorder_every = SimulationOptions{}.reorder_every;
+  EngineArgs engine;
   bool quiet = false;
 };
 
@@ -120,7 +119,7 @@ int scale(const ScaleArgs& a) {
   }
   if (a.steps < 1) bad_option("--steps", "must be >= 1");
   if (a.warmup < 0) bad_option("--warmup", "must be >= 0");
-  if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
+  const SimulationOptions engine = engine_options(a.engine);
   if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
   const auto preset =
       std::find_if(presets().begin(), presets().end(), [&](const PresetInfo& p) { return p.name == a.scene; });
@@ -171,11 +170,9 @@ int scale(const ScaleArgs& a) {
           std::fflush(stderr);
         }
         Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
-        SimulationOptions opts;
+        SimulationOptions opts = engine;
         opts.integrator = integrator;
         opts.threads = t;
-        opts.pin_threads = a.pin_threads;
-        opts.reorder_every = a.reorder_every;
         opts.keep_last_good = false;                             // the state after a blow-up is not used
         const RunResult r = run_one(std::move(scene), opts, a);  // a mid-run TooManyPairs is a blow-up
         any_blew_up = any_blew_up || r.status != "ok";
@@ -211,9 +208,7 @@ Command add_scale_command(CLI::App& app) {
       ->capture_default_str();
   sub->add_option("--dt", a->dt, "Time step h [s] (default: the preset's)");
   sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable)")->allow_extra_args(false);
-  sub->add_flag("--pin-threads", a->pin_threads, "Pin each worker thread to its own CPU");
-  sub->add_option("--reorder-every", a->reorder_every, "Sort particles by grid cell every K steps (0: never)")
-      ->capture_default_str();
+  add_engine_options(*sub, a->engine);
   sub->add_option("--out", a->out, "CSV file (default: out/scale-SCENE.csv)");
   sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr");
   return [a] { return scale(*a); };
