@@ -2,6 +2,10 @@
 // messages, and that bad input leaves nothing behind.
 #include <gtest/gtest.h>
 #include <sys/wait.h>
+#include <unistd.h>
+#include <chrono>
+#include <csignal>
+#include <thread>
 
 #include <algorithm>
 #include <cmath>
@@ -607,6 +611,46 @@ TEST_F(Cli, StabilityWritesTheTableAndTheEnergySeries) {
     const auto b = psys(std::string("stability octagon ") + bad + " --out " + out("bad"));
     EXPECT_EQ(b.code, 2) << bad << "\n" << b.err;
     EXPECT_FALSE(fs::exists(out("bad"))) << bad;
+  }
+}
+
+// SIGINT and SIGTERM stop a run after a whole step: every output is complete up
+// to that step, summary.json says so, and the exit code is 128 + the signal.
+TEST_F(Cli, SignalsStopARunCleanly) {
+  for (const int sig : {SIGINT, SIGTERM}) {
+    const std::string o = out(sig == SIGINT ? "int" : "term");
+    const std::string cmd = "exec " + std::string(PSYS_BINARY) +
+                            " run gas --n 3000 --steps 100000000 --every 50 --out " + o + " 2> " + out("err.txt");
+    const pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    // Wait until it is well into the run.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (lines(fs::path(o) / "energy.csv") < 200 && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_EQ(kill(pid, sig), 0);
+    int status = 0;
+    ASSERT_EQ(waitpid(pid, &status, 0), pid);
+    ASSERT_TRUE(WIFEXITED(status)) << "killed instead of stopping: " << read(out("err.txt"));
+    EXPECT_EQ(WEXITSTATUS(status), 128 + sig) << read(out("err.txt"));
+    EXPECT_NE(read(out("err.txt")).find(sig == SIGINT ? "SIGINT" : "SIGTERM"), std::string::npos);
+    const auto s = nlohmann::json::parse(read(fs::path(o) / "summary.json"));
+    EXPECT_EQ(s["interrupted_by"], sig == SIGINT ? "SIGINT" : "SIGTERM");
+    const std::int64_t steps = s["steps"];
+    EXPECT_GT(steps, 100);
+    EXPECT_EQ(s["blew_up"], false);
+    // energy.csv: a row for every step up to the last (the loop writes one per step).
+    std::ifstream in(fs::path(o) / "energy.csv");
+    std::string line, last;
+    std::size_t rows = 0;
+    for (std::getline(in, line); std::getline(in, line); ++rows) last = line;
+    EXPECT_EQ(std::int64_t(rows), steps + 1);
+    EXPECT_EQ(last.substr(0, last.find(',')), std::to_string(steps));
+    EXPECT_EQ(lines(fs::path(o) / "final.csv"), 1u + 3000u);
+    EXPECT_EQ(lines(fs::path(o) / "trajectory.csv") % 3000u, 1u);  // header + whole frames
   }
 }
 

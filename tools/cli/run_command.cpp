@@ -3,6 +3,9 @@
 // Order of work, so that bad input never leaves anything behind: parse and check
 // every option, load and validate the scene, and only then create the output
 // directory and start stepping.
+#include <csignal>
+
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <iostream>
@@ -22,6 +25,36 @@
 namespace psys::cli {
 
 namespace {
+
+// SIGINT / SIGTERM during the step loop: the current step finishes, the loop
+// stops, and every output is written as at a normal end. The handler is reset
+// by the first signal, so a second one kills at once.
+std::atomic<int> g_stop_signal{0};
+extern "C" void on_stop_signal(int sig) { g_stop_signal.store(sig); }
+
+class StopOnSignals {
+ public:
+  StopOnSignals() {
+    g_stop_signal.store(0);
+    struct sigaction sa {};
+    sa.sa_handler = on_stop_signal;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESETHAND;
+    sigaction(SIGINT, &sa, &old_int_);
+    sigaction(SIGTERM, &sa, &old_term_);
+  }
+  ~StopOnSignals() {
+    sigaction(SIGINT, &old_int_, nullptr);
+    sigaction(SIGTERM, &old_term_, nullptr);
+  }
+  StopOnSignals(const StopOnSignals&) = delete;
+  StopOnSignals& operator=(const StopOnSignals&) = delete;
+  int signal() const { return g_stop_signal.load(); }
+
+ private:
+  struct sigaction old_int_ {
+  }, old_term_{};
+};
 
 struct RunArgs {
   std::string scene;
@@ -222,7 +255,8 @@ int run(const RunArgs& a) {
       return false;
     }
   };
-  while (sim.steps_taken() < steps) {
+  const StopOnSignals signals;
+  while (sim.steps_taken() < steps && signals.signal() == 0) {
     if (!sim.step()) break;
     const std::int64_t k = sim.steps_taken();
     if (energy_csv.is_open() && ((a.energy_every > 0 && k % a.energy_every == 0) || k == steps)) {
@@ -307,6 +341,7 @@ int run(const RunArgs& a) {
                      {"worst_relative_residual", ss.worst_residual}};
     }
     if (!output_error.empty()) s["output_error"] = output_error;
+    if (signals.signal() != 0) s["interrupted_by"] = signals.signal() == SIGINT ? "SIGINT" : "SIGTERM";
     s["blew_up"] = blow.has_value();
     if (blow)
       s["blow_up"] = {{"step", blow->step},
@@ -334,6 +369,12 @@ int run(const RunArgs& a) {
     std::cerr << "psys: error: a frame could not be written: " << output_error << "; stopped at step "
               << sim.steps_taken() << (a.out.empty() ? "" : ", the other outputs are complete up to it") << "\n";
     return kInternalError;
+  }
+  if (signals.signal() != 0 && !blow) {
+    std::cerr << "psys: stopped by " << (signals.signal() == SIGINT ? "SIGINT" : "SIGTERM") << " after step "
+              << sim.steps_taken() << " of " << steps << (a.out.empty() ? "" : "; the outputs are complete up to it")
+              << "\n";
+    return kSignalled + signals.signal();
   }
   if (blow) {
     std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time
