@@ -9,6 +9,7 @@ set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 
 set(PSYS_IS_TOP_LEVEL ${PROJECT_IS_TOP_LEVEL})
 option(PSYS_NATIVE "Compile for this machine's CPU (-march=native)" OFF)
+set(PSYS_SANITIZE "" CACHE STRING "Sanitizers for every psys target (-fsanitize=...), e.g. address,undefined or thread")
 option(PSYS_BUILD_TOOLS "Build the psys command-line program" ${PSYS_IS_TOP_LEVEL})
 option(PSYS_BUILD_TESTS "Build the test suite" ${PSYS_IS_TOP_LEVEL})
 option(PSYS_BUILD_BENCH "Build the benchmarks" ${PSYS_IS_TOP_LEVEL})

@@ -11,4 +11,11 @@ function(psys_target_defaults target)
   if(PSYS_NATIVE)
     target_compile_options(${target} PRIVATE -march=native)
   endif()
+  # Sanitizer builds (presets asan, tsan): every psys target instrumented, and any
+  # report fatal, so that a test that triggers one fails.
+  if(PSYS_SANITIZE)
+    target_compile_options(${target} PRIVATE -fsanitize=${PSYS_SANITIZE} -fno-omit-frame-pointer
+                                             -fno-sanitize-recover=all)
+    target_link_options(${target} PRIVATE -fsanitize=${PSYS_SANITIZE})
+  endif()
 endfunction()
