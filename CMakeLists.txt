@@ -34,6 +34,11 @@ if(PSYS_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 
+option(PSYS_FUZZ "Build the libFuzzer targets (clang)" OFF)
+if(PSYS_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()
+
 if(PSYS_BUILD_BENCH)
   add_subdirectory(bench)
 endif()

@@ -4,6 +4,8 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
+#include <string>
 
 #include "psys/presets.hpp"
 #include "psys/scene_io.hpp"
@@ -219,6 +221,37 @@ TEST(SceneJson, BadOverridesAreRejected) {
     EXPECT_EQ(e.source(), "--set");
     EXPECT_EQ(e.where(), "restitution");
   }
+}
+
+// The fuzzer's seeds (tests/fuzz/corpus: the small presets) load and write back;
+// every input it ever crashed on (tests/fuzz/regressions) now loads or is refused
+// with a SceneError, and nothing else.
+TEST(FuzzRegressions, SeedsLoadAndSavedInputsAreHandled) {
+  const std::filesystem::path fuzz = std::filesystem::path(PSYS_SOURCE_DIR) / "tests" / "fuzz";
+  auto read = [](const std::filesystem::path& p) {
+    std::ifstream in(p, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  };
+  int seeds = 0, saved = 0;
+  for (const auto& f : std::filesystem::directory_iterator(fuzz / "corpus")) {
+    SCOPED_TRACE(f.path().string());
+    const Scene s = scene_from_json(read(f.path()), f.path().string());
+    const Scene t = scene_from_json(scene_to_json(s), "written back");
+    EXPECT_EQ(t.particles.size(), s.particles.size());
+    EXPECT_EQ(t.springs.size(), s.springs.size());
+    ++seeds;
+  }
+  for (const auto& f : std::filesystem::directory_iterator(fuzz / "regressions")) {
+    SCOPED_TRACE(f.path().string());
+    try {
+      const Scene s = scene_from_json(read(f.path()), f.path().string());
+      EXPECT_EQ(scene_from_json(scene_to_json(s), "written back").particles.size(), s.particles.size());
+    } catch (const SceneError&) {
+    }
+    ++saved;
+  }
+  EXPECT_GE(seeds, 6);
+  EXPECT_GE(saved, 1);
 }
 
 TEST(SceneJson, MissingFileIsASceneError) { EXPECT_THROW(load_scene_file("/nonexistent/psys/scene.json"), SceneError); }

@@ -1,0 +1,6 @@
+# The scene-file fuzzer (PSYS_FUZZ=ON, clang only; tools/fuzz configures build/fuzz).
+add_executable(psys_fuzz_scene fuzz_scene.cpp)
+psys_target_defaults(psys_fuzz_scene)
+target_compile_options(psys_fuzz_scene PRIVATE -fsanitize=fuzzer)
+target_link_options(psys_fuzz_scene PRIVATE -fsanitize=fuzzer)
+target_link_libraries(psys_fuzz_scene PRIVATE psys::engine)
