@@ -2,10 +2,13 @@
 // freely with Google Benchmark's own --benchmark_* flags.
 #pragma once
 
+#include <benchmark/benchmark.h>
+
 #include <cstdint>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 namespace psys::bench {
@@ -50,6 +53,22 @@ std::vector<char*> parse_psys_flags(int argc, char** argv, PsysFlags& flags, Ext
       rest.push_back(argv[i]);
   }
   return rest;
+}
+
+// The start of every benchmark main: the --psys_* flags into `sizes`, `threads`
+// and `pin` (left as they are when absent), any argument `extra(arg)` takes, and
+// the rest to Google Benchmark. False on an argument nobody recognised.
+template <class Extra>
+bool initialize(int argc, char** argv, std::vector<std::int64_t>& sizes, std::vector<std::int64_t>& threads, bool& pin,
+                Extra&& extra) {
+  PsysFlags flags{sizes, threads, pin};
+  std::vector<char*> rest = parse_psys_flags(argc, argv, flags, std::forward<Extra>(extra));
+  sizes = flags.sizes;
+  threads = flags.threads;
+  pin = flags.pin;
+  int rest_argc = int(rest.size());
+  benchmark::Initialize(&rest_argc, rest.data());
+  return !benchmark::ReportUnrecognizedArguments(rest_argc, rest.data());
 }
 
 }  // namespace psys::bench

@@ -84,7 +84,6 @@ bool g_pin = false;
 // 2-5% faster.
 std::size_t g_leaf = 20;
 
-
 // make_gas(n), built once per size (a million particles take a while).
 const Scene& gas(Index n) {
   static std::map<Index, std::unique_ptr<Scene>> cache;
@@ -383,20 +382,14 @@ void register_all() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  psys::bench::PsysFlags flags{g_sizes, g_threads, false};
-  std::vector<char*> rest = psys::bench::parse_psys_flags(argc, argv, flags, [](std::string_view a) {
+  const bool flags_ok = psys::bench::initialize(argc, argv, g_sizes, g_threads, g_pin, [](std::string_view a) {
     if (auto l = psys::bench::flag_value(a, "--psys_leaf=")) {
       g_leaf = std::size_t(std::stoull(std::string(*l)));
       return true;
     }
     return false;
   });
-  g_sizes = flags.sizes;
-  g_threads = flags.threads;
-  g_pin = flags.pin;
-  int rest_argc = int(rest.size());
-  benchmark::Initialize(&rest_argc, rest.data());
-  if (benchmark::ReportUnrecognizedArguments(rest_argc, rest.data())) return 1;
+  if (!flags_ok) return 1;
 
   std::string summary;
   if (!verify(summary)) return 1;

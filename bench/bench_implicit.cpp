@@ -982,24 +982,18 @@ void register_all() {
 
 int main(int argc, char** argv) {
   g_cpus = std::max(1, int(std::thread::hardware_concurrency()));
-  psys::bench::PsysFlags flags{g_sizes, g_threads, false};
-  std::vector<char*> rest = psys::bench::parse_psys_flags(argc, argv, flags, [](std::string_view a) {
+  const bool flags_ok = psys::bench::initialize(argc, argv, g_sizes, g_threads, g_pin, [](std::string_view a) {
     if (auto m = psys::bench::flag_value(a, "--psys_triad_mib=")) {
       g_triad_mib = std::size_t(std::stoull(std::string(*m)));
       return true;
     }
     return false;
   });
-  g_sizes = flags.sizes;
-  g_threads = flags.threads;
-  g_pin = flags.pin;
-  int rest_argc = int(rest.size());
+  if (!flags_ok) return 1;
   if (g_pin) pin_all_threads();
   register_all();
   benchmark::AddCustomContext("psys_pinning", g_pin ? "on (TBB slot / OpenMP thread i -> CPU i)" : "off");
   benchmark::AddCustomContext("psys_cpus", std::to_string(g_cpus));
-  benchmark::Initialize(&rest_argc, rest.data());
-  if (benchmark::ReportUnrecognizedArguments(rest_argc, rest.data())) return 1;
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
   if (g_verify_failed) {

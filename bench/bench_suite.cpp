@@ -551,20 +551,14 @@ void register_all() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  psys::bench::PsysFlags flags{g_sizes, g_threads, false};
-  std::vector<char*> rest = psys::bench::parse_psys_flags(argc, argv, flags, [](std::string_view a) {
+  const bool flags_ok = psys::bench::initialize(argc, argv, g_sizes, g_threads, g_pin, [](std::string_view a) {
     if (auto m = psys::bench::flag_value(a, "--psys_triad_mib=")) {
       g_triad_mib = std::stoll(std::string(*m));
       return true;
     }
     return false;
   });
-  g_sizes = flags.sizes;
-  g_threads = flags.threads;
-  g_pin = flags.pin;
-  int rest_argc = int(rest.size());
-  benchmark::Initialize(&rest_argc, rest.data());
-  if (benchmark::ReportUnrecognizedArguments(rest_argc, rest.data())) return 1;
+  if (!flags_ok) return 1;
   register_all();
   benchmark::AddCustomContext("psys_pinning", g_pin ? "on (arena slot i -> i-th allowed CPU)" : "off");
   benchmark::AddCustomContext("psys_cpus", std::to_string(std::thread::hardware_concurrency()));
