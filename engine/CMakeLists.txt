@@ -26,6 +26,7 @@ add_library(psys_engine
   src/simulation.cpp
   src/profile.cpp
   src/stability.cpp
+  src/checkpoint.cpp
   src/thread_pinning.cpp
 )
 add_library(psys::engine ALIAS psys_engine)
@@ -34,4 +35,5 @@ psys_target_defaults(psys_engine)
 target_include_directories(psys_engine
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(psys_engine PUBLIC Eigen3::Eigen TBB::tbb PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json>)
+# zlib: the checkpoints' CRC-32.
+target_link_libraries(psys_engine PUBLIC Eigen3::Eigen TBB::tbb PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json> ZLIB::ZLIB)

@@ -129,6 +129,9 @@ TEST_F(Cli, BlowUpStopsWithAMessageAndKeepsTheGoodSteps) {
   const auto r = psys("run octagon --integrator euler --dt 0.02 --steps 100000 --out " + out("o"));
   EXPECT_EQ(r.code, 3) << r.err;
   EXPECT_NE(r.err.find("blow-up at step"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(": particle "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("largest force on it at the last good step: area (|f| = "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("the last good state is in " + out("o") + "/last_good.bin"), std::string::npos) << r.err;
   const fs::path o = out("o");
   const auto summary = nlohmann::json::parse(read(o / "summary.json"));
   EXPECT_EQ(summary["blew_up"], true);
@@ -145,6 +148,13 @@ TEST_F(Cli, BlowUpStopsWithAMessageAndKeepsTheGoodSteps) {
     for (std::string cell; std::getline(ss, cell, ',');) EXPECT_TRUE(std::isfinite(std::stod(cell))) << line;
   }
   EXPECT_EQ(lines(o / "energy.csv"), std::size_t(1 + last_good + 1));
+
+  // The last good state loads: resumed for no further step, it is final.csv again.
+  const std::string blown_final = read(o / "final.csv");
+  const auto resumed = psys("run --resume " + (o / "last_good.bin").string() + " --steps " + std::to_string(last_good) +
+                            " --out " + out("again"));
+  EXPECT_EQ(resumed.code, 0) << resumed.err;
+  EXPECT_EQ(read(fs::path(out("again")) / "final.csv"), blown_final);
 }
 
 struct BadRun {
@@ -160,7 +170,23 @@ TEST_F(Cli, BadInputExitsTwoAndWritesNothing) {
      "planes": [{"a": 0, "b": 0, "c": 1}]})");
   const std::string broken = write("broken.json", R"({"version": 1, "particles": [{"x": [0, 0]})");
   const std::string huge = write("huge.json", R"({"version": 1, "particles": [{"x": [1e999, 0]}]})");
+  const std::string deep =
+      write("deep.json", R"({"version": 1, "particles": )" + std::string(100000, '[') + std::string(100000, ']') + "}");
+  const std::string latin1 = write("latin1.json", "{\"version\": 1, \"name\": \"caf\xe9\", \"particles\": []}");
+  const std::string far_index = write("index.json", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [1, 0]}],
+     "springs": [{"i": 0, "j": 4294967297}]})");
+  const std::string wrong_type = write("type.json", R"({"version": 1, "particles": [{"x": "0, 0"}]})");
+  const std::string no_version = write("noversion.json", R"({"particles": [{"x": [0, 0]}]})");
   const std::vector<BadRun> cases = {
+      {"run " + deep, {"deep.json", "particles[0]", "expected an object"}},
+      {"run " + latin1, {"latin1.json", "malformed JSON", "UTF-8"}},
+      {"run " + far_index, {"index.json", "springs[0].j", "particle 4294967297 does not exist"}},
+      {"run " + wrong_type, {"type.json", "particles[0].x", "expected [x, y], found a string"}},
+      {"run " + no_version, {"noversion.json", "version", "missing"}},
+      {"run octagon --dt 1e-12", {"octagon", "parameters.time_step", "outside [1e-9, 10] s"}},
+      {"run octagon --dt 1000", {"parameters.time_step", "outside"}},
+      {"run jelly --n 40000 --integrator implicit-euler --max-memory 0.01", {"jelly", "GiB", "--max-memory"}},
+      {"run octagon --checkpoint-every -1", {"--checkpoint-every"}},
       {"run " + missing, {"missing.json", "springs[1].j", "particle 4 does not exist"}},
       {"run " + mass, {"mass.json", "particles[0].mass", "> 0"}},
       {"run " + plane, {"plane.json", "planes[0]", "a = b = 0"}},
@@ -496,7 +522,7 @@ TEST_F(Cli, ScaleRecordsBlowUps) {
   std::string header, euler, implicit;
   ASSERT_TRUE(std::getline(in, header) && std::getline(in, euler) && std::getline(in, implicit));
   EXPECT_NE(euler.find("euler,100,100,1,"), std::string::npos) << euler;
-  EXPECT_NE(euler.find(",,,,,blew up at step"), std::string::npos) << euler;  // no timings
+  EXPECT_NE(euler.find(",,,,,blow-up at step"), std::string::npos) << euler;  // no timings
   EXPECT_NE(implicit.find(",ok,"), std::string::npos) << implicit;
 }
 
@@ -651,7 +677,133 @@ TEST_F(Cli, SignalsStopARunCleanly) {
     EXPECT_EQ(last.substr(0, last.find(',')), std::to_string(steps));
     EXPECT_EQ(lines(fs::path(o) / "final.csv"), 1u + 3000u);
     EXPECT_EQ(lines(fs::path(o) / "trajectory.csv") % 3000u, 1u);  // header + whole frames
+    // It left a checkpoint to continue from: 30 more steps append to the outputs.
+    EXPECT_EQ(s["checkpoint"], o + "/checkpoint.bin");
+    EXPECT_NE(read(out("err.txt")).find("continue with psys run --resume " + o + "/checkpoint.bin"), std::string::npos);
+    const auto more = psys("run --resume " + o + "/checkpoint.bin --steps " + std::to_string(steps + 30));
+    ASSERT_EQ(more.code, 0) << more.err;
+    std::ifstream again(fs::path(o) / "energy.csv");
+    rows = 0;
+    for (std::getline(again, line); std::getline(again, line); ++rows) last = line;
+    EXPECT_EQ(std::int64_t(rows), steps + 31);
+    EXPECT_EQ(last.substr(0, last.find(',')), std::to_string(steps + 30));
   }
+}
+
+// The whole of a file, byte for byte.
+std::string bytes_of(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+// Starts `args` in the background; returns its pid.
+pid_t spawn(const std::string& args, const std::string& err) {
+  const std::string cmd = "exec " + std::string(PSYS_BINARY) + " " + args + " 2> " + err;
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  return pid;
+}
+
+// SIGKILL at an arbitrary step: every output is whole rows, and a resume from the
+// last checkpoint gives byte-identical outputs to a run never interrupted. The
+// implicit step on gas has a warm start and reorders its arrays every 100
+// steps: both must survive.
+TEST_F(Cli, KilledRunResumesToTheSameOutputs) {
+  const std::string run = "run gas --n 2000 --integrator implicit-euler --steps 3000 --every 250 -q --out ";
+  ASSERT_EQ(psys(run + out("straight")).code, 0);
+  for (const int kill_after_checkpoints : {1, 3}) {
+    SCOPED_TRACE(kill_after_checkpoints);
+    const fs::path o = out("killed" + std::to_string(kill_after_checkpoints));
+    const pid_t pid = spawn(run + o.string() + " --checkpoint-every 200", out("err.txt"));
+    ASSERT_GT(pid, 0);
+    // Kill it once it has written some checkpoints, between two of them.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    std::string seen;
+    int changes = 0;
+    while (changes < kill_after_checkpoints && std::chrono::steady_clock::now() < deadline) {
+      const std::string now = fs::exists(o / "checkpoint.bin") ? bytes_of(o / "checkpoint.bin") : "";
+      if (!now.empty() && now != seen) ++changes, seen = now;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(37));
+    ASSERT_EQ(kill(pid, SIGKILL), 0);
+    int status = 0;
+    ASSERT_EQ(waitpid(pid, &status, 0), pid);
+    ASSERT_TRUE(WIFSIGNALED(status)) << "it finished before it was killed: make the run longer";
+    EXPECT_FALSE(fs::exists(o / "final.csv"));
+    // Whole rows only, even at the kill.
+    for (const char* f : {"energy.csv", "trajectory.csv"}) {
+      const std::string text = bytes_of(o / f);
+      ASSERT_FALSE(text.empty()) << f;
+      EXPECT_EQ(text.back(), '\n') << f << " ends inside a row";
+    }
+    const auto resumed = psys("run --resume " + (o / "checkpoint.bin").string());
+    ASSERT_EQ(resumed.code, 0) << resumed.err;
+    for (const char* f : {"final.csv", "energy.csv", "trajectory.csv"})
+      EXPECT_TRUE(bytes_of(o / f) == bytes_of(fs::path(out("straight")) / f)) << f << " differs";
+    const auto s = nlohmann::json::parse(read(o / "summary.json"));
+    EXPECT_GT(s["resumed_from"]["step"].get<int>(), 0);
+    EXPECT_EQ(s["steps"], 3000);
+    EXPECT_EQ(s["reorders"], nlohmann::json::parse(read(fs::path(out("straight")) / "summary.json"))["reorders"]);
+  }
+}
+
+// What a checkpoint can be instead of one: each is refused with its message and
+// exit 2, before anything is written.
+TEST_F(Cli, BadCheckpointsAreRefused) {
+  const fs::path o = out("run");
+  ASSERT_EQ(psys("run octagon --steps 300 --checkpoint-every 100 -q --out " + o.string()).code, 0);
+  const std::string good = bytes_of(o / "checkpoint.bin");
+  auto variant = [&](const std::string& name, const std::string& bytes) {
+    const fs::path d = dir_ / name;
+    fs::create_directories(d);
+    fs::copy_file(o / "energy.csv", d / "energy.csv", fs::copy_options::overwrite_existing);
+    std::ofstream(d / "checkpoint.bin", std::ios::binary) << bytes;
+    return (d / "checkpoint.bin").string();
+  };
+  std::string flipped = good;
+  flipped[good.size() / 3] = char(flipped[good.size() / 3] ^ 4);
+  std::string versioned = good;
+  versioned[8] = 2;
+  const std::string changed_rows = variant("changed", good);
+  {
+    std::string e = bytes_of(o / "energy.csv");
+    e[40] = e[40] == '1' ? '2' : '1';
+    std::ofstream(fs::path(changed_rows).parent_path() / "energy.csv", std::ios::binary) << e;
+  }
+  const std::string no_rows = variant("norows", good);
+  fs::remove(fs::path(no_rows).parent_path() / "energy.csv");
+  const std::vector<BadRun> cases = {
+      {"run --resume " + out("nosuch.bin"), {"nosuch.bin", "cannot open the checkpoint"}},
+      {"run --resume " + variant("empty", ""), {"empty/checkpoint.bin", "not a psys checkpoint"}},
+      {"run --resume " + variant("json", R"({"version": 1, "particles": []})"), {"not a psys checkpoint"}},
+      {"run --resume " + variant("half", good.substr(0, good.size() / 2)), {"header", "truncated"}},
+      {"run --resume " + variant("cut4", good.substr(0, good.size() - 4)), {"truncated"}},
+      {"run --resume " + variant("flipped", flipped), {"checksum mismatch"}},
+      {"run --resume " + variant("trailing", good + "xyz"), {"trailing data"}},
+      {"run --resume " + variant("version", versioned), {"format version 2, this psys reads version 1"}},
+      {"run --resume " + changed_rows, {"energy.csv", "differ from the ones the checkpoint saw"}},
+      {"run --resume " + no_rows, {"energy.csv", "cannot reopen"}},
+      {"run octagon --resume " + (o / "checkpoint.bin").string(), {"SCENE", "cannot be changed when resuming"}},
+      {"run --resume " + (o / "checkpoint.bin").string() + " --set gravity=1", {"--set", "cannot be changed"}},
+      {"run --resume " + (o / "checkpoint.bin").string() + " --every 5", {"--every", "cannot be changed"}},
+      {"run --resume " + (o / "checkpoint.bin").string() + " --n 30", {"--n", "cannot be changed"}},
+      {"run --resume " + (o / "checkpoint.bin").string() + " --dt 0", {"--dt", "positive"}},
+  };
+  const std::string energy_before = bytes_of(o / "energy.csv");
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.args);
+    const auto r = psys(c.args);
+    EXPECT_EQ(r.code, 2) << r.err;
+    for (const auto& e : c.expected) EXPECT_NE(r.err.find(e), std::string::npos) << "stderr: " << r.err;
+  }
+  // None of them touched the run's outputs, nor wrote any.
+  EXPECT_EQ(bytes_of(o / "energy.csv"), energy_before);
+  for (const char* name : {"empty", "half", "flipped", "changed", "version"})
+    EXPECT_FALSE(fs::exists(dir_ / name / "final.csv")) << name;
 }
 
 }  // namespace

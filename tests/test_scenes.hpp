@@ -42,4 +42,46 @@ struct Oscillator {
   }
 };
 
+// A cloth-like grid of nx * ny particles near the floor of the box: springs between
+// horizontal, vertical and diagonal neighbours, two area triangles per cell,
+// repulsion (vertical neighbours are inside the cut-off), gravity,
+// force-based walls (the bottom row starts inside the floor), a locked corner, a
+// drag spring, and irregular initial velocities so that no two particles see the
+// same numbers.
+inline Scene make_grid(int nx, int ny, CollisionMode collisions = CollisionMode::force) {
+  Scene s;
+  s.name = "grid";
+  s.add_box_walls();
+  s.params.repulsion_radius = 0.025;
+  s.params.area_stiffness = 1000.0;
+  s.toggles.external = ExternalForce::gravity;
+  s.toggles.collisions = collisions;
+  s.toggles.area = true;
+  s.toggles.repulsion = true;
+  const double dx = 1.9 / (nx - 1), dy = 0.02;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const double k = i * 0.37 + j * 1.13;
+      const Vec2 x(-0.95 + dx * i + 0.002 * std::sin(3.1 * k), -0.99 + dy * j + 0.002 * std::cos(1.7 * k));
+      const Vec2 v(0.5 * std::sin(k), 0.5 * std::cos(2.3 * k));
+      s.particles.add(x, v, s.params.particle_mass, 0.01, i == 0 && j == ny - 1);
+    }
+  auto id = [nx](int i, int j) { return Index(j * nx + i); };
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      if (i + 1 < nx) s.add_spring(id(i, j), id(i + 1, j));
+      if (j + 1 < ny) s.add_spring(id(i, j), id(i, j + 1));
+      if (i + 1 < nx && j + 1 < ny) {
+        s.add_spring(id(i, j), id(i + 1, j + 1));
+        s.add_triangle(id(i, j), id(i + 1, j), id(i + 1, j + 1));
+        s.add_triangle(id(i, j), id(i + 1, j + 1), id(i, j + 1));
+      }
+    }
+  s.drags.particle.push_back(id(nx - 1, ny - 1));
+  s.drags.stiffness.push_back(s.params.drag_stiffness);
+  s.drags.damping.push_back(s.params.drag_damping);
+  s.drags.path.push_back({Keyframe{0.0, s.particles.x[id(nx - 1, ny - 1)]}, Keyframe{0.1, Vec2(0.5, 0.5)}});
+  return s;
+}
+
 }  // namespace psys::test

@@ -13,7 +13,7 @@ add_executable(psys
 )
 psys_target_defaults(psys)
 target_include_directories(psys PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(psys PRIVATE psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(psys PRIVATE psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json ZLIB::ZLIB)
 # Rendered frames (cli/render.cpp) are drawn with cairo.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)

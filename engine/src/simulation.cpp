@@ -4,6 +4,8 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <sstream>
+#include <stdexcept>
 
 #include "parallel.hpp"
 #include "psys/collisions.hpp"
@@ -114,12 +116,69 @@ bool Simulation::step() {
     p.v = last_v_;
     --steps_;
     time_ = t_before;
+    name_dominant_force(*blow_up_);
   }
   return false;
 }
 
+void Simulation::name_dominant_force(BlowUp& b) {
+  if (b.particle < 0 || b.particle >= scene_.particles.size()) return;
+  const ForceMask active = active_forces(scene_);
+  std::vector<Vec2> f(scene_.particles.x.size());
+  try {
+    for (ForceKind k : kAllForceKinds) {
+      if (!active.has(k)) continue;
+      arena_->execute([&] {
+        forces_->forces(ForceState{time_, scene_.particles.x, scene_.particles.v}, f, ForceMask::only(k));
+      });
+      const double m = f[std::size_t(b.particle)].norm();
+      if (!b.force || m > b.force_magnitude || !std::isfinite(m)) {
+        b.force = k;
+        b.force_magnitude = m;
+        if (!std::isfinite(m)) return;
+      }
+    }
+  } catch (const TooManyPairs&) {  // the last good state is too dense to sweep: name none
+    b.force.reset();
+  }
+}
+
+std::string describe(const BlowUp& b) {
+  std::ostringstream o;
+  o << "blow-up at step " << b.step << " (t = " << b.time << "): ";
+  if (b.particle_id >= 0) o << "particle " << b.particle_id << ": ";
+  o << b.reason;
+  if (b.force)
+    o << "; largest force on it at the last good step: " << to_string(*b.force) << " (|f| = " << b.force_magnitude
+      << " N)";
+  return o.str();
+}
+
+SimulationState Simulation::state() const {
+  return SimulationState{time_,  clock_base_, clock_h_, clock_base_step_,
+                         steps_, reorders_,   solver_,  integrator_->carried_state()};
+}
+
+void Simulation::restore(const SimulationState& s) {
+  for (const auto& a : s.integrator.per_particle)
+    if (!a.empty() && a.size() != scene_.particles.x.size())
+      throw std::invalid_argument("integrator state has " + std::to_string(a.size()) + " entries for " +
+                                  std::to_string(scene_.particles.x.size()) + " particles");
+  if (s.steps < 0 || s.clock_base_step < 0 || s.clock_base_step > s.steps || s.reorders < 0)
+    throw std::invalid_argument("step counters out of order");
+  integrator_->restore_carried_state(s.integrator);
+  time_ = s.time;
+  clock_base_ = s.clock_base;
+  clock_h_ = s.clock_h;
+  clock_base_step_ = s.clock_base_step;
+  steps_ = s.steps;
+  reorders_ = s.reorders;
+  solver_ = s.solver;
+  blow_up_.reset();
+}
+
 BlowUp Simulation::stop_without_particle(std::string reason) const {
-  return BlowUp{steps_, time_, -1, -1, std::move(reason)};  // no particle is at fault
+  return BlowUp{steps_, time_, -1, -1, std::move(reason), std::nullopt, 0.0};  // no particle is at fault
 }
 
 std::optional<BlowUp> Simulation::check_state() const {

@@ -24,7 +24,7 @@ StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h
   for (std::int64_t k = 0; k < steps; ++k) {
     if (!sim.step()) {
       const BlowUp& b = *sim.blow_up();
-      r.why = "blew up at step " + std::to_string(b.step) + " (t = " + std::to_string(b.time) + "): " + b.reason;
+      r.why = describe(b);
       return r;
     }
     ++r.steps;

@@ -3,6 +3,11 @@
 #include <array>
 #include <cmath>
 #include <cstdlib>
+#include <fstream>
+
+#include <unistd.h>
+
+#include "cli/outputs.hpp"
 
 namespace psys::cli {
 
@@ -24,12 +29,17 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
       ->capture_default_str();
   sub.add_flag("--require-convergence", a.require_convergence,
                "Implicit step: a CG solve that misses its tolerance stops the run (exit 3)");
+  sub.add_option("--max-memory", a.max_memory_gib,
+                 "Refuse a run estimated to need more than this many GiB (0: the memory available now)")
+      ->capture_default_str();
   sub.add_option("--grain", a.grain, "Items per parallel task")->capture_default_str();
   sub.add_option("--serial-below", a.serial_below, "Stages with fewer items run serially")->capture_default_str();
 }
 
 SimulationOptions engine_options(const EngineArgs& a) {
   if (a.grain == 0) bad_option("--grain", "must be >= 1");
+  if (!(std::isfinite(a.max_memory_gib) && a.max_memory_gib >= 0))
+    bad_option("--max-memory", "must be a non-negative number of GiB");
   if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
   if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
   if (a.matrix_precision != "double" && a.matrix_precision != "float")
@@ -48,6 +58,49 @@ SimulationOptions engine_options(const EngineArgs& a) {
       parse_choice<Warm>("--warm-start", a.warm_start, std::array{Warm::none, Warm::previous, Warm::extrapolated});
   o.require_convergence = a.require_convergence;
   return o;
+}
+
+std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator) {
+  // Per element, from the arrays each keeps: the scene's own, the force system's
+  // incidence lists and scratch, the last good state and the integrator's vectors;
+  // the implicit step adds its matrix blocks, Jacobian blocks and CG vectors.
+  // Measured against the peak RSS of jelly and gas runs at 100k: within 30%.
+  const bool implicit = integrator == IntegratorKind::implicit_euler;
+  const std::uint64_t per_particle = implicit ? 1200 : 400;
+  const std::uint64_t per_spring = implicit ? 400 : 80;
+  const std::uint64_t per_triangle = implicit ? 900 : 100;
+  return std::uint64_t(scene.particles.size()) * per_particle + std::uint64_t(scene.springs.size()) * per_spring +
+         std::uint64_t(scene.triangles.size()) * per_triangle;
+}
+
+std::uint64_t available_memory_bytes() {
+  std::ifstream in("/proc/meminfo");
+  std::string key;
+  std::uint64_t kib = 0;
+  std::string unit;
+  while (in >> key >> kib >> unit)
+    if (key == "MemAvailable:") return kib * 1024;
+  return std::uint64_t(sysconf(_SC_PHYS_PAGES)) * std::uint64_t(sysconf(_SC_PAGESIZE));
+}
+
+void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,
+                    const std::string& source) {
+  const double h = scene.params.time_step;
+  if (h < 1e-9 || h > 10.0)
+    throw SceneError(source, "parameters.time_step",
+                     "time step " + measured(h) + " s is outside [1e-9, 10] s (a step that size is a typo)");
+  if (steps > std::int64_t(1e12)) throw SceneError(source, "", std::to_string(steps) + " steps: more than 10^12");
+  const std::uint64_t need = estimated_run_bytes(scene, integrator);
+  const std::uint64_t have =
+      max_memory_gib > 0 ? std::uint64_t(max_memory_gib * double(1 << 30)) : available_memory_bytes();
+  if (need > have)
+    throw SceneError(source, "",
+                     std::to_string(scene.particles.size()) + " particles, " + std::to_string(scene.springs.size()) +
+                         " springs and " + std::to_string(scene.triangles.size()) + " triangles need about " +
+                         measured(double(need) / double(1 << 30), 3) + " GiB with " +
+                         std::string(to_string(integrator)) + ", more than the " +
+                         measured(double(have) / double(1 << 30), 3) +
+                         (max_memory_gib > 0 ? " GiB of --max-memory" : " GiB available"));
 }
 
 std::vector<std::string> split_list(const std::string& option, const std::string& text) {

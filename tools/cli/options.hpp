@@ -45,11 +45,24 @@ struct EngineArgs {
   std::string matrix_precision = "double";
   std::string warm_start = "extrapolated";
   bool require_convergence = false;
+  double max_memory_gib = 0.0;  // 0: the memory the machine has available
 };
 void add_engine_options(CLI::App& sub, EngineArgs& a);
 // Checks the values (SceneError naming the option) and returns the simulation
 // options they make (integrator and threads left at their defaults).
 SimulationOptions engine_options(const EngineArgs& a);
+
+// Limits, checked before a run starts: a time step below 1 ns or above 10 s,
+// more than 10^12 steps, or a scene whose simulation would need more memory than
+// the machine has available (an estimate from its element counts and the
+// integrator) are refused with SceneError naming `source`. `max_memory_gib` > 0
+// replaces what the machine has available (--max-memory).
+void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,
+                    const std::string& source);
+// Bytes a simulation of this scene holds while it runs, roughly (at least).
+std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator);
+// MemAvailable of /proc/meminfo, or the physical memory where that is missing.
+std::uint64_t available_memory_bytes();
 
 // "a,b,c" -> {"a", "b", "c"}; empty items are an error.
 std::vector<std::string> split_list(const std::string& option, const std::string& text);

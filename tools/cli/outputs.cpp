@@ -1,6 +1,14 @@
 #include "cli/outputs.hpp"
 
+#include <fcntl.h>
 #include <unistd.h>
+#include <zlib.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <utility>
+#include <vector>
 
 #include <algorithm>
 #include <charconv>
@@ -9,10 +17,96 @@
 
 namespace psys::cli {
 
+namespace {
+
+std::uint32_t crc_update(std::uint32_t crc, std::string_view bytes) {
+  return std::uint32_t(crc32_z(crc, reinterpret_cast<const Bytef*>(bytes.data()), z_size_t(bytes.size())));
+}
+
+[[noreturn]] void fail_errno(const std::filesystem::path& path, const char* what) {
+  throw std::runtime_error(path.string() + ": " + what + ": " + std::strerror(errno));
+}
+
+void write_all(int fd, std::string_view bytes, const std::filesystem::path& path) {
+  while (!bytes.empty()) {
+    const ssize_t n = ::write(fd, bytes.data(), bytes.size());
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) fail_errno(path, "write failed");
+    bytes.remove_prefix(std::size_t(n));
+  }
+}
+
+constexpr std::size_t kFlushBytes = 1 << 16;
+
+}  // namespace
+
 CsvFile::CsvFile(const std::filesystem::path& path, std::string_view header) : path_(path) {
-  out_.open(path, std::ios::binary | std::ios::trunc);
-  if (!out_) throw std::runtime_error(path.string() + ": cannot create the file");
-  out_ << header << '\n';
+  fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd_ < 0) fail_errno(path, "cannot create the file");
+  crc_ = crc_update(0, {});
+  append(std::string(header) + "\n");
+  flush();  // a file that exists holds at least its header
+}
+
+CsvFile CsvFile::resume(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc) {
+  CsvFile f;
+  f.path_ = path;
+  f.fd_ = ::open(path.c_str(), O_RDWR | O_CLOEXEC);
+  if (f.fd_ < 0) fail_errno(path, "cannot reopen the file to continue it");
+  // The first `bytes` must be what the checkpoint saw.
+  std::uint32_t c = crc_update(0, {});
+  std::vector<char> chunk(1 << 20);
+  std::uint64_t done = 0;
+  while (done < bytes) {
+    const ssize_t n = ::read(f.fd_, chunk.data(), std::size_t(std::min<std::uint64_t>(chunk.size(), bytes - done)));
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) fail_errno(path, "read failed");
+    if (n == 0)
+      throw std::runtime_error(path.string() + ": has " + std::to_string(done) + " bytes, the checkpoint saw " +
+                               std::to_string(bytes) + " (not this run's file, or cut short)");
+    c = crc_update(c, {chunk.data(), std::size_t(n)});
+    done += std::uint64_t(n);
+  }
+  if (c != crc)
+    throw std::runtime_error(path.string() + ": its first " + std::to_string(bytes) +
+                             " bytes differ from the ones the checkpoint saw (changed since, or another run's)");
+  if (::ftruncate(f.fd_, off_t(bytes)) != 0) fail_errno(path, "cannot cut back to the checkpoint");
+  if (::lseek(f.fd_, off_t(bytes), SEEK_SET) < 0) fail_errno(path, "seek failed");
+  f.bytes_ = bytes;
+  f.crc_ = crc;
+  return f;
+}
+
+CsvFile::CsvFile(CsvFile&& o) noexcept
+    : path_(std::move(o.path_)),
+      fd_(std::exchange(o.fd_, -1)),
+      row_(std::move(o.row_)),
+      buffer_(std::move(o.buffer_)),
+      bytes_(o.bytes_),
+      crc_(o.crc_),
+      last_flush_(o.last_flush_) {}
+
+CsvFile& CsvFile::operator=(CsvFile&& o) noexcept {
+  if (this != &o) {
+    if (fd_ >= 0) ::close(fd_);
+    path_ = std::move(o.path_);
+    fd_ = std::exchange(o.fd_, -1);
+    row_ = std::move(o.row_);
+    buffer_ = std::move(o.buffer_);
+    bytes_ = o.bytes_;
+    crc_ = o.crc_;
+    last_flush_ = o.last_flush_;
+  }
+  return *this;
+}
+
+CsvFile::~CsvFile() {
+  if (fd_ < 0) return;
+  try {
+    flush();
+  } catch (...) {  // a destructor cannot report it; close() does
+  }
+  ::close(fd_);
 }
 
 void CsvFile::separator() {
@@ -35,18 +129,42 @@ CsvFile& CsvFile::field(std::int64_t v) {
   return *this;
 }
 
-void CsvFile::end_row() {
-  row_ += '\n';
-  out_.write(row_.data(), static_cast<std::streamsize>(row_.size()));
-  row_.clear();
+void CsvFile::append(std::string_view text) {
+  buffer_ += text;
+  bytes_ += text.size();
+  crc_ = crc_update(crc_, text);
 }
 
-void CsvFile::close() {
-  if (!out_.is_open()) return;
-  out_.flush();
-  const bool ok = static_cast<bool>(out_);
-  out_.close();
-  if (!ok) throw std::runtime_error(path_.string() + ": write failed");
+void CsvFile::end_row() {
+  row_ += '\n';
+  append(row_);
+  row_.clear();
+  // Flushed at 64 KiB or a second after the last flush: a reader (tail -f) or a
+  // run killed outright misses at most a second of rows.
+  if (buffer_.size() >= kFlushBytes || std::chrono::steady_clock::now() - last_flush_ > std::chrono::seconds(1))
+    flush();
+}
+
+void CsvFile::flush(bool durable) {
+  if (fd_ < 0) return;
+  write_all(fd_, buffer_, path_);
+  buffer_.clear();
+  last_flush_ = std::chrono::steady_clock::now();
+  if (durable && ::fsync(fd_) != 0) fail_errno(path_, "fsync failed");
+}
+
+void CsvFile::close(bool durable) {
+  if (fd_ < 0) return;
+  const int fd = fd_;
+  try {
+    flush(durable);
+  } catch (...) {
+    ::close(fd);
+    fd_ = -1;
+    throw;
+  }
+  fd_ = -1;
+  if (::close(fd) != 0) fail_errno(path_, "write failed");
 }
 
 void write_energy_row(CsvFile& f, std::int64_t step, double t, const EnergyBreakdown& e) {
@@ -78,8 +196,9 @@ void write_final_csv(const std::filesystem::path& path, const Particles& p) {
   tmp += ".tmp";
   CsvFile f(tmp, "id,x,y,vx,vy");
   for (Index i : by_id(p)) particle_fields(f, p, i);
-  f.close();
+  f.close(true);
   std::filesystem::rename(tmp, path);
+  sync_directory(path.parent_path());
 }
 
 std::string measured(double v, int digits) {
@@ -95,16 +214,31 @@ std::string csv_quote(const std::string& s) {
   return q + "\"";
 }
 
-void write_file_atomically(const std::filesystem::path& path, const std::string& text) {
+void write_file_atomically(const std::filesystem::path& path, std::string_view text, bool durable) {
   std::filesystem::path tmp = path;
   tmp += ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    out << text;
-    out.flush();
-    if (!out) throw std::runtime_error(path.string() + ": write failed");
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) fail_errno(path, "cannot create the file");
+  try {
+    write_all(fd, text, path);
+    if (durable && ::fsync(fd) != 0) fail_errno(path, "fsync failed");
+  } catch (...) {
+    ::close(fd);
+    std::filesystem::remove(tmp);
+    throw;
   }
+  if (::close(fd) != 0) fail_errno(path, "write failed");
   std::filesystem::rename(tmp, path);
+  if (durable) sync_directory(path.parent_path());
+}
+
+void sync_directory(const std::filesystem::path& dir) {
+  const std::filesystem::path d = dir.empty() ? "." : dir;
+  const int fd = ::open(d.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) fail_errno(d, "cannot open the directory");
+  const int r = ::fsync(fd);
+  ::close(fd);
+  if (r != 0) fail_errno(d, "fsync failed");
 }
 
 }  // namespace psys::cli

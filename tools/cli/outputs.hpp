@@ -3,9 +3,9 @@
 // summary.json.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <filesystem>
-#include <fstream>
 #include <string>
 #include <string_view>
 
@@ -14,23 +14,50 @@
 
 namespace psys::cli {
 
-// A buffered CSV file. Rows are built with field() and ended with end_row().
+// A CSV file that grows while a run goes on (energy.csv, trajectory.csv).
+//
+// Rows are buffered and written whole, one write() per flush, so a run killed
+// between flushes leaves whole rows (a SIGKILL inside the write() itself, a few
+// microseconds per flush, can cut it at a page boundary; a resumed run truncates
+// the file back to its checkpoint either way). The file's length and CRC-32 are
+// tracked, so a checkpoint can record them and a resumed run find exactly the
+// rows the checkpoint saw.
 class CsvFile {
  public:
   CsvFile() = default;
+  // Creates (truncates) `path` and writes the header.
   CsvFile(const std::filesystem::path& path, std::string_view header);
-  bool is_open() const { return out_.is_open(); }
+  // Reopens a file this class wrote, for appending after its first `bytes` bytes,
+  // which must have CRC-32 `crc`; the rest is cut off. Throws std::runtime_error
+  // naming the file if it is shorter or its first bytes differ.
+  static CsvFile resume(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc);
+  CsvFile(CsvFile&& o) noexcept;
+  CsvFile& operator=(CsvFile&& o) noexcept;
+  CsvFile(const CsvFile&) = delete;
+  CsvFile& operator=(const CsvFile&) = delete;
+  ~CsvFile();
+
+  bool is_open() const { return fd_ >= 0; }
   CsvFile& field(double v);
   CsvFile& field(std::int64_t v);
   void end_row();
+  // Writes the buffered rows; with `durable`, also fsyncs. Throws on a write error.
+  void flush(bool durable = false);
   // Flushes and closes; throws if anything failed to write.
-  void close();
+  void close(bool durable = false);
+  // The file's length and CRC-32 with every row so far (buffered ones included).
+  std::uint64_t bytes() const { return bytes_; }
+  std::uint32_t crc() const { return crc_; }
 
  private:
   void separator();
+  void append(std::string_view text);
   std::filesystem::path path_;
-  std::ofstream out_;
-  std::string row_;
+  int fd_ = -1;
+  std::string row_, buffer_;
+  std::uint64_t bytes_ = 0;
+  std::uint32_t crc_ = 0;
+  std::chrono::steady_clock::time_point last_flush_ = std::chrono::steady_clock::now();
 };
 
 // `step,time,kinetic,potential,total`
@@ -47,7 +74,10 @@ std::string measured(double v, int digits = 6);
 std::string csv_quote(const std::string& s);
 
 // Writes `text` to `path` through a temporary file and a rename, so a reader never
-// sees half of it.
-void write_file_atomically(const std::filesystem::path& path, const std::string& text);
+// sees half of it. With `durable`, the file and then its directory are fsynced
+// (checkpoints: the new file survives a crash of the machine, not only of psys).
+void write_file_atomically(const std::filesystem::path& path, std::string_view text, bool durable = false);
+// fsync of a directory, so that a rename in it is on disk.
+void sync_directory(const std::filesystem::path& dir);
 
 }  // namespace psys::cli

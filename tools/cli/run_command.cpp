@@ -8,6 +8,8 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -20,6 +22,7 @@
 #include "cli/render.hpp"
 #include "cli/scene_source.hpp"
 #include "cli/vtk_output.hpp"
+#include "psys/checkpoint.hpp"
 #include "psys/simulation.hpp"
 
 namespace psys::cli {
@@ -78,6 +81,10 @@ struct RunArgs {
   std::int64_t frame_every = 0;  // 0: steps per 1/30 s of simulated time
   int fps = 30;
   bool show_forces = false;
+  std::int64_t checkpoint_every = 0;  // 0: only at a signal or a blow-up
+  std::string resume;                 // a checkpoint to continue from
+  std::vector<std::string> given;     // the options given on the command line
+  bool was_given(const std::string& name) const { return std::find(given.begin(), given.end(), name) != given.end(); }
 };
 
 bool parse_on_off(const std::string& option, const std::string& value) {
@@ -104,13 +111,123 @@ nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
   return j;
 }
 
+// Reads and checks a checkpoint file whole (SceneError naming it otherwise).
+Checkpoint read_checkpoint_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw SceneError(path, "", "cannot open the checkpoint");
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw SceneError(path, "", "read failed");
+  return decode_checkpoint(bytes, path);
+}
+
+nlohmann::ordered_json energy_state_json(const EnergyBreakdown& e) {
+  return {{"kinetic", e.kinetic}, {"potential", e.potential}};
+}
+
+EnergyBreakdown energy_from_json(const nlohmann::json& j) {
+  EnergyBreakdown e;
+  e.kinetic = j.at("kinetic").get<double>();
+  e.potential = j.at("potential").get<decltype(e.potential)>();
+  return e;
+}
+
+// What a run writes and how often: from the command line, or from the checkpoint
+// of the run being resumed.
+struct OutputPlan {
+  std::filesystem::path dir;  // empty: no --out
+  std::int64_t every = 0, energy_every = 1, checkpoint_every = 0;
+  std::int64_t frame_every = 0;  // resolved: steps between frames
+  std::string vtk, render, video;
+  int render_w = 0, render_h = 0, fps = 30;
+  bool show_forces = false;
+  std::optional<std::array<double, 4>> view;  // the rendered frames' view box, once chosen
+};
+
+nlohmann::ordered_json plan_json(const OutputPlan& o) {
+  nlohmann::ordered_json j;
+  j["every"] = o.every;
+  j["energy_every"] = o.energy_every;
+  j["checkpoint_every"] = o.checkpoint_every;
+  j["frame_every"] = o.frame_every;
+  j["vtk"] = o.vtk;
+  j["render"] = o.render;
+  j["video"] = o.video;
+  j["render_size"] = {o.render_w, o.render_h};
+  j["fps"] = o.fps;
+  j["show_forces"] = o.show_forces;
+  j["view"] = o.view ? nlohmann::ordered_json(*o.view) : nlohmann::ordered_json();
+  return j;
+}
+
+OutputPlan plan_from_json(const nlohmann::json& j) {
+  OutputPlan o;
+  o.every = j.at("every").get<std::int64_t>();
+  o.energy_every = j.at("energy_every").get<std::int64_t>();
+  o.checkpoint_every = j.at("checkpoint_every").get<std::int64_t>();
+  o.frame_every = j.at("frame_every").get<std::int64_t>();
+  o.vtk = j.at("vtk").get<std::string>();
+  o.render = j.at("render").get<std::string>();
+  o.video = j.at("video").get<std::string>();
+  o.render_w = j.at("render_size").at(0).get<int>();
+  o.render_h = j.at("render_size").at(1).get<int>();
+  o.fps = j.at("fps").get<int>();
+  o.show_forces = j.at("show_forces").get<bool>();
+  if (!j.at("view").is_null()) o.view = j.at("view").get<std::array<double, 4>>();
+  if (o.every < 0 || o.energy_every < 0 || o.checkpoint_every < 0 || o.frame_every < 1 || o.fps < 1)
+    throw std::invalid_argument("output intervals out of range");
+  return o;
+}
+
+// Where the outputs of the run being resumed stood at its checkpoint.
+struct ResumePoint {
+  std::string checkpoint;  // the file
+  std::int64_t step = 0;
+  std::optional<std::pair<std::uint64_t, std::uint32_t>> energy_csv, trajectory_csv;  // bytes, CRC-32
+  EnergyBreakdown e0, e_last;
+  std::int64_t last_energy_step = 0, last_energy_row = 0;
+  std::int64_t frames = 0, last_frame_step = -1;
+  std::vector<double> vtk_times;
+  bool fresh_streams = false;  // resumed into another directory: new energy.csv, trajectory.csv
+};
+
+std::optional<std::pair<std::uint64_t, std::uint32_t>> stream_from_json(const nlohmann::json& j) {
+  if (j.is_null()) return std::nullopt;
+  return std::pair{j.at("bytes").get<std::uint64_t>(), j.at("crc32").get<std::uint32_t>()};
+}
+
+nlohmann::ordered_json stream_json(const CsvFile& f) {
+  if (!f.is_open()) return nullptr;
+  return {{"bytes", f.bytes()}, {"crc32", f.crc()}};
+}
+
+// A --resume run: the options that would change what is simulated or written
+// come from the checkpoint. --dt and --integrator may be given on purpose (to
+// get past a blow-up); the run is then no longer a continuation.
+void refuse_with_resume(const RunArgs& a) {
+  for (const char* o : {"SCENE",           "--n",
+                        "--set",           "--external",
+                        "--collisions",    "--area",
+                        "--repulsion",     "--every",
+                        "--energy-every",  "--vtk",
+                        "--render",        "--render-size",
+                        "--show-forces",   "--frame-every",
+                        "--video",         "--fps",
+                        "--reorder-every", "--preconditioner",
+                        "--newton",        "--matrix-precision",
+                        "--warm-start",    "--require-convergence"})
+    if (a.was_given(o))
+      bad_option(o, std::string("cannot be changed when resuming: the checkpoint ") + a.resume +
+                        " holds the scene, its settings and what the run writes");
+}
+
 int run(const RunArgs& a) {
   if (a.help_parameters) {
     print_parameters();
     return kOk;
   }
+  const bool resuming = !a.resume.empty();
   // Options first.
-  const IntegratorKind kind = parse_integrator_option("--integrator", a.integrator);
+  if (resuming) refuse_with_resume(a);
   if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
   if (a.steps && *a.steps < 0) bad_option("--steps", "must be >= 0");
   if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
@@ -118,15 +235,17 @@ int run(const RunArgs& a) {
   if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
   if (a.every < 0) bad_option("--every", "must be >= 0 (0: no trajectory)");
   if (a.energy_every < 0) bad_option("--energy-every", "must be >= 0 (0: first and last step only)");
+  if (a.checkpoint_every < 0) bad_option("--checkpoint-every", "must be >= 0 (0: only at a signal or a blow-up)");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
+  if (a.checkpoint_every > 0 && a.out.empty() && !resuming) bad_option("--checkpoint-every", "needs --out DIR");
   if (a.frame_every < 0) bad_option("--frame-every", "must be >= 0 (0: every 1/30 s of simulated time)");
   if (a.fps < 1 || a.fps > 240) bad_option("--fps", "must be in [1, 240]");
-  int render_w = 0, render_h = 0;
+  OutputPlan plan;
   {
     char x = 0;
     std::istringstream in(a.render_size);
-    if (!(in >> render_w >> x >> render_h) || x != 'x' || !in.eof() || render_w < 16 || render_h < 16 ||
-        render_w > 16384 || render_h > 16384)
+    if (!(in >> plan.render_w >> x >> plan.render_h) || x != 'x' || !in.eof() || plan.render_w < 16 ||
+        plan.render_h < 16 || plan.render_w > 16384 || plan.render_h > 16384)
       bad_option("--render-size", "expected WxH with 16 <= W, H <= 16384, got \"" + a.render_size + "\"");
   }
   if (!a.video.empty()) {
@@ -141,97 +260,209 @@ int run(const RunArgs& a) {
   if (!a.trace.empty() && std::filesystem::is_directory(a.trace))
     bad_option("--trace", a.trace + " is a directory (give a file name)");
   SimulationOptions opts = engine_options(a.engine);
-  ParameterOverrides overrides;
-  for (const auto& s : a.sets) overrides.push_back(parse_override(s));
-  if (a.dt) overrides.emplace_back("time_step", *a.dt);
 
-  Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
-  if (!a.external.empty())
-    scene.toggles.external = parse_choice<ExternalForce>(
-        "--external", a.external, std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
-  if (!a.collisions.empty())
-    scene.toggles.collisions = parse_choice<CollisionMode>(
-        "--collisions", a.collisions, std::array{CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
-  if (!a.area.empty()) scene.toggles.area = parse_on_off("--area", a.area);
-  if (!a.repulsion.empty()) scene.toggles.repulsion = parse_on_off("--repulsion", a.repulsion);
+  // The scene and where the run starts: a scene argument at step 0, or a checkpoint.
+  Scene scene;
+  std::string source = a.scene;
+  std::optional<SimulationState> state;
+  std::optional<ResumePoint> resume;
+  std::int64_t steps = 0;
+  if (resuming) {
+    Checkpoint c = read_checkpoint_file(a.resume);
+    ResumePoint r;
+    r.checkpoint = a.resume;
+    r.step = c.state.steps;
+    try {
+      const auto app = nlohmann::json::parse(c.application);
+      if (app.at("format").get<std::string>() != "psys run") throw std::invalid_argument("not written by psys run");
+      source = app.at("source").get<std::string>();
+      steps = app.at("steps").get<std::int64_t>();
+      plan = plan_from_json(app.at("outputs"));
+      r.energy_csv = stream_from_json(app.at("streams").at("energy_csv"));
+      r.trajectory_csv = stream_from_json(app.at("streams").at("trajectory_csv"));
+      const auto& en = app.at("energy");
+      r.e0 = energy_from_json(en.at("initial"));
+      r.e_last = energy_from_json(en.at("last"));
+      r.last_energy_step = en.at("last_step").get<std::int64_t>();
+      r.last_energy_row = en.at("last_row").get<std::int64_t>();
+      const auto& fr = app.at("frames");
+      r.frames = fr.at("count").get<std::int64_t>();
+      r.last_frame_step = fr.at("last_step").get<std::int64_t>();
+      r.vtk_times = fr.at("vtk_times").get<std::vector<double>>();
+    } catch (const std::exception& e) {
+      throw SceneError(a.resume, "application", std::string("not a psys run checkpoint: ") + e.what());
+    }
+    // Runtime settings are this run's own; what changes results is the checkpoint's.
+    const SimulationOptions runtime = opts;
+    opts = c.options;
+    opts.pin_threads = runtime.pin_threads;
+    opts.execution = runtime.execution;
+    scene = std::move(c.scene);
+    state = std::move(c.state);
+    if (a.was_given("--integrator")) {
+      opts.integrator = parse_integrator_option("--integrator", a.integrator);
+      if (opts.integrator != c.options.integrator) state->integrator = IntegratorState{};  // starts cold
+    }
+    if (a.dt) scene.params.time_step = *a.dt;
+    if (a.dt || a.was_given("--integrator"))
+      std::cerr << "psys: note: resuming with " << (a.dt ? "--dt " : "")
+                << (a.was_given("--integrator") ? "--integrator " : "")
+                << "changed: the run goes on from the checkpoint's state but is no longer a continuation of it\n";
+    if (a.was_given("--checkpoint-every")) plan.checkpoint_every = a.checkpoint_every;
+    const std::filesystem::path home = std::filesystem::absolute(a.resume).parent_path();
+    plan.dir = a.out.empty() ? home : std::filesystem::path(a.out);
+    // Elsewhere than the checkpoint's directory, the streamed outputs start afresh
+    // (rows after the checkpoint's step) and no frames are drawn (their
+    // directories belong to the first run).
+    std::error_code ec;
+    if (!std::filesystem::equivalent(plan.dir, home, ec)) {
+      r.energy_csv.reset();
+      r.trajectory_csv.reset();
+      r.fresh_streams = true;
+      plan.vtk.clear(), plan.render.clear(), plan.video.clear();
+    }
+    resume = std::move(r);
+  } else {
+    opts.integrator = parse_integrator_option("--integrator", a.integrator);
+    ParameterOverrides overrides;
+    for (const auto& s : a.sets) overrides.push_back(parse_override(s));
+    if (a.dt) overrides.emplace_back("time_step", *a.dt);
+    scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
+    if (!a.external.empty())
+      scene.toggles.external = parse_choice<ExternalForce>(
+          "--external", a.external, std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
+    if (!a.collisions.empty())
+      scene.toggles.collisions = parse_choice<CollisionMode>(
+          "--collisions", a.collisions, std::array{CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
+    if (!a.area.empty()) scene.toggles.area = parse_on_off("--area", a.area);
+    if (!a.repulsion.empty()) scene.toggles.repulsion = parse_on_off("--repulsion", a.repulsion);
+    plan.dir = a.out;
+    plan.every = a.every;
+    plan.energy_every = a.energy_every;
+    plan.checkpoint_every = a.checkpoint_every;
+    plan.vtk = a.vtk.empty() ? "" : std::filesystem::absolute(a.vtk).string();
+    plan.render = a.render.empty() ? "" : std::filesystem::absolute(a.render).string();
+    plan.video = a.video.empty() ? "" : std::filesystem::absolute(a.video).string();
+    plan.fps = a.fps;
+    plan.show_forces = a.show_forces;
+  }
 
   const double h = scene.params.time_step;
-  const std::int64_t steps = a.steps ? *a.steps : a.duration ? std::llround(*a.duration / h) : 1000;
+  // --steps and --duration count from step 0, also when resuming (the run's end).
+  if (a.steps) steps = *a.steps;
+  if (a.duration) steps = std::llround(*a.duration / h);
+  if (!resuming && !a.steps && !a.duration) steps = 1000;
   if (a.duration && double(steps) > 1e12) bad_option("--duration", "needs more than 10^12 steps at this dt");
+  check_run_size(scene, opts.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.scene);
+  if (!resuming)
+    plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
 
-  opts.integrator = kind;
   opts.threads = a.threads;
   Simulation sim(std::move(scene), opts);
+  if (state) {
+    try {
+      sim.restore(*state);
+    } catch (const std::invalid_argument& e) {
+      throw SceneError(a.resume, "state", e.what());
+    }
+  }
   const Scene& sc = sim.scene();
   EnergyBreakdown e0;
-  try {
-    e0 = sim.energy();  // also the first pair sweep: a scene packed too densely is refused here
-  } catch (const TooManyPairs& e) {
-    throw SceneError(a.scene, "", e.what());
+  if (resume) {
+    e0 = resume->e0;
+  } else {
+    try {
+      e0 = sim.energy();  // also the first pair sweep: a scene packed too densely is refused here
+    } catch (const TooManyPairs& e) {
+      throw SceneError(a.scene, "", e.what());
+    }
   }
 
   // Everything is valid: outputs may be created from here on. The frame writers
   // first: their directories are the ones most likely to be refused.
   // Frames (ParaView files, rendered PNGs) at step 0, every frame_every steps and
   // at the last step.
-  const std::int64_t frame_every =
-      a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
   std::optional<VtkSeries> vtk;
   std::optional<FrameRenderer> renderer;
+  std::int64_t frames = resume ? resume->frames : 0, last_frame_step = resume ? resume->last_frame_step : -1;
   try {
-    if (!a.vtk.empty()) vtk.emplace(a.vtk);
-    if (!a.render.empty()) {
-      std::filesystem::create_directories(a.render);
-      // Frames of an earlier run in the same directory would end up in --video.
-      for (const auto& f : std::filesystem::directory_iterator(a.render))
-        if (f.path().filename().string().rfind("frame_", 0) == 0 && f.path().extension() == ".png")
+    if (!plan.vtk.empty()) {
+      vtk.emplace(plan.vtk);
+      if (resume) vtk->continue_after(resume->vtk_times);
+    }
+    if (!plan.render.empty()) {
+      std::filesystem::create_directories(plan.render);
+      // Frames of an earlier run in the same directory would end up in --video
+      // (when resuming: those past the checkpoint, which this run writes again).
+      for (const auto& f : std::filesystem::directory_iterator(plan.render)) {
+        const std::string name = f.path().filename().string();
+        if (name.rfind("frame_", 0) == 0 && f.path().extension() == ".png" &&
+            std::strtoll(name.c_str() + 6, nullptr, 10) >= frames)
           std::filesystem::remove(f.path());
+      }
       RenderOptions ro;
-      ro.width = render_w;
-      ro.height = render_h;
-      ro.show_forces = a.show_forces;
+      ro.width = plan.render_w;
+      ro.height = plan.render_h;
+      ro.show_forces = plan.show_forces;
+      ro.view = plan.view;
       renderer.emplace(ro);
     }
   } catch (const std::exception& e) {
-    throw SceneError(vtk || a.vtk.empty() ? "--render" : "--vtk", "", e.what());
+    throw SceneError(vtk || plan.vtk.empty() ? "--render" : "--vtk", "", e.what());
   }
-  const std::filesystem::path dir = a.out;
+  const std::filesystem::path& dir = plan.dir;
   CsvFile energy_csv, trajectory_csv;
-  if (!a.out.empty()) {
-    std::filesystem::create_directories(dir);
-    energy_csv = CsvFile(dir / "energy.csv", "step,time,kinetic,potential,total");
-    if (a.every > 0) trajectory_csv = CsvFile(dir / "trajectory.csv", "step,time,id,x,y,vx,vy");
+  if (!dir.empty()) {
+    try {
+      std::filesystem::create_directories(dir);
+      if (resume && !resume->fresh_streams) {
+        if (resume->energy_csv)
+          energy_csv = CsvFile::resume(dir / "energy.csv", resume->energy_csv->first, resume->energy_csv->second);
+        if (resume->trajectory_csv)
+          trajectory_csv =
+              CsvFile::resume(dir / "trajectory.csv", resume->trajectory_csv->first, resume->trajectory_csv->second);
+      } else {
+        energy_csv = CsvFile(dir / "energy.csv", "step,time,kinetic,potential,total");
+        if (plan.every > 0) trajectory_csv = CsvFile(dir / "trajectory.csv", "step,time,id,x,y,vx,vy");
+      }
+    } catch (const std::runtime_error& e) {
+      throw SceneError(resume ? a.resume : "--out", "", e.what());
+    }
   }
-  if (energy_csv.is_open()) write_energy_row(energy_csv, 0, 0.0, e0);
-  if (trajectory_csv.is_open()) write_trajectory_rows(trajectory_csv, sc.particles, 0, 0.0);
+  if (!resume) {
+    if (energy_csv.is_open()) write_energy_row(energy_csv, 0, 0.0, e0);
+    if (trajectory_csv.is_open()) write_trajectory_rows(trajectory_csv, sc.particles, 0, 0.0);
+  }
 
-  std::int64_t frames = 0, last_frame_step = -1;
   // A frame that cannot be written (disk full) stops the run; the other outputs
   // are still closed and summary.json says why.
   std::string output_error;
   std::optional<BlowUp> frame_failure;  // the frame's force evaluation met a too-dense state
+  std::vector<double> vtk_times = resume ? resume->vtk_times : std::vector<double>{};
   auto write_frame = [&](const EnergyBreakdown& e) {
     const std::int64_t k = sim.steps_taken();
     try {
       std::vector<Vec2> forces;
-      if (vtk || a.show_forces) forces = sim.current_forces();
+      if (vtk || plan.show_forces) forces = sim.current_forces();
       if (vtk) vtk->write_frame(sc, forces, k, sim.time());
       if (renderer)
         renderer->render_png(sc, forces,
                              FrameInfo{sc.name, std::string(to_string(sim.integrator())), h, sim.time(), e.total(), k},
-                             frame_path(a.render, frames));
+                             frame_path(plan.render, frames));
     } catch (const TooManyPairs& ex) {
-      frame_failure = BlowUp{k, sim.time(), -1, -1, ex.what()};
+      frame_failure = BlowUp{k, sim.time(), -1, -1, ex.what(), std::nullopt, 0.0};
       return false;
     } catch (const std::exception& ex) {
       output_error = ex.what();
       return false;
     }
+    if (vtk) vtk_times.push_back(sim.time());
+    if (renderer) plan.view = renderer->view();
     ++frames;
     last_frame_step = k;
     return true;
   };
-  if (vtk || renderer) write_frame(e0);
+  if ((vtk || renderer) && !resume) write_frame(e0);
 
   // Profiling covers the step loop, with its energy rows and output writes.
   std::optional<Profiler> profiler;
@@ -240,8 +471,9 @@ int run(const RunArgs& a) {
   sim.set_profiler(prof);
 
   const auto start = std::chrono::steady_clock::now();
-  EnergyBreakdown e_last = e0;
-  std::int64_t last_energy_step = 0, last_energy_row = 0;
+  EnergyBreakdown e_last = resume ? resume->e_last : e0;
+  std::int64_t last_energy_step = resume ? resume->last_energy_step : 0;
+  std::int64_t last_energy_row = resume ? resume->last_energy_row : 0;
   // An energy evaluation can meet a state packed too densely for the pair sweep
   // before the next step does: that stops the run as a blow-up would.
   std::optional<BlowUp> energy_failure;
@@ -251,7 +483,32 @@ int run(const RunArgs& a) {
       last_energy_step = sim.steps_taken();
       return true;
     } catch (const TooManyPairs& e) {
-      energy_failure = BlowUp{sim.steps_taken(), sim.time(), -1, -1, e.what()};
+      energy_failure = BlowUp{sim.steps_taken(), sim.time(), -1, -1, e.what(), std::nullopt, 0.0};
+      return false;
+    }
+  };
+  // The whole state and where every output stands, durably: the streamed files
+  // are flushed and fsynced first, so that the lengths recorded are on disk.
+  auto write_checkpoint = [&](const std::filesystem::path& path) {
+    const PhaseScope timed(prof, Phase::output);
+    try {
+      energy_csv.flush(true);
+      trajectory_csv.flush(true);
+      nlohmann::ordered_json app;
+      app["format"] = "psys run";
+      app["source"] = source;
+      app["steps"] = steps;
+      app["outputs"] = plan_json(plan);
+      app["streams"] = {{"energy_csv", stream_json(energy_csv)}, {"trajectory_csv", stream_json(trajectory_csv)}};
+      app["energy"] = {{"initial", energy_state_json(e0)},
+                       {"last", energy_state_json(e_last)},
+                       {"last_step", last_energy_step},
+                       {"last_row", last_energy_row}};
+      app["frames"] = {{"count", frames}, {"last_step", last_frame_step}, {"vtk_times", vtk_times}};
+      write_file_atomically(path, encode_checkpoint(sim, app.dump()), true);
+      return true;
+    } catch (const std::exception& ex) {
+      output_error = ex.what();
       return false;
     }
   };
@@ -259,25 +516,37 @@ int run(const RunArgs& a) {
   while (sim.steps_taken() < steps && signals.signal() == 0) {
     if (!sim.step()) break;
     const std::int64_t k = sim.steps_taken();
-    if (energy_csv.is_open() && ((a.energy_every > 0 && k % a.energy_every == 0) || k == steps)) {
+    if (energy_csv.is_open() && ((plan.energy_every > 0 && k % plan.energy_every == 0) || k == steps)) {
       if (!measure_energy()) break;
       const PhaseScope timed(prof, Phase::output);
       write_energy_row(energy_csv, k, sim.time(), e_last);
       last_energy_row = k;
     }
-    if (trajectory_csv.is_open() && k % a.every == 0) {
+    if (trajectory_csv.is_open() && k % plan.every == 0) {
       const PhaseScope timed(prof, Phase::output);
       write_trajectory_rows(trajectory_csv, sc.particles, k, sim.time());
     }
-    if ((vtk || renderer) && (k % frame_every == 0 || k == steps)) {
+    if ((vtk || renderer) && (k % plan.frame_every == 0 || k == steps)) {
       if (renderer && last_energy_step != k && !measure_energy()) break;
       const PhaseScope timed(prof, Phase::output);
       if (!write_frame(e_last)) break;
     }
+    if (plan.checkpoint_every > 0 && k % plan.checkpoint_every == 0 && k < steps &&
+        !write_checkpoint(dir / "checkpoint.bin"))
+      break;
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   sim.set_profiler(nullptr);
   const ProfiledRun profiled{wall, sim.steps_taken()};
+  const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure ? energy_failure : frame_failure;
+  // A run that stops early leaves a checkpoint to continue from (a signal) or to
+  // look at (a blow-up: the last good state), taken before the closing rows below
+  // so that a resumed run writes exactly the rows an uninterrupted one would.
+  std::string stop_checkpoint;
+  if (!dir.empty() && output_error.empty() && (blow || signals.signal() != 0)) {
+    stop_checkpoint = (dir / (blow ? "last_good.bin" : "checkpoint.bin")).string();
+    if (!write_checkpoint(stop_checkpoint)) stop_checkpoint.clear();
+  }
   if (last_energy_row != sim.steps_taken() && !energy_failure && energy_csv.is_open() &&
       (last_energy_step == sim.steps_taken() || measure_energy()))
     write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
@@ -286,17 +555,17 @@ int run(const RunArgs& a) {
       output_error.empty())
     write_frame(e_last);
   std::string video_problem;
-  if (!a.video.empty() && output_error.empty() && !assemble_video(a.render, a.video, a.fps, video_problem))
-    std::cerr << "psys: warning: --video " << a.video << " not made: " << video_problem << "\n";
+  if (!plan.video.empty() && output_error.empty() && !assemble_video(plan.render, plan.video, plan.fps, video_problem))
+    std::cerr << "psys: warning: --video " << plan.video << " not made: " << video_problem << "\n";
 
-  const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure ? energy_failure : frame_failure;
-  if (!a.out.empty()) {
+  if (!dir.empty()) {
     energy_csv.close();
     trajectory_csv.close();
     write_final_csv(dir / "final.csv", sc.particles);
     nlohmann::ordered_json s;
     s["scene"] = sc.name;
-    s["source"] = a.scene;
+    s["source"] = source;
+    if (resume) s["resumed_from"] = {{"checkpoint", resume->checkpoint}, {"step", resume->step}};
     s["integrator"] = to_string(sim.integrator());
     s["dt"] = h;
     s["steps_requested"] = steps;
@@ -315,13 +584,15 @@ int run(const RunArgs& a) {
     s["reorders"] = sim.reorders();
     if (frames > 0)
       s["frames"] = {{"count", frames},
-                     {"every_steps", frame_every},
-                     {"vtk", a.vtk.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(a.vtk)},
-                     {"render", a.render.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(a.render)},
-                     {"video", a.video.empty() || !video_problem.empty() ? nlohmann::ordered_json()
-                                                                         : nlohmann::ordered_json(a.video)}};
+                     {"every_steps", plan.frame_every},
+                     {"vtk", plan.vtk.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(plan.vtk)},
+                     {"render", plan.render.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(plan.render)},
+                     {"video", plan.video.empty() || !video_problem.empty() ? nlohmann::ordered_json()
+                                                                            : nlohmann::ordered_json(plan.video)}};
+    if (!stop_checkpoint.empty()) s["checkpoint"] = stop_checkpoint;
     s["wall_seconds"] = wall;
-    s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
+    s["seconds_per_step"] =
+        sim.steps_taken() > 0 ? wall / double(sim.steps_taken() - (resume ? resume->step : 0)) : 0.0;
     if (a.profile) s["profile"] = profile_json(*profiler, profiled);
     s["initial_energy"] = energy_json(e0);
     s["final_energy"] = energy_json(e_last);
@@ -329,7 +600,7 @@ int run(const RunArgs& a) {
       const SolverSummary& ss = sim.solver_summary();
       s["solver"] = {{"preconditioner", to_string(opts.implicit.preconditioner)},
                      {"newton_iterations", opts.implicit.newton_iterations},
-                     {"matrix_precision", a.engine.matrix_precision},
+                     {"matrix_precision", opts.implicit.single_precision_matrix ? "float" : "double"},
                      {"warm_start", to_string(opts.implicit.warm_start)},
                      {"cg_tolerance", sc.params.cg_tolerance},
                      {"cg_max_iterations", sc.params.cg_max_iterations},
@@ -365,28 +636,28 @@ int run(const RunArgs& a) {
               << " intervals (trace_truncated in its otherData)\n";
   if (a.profile) print_profile_table(std::cout, *profiler, profiled);
 
+  const std::string outputs_note = dir.empty() ? "" : ", the outputs are complete up to it";
   if (!output_error.empty()) {
-    std::cerr << "psys: error: a frame could not be written: " << output_error << "; stopped at step "
-              << sim.steps_taken() << (a.out.empty() ? "" : ", the other outputs are complete up to it") << "\n";
+    std::cerr << "psys: error: an output could not be written: " << output_error << "; stopped at step "
+              << sim.steps_taken() << outputs_note << "\n";
     return kInternalError;
   }
   if (signals.signal() != 0 && !blow) {
     std::cerr << "psys: stopped by " << (signals.signal() == SIGINT ? "SIGINT" : "SIGTERM") << " after step "
-              << sim.steps_taken() << " of " << steps << (a.out.empty() ? "" : "; the outputs are complete up to it")
-              << "\n";
+              << sim.steps_taken() << " of " << steps << outputs_note
+              << (stop_checkpoint.empty() ? "" : "; continue with psys run --resume " + stop_checkpoint) << "\n";
     return kSignalled + signals.signal();
   }
   if (blow) {
-    std::cerr << "psys: blow-up at step " << blow->step << " (t = " << blow->time
-              << "): " << (blow->particle_id >= 0 ? "particle " + std::to_string(blow->particle_id) + ": " : "")
-              << blow->reason << "; stopped, outputs hold steps 0.." << sim.steps_taken() << "\n";
+    std::cerr << "psys: " << describe(*blow) << "; stopped, outputs hold steps 0.." << sim.steps_taken()
+              << (stop_checkpoint.empty() ? "" : "; the last good state is in " + stop_checkpoint) << "\n";
     return kBlowUp;
   }
   if (!a.quiet)
     std::cerr << sc.name << ": " << sim.steps_taken() << " steps of " << to_string(sim.integrator()) << " (h = " << h
               << ", " << sc.particles.size() << " particles, " << sim.threads() << " threads) in " << wall
-              << " s; energy " << e0.total() << " -> " << e_last.total() << (a.out.empty() ? "" : "; wrote " + a.out)
-              << "\n";
+              << " s; energy " << e0.total() << " -> " << e_last.total()
+              << (dir.empty() ? "" : "; wrote " + dir.string()) << "\n";
   return kOk;
 }
 
@@ -428,9 +699,19 @@ Command add_run_command(CLI::App& app) {
                   "Steps between frames (default: 1/30 s of simulated time; the last step always has one)");
   sub->add_option("--video", a->video, "Assemble the rendered frames into FILE (.mp4 or .gif) with ffmpeg");
   sub->add_option("--fps", a->fps, "Frames per second of --video")->capture_default_str();
+  sub->add_option("--checkpoint-every", a->checkpoint_every,
+                  "Write the whole state to DIR/checkpoint.bin every K steps (atomically; 0: only when stopped by a "
+                  "signal)")
+      ->capture_default_str();
+  sub->add_option("--resume", a->resume,
+                  "Continue the run that wrote checkpoint FILE to its end (or to --steps / --duration, counted from "
+                  "step 0), appending to its outputs in the checkpoint's directory; with another --out, new outputs "
+                  "from the checkpoint's step on, without frames");
   sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
-  sub->callback([a] {
-    if (a->scene.empty() && !a->help_parameters) throw CLI::RequiredError("SCENE");
+  sub->callback([a, sub] {
+    if (a->scene.empty() && !a->help_parameters && a->resume.empty()) throw CLI::RequiredError("SCENE");
+    for (const CLI::Option* o : sub->get_options())
+      if (o->count() > 0) a->given.push_back(o->get_name());
   });
   return [a] { return run(*a); };
 }

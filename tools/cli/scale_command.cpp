@@ -100,9 +100,7 @@ RunResult run_one(Scene scene, const SimulationOptions& opts, const ScaleArgs& a
   r.steps = sim.steps_taken() - first;
   if (r.steps > 0) r.cg_per_step = double(sim.solver_summary().cg_iterations - before.cg_iterations) / double(r.steps);
   for (int k = 0; k < kPhaseCount; ++k) r.seconds[k] = prof.seconds(Phase(k));
-  if (const auto& b = sim.blow_up())
-    r.status = "blew up at step " + std::to_string(b->step) + ": " +
-               (b->particle_id >= 0 ? "particle " + std::to_string(b->particle_id) + ": " : "") + b->reason;
+  if (const auto& b = sim.blow_up()) r.status = describe(*b);
   return r;
 }
 
@@ -143,6 +141,8 @@ int scale(const ScaleArgs& a) {
   // instead of being recorded as a blow-up.
   for (std::int64_t n : sizes) {
     const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
+    for (IntegratorKind k : integrators)
+      check_run_size(scene, k, a.steps + a.warmup, a.engine.max_memory_gib, a.scene + " --n " + std::to_string(n));
     try {
       (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
     } catch (const TooManyPairs& e) {

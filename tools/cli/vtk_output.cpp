@@ -334,21 +334,30 @@ std::string VtkSeries::frame_file(std::size_t k) {
 }
 
 void VtkSeries::write_frame(const Scene& scene, std::span<const Vec2> forces, std::int64_t step, double time) {
-  const std::string file = frame_file(frames_);
   // The frame is in place before the collection names it.
-  write_vtp(dir_ / file, scene, forces, step, time, buffer_);
-  char t[32];
-  const std::string entry = "    <DataSet timestep=\"" +
-                            std::string(t, std::to_chars(t, t + sizeof t, time).ptr) +  // shortest exact form
-                            "\" group=\"\" part=\"0\" file=\"" + file + "\"/>\n";
-  entries_ += entry;
+  write_vtp(dir_ / frame_file(frames_), scene, forces, step, time, buffer_);
+  const std::string line = entry(frames_, time);
+  entries_ += line;
   try {
     write_collection();
   } catch (...) {
-    entries_.resize(entries_.size() - entry.size());
+    entries_.resize(entries_.size() - line.size());
     throw;
   }
   ++frames_;
+}
+
+std::string VtkSeries::entry(std::size_t k, double time) {
+  char t[32];
+  return "    <DataSet timestep=\"" + std::string(t, std::to_chars(t, t + sizeof t, time).ptr) +  // shortest exact form
+         "\" group=\"\" part=\"0\" file=\"" + frame_file(k) + "\"/>\n";
+}
+
+void VtkSeries::continue_after(std::span<const double> times) {
+  entries_.clear();
+  for (std::size_t k = 0; k < times.size(); ++k) entries_ += entry(k, times[k]);
+  frames_ = times.size();
+  write_collection();
 }
 
 // Rewritten whole each frame (a few dozen bytes per frame) so that it is a valid

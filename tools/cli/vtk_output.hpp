@@ -45,6 +45,11 @@ class VtkSeries {
   // match the particle count.
   void write_frame(const Scene& scene, std::span<const Vec2> forces, std::int64_t step, double time);
 
+  // A resumed run: frames 0 .. times.size() - 1 are already in the directory, at
+  // these times (the run that wrote the checkpoint made them). The collection is
+  // rewritten to list them, and the next frame continues the numbering.
+  void continue_after(std::span<const double> times);
+
   std::size_t frames() const { return frames_; }
   const std::filesystem::path& dir() const { return dir_; }
   std::filesystem::path collection_path() const { return dir_ / collection_file_; }
@@ -53,6 +58,7 @@ class VtkSeries {
 
  private:
   void write_collection();
+  static std::string entry(std::size_t k, double time);  // the collection's DataSet line of frame k
 
   std::filesystem::path dir_;
   std::string collection_file_;  // "<collection>.pvd"

@@ -61,6 +61,14 @@ struct SolveReport {
   bool converged = true;         // every solve reached its tolerance
 };
 
+// What a method carries from one step to the next, for checkpoints: arrays with
+// one entry per particle (in the scene's current order) and scalars. Empty for
+// methods that carry nothing.
+struct IntegratorState {
+  std::vector<std::vector<Vec2>> per_particle;
+  std::vector<double> scalars;
+};
+
 class Integrator {
  public:
   virtual ~Integrator() = default;
@@ -73,6 +81,11 @@ class Integrator {
   // The particles were reordered (permute_particles): per-particle state carried
   // between steps must follow them. Scratch needs nothing.
   virtual void permute(std::span<const Index> new_to_old) { (void)new_to_old; }
+  // The carried state, and putting it back (a resumed run). restore_carried_state
+  // throws std::invalid_argument for a state this method could not have made; the
+  // per-particle sizes are the caller's to check.
+  virtual IntegratorState carried_state() const { return {}; }
+  virtual void restore_carried_state(const IntegratorState& s);
   // The last step's linear solves, for methods that solve (nullptr otherwise).
   virtual const SolveReport* last_solve() const { return nullptr; }
 };

@@ -51,6 +51,18 @@ struct SolverSummary {
   double mean_cg_iterations() const { return steps ? double(cg_iterations) / double(steps) : 0.0; }
 };
 
+// Everything besides the scene and the options that the next step depends on
+// (checkpoint.hpp writes it with them).
+struct SimulationState {
+  double time = 0.0;
+  double clock_base = 0.0, clock_h = 0.0;  // the clock: time = clock_base + (steps - clock_base_step) clock_h
+  std::int64_t clock_base_step = 0;
+  std::int64_t steps = 0;
+  std::int64_t reorders = 0;
+  SolverSummary solver;
+  IntegratorState integrator;
+};
+
 // Why a run stopped early.
 struct BlowUp {
   std::int64_t step = 0;  // the step whose result was invalid (1-based: the state after it)
@@ -58,7 +70,15 @@ struct BlowUp {
   Index particle = 0;     // the first offending particle (its index, and id in the scene); -1: none
   Index particle_id = 0;
   std::string reason;  // "non-finite position", "non-finite velocity", "escaped ...", "repulsion: ..."
+  // The largest force on that particle at the last good state (the usual
+  // culprit: the stiff one the step was too long for), if one was found.
+  std::optional<ForceKind> force;
+  double force_magnitude = 0.0;  // |f| of it [N]
 };
+
+// "blow-up at step 12 (t = 0.012): particle 7: non-finite position; largest
+// force on it at the last good step: spring (|f| = 3.1e+04 N)"
+std::string describe(const BlowUp& b);
 
 class Simulation {
  public:
@@ -93,6 +113,15 @@ class Simulation {
   void reorder_particles();
   std::int64_t reorders() const { return reorders_; }
 
+  const SimulationOptions& options() const { return options_; }
+  // The state a checkpoint needs, and putting it back into a simulation built
+  // from the checkpoint's scene and options. restore() throws
+  // std::invalid_argument if the state does not fit (per-particle arrays of
+  // another size, a warm start given to a method that has none); the simulation
+  // is then unchanged.
+  SimulationState state() const;
+  void restore(const SimulationState& s);
+
   // Times every phase of the following steps and energy evaluations into `p`
   // (not owned; nullptr: no profiling, the default).
   void set_profiler(Profiler* p);
@@ -100,6 +129,8 @@ class Simulation {
 
  private:
   std::optional<BlowUp> check_state() const;
+  // Fills b.force from the forces on b.particle at the current state.
+  void name_dominant_force(BlowUp& b);
   // A stop at the current step that no particle caused (a solve, the pair sweep).
   BlowUp stop_without_particle(std::string reason) const;
 

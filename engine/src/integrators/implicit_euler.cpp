@@ -1,4 +1,5 @@
 #include <cmath>
+#include <stdexcept>
 
 #include "integrators/common.hpp"
 #include "integrators/methods.hpp"
@@ -20,6 +21,24 @@ void ImplicitEuler::permute(std::span<const Index> new_to_old) {
   if (matrix_) matrix_->rebuild_pattern();
 }
 
+IntegratorState ImplicitEuler::carried_state() const {
+  return IntegratorState{{dv_, dv_before_}, {double(dv_history_), dv_h_}};
+}
+
+void ImplicitEuler::restore_carried_state(const IntegratorState& s) {
+  if (s.per_particle.empty() && s.scalars.empty()) {  // no warm start: the next step starts cold
+    dv_history_ = 0;
+    return;
+  }
+  if (s.per_particle.size() != 2 || s.scalars.size() != 2 ||
+      !(s.scalars[0] == 0 || s.scalars[0] == 1 || s.scalars[0] == 2) || !std::isfinite(s.scalars[1]))
+    throw std::invalid_argument("not an implicit-euler warm start (2 arrays, history 0..2 and a finite h)");
+  dv_ = s.per_particle[0];
+  dv_before_ = s.per_particle[1];
+  dv_history_ = int(s.scalars[0]);
+  dv_h_ = s.scalars[1];
+}
+
 void ImplicitEuler::step(const StepContext& c) {
   auto& p = c.scene.particles;
   const std::size_t n = p.x.size();
@@ -34,10 +53,12 @@ void ImplicitEuler::step(const StepContext& c) {
   };
   if (!matrix_ || matrix_scene_ != &c.scene || matrix_->rows() != Index(n)) {
     const PhaseScope timed(prof, Phase::assembly);  // the pattern
+    // A warm start is kept for the scene it was made on (a resumed run restores
+    // one before its first step, when there is no matrix yet).
+    if (matrix_scene_ != nullptr && matrix_scene_ != &c.scene) dv_history_ = 0;
     matrix_ = std::make_unique<SystemMatrix>(c.scene);
     matrix_->set_single_precision(settings_.single_precision_matrix);
     matrix_scene_ = &c.scene;
-    dv_history_ = 0;
   }
   if (dv_.size() != n || settings_.warm_start == ImplicitSettings::WarmStart::none) dv_history_ = 0;
   if (dv_history_ > 0 && h != dv_h_) dv_history_ = 0;  // the old solutions were for another step size

@@ -1,5 +1,7 @@
 #include "psys/integrator.hpp"
 
+#include <stdexcept>
+
 #include "integrators/methods.hpp"
 
 namespace psys {
@@ -22,6 +24,11 @@ std::string_view to_string(ImplicitSettings::WarmStart w) {
     case ImplicitSettings::WarmStart::extrapolated: return "extrapolated";
   }
   return "?";
+}
+
+void Integrator::restore_carried_state(const IntegratorState& s) {
+  if (!s.per_particle.empty() || !s.scalars.empty())
+    throw std::invalid_argument(std::string(to_string(kind())) + " carries no state from step to step");
 }
 
 std::optional<IntegratorKind> parse_integrator(std::string_view name) {

@@ -63,6 +63,9 @@ class ImplicitEuler final : public Integrator {
   void step(const StepContext& c) override;
   void reset() override;
   void permute(std::span<const Index> new_to_old) override;
+  // {dv, dv_before} and {history, h}: the warm start.
+  IntegratorState carried_state() const override;
+  void restore_carried_state(const IntegratorState& s) override;
   const SolveReport* last_solve() const override { return &report_; }
 
  private:

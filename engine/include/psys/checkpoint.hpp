@@ -1,0 +1,46 @@
+// Checkpoints: the whole state of a Simulation as bytes, so that a run resumed
+// from one continues bit-identically to the run that wrote it.
+//
+// A checkpoint holds the scene (particles with every per-particle array,
+// topology, planes, drag paths, parameters, toggles), the options that change
+// results (integrator, implicit settings, reordering), the clock, the solver
+// counters, the integrator's carried state (the implicit step's warm start) and
+// an opaque application string (psys run keeps its plan and output offsets there).
+// Thread count, pinning and task sizes are not kept: results do not depend on
+// them.
+//
+// Format, version 1, the machine's byte order (a marker refuses the other):
+//   "PSYSCKPT"  u32 version  u32 byte-order marker  u64 payload bytes
+//   payload (length-prefixed sections)  u32 CRC-32 of everything before it
+// Decoding checks the framing and the checksum first, then every count, index
+// and value: a truncated, corrupted or foreign file is refused with SceneError,
+// never half-loaded.
+#pragma once
+
+#include <string>
+#include <string_view>
+
+#include "psys/scene.hpp"
+#include "psys/simulation.hpp"
+
+namespace psys {
+
+inline constexpr int kCheckpointFormatVersion = 1;
+
+struct Checkpoint {
+  Scene scene;
+  SimulationOptions options;  // threads, pin_threads, execution and keep_last_good at their defaults
+  SimulationState state;
+  std::string application;
+};
+
+// The simulation's state now, with `application` carried along unread.
+std::string encode_checkpoint(const Simulation& sim, std::string_view application);
+// The same from the parts (tools, and tests that need a checkpoint of a state no
+// simulation would reach).
+std::string encode_checkpoint(const Checkpoint& c);
+// Throws SceneError("<source>", "<section>", ...) for anything but a whole, valid
+// checkpoint of this format version.
+Checkpoint decode_checkpoint(std::string_view bytes, const std::string& source);
+
+}  // namespace psys

@@ -1,0 +1,431 @@
+#include "psys/checkpoint.hpp"
+
+#include <zlib.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <iterator>
+#include <limits>
+#include <stdexcept>
+#include <type_traits>
+
+#include "psys/scene_io.hpp"
+
+namespace psys {
+
+namespace {
+
+constexpr char kMagic[8] = {'P', 'S', 'Y', 'S', 'C', 'K', 'P', 'T'};
+constexpr std::uint32_t kByteOrderMarker = 0x01020304;
+constexpr std::size_t kHeaderBytes = 8 + 4 + 4 + 8;
+constexpr std::size_t kTrailerBytes = 4;
+
+// A field the checkpoint does not write would be silently lost on resume: these
+// fail to compile when a struct gains one, so the format is updated with it.
+static_assert(sizeof(Toggles) == 12, "update the checkpoint's toggles section");
+static_assert(sizeof(ImplicitSettings) == 24, "update the checkpoint's options section");
+static_assert(sizeof(SimulationOptions) == 72, "update the checkpoint's options section");
+static_assert(sizeof(SolverSummary) == 48, "update the checkpoint's state section");
+static_assert(sizeof(SimulationState) == 144, "update the checkpoint's state section");
+static_assert(sizeof(Particles) == 7 * sizeof(std::vector<double>), "update the checkpoint's particles section");
+static_assert(sizeof(DragSprings) == 4 * sizeof(std::vector<double>), "update the checkpoint's drag section");
+
+// Types written as their bytes: trivially copyable ones, and Eigen's fixed-size
+// vectors (plain doubles, though not formally trivially copyable).
+template <class T>
+constexpr bool kRawBytes = std::is_trivially_copyable_v<T> || std::is_same_v<T, Vec2> || std::is_same_v<T, Keyframe>;
+
+std::uint32_t crc32_of(std::string_view bytes) {
+  return std::uint32_t(
+      crc32_z(crc32_z(0L, Z_NULL, 0), reinterpret_cast<const Bytef*>(bytes.data()), z_size_t(bytes.size())));
+}
+
+class Writer {
+ public:
+  template <class T>
+  void pod(const T& v) {
+    static_assert(kRawBytes<T>);
+    out_.append(reinterpret_cast<const char*>(&v), sizeof v);
+  }
+  void str(std::string_view s) {
+    pod(std::uint64_t(s.size()));
+    out_.append(s);
+  }
+  template <class T>
+  void array(const std::vector<T>& v) {
+    static_assert(kRawBytes<T>);
+    pod(std::uint64_t(v.size()));
+    out_.append(reinterpret_cast<const char*>(static_cast<const void*>(v.data())), v.size() * sizeof(T));
+  }
+  void section(std::string_view name) { str(name); }
+  std::string& bytes() { return out_; }
+
+ private:
+  std::string out_;
+};
+
+class Reader {
+ public:
+  Reader(std::string_view in, const std::string& source) : in_(in), source_(source) {}
+  [[noreturn]] void fail(const std::string& what) const { throw SceneError(source_, where_, what); }
+  void at(std::string where) { where_ = std::move(where); }
+
+  template <class T>
+  T pod() {
+    static_assert(kRawBytes<T>);
+    need(sizeof(T));
+    T v;
+    std::memcpy(&v, in_.data() + pos_, sizeof v);
+    pos_ += sizeof v;
+    return v;
+  }
+  std::string str() {
+    const std::uint64_t n = count(1);
+    std::string s(in_.substr(pos_, n));
+    pos_ += n;
+    return s;
+  }
+  // An array of exactly `expected` entries (any size if expected < 0).
+  template <class T>
+  std::vector<T> array(std::int64_t expected = -1) {
+    static_assert(kRawBytes<T>);
+    const std::uint64_t n = count(sizeof(T));
+    if (expected >= 0 && n != std::uint64_t(expected))
+      fail(std::to_string(n) + " entries where there are " + std::to_string(expected));
+    std::vector<T> v(n);
+    if (n) std::memcpy(static_cast<void*>(v.data()), in_.data() + pos_, n * sizeof(T));
+    pos_ += n * sizeof(T);
+    return v;
+  }
+  // The next section must be `name`.
+  void section(const std::string& name) {
+    at(name);
+    const std::string found = str();
+    if (found != name) fail("expected section \"" + name + "\", found \"" + found.substr(0, 40) + "\"");
+  }
+  bool done() const { return pos_ == in_.size(); }
+
+ private:
+  void need(std::uint64_t bytes) const {
+    if (bytes > in_.size() - pos_) fail("ends early (needs " + std::to_string(bytes) + " more bytes)");
+  }
+  // A length prefix, checked against the bytes left before anything is allocated.
+  std::uint64_t count(std::size_t entry_bytes) {
+    const auto n = pod<std::uint64_t>();
+    if (n > (in_.size() - pos_) / entry_bytes)
+      fail("claims " + std::to_string(n) + " entries of " + std::to_string(entry_bytes) + " bytes, only " +
+           std::to_string(in_.size() - pos_) + " bytes are left");
+    return n;
+  }
+
+  std::string_view in_;
+  std::size_t pos_ = 0;
+  const std::string& source_;
+  std::string where_ = "header";
+};
+
+bool finite(double v) { return std::isfinite(v); }
+bool finite(const Vec2& v) { return v.allFinite(); }
+
+template <class T, class Ok>
+void check_all(Reader& r, const std::string& where, const std::vector<T>& v, Ok ok, const char* what) {
+  for (std::size_t i = 0; i < v.size(); ++i)
+    if (!ok(v[i])) {
+      r.at(where + "[" + std::to_string(i) + "]");
+      r.fail(what);
+    }
+}
+
+template <class E>
+E enum_value(Reader& r, int count, const char* what) {
+  const auto v = r.pod<std::uint8_t>();
+  if (v >= count) r.fail(std::string("unknown ") + what + " " + std::to_string(v));
+  return E(v);
+}
+
+void write_scene(Writer& w, const Scene& s) {
+  w.section("scene");
+  w.str(s.name);
+  w.section("parameters");
+  const auto table = parameter_table();
+  w.pod(std::uint32_t(table.size()));
+  for (const auto& p : table) {
+    w.str(p.name);
+    w.pod(s.params.*(p.member));
+  }
+  w.section("toggles");
+  w.pod(std::uint8_t(s.toggles.external));
+  w.pod(std::uint8_t(s.toggles.collisions));
+  w.pod(std::uint8_t(s.toggles.area));
+  w.pod(std::uint8_t(s.toggles.repulsion));
+  const Particles& p = s.particles;
+  w.section("particles");
+  w.array(p.x), w.array(p.v), w.array(p.mass), w.array(p.inv_mass), w.array(p.radius), w.array(p.locked);
+  w.array(p.id);
+  w.section("springs");
+  w.array(s.springs.ij), w.array(s.springs.rest), w.array(s.springs.stiffness), w.array(s.springs.damping);
+  w.section("triangles");
+  w.array(s.triangles.ijk), w.array(s.triangles.rest_area), w.array(s.triangles.stiffness);
+  w.section("planes");
+  w.array(s.planes.normal), w.array(s.planes.offset), w.array(s.planes.given);
+  w.section("drag_springs");
+  w.array(s.drags.particle), w.array(s.drags.stiffness), w.array(s.drags.damping);
+  for (const auto& path : s.drags.path) w.array(path);
+}
+
+Scene read_scene(Reader& r) {
+  Scene s;
+  r.section("scene");
+  s.name = r.str();
+  r.section("parameters");
+  const auto table = parameter_table();
+  const auto count = r.pod<std::uint32_t>();
+  if (count != table.size())
+    r.fail(std::to_string(count) + " parameters, this psys has " + std::to_string(table.size()));
+  for (const auto& info : table) {
+    const std::string name = r.str();
+    r.at("parameters." + name);
+    if (name != info.name) r.fail("expected parameter " + std::string(info.name));
+    const auto v = r.pod<double>();
+    check_parameter(info, v, "", "");  // throws a SceneError without the source: re-thrown below with it
+    s.params.*(info.member) = v;
+  }
+  r.section("toggles");
+  s.toggles.external = enum_value<ExternalForce>(r, 3, "external force");
+  s.toggles.collisions = enum_value<CollisionMode>(r, 3, "collision mode");
+  s.toggles.area = enum_value<std::uint8_t>(r, 2, "area toggle") != 0;
+  s.toggles.repulsion = enum_value<std::uint8_t>(r, 2, "repulsion toggle") != 0;
+
+  Particles& p = s.particles;
+  r.section("particles");
+  p.x = r.array<Vec2>();
+  const auto n = std::int64_t(p.x.size());
+  if (n > std::numeric_limits<Index>::max()) r.fail("more particles than an index can hold");
+  p.v = r.array<Vec2>(n), p.mass = r.array<double>(n), p.inv_mass = r.array<double>(n);
+  p.radius = r.array<double>(n), p.locked = r.array<std::uint8_t>(n), p.id = r.array<Index>(n);
+  check_all(
+      r, "particles.x", p.x, [](const Vec2& v) { return finite(v); }, "not finite");
+  check_all(
+      r, "particles.v", p.v, [](const Vec2& v) { return finite(v); }, "not finite");
+  check_all(
+      r, "particles.mass", p.mass, [](double m) { return finite(m) && m > 0; }, "not a positive mass");
+  check_all(
+      r, "particles.radius", p.radius, [](double v) { return finite(v) && v >= 0; }, "not a radius");
+  check_all(
+      r, "particles.locked", p.locked, [](std::uint8_t v) { return v <= 1; }, "not 0 or 1");
+  for (Index i = 0; i < Index(n); ++i)
+    if (p.inv_mass[i] != (p.locked[i] ? 0.0 : 1.0 / p.mass[i])) {
+      r.at("particles.inv_mass[" + std::to_string(i) + "]");
+      r.fail("does not match the mass and the lock");
+    }
+  const auto particle = [n](Index i) { return i >= 0 && i < n; };
+
+  r.section("springs");
+  s.springs.ij = r.array<std::array<Index, 2>>();
+  const auto m = std::int64_t(s.springs.ij.size());
+  s.springs.rest = r.array<double>(m), s.springs.stiffness = r.array<double>(m);
+  s.springs.damping = r.array<double>(m);
+  const auto non_negative = [](double v) { return finite(v) && v >= 0; };
+  check_all(
+      r, "springs.ij", s.springs.ij,
+      [&](const std::array<Index, 2>& e) { return particle(e[0]) && particle(e[1]) && e[0] != e[1]; },
+      "not two distinct particles");
+  check_all(r, "springs.rest", s.springs.rest, non_negative, "not a length");
+  check_all(r, "springs.stiffness", s.springs.stiffness, non_negative, "not a stiffness");
+  check_all(r, "springs.damping", s.springs.damping, non_negative, "not a damping");
+
+  r.section("triangles");
+  s.triangles.ijk = r.array<std::array<Index, 3>>();
+  const auto t = std::int64_t(s.triangles.ijk.size());
+  s.triangles.rest_area = r.array<double>(t), s.triangles.stiffness = r.array<double>(t);
+  check_all(
+      r, "triangles.ijk", s.triangles.ijk,
+      [&](const std::array<Index, 3>& e) {
+        return particle(e[0]) && particle(e[1]) && particle(e[2]) && e[0] != e[1] && e[1] != e[2] && e[0] != e[2];
+      },
+      "not three distinct particles");
+  check_all(
+      r, "triangles.rest_area", s.triangles.rest_area, [](double v) { return finite(v); }, "not finite");
+  check_all(r, "triangles.stiffness", s.triangles.stiffness, non_negative, "not a stiffness");
+
+  r.section("planes");
+  s.planes.normal = r.array<Vec2>();
+  const auto q = std::int64_t(s.planes.normal.size());
+  s.planes.offset = r.array<double>(q), s.planes.given = r.array<std::array<double, 3>>(q);
+  check_all(
+      r, "planes.normal", s.planes.normal, [](const Vec2& v) { return finite(v) && std::abs(v.norm() - 1.0) < 1e-12; },
+      "not a unit normal");
+  check_all(
+      r, "planes.offset", s.planes.offset, [](double v) { return finite(v); }, "not finite");
+  check_all(
+      r, "planes.given", s.planes.given,
+      [](const std::array<double, 3>& g) { return finite(g[0]) && finite(g[1]) && finite(g[2]); }, "not finite");
+
+  r.section("drag_springs");
+  s.drags.particle = r.array<Index>();
+  const auto d = std::int64_t(s.drags.particle.size());
+  s.drags.stiffness = r.array<double>(d), s.drags.damping = r.array<double>(d);
+  check_all(r, "drag_springs.particle", s.drags.particle, particle, "not a particle");
+  check_all(r, "drag_springs.stiffness", s.drags.stiffness, non_negative, "not a stiffness");
+  check_all(r, "drag_springs.damping", s.drags.damping, non_negative, "not a damping");
+  s.drags.path.resize(std::size_t(d));
+  for (std::int64_t k = 0; k < d; ++k) {
+    r.at("drag_springs.path[" + std::to_string(k) + "]");
+    auto& path = s.drags.path[std::size_t(k)] = r.array<Keyframe>();
+    if (path.empty()) r.fail("no keyframes");
+    for (std::size_t i = 0; i < path.size(); ++i)
+      if (!finite(path[i].t) || !finite(path[i].y) || (i > 0 && path[i].t < path[i - 1].t))
+        r.fail("keyframe " + std::to_string(i) + " is not finite or out of time order");
+  }
+  return s;
+}
+
+void write_options(Writer& w, const SimulationOptions& o) {
+  w.section("options");
+  w.pod(std::uint8_t(o.integrator));
+  w.pod(std::uint8_t(o.implicit.preconditioner));
+  w.pod(std::int32_t(o.implicit.newton_iterations));
+  w.pod(o.implicit.newton_tolerance);
+  w.pod(std::uint8_t(o.implicit.warm_start));
+  w.pod(std::uint8_t(o.implicit.single_precision_matrix));
+  w.pod(std::int32_t(o.reorder_every));
+  w.pod(std::uint8_t(o.require_convergence));
+}
+
+SimulationOptions read_options(Reader& r) {
+  SimulationOptions o;
+  r.section("options");
+  o.integrator = enum_value<IntegratorKind>(r, int(std::size(kAllIntegrators)), "integrator");
+  o.implicit.preconditioner = enum_value<Preconditioner>(r, 3, "preconditioner");
+  o.implicit.newton_iterations = r.pod<std::int32_t>();
+  if (o.implicit.newton_iterations < 1) r.fail("newton iterations below 1");
+  o.implicit.newton_tolerance = r.pod<double>();
+  if (!(finite(o.implicit.newton_tolerance) && o.implicit.newton_tolerance >= 0)) r.fail("bad newton tolerance");
+  o.implicit.warm_start = enum_value<ImplicitSettings::WarmStart>(r, 3, "warm start");
+  o.implicit.single_precision_matrix = enum_value<std::uint8_t>(r, 2, "matrix precision") != 0;
+  o.reorder_every = r.pod<std::int32_t>();
+  if (o.reorder_every < 0) r.fail("negative reorder interval");
+  o.require_convergence = enum_value<std::uint8_t>(r, 2, "convergence flag") != 0;
+  return o;
+}
+
+void write_state(Writer& w, const SimulationState& s) {
+  w.section("state");
+  w.pod(s.time), w.pod(s.clock_base), w.pod(s.clock_h);
+  w.pod(s.clock_base_step), w.pod(s.steps), w.pod(s.reorders);
+  const SolverSummary& v = s.solver;
+  w.pod(v.steps), w.pod(v.cg_iterations), w.pod(std::int64_t(v.max_cg_iterations)), w.pod(v.newton_iterations);
+  w.pod(v.unconverged_steps), w.pod(v.worst_residual);
+  w.section("integrator_state");
+  w.pod(std::uint64_t(s.integrator.per_particle.size()));
+  for (const auto& a : s.integrator.per_particle) w.array(a);
+  w.array(s.integrator.scalars);
+}
+
+SimulationState read_state(Reader& r, std::int64_t particles) {
+  SimulationState s;
+  r.section("state");
+  s.time = r.pod<double>(), s.clock_base = r.pod<double>(), s.clock_h = r.pod<double>();
+  s.clock_base_step = r.pod<std::int64_t>(), s.steps = r.pod<std::int64_t>(), s.reorders = r.pod<std::int64_t>();
+  if (!finite(s.time) || !finite(s.clock_base) || !(finite(s.clock_h) && s.clock_h >= 0)) r.fail("clock not finite");
+  if (s.steps < 0 || s.clock_base_step < 0 || s.clock_base_step > s.steps || s.reorders < 0)
+    r.fail("step counters out of order");
+  SolverSummary& v = s.solver;
+  v.steps = r.pod<std::int64_t>(), v.cg_iterations = r.pod<std::int64_t>();
+  const auto max_cg = r.pod<std::int64_t>();
+  if (max_cg < 0 || max_cg > std::numeric_limits<int>::max()) r.fail("bad CG iteration count");
+  v.max_cg_iterations = int(max_cg);
+  v.newton_iterations = r.pod<std::int64_t>(), v.unconverged_steps = r.pod<std::int64_t>();
+  v.worst_residual = r.pod<double>();
+  r.section("integrator_state");
+  const auto arrays = r.pod<std::uint64_t>();
+  if (arrays > 16) r.fail(std::to_string(arrays) + " per-particle arrays (at most 16)");
+  for (std::uint64_t k = 0; k < arrays; ++k) {
+    auto a = r.array<Vec2>();
+    if (!a.empty() && std::int64_t(a.size()) != particles)
+      r.fail("array " + std::to_string(k) + " has " + std::to_string(a.size()) + " entries for " +
+             std::to_string(particles) + " particles");
+    check_all(
+        r, "integrator_state", a, [](const Vec2& x) { return finite(x); }, "not finite");
+    s.integrator.per_particle.push_back(std::move(a));
+  }
+  s.integrator.scalars = r.array<double>();
+  return s;
+}
+
+}  // namespace
+
+static std::string encode_checkpoint(const Scene& scene, const SimulationOptions& options, const SimulationState& state,
+                                     std::string_view application) {
+  Writer w;
+  w.bytes().append(kMagic, sizeof kMagic);
+  w.pod(std::uint32_t(kCheckpointFormatVersion));
+  w.pod(kByteOrderMarker);
+  w.pod(std::uint64_t(0));  // payload size, filled in below
+  w.section("application");
+  w.str(application);
+  write_scene(w, scene);
+  write_options(w, options);
+  write_state(w, state);
+  std::string& out = w.bytes();
+  const std::uint64_t payload = out.size() - kHeaderBytes;
+  std::memcpy(out.data() + 16, &payload, sizeof payload);
+  const std::uint32_t crc = crc32_of(out);
+  out.append(reinterpret_cast<const char*>(&crc), sizeof crc);
+  return std::move(out);
+}
+
+std::string encode_checkpoint(const Simulation& sim, std::string_view application) {
+  return encode_checkpoint(sim.scene(), sim.options(), sim.state(), application);
+}
+
+std::string encode_checkpoint(const Checkpoint& c) {
+  return encode_checkpoint(c.scene, c.options, c.state, c.application);
+}
+
+Checkpoint decode_checkpoint(std::string_view bytes, const std::string& source) {
+  const auto fail = [&](const std::string& what) -> void { throw SceneError(source, "header", what); };
+  if (bytes.size() < sizeof kMagic || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0)
+    fail("not a psys checkpoint (no PSYSCKPT signature)");
+  if (bytes.size() < kHeaderBytes + kTrailerBytes)
+    fail("truncated: " + std::to_string(bytes.size()) + " bytes, shorter than the header");
+  std::uint32_t version, marker;
+  std::uint64_t payload;
+  std::memcpy(&version, bytes.data() + 8, 4);
+  std::memcpy(&marker, bytes.data() + 12, 4);
+  std::memcpy(&payload, bytes.data() + 16, 8);
+  if (marker != kByteOrderMarker) fail("written on a machine of the other byte order");
+  if (version != std::uint32_t(kCheckpointFormatVersion))
+    fail("format version " + std::to_string(version) + ", this psys reads version " +
+         std::to_string(kCheckpointFormatVersion));
+  const std::uint64_t expected = kHeaderBytes + payload + kTrailerBytes;
+  if (payload > bytes.size() || bytes.size() != expected)
+    fail((bytes.size() < expected ? "truncated: " : "trailing data: ") + std::to_string(bytes.size()) +
+         " bytes, the header says " + std::to_string(expected));
+  std::uint32_t stored;
+  std::memcpy(&stored, bytes.data() + bytes.size() - kTrailerBytes, 4);
+  if (crc32_of(bytes.substr(0, bytes.size() - kTrailerBytes)) != stored)
+    fail("checksum mismatch: the file is corrupted");
+
+  Reader r(bytes.substr(kHeaderBytes, payload), source);
+  Checkpoint c;
+  try {
+    r.section("application");
+    c.application = r.str();
+    c.scene = read_scene(r);
+    c.options = read_options(r);
+    c.state = read_state(r, c.scene.particles.size());
+  } catch (const SceneError& e) {
+    if (!e.source().empty()) throw;
+    // check_parameter's error, without the source and place: give them.
+    r.fail(e.what_failed());
+  }
+  if (!r.done()) {
+    r.at("end");
+    r.fail("unread bytes after the last section");
+  }
+  return c;
+}
+
+}  // namespace psys

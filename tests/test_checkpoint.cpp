@@ -1,0 +1,302 @@
+// Checkpoints: a simulation resumed from one continues bit-identically, every
+// field survives the round trip, and anything but a whole, valid checkpoint is
+// refused with an error naming the place.
+#include <gtest/gtest.h>
+#include <zlib.h>
+
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "psys/checkpoint.hpp"
+#include "psys/scene_io.hpp"
+#include "psys/simulation.hpp"
+#include "test_scenes.hpp"
+
+namespace {
+
+using namespace psys;
+
+bool same_bits(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec2)) == 0;
+}
+
+// The cloth grid with everything on, small enough for every integrator; the
+// repulsion makes the arrays reorder every 5 steps, so a checkpoint falls between
+// reorders and must keep the current order.
+Scene rich_scene() {
+  Scene s = test::make_grid(16, 10);
+  s.params.time_step = 2e-4;
+  return s;
+}
+
+SimulationOptions options_for(IntegratorKind k) {
+  SimulationOptions o;
+  o.integrator = k;
+  o.threads = 2;
+  o.execution = Execution::always_parallel();
+  o.reorder_every = 5;
+  return o;
+}
+
+class ResumeIsBitIdentical : public testing::TestWithParam<IntegratorKind> {};
+
+TEST_P(ResumeIsBitIdentical, AfterACheckpointMidRun) {
+  const SimulationOptions o = options_for(GetParam());
+  constexpr int kBefore = 13, kAfter = 17;
+  Simulation straight(rich_scene(), o);
+  for (int i = 0; i < kBefore; ++i) ASSERT_TRUE(straight.step());
+  const std::string bytes = encode_checkpoint(straight, "app data");
+  for (int i = 0; i < kAfter; ++i) ASSERT_TRUE(straight.step());
+
+  Checkpoint c = decode_checkpoint(bytes, "mem");
+  EXPECT_EQ(c.application, "app data");
+  EXPECT_EQ(c.options.integrator, GetParam());
+  SimulationOptions ro = c.options;
+  ro.threads = 1;  // the thread count is not part of the state
+  Simulation resumed(std::move(c.scene), ro);
+  resumed.restore(c.state);
+  EXPECT_EQ(resumed.steps_taken(), kBefore);
+  for (int i = 0; i < kAfter; ++i) ASSERT_TRUE(resumed.step());
+
+  EXPECT_TRUE(same_bits(resumed.scene().particles.x, straight.scene().particles.x));
+  EXPECT_TRUE(same_bits(resumed.scene().particles.v, straight.scene().particles.v));
+  EXPECT_EQ(resumed.scene().particles.id, straight.scene().particles.id);
+  EXPECT_EQ(resumed.time(), straight.time());
+  EXPECT_EQ(resumed.steps_taken(), straight.steps_taken());
+  EXPECT_EQ(resumed.reorders(), straight.reorders());
+  EXPECT_GT(straight.reorders(), 0);
+  EXPECT_EQ(resumed.solver_summary().cg_iterations, straight.solver_summary().cg_iterations);
+  EXPECT_EQ(resumed.solver_summary().worst_residual, straight.solver_summary().worst_residual);
+}
+
+INSTANTIATE_TEST_SUITE_P(EveryIntegrator, ResumeIsBitIdentical, testing::ValuesIn(kAllIntegrators),
+                         [](const auto& param_info) {
+                           std::string n(to_string(param_info.param));
+                           for (char& ch : n)
+                             if (ch == '-') ch = '_';
+                           return n;
+                         });
+
+// Without its warm start the implicit step takes other CG iterations: the test
+// above would not notice a lost warm start otherwise.
+TEST(Checkpoint, TheWarmStartIsPartOfTheState) {
+  const SimulationOptions o = options_for(IntegratorKind::implicit_euler);
+  Simulation a(rich_scene(), o);
+  for (int i = 0; i < 6; ++i) ASSERT_TRUE(a.step());
+  SimulationState s = a.state();
+  ASSERT_EQ(s.integrator.per_particle.size(), 2u);
+  EXPECT_EQ(s.integrator.scalars.at(0), 2.0);  // two solutions kept: extrapolating
+  Checkpoint c = decode_checkpoint(encode_checkpoint(a, ""), "mem");
+  c.state.integrator = IntegratorState{};  // what a checkpoint without it would resume
+  Simulation cold(c.scene, c.options);
+  cold.restore(c.state);
+  ASSERT_TRUE(cold.step());
+  ASSERT_TRUE(a.step());
+  EXPECT_FALSE(same_bits(cold.scene().particles.v, a.scene().particles.v));
+}
+
+TEST(Checkpoint, EveryFieldSurvives) {
+  Scene s = rich_scene();
+  s.name = "every field";
+  s.params.restitution = 0.25;
+  s.toggles.external = ExternalForce::center;
+  s.toggles.collisions = CollisionMode::impulse;
+  s.planes.add(0.3, -1.0, 0.7);
+  s.particles.locked[3] = 1;
+  s.particles.inv_mass[3] = 0.0;
+  s.particles.id[4] = 1000;
+  s.springs.stiffness[2] = 12.5;
+  s.triangles.stiffness[1] = 7.0;
+  SimulationOptions o = options_for(IntegratorKind::implicit_euler);
+  o.implicit.preconditioner = Preconditioner::jacobi;
+  o.implicit.newton_iterations = 3;
+  o.implicit.newton_tolerance = 1e-5;
+  o.implicit.warm_start = ImplicitSettings::WarmStart::previous;
+  o.implicit.single_precision_matrix = true;
+  o.reorder_every = 0;
+  o.require_convergence = true;
+  Simulation sim(s, o);
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(sim.step());
+  const Checkpoint c = decode_checkpoint(encode_checkpoint(sim, ""), "mem");
+  const Scene& a = c.scene;
+  const Scene& b = sim.scene();
+  EXPECT_EQ(a.name, b.name);
+  for (const auto& p : parameter_table()) EXPECT_EQ(a.params.*(p.member), b.params.*(p.member)) << p.name;
+  EXPECT_EQ(a.toggles.external, b.toggles.external);
+  EXPECT_EQ(a.toggles.collisions, b.toggles.collisions);
+  EXPECT_EQ(a.toggles.area, b.toggles.area);
+  EXPECT_EQ(a.toggles.repulsion, b.toggles.repulsion);
+  EXPECT_TRUE(same_bits(a.particles.x, b.particles.x));
+  EXPECT_TRUE(same_bits(a.particles.v, b.particles.v));
+  EXPECT_EQ(a.particles.mass, b.particles.mass);
+  EXPECT_EQ(a.particles.inv_mass, b.particles.inv_mass);
+  EXPECT_EQ(a.particles.radius, b.particles.radius);
+  EXPECT_EQ(a.particles.locked, b.particles.locked);
+  EXPECT_EQ(a.particles.id, b.particles.id);
+  EXPECT_EQ(a.springs.ij, b.springs.ij);
+  EXPECT_EQ(a.springs.rest, b.springs.rest);
+  EXPECT_EQ(a.springs.stiffness, b.springs.stiffness);
+  EXPECT_EQ(a.springs.damping, b.springs.damping);
+  EXPECT_EQ(a.triangles.ijk, b.triangles.ijk);
+  EXPECT_EQ(a.triangles.rest_area, b.triangles.rest_area);
+  EXPECT_EQ(a.triangles.stiffness, b.triangles.stiffness);
+  EXPECT_TRUE(same_bits(a.planes.normal, b.planes.normal));
+  EXPECT_EQ(a.planes.offset, b.planes.offset);
+  EXPECT_EQ(a.planes.given, b.planes.given);
+  EXPECT_EQ(a.drags.particle, b.drags.particle);
+  EXPECT_EQ(a.drags.stiffness, b.drags.stiffness);
+  EXPECT_EQ(a.drags.damping, b.drags.damping);
+  ASSERT_EQ(a.drags.path.size(), b.drags.path.size());
+  for (std::size_t d = 0; d < a.drags.path.size(); ++d) {
+    ASSERT_EQ(a.drags.path[d].size(), b.drags.path[d].size());
+    for (std::size_t k = 0; k < a.drags.path[d].size(); ++k) {
+      EXPECT_EQ(a.drags.path[d][k].t, b.drags.path[d][k].t);
+      EXPECT_EQ(a.drags.path[d][k].y, b.drags.path[d][k].y);
+    }
+  }
+  EXPECT_EQ(c.options.integrator, o.integrator);
+  EXPECT_EQ(c.options.implicit.preconditioner, o.implicit.preconditioner);
+  EXPECT_EQ(c.options.implicit.newton_iterations, o.implicit.newton_iterations);
+  EXPECT_EQ(c.options.implicit.newton_tolerance, o.implicit.newton_tolerance);
+  EXPECT_EQ(c.options.implicit.warm_start, o.implicit.warm_start);
+  EXPECT_EQ(c.options.implicit.single_precision_matrix, o.implicit.single_precision_matrix);
+  EXPECT_EQ(c.options.reorder_every, o.reorder_every);
+  EXPECT_EQ(c.options.require_convergence, o.require_convergence);
+  const SimulationState st = sim.state();
+  EXPECT_EQ(c.state.time, st.time);
+  EXPECT_EQ(c.state.clock_base, st.clock_base);
+  EXPECT_EQ(c.state.clock_h, st.clock_h);
+  EXPECT_EQ(c.state.clock_base_step, st.clock_base_step);
+  EXPECT_EQ(c.state.steps, st.steps);
+  EXPECT_EQ(c.state.reorders, st.reorders);
+  EXPECT_EQ(c.state.solver.cg_iterations, st.solver.cg_iterations);
+  EXPECT_EQ(c.state.solver.newton_iterations, st.solver.newton_iterations);
+  EXPECT_EQ(c.state.solver.max_cg_iterations, st.solver.max_cg_iterations);
+  EXPECT_EQ(c.state.solver.unconverged_steps, st.solver.unconverged_steps);
+  EXPECT_EQ(c.state.solver.worst_residual, st.solver.worst_residual);
+  ASSERT_EQ(c.state.integrator.per_particle.size(), st.integrator.per_particle.size());
+  for (std::size_t k = 0; k < st.integrator.per_particle.size(); ++k)
+    EXPECT_TRUE(same_bits(c.state.integrator.per_particle[k], st.integrator.per_particle[k]));
+  EXPECT_EQ(c.state.integrator.scalars, st.integrator.scalars);
+}
+
+// The error a decode gives, or "" if it succeeds.
+std::string decode_error(const std::string& bytes) {
+  try {
+    decode_checkpoint(bytes, "ck.bin");
+  } catch (const SceneError& e) {
+    EXPECT_EQ(e.source(), "ck.bin");
+    return e.where() + ": " + e.what_failed();
+  }
+  return "";
+}
+
+std::string small_checkpoint() {
+  Scene s = test::make_grid(4, 3);
+  Simulation sim(s, options_for(IntegratorKind::implicit_euler));
+  for (int i = 0; i < 3; ++i) EXPECT_TRUE(sim.step());
+  return encode_checkpoint(sim, "{}");
+}
+
+TEST(CheckpointRefuses, EveryTruncation) {
+  const std::string whole = small_checkpoint();
+  ASSERT_EQ(decode_error(whole), "");
+  for (std::size_t n = 0; n < whole.size(); ++n) {
+    const std::string e = decode_error(whole.substr(0, n));
+    ASSERT_NE(e, "") << "a checkpoint cut to " << n << " of " << whole.size() << " bytes was read";
+    if (n >= 32) {
+      ASSERT_NE(e.find("truncated"), std::string::npos) << n << ": " << e;
+    }
+  }
+  EXPECT_NE(decode_error(whole + "x").find("trailing data"), std::string::npos);
+}
+
+TEST(CheckpointRefuses, EveryFlippedBit) {
+  const std::string whole = small_checkpoint();
+  for (std::size_t i = 0; i < whole.size(); i += 7)
+    for (int bit : {0, 5}) {
+      std::string b = whole;
+      b[i] = char(b[i] ^ (1 << bit));
+      ASSERT_NE(decode_error(b), "") << "byte " << i << " bit " << bit;
+    }
+}
+
+TEST(CheckpointRefuses, TheHeaderCases) {
+  const std::string whole = small_checkpoint();
+  EXPECT_NE(decode_error("").find("not a psys checkpoint"), std::string::npos);
+  EXPECT_NE(decode_error("{\"format\": 1}").find("not a psys checkpoint"), std::string::npos);
+  std::string v = whole;
+  v[8] = 9;  // version 9
+  EXPECT_NE(decode_error(v).find("format version 9, this psys reads version 1"), std::string::npos);
+  std::string m = whole;
+  std::swap(m[12], m[15]);
+  EXPECT_NE(decode_error(m).find("other byte order"), std::string::npos);
+  std::string c = whole;
+  c[c.size() / 2] = char(c[c.size() / 2] ^ 0x10);
+  EXPECT_NE(decode_error(c).find("checksum mismatch"), std::string::npos);
+}
+
+// Checkpoints with a valid checksum but values no run could have: each is refused
+// with the place named.
+TEST(CheckpointRefuses, ValuesOutOfRange) {
+  const std::string whole = small_checkpoint();
+  const Checkpoint good = decode_checkpoint(whole, "ck.bin");
+  struct Case {
+    const char* where;
+    void (*spoil)(Checkpoint&);
+  };
+  const Case cases[] = {
+      {"springs.ij[1]: not two distinct particles", [](Checkpoint& c) { c.scene.springs.ij[1][1] = 99; }},
+      {"springs.ij[0]: not two distinct particles", [](Checkpoint& c) { c.scene.springs.ij[0][0] = -1; }},
+      {"triangles.ijk[2]: not three distinct", [](Checkpoint& c) { c.scene.triangles.ijk[2][0] = 1000; }},
+      {"particles.mass[5]: not a positive mass", [](Checkpoint& c) { c.scene.particles.mass[5] = -1.0; }},
+      {"particles.x[2]: not finite", [](Checkpoint& c) { c.scene.particles.x[2].x() = NAN; }},
+      {"particles.locked[0]: not 0 or 1", [](Checkpoint& c) { c.scene.particles.locked[0] = 7; }},
+      {"particles.inv_mass[1]: does not match", [](Checkpoint& c) { c.scene.particles.inv_mass[1] = 3.0; }},
+      {"particles: 3 entries where there are", [](Checkpoint& c) { c.scene.particles.radius.resize(3); }},
+      {"parameters.time_step:", [](Checkpoint& c) { c.scene.params.time_step = -1.0; }},
+      {"planes.normal[0]: not a unit normal", [](Checkpoint& c) { c.scene.planes.normal[0] *= 2.0; }},
+      {"drag_springs.particle[0]: not a particle", [](Checkpoint& c) { c.scene.drags.particle[0] = 12; }},
+      {"drag_springs.path[0]: no keyframes", [](Checkpoint& c) { c.scene.drags.path[0].clear(); }},
+      {"drag_springs.path[0]: keyframe 1", [](Checkpoint& c) { c.scene.drags.path[0][1].t = -5.0; }},
+      {"options: newton iterations below 1", [](Checkpoint& c) { c.options.implicit.newton_iterations = 0; }},
+      {"state: step counters out of order", [](Checkpoint& c) { c.state.clock_base_step = c.state.steps + 1; }},
+      {"integrator_state: array 1 has 5 entries for 12",
+       [](Checkpoint& c) { c.state.integrator.per_particle[1].resize(5); }},
+  };
+  for (const Case& k : cases) {
+    Checkpoint c = good;
+    k.spoil(c);
+    const std::string e = decode_error(encode_checkpoint(c));
+    EXPECT_NE(e.find(k.where), std::string::npos) << "expected \"" << k.where << "\", got \"" << e << "\"";
+  }
+}
+
+// A length prefix of 2^60 in a checkpoint whose checksum is right: refused from
+// the bytes left, before anything is allocated.
+TEST(CheckpointRefuses, AHugeCountWithoutAllocating) {
+  std::string b = small_checkpoint();
+  // The application string's length: after the 24-byte header and the section name.
+  const std::size_t at = 24 + 8 + std::string("application").size();
+  const std::uint64_t huge = std::uint64_t(1) << 60;
+  std::memcpy(b.data() + at, &huge, sizeof huge);
+  const auto crc = std::uint32_t(crc32_z(0, reinterpret_cast<const Bytef*>(b.data()), b.size() - 4));
+  std::memcpy(b.data() + b.size() - 4, &crc, 4);
+  const std::string e = decode_error(b);
+  EXPECT_NE(e.find("application: claims 1152921504606846976 entries"), std::string::npos) << e;
+}
+
+TEST(Checkpoint, RestoreRefusesAStateThatDoesNotFit) {
+  Simulation sim(test::make_grid(4, 3), options_for(IntegratorKind::implicit_euler));
+  SimulationState s = sim.state();
+  s.integrator.per_particle = {std::vector<Vec2>(5), std::vector<Vec2>(5)};
+  s.integrator.scalars = {1.0, 1e-3};
+  EXPECT_THROW(sim.restore(s), std::invalid_argument);
+  Simulation explicit_sim(test::make_grid(4, 3), options_for(IntegratorKind::verlet));
+  s.integrator.per_particle.clear();
+  EXPECT_THROW(explicit_sim.restore(s), std::invalid_argument);  // verlet carries nothing
+  EXPECT_EQ(explicit_sim.steps_taken(), 0);
+}
+
+}  // namespace
