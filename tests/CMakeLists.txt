@@ -18,8 +18,7 @@ add_executable(psys_tests
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(psys_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-# zlib: test_checkpoint reseals the checksum of checkpoints it spoils.
-target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main ZLIB::ZLIB)
+target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main)
 gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
 
 # VTK export: the writer compiled in directly; tests/check_vtk.py (python3's

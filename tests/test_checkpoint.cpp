@@ -2,9 +2,11 @@
 // field survives the round trip, and anything but a whole, valid checkpoint is
 // refused with an error naming the place.
 #include <gtest/gtest.h>
-#include <zlib.h>
 
 #include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -276,14 +278,14 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
 // A length prefix of 2^60 in a checkpoint whose checksum is right: refused from
 // the bytes left, before anything is allocated.
 TEST(CheckpointRefuses, AHugeCountWithoutAllocating) {
-  std::string b = small_checkpoint();
-  // The application string's length: after the 24-byte header and the section name.
-  const std::size_t at = 24 + 8 + std::string("application").size();
+  const std::string whole = small_checkpoint();
+  std::string payload = whole.substr(24, whole.size() - 28);
+  // The application string's length: after its section name.
+  const std::size_t at = 8 + std::string("application").size();
   const std::uint64_t huge = std::uint64_t(1) << 60;
-  std::memcpy(b.data() + at, &huge, sizeof huge);
-  const auto crc = std::uint32_t(crc32_z(0, reinterpret_cast<const Bytef*>(b.data()), b.size() - 4));
-  std::memcpy(b.data() + b.size() - 4, &crc, 4);
-  const std::string e = decode_error(b);
+  std::memcpy(payload.data() + at, &huge, sizeof huge);
+  ASSERT_EQ(decode_error(seal_checkpoint(whole.substr(24, whole.size() - 28))), "");  // the framing is right
+  const std::string e = decode_error(seal_checkpoint(payload));
   EXPECT_NE(e.find("application: claims 1152921504606846976 entries"), std::string::npos) << e;
 }
 
@@ -297,6 +299,39 @@ TEST(Checkpoint, RestoreRefusesAStateThatDoesNotFit) {
   s.integrator.per_particle.clear();
   EXPECT_THROW(explicit_sim.restore(s), std::invalid_argument);  // verlet carries nothing
   EXPECT_EQ(explicit_sim.steps_taken(), 0);
+}
+
+}  // namespace
+
+namespace {
+
+// The fuzzer's seeds (payloads of checkpoints psys run wrote) decode, and every
+// saved fuzzer input is decoded or refused, never anything else.
+TEST(CheckpointFuzzSeeds, DecodeOrAreRefused) {
+  const std::filesystem::path fuzz = std::filesystem::path(PSYS_SOURCE_DIR) / "tests" / "fuzz";
+  auto read = [](const std::filesystem::path& p) {
+    std::ifstream in(p, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  };
+  int seeds = 0;
+  for (const auto& f : std::filesystem::directory_iterator(fuzz / "corpus_checkpoint")) {
+    SCOPED_TRACE(f.path().string());
+    const std::string framed = seal_checkpoint(read(f.path()));
+    const Checkpoint c = decode_checkpoint(framed, f.path().string());
+    EXPECT_EQ(encode_checkpoint(c), framed);
+    EXPECT_GT(c.scene.particles.size(), 0);
+    ++seeds;
+  }
+  EXPECT_GE(seeds, 3);
+  const auto saved = fuzz / "regressions_checkpoint";
+  if (std::filesystem::exists(saved))
+    for (const auto& f : std::filesystem::directory_iterator(saved)) {
+      SCOPED_TRACE(f.path().string());
+      try {
+        decode_checkpoint(seal_checkpoint(read(f.path())), f.path().string());
+      } catch (const SceneError&) {
+      }
+    }
 }
 
 }  // namespace

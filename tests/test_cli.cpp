@@ -177,12 +177,15 @@ TEST_F(Cli, BadInputExitsTwoAndWritesNothing) {
      "springs": [{"i": 0, "j": 4294967297}]})");
   const std::string wrong_type = write("type.json", R"({"version": 1, "particles": [{"x": "0, 0"}]})");
   const std::string no_version = write("noversion.json", R"({"particles": [{"x": [0, 0]}]})");
+  const std::string vast = write("vast.json", "{");
+  fs::resize_file(vast, std::uintmax_t(1) << 40);  // 1 TiB, sparse: refused from its size, never read
   const std::vector<BadRun> cases = {
       {"run " + deep, {"deep.json", "particles[0]", "expected an object"}},
       {"run " + latin1, {"latin1.json", "malformed JSON", "UTF-8"}},
       {"run " + far_index, {"index.json", "springs[0].j", "particle 4294967297 does not exist"}},
       {"run " + wrong_type, {"type.json", "particles[0].x", "expected [x, y], found a string"}},
       {"run " + no_version, {"noversion.json", "version", "missing"}},
+      {"run " + vast, {"vast.json", "a 1024 GiB scene file", "available"}},
       {"run octagon --dt 1e-12", {"octagon", "parameters.time_step", "outside [1e-9, 10] s"}},
       {"run octagon --dt 1000", {"parameters.time_step", "outside"}},
       {"run jelly --n 40000 --integrator implicit-euler --max-memory 0.01", {"jelly", "GiB", "--max-memory"}},

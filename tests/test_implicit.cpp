@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <limits>
 #include <map>
 #include <numbers>
 #include <optional>
@@ -951,6 +952,22 @@ TEST(ImplicitConvergence, IterationCapIsReportedAndCanStopTheRun) {
     EXPECT_TRUE(bit_identical(sim.scene().particles.x, s.particles.x));
     EXPECT_FALSE(sim.step());
   }
+}
+
+// A solve that ends with a non-finite residual (here a NaN mass, which no
+// scene file can give, poisons the matrix) stops the run as a divergence,
+// whatever require_convergence says, and the message names it.
+TEST(ImplicitEuler, ADivergedSolveIsABlowUp) {
+  Scene s = spinning_jelly(0.01, 1000);
+  s.particles.mass[5] = std::numeric_limits<double>::quiet_NaN();
+  SimulationOptions o;
+  o.integrator = IntegratorKind::implicit_euler;
+  Simulation sim(s, o);
+  EXPECT_FALSE(sim.step()) << "a NaN system was solved as if it were fine";
+  ASSERT_TRUE(sim.blow_up().has_value());
+  EXPECT_NE(sim.blow_up()->reason.find("CG diverged"), std::string::npos) << sim.blow_up()->reason;
+  EXPECT_NE(describe(*sim.blow_up()).find("blow-up at step 1"), std::string::npos) << describe(*sim.blow_up());
+  EXPECT_EQ(sim.steps_taken(), 0);
 }
 
 // ---------------------------------------------------------------------------------

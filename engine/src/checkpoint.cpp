@@ -359,18 +359,22 @@ SimulationState read_state(Reader& r, std::int64_t particles) {
 static std::string encode_checkpoint(const Scene& scene, const SimulationOptions& options, const SimulationState& state,
                                      std::string_view application) {
   Writer w;
-  w.bytes().append(kMagic, sizeof kMagic);
-  w.pod(std::uint32_t(kCheckpointFormatVersion));
-  w.pod(kByteOrderMarker);
-  w.pod(std::uint64_t(0));  // payload size, filled in below
   w.section("application");
   w.str(application);
   write_scene(w, scene);
   write_options(w, options);
   write_state(w, state);
+  return seal_checkpoint(w.bytes());
+}
+
+std::string seal_checkpoint(std::string_view payload) {
+  Writer w;
+  w.bytes().append(kMagic, sizeof kMagic);
+  w.pod(std::uint32_t(kCheckpointFormatVersion));
+  w.pod(kByteOrderMarker);
+  w.pod(std::uint64_t(payload.size()));
+  w.bytes().append(payload);
   std::string& out = w.bytes();
-  const std::uint64_t payload = out.size() - kHeaderBytes;
-  std::memcpy(out.data() + 16, &payload, sizeof payload);
   const std::uint32_t crc = crc32_of(out);
   out.append(reinterpret_cast<const char*>(&crc), sizeof crc);
   return std::move(out);

@@ -95,7 +95,17 @@ bool Simulation::step() {
     solver_.cg_iterations += r->cg_iterations;
     solver_.max_cg_iterations = std::max(solver_.max_cg_iterations, r->cg_iterations);
     solver_.newton_iterations += r->newton_iterations;
-    solver_.worst_residual = std::max(solver_.worst_residual, r->relative_residual);
+    if (!(r->relative_residual <= solver_.worst_residual)) solver_.worst_residual = r->relative_residual;  // NaN too
+    // A solve that diverged (its residual overflowed) is what went wrong first,
+    // whatever particle the check found.
+    if (!std::isfinite(r->relative_residual)) {
+      const std::string diverged = "CG diverged (relative residual " + std::to_string(r->relative_residual) +
+                                   " after " + std::to_string(r->cg_iterations) + " iterations)";
+      if (blow_up_)
+        blow_up_->reason += "; " + diverged;
+      else
+        blow_up_ = stop_without_particle(diverged);
+    }
     if (!r->converged) {
       ++solver_.unconverged_steps;
       if (options_.require_convergence && !blow_up_)

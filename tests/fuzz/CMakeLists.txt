@@ -4,3 +4,10 @@ psys_target_defaults(psys_fuzz_scene)
 target_compile_options(psys_fuzz_scene PRIVATE -fsanitize=fuzzer)
 target_link_options(psys_fuzz_scene PRIVATE -fsanitize=fuzzer)
 target_link_libraries(psys_fuzz_scene PRIVATE psys::engine)
+
+# The checkpoint decoder's fuzzer: inputs are payloads, framed by the target.
+add_executable(psys_fuzz_checkpoint fuzz_checkpoint.cpp)
+psys_target_defaults(psys_fuzz_checkpoint)
+target_compile_options(psys_fuzz_checkpoint PRIVATE -fsanitize=fuzzer)
+target_link_options(psys_fuzz_checkpoint PRIVATE -fsanitize=fuzzer)
+target_link_libraries(psys_fuzz_checkpoint PRIVATE psys::engine)

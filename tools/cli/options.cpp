@@ -61,14 +61,14 @@ SimulationOptions engine_options(const EngineArgs& a) {
 }
 
 std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator) {
-  // Per element, from the arrays each keeps: the scene's own, the force system's
-  // incidence lists and scratch, the last good state and the integrator's vectors;
-  // the implicit step adds its matrix blocks, Jacobian blocks and CG vectors.
-  // Measured against the peak RSS of jelly and gas runs at 100k: within 30%.
+  // Bytes per element, fitted to the peak RSS of 100k-particle runs (psys run
+  // ... --steps 5 under /usr/bin/time): jelly (4 springs and 2 triangles per
+  // particle) 230 MB implicit and 60 MB symplectic, gas (repulsion, about 12
+  // partners each) 199 MB implicit and 29 MB verlet. Denser repulsion needs more.
   const bool implicit = integrator == IntegratorKind::implicit_euler;
-  const std::uint64_t per_particle = implicit ? 1200 : 400;
-  const std::uint64_t per_spring = implicit ? 400 : 80;
-  const std::uint64_t per_triangle = implicit ? 900 : 100;
+  const std::uint64_t per_particle = (implicit ? 600 : 250) + (scene.toggles.repulsion ? (implicit ? 1400 : 50) : 0);
+  const std::uint64_t per_spring = implicit ? 250 : 60;
+  const std::uint64_t per_triangle = implicit ? 350 : 50;
   return std::uint64_t(scene.particles.size()) * per_particle + std::uint64_t(scene.springs.size()) * per_spring +
          std::uint64_t(scene.triangles.size()) * per_triangle;
 }

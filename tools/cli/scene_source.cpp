@@ -1,5 +1,8 @@
 #include "cli/scene_source.hpp"
 
+#include "cli/options.hpp"
+#include "cli/outputs.hpp"
+
 #include <charconv>
 #include <cmath>
 #include <filesystem>
@@ -9,6 +12,16 @@ namespace psys::cli {
 Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides, const PresetOptions& options) {
   if (std::filesystem::exists(arg)) {
     if (options.n) throw SceneError("--n", "", "sizes a preset, not a scene file (" + arg + ")");
+    // Parsing holds the text and its JSON tree: about 8 times the file at its
+    // peak (a 110 MB jelly of 200k particles peaks at 865 MB).
+    std::error_code ec;
+    const std::uintmax_t bytes = std::filesystem::file_size(arg, ec);
+    const std::uint64_t have = available_memory_bytes();
+    if (!ec && double(bytes) * 8.0 > double(have))
+      throw SceneError(arg, "",
+                       "a " + measured(double(bytes) / double(1 << 30), 4) +
+                           " GiB scene file needs about 8 times that to read, more than the " +
+                           measured(double(have) / double(1 << 30), 3) + " GiB available");
     return load_scene_file(arg, overrides);
   }
   std::optional<Scene> preset;

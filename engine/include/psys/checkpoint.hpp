@@ -39,6 +39,9 @@ std::string encode_checkpoint(const Simulation& sim, std::string_view applicatio
 // The same from the parts (tools, and tests that need a checkpoint of a state no
 // simulation would reach).
 std::string encode_checkpoint(const Checkpoint& c);
+// The framing around a payload: header, payload, CRC. encode_checkpoint ends with
+// it; the fuzzer and tests use it to reach the payload's checks past the checksum.
+std::string seal_checkpoint(std::string_view payload);
 // Throws SceneError("<source>", "<section>", ...) for anything but a whole, valid
 // checkpoint of this format version.
 Checkpoint decode_checkpoint(std::string_view bytes, const std::string& source);

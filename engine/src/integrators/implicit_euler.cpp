@@ -70,7 +70,8 @@ void ImplicitEuler::step(const StepContext& c) {
   auto record = [&](const CgStats& s) {
     report_.cg_iterations += s.iterations;
     ++report_.newton_iterations;
-    report_.relative_residual = std::max(report_.relative_residual, s.relative_residual);
+    // The worst residual, NaN included (std::max would drop a NaN that comes second).
+    if (!(s.relative_residual <= report_.relative_residual)) report_.relative_residual = s.relative_residual;
     report_.converged = report_.converged && s.converged;
   };
 
