@@ -354,30 +354,59 @@ SimulationState read_state(Reader& r, std::int64_t particles) {
   return s;
 }
 
+// The header with a zero payload size; finish() fills it in and appends the CRC.
+void begin_frame(Writer& w) {
+  w.bytes().append(kMagic, sizeof kMagic);
+  w.pod(std::uint32_t(kCheckpointFormatVersion));
+  w.pod(kByteOrderMarker);
+  w.pod(std::uint64_t(0));
+}
+
+std::string finish_frame(Writer& w) {
+  std::string& out = w.bytes();
+  const std::uint64_t payload = out.size() - kHeaderBytes;
+  std::memcpy(out.data() + 16, &payload, sizeof payload);
+  const std::uint32_t crc = crc32_of(out);
+  out.append(reinterpret_cast<const char*>(&crc), sizeof crc);
+  return std::move(out);
+}
+
+// Bytes of the arrays, so that the buffer is allocated once: at a million
+// particles a growing string spends more time copying and faulting in pages
+// than the rest of the encoding.
+std::size_t array_bytes(const Scene& s, const SimulationState& st) {
+  const auto& p = s.particles;
+  std::size_t n = p.x.size() * (2 * sizeof(Vec2) + 3 * sizeof(double) + 1 + sizeof(Index));
+  n += s.springs.ij.size() * (sizeof(std::array<Index, 2>) + 3 * sizeof(double));
+  n += s.triangles.ijk.size() * (sizeof(std::array<Index, 3>) + 2 * sizeof(double));
+  n += s.planes.normal.size() * (sizeof(Vec2) + 4 * sizeof(double));
+  n += s.drags.particle.size() * (sizeof(Index) + 2 * sizeof(double) + 8);
+  for (const auto& path : s.drags.path) n += path.size() * sizeof(Keyframe);
+  for (const auto& a : st.integrator.per_particle) n += a.size() * sizeof(Vec2) + 8;
+  return n + st.integrator.scalars.size() * sizeof(double);
+}
+
 }  // namespace
 
 static std::string encode_checkpoint(const Scene& scene, const SimulationOptions& options, const SimulationState& state,
                                      std::string_view application) {
   Writer w;
+  w.bytes().reserve(kHeaderBytes + application.size() + array_bytes(scene, state) + 4096 + kTrailerBytes);
+  begin_frame(w);
   w.section("application");
   w.str(application);
   write_scene(w, scene);
   write_options(w, options);
   write_state(w, state);
-  return seal_checkpoint(w.bytes());
+  return finish_frame(w);
 }
 
 std::string seal_checkpoint(std::string_view payload) {
   Writer w;
-  w.bytes().append(kMagic, sizeof kMagic);
-  w.pod(std::uint32_t(kCheckpointFormatVersion));
-  w.pod(kByteOrderMarker);
-  w.pod(std::uint64_t(payload.size()));
+  w.bytes().reserve(kHeaderBytes + payload.size() + kTrailerBytes);
+  begin_frame(w);
   w.bytes().append(payload);
-  std::string& out = w.bytes();
-  const std::uint32_t crc = crc32_of(out);
-  out.append(reinterpret_cast<const char*>(&crc), sizeof crc);
-  return std::move(out);
+  return finish_frame(w);
 }
 
 std::string encode_checkpoint(const Simulation& sim, std::string_view application) {

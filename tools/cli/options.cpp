@@ -4,12 +4,62 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <sstream>
 
 #include <unistd.h>
 
 #include "cli/outputs.hpp"
+#include "cli/scene_source.hpp"
 
 namespace psys::cli {
+
+void add_scene_options(CLI::App& sub, SceneArgs& a) {
+  sub.add_option("--n", a.n, "Particle count of a sized preset (jelly, gas, bodies)");
+  sub.add_option("--dt", a.dt, "Time step h [s] (default: the scene's time_step)");
+  sub.add_option("--external", a.external, "External force: none|center|gravity (default: the scene's)");
+  sub.add_option("--collisions", a.collisions, "Plane collisions: none|force|impulse (default: the scene's)");
+  sub.add_option("--area", a.area, "Triangle area forces: on|off (default: the scene's)");
+  sub.add_option("--repulsion", a.repulsion, "Radius-limited repulsion: on|off (default: the scene's)");
+  sub.add_option("--set", a.sets, "KEY=VALUE: set a scene parameter (repeatable; see psys run --help-parameters)")
+      ->allow_extra_args(false);  // one KEY=VALUE per --set, so SCENE can follow
+}
+
+bool parse_on_off(const std::string& option, const std::string& value) {
+  if (value == "on") return true;
+  if (value == "off") return false;
+  bad_option(option, "expected on or off, got \"" + value + "\"");
+}
+
+void check_dt_option(const std::optional<double>& dt) {
+  if (dt && !(std::isfinite(*dt) && *dt > 0)) bad_option("--dt", "must be a positive finite number");
+}
+
+std::pair<int, int> parse_size(const std::string& option, const std::string& text, int min_w, int min_h) {
+  int w = 0, h = 0;
+  char x = 0;
+  std::istringstream in(text);
+  if (!(in >> w >> x >> h) || x != 'x' || !in.eof() || w < min_w || h < min_h || w > 16384 || h > 16384)
+    bad_option(option, "expected WxH with " + std::to_string(min_w) + " <= W <= 16384 and " + std::to_string(min_h) +
+                           " <= H <= 16384, got \"" + text + "\"");
+  return {w, h};
+}
+
+Scene load_scene_args(const SceneArgs& a) {
+  check_dt_option(a.dt);
+  ParameterOverrides overrides;
+  for (const auto& s : a.sets) overrides.push_back(parse_override(s));
+  if (a.dt) overrides.emplace_back("time_step", *a.dt);
+  Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
+  if (!a.external.empty())
+    scene.toggles.external = parse_choice<ExternalForce>(
+        "--external", a.external, std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
+  if (!a.collisions.empty())
+    scene.toggles.collisions = parse_choice<CollisionMode>(
+        "--collisions", a.collisions, std::array{CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
+  if (!a.area.empty()) scene.toggles.area = parse_on_off("--area", a.area);
+  if (!a.repulsion.empty()) scene.toggles.repulsion = parse_on_off("--repulsion", a.repulsion);
+  return scene;
+}
 
 void add_engine_options(CLI::App& sub, EngineArgs& a) {
   sub.add_flag("--pin-threads", a.pin_threads, "Pin each worker thread to its own CPU");
@@ -83,14 +133,22 @@ std::uint64_t available_memory_bytes() {
   return std::uint64_t(sysconf(_SC_PHYS_PAGES)) * std::uint64_t(sysconf(_SC_PAGESIZE));
 }
 
+void refuse_too_dense(const Scene& scene, const std::string& source) {
+  try {
+    (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
+  } catch (const TooManyPairs& e) {
+    throw SceneError(source, "", e.what());
+  }
+}
+
 void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,
-                    const std::string& source) {
+                    const std::string& source, int copies) {
   const double h = scene.params.time_step;
   if (h < 1e-9 || h > 10.0)
     throw SceneError(source, "parameters.time_step",
                      "time step " + measured(h) + " s is outside [1e-9, 10] s (a step that size is a typo)");
   if (steps > std::int64_t(1e12)) throw SceneError(source, "", std::to_string(steps) + " steps: more than 10^12");
-  const std::uint64_t need = estimated_run_bytes(scene, integrator);
+  const std::uint64_t need = estimated_run_bytes(scene, integrator) * std::uint64_t(copies);
   const std::uint64_t have =
       max_memory_gib > 0 ? std::uint64_t(max_memory_gib * double(1 << 30)) : available_memory_bytes();
   if (need > have)

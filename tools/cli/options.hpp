@@ -4,6 +4,7 @@
 
 #include <CLI/CLI.hpp>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,26 @@ inline IntegratorKind parse_integrator_option(const std::string& option, const s
   return parse_choice<IntegratorKind>(option, name, kAllIntegrators);
 }
 
+// The scene a command works on and the changes the command line makes to it
+// (psys run, psys view). SCENE itself is each command's own positional.
+struct SceneArgs {
+  std::string scene;
+  std::optional<Index> n;
+  std::optional<double> dt;
+  std::vector<std::string> sets;
+  std::string external, collisions, area, repulsion;  // empty: as the scene says
+};
+// --n, --dt, --external, --collisions, --area, --repulsion and --set.
+void add_scene_options(CLI::App& sub, SceneArgs& a);
+// SCENE (a preset or a scene file) with --n, --set, --dt and the toggles applied;
+// SceneError naming the file or the option otherwise.
+Scene load_scene_args(const SceneArgs& a);
+bool parse_on_off(const std::string& option, const std::string& value);
+// --dt, if given: a positive finite number.
+void check_dt_option(const std::optional<double>& dt);
+// "WxH" with min_w <= W <= 16384 and min_h <= H <= 16384.
+std::pair<int, int> parse_size(const std::string& option, const std::string& text, int min_w, int min_h);
+
 // How the engine runs, whatever is simulated (psys run and psys scale): thread
 // pinning, reordering, task sizes and the implicit step's settings. The thread
 // count is each command's own (one value for run, a list for scale).
@@ -56,9 +77,13 @@ SimulationOptions engine_options(const EngineArgs& a);
 // more than 10^12 steps, or a scene whose simulation would need more memory than
 // the machine has available (an estimate from its element counts and the
 // integrator) are refused with SceneError naming `source`. `max_memory_gib` > 0
-// replaces what the machine has available (--max-memory).
+// replaces what the machine has available (--max-memory). `copies`: how many
+// such simulations the caller holds at once (the viewer keeps one to reset to).
 void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,
-                    const std::string& source);
+                    const std::string& source, int copies = 1);
+// A scene packed too densely for the repulsion's pair sweep (TooManyPairs) is
+// bad input: SceneError naming `source`.
+void refuse_too_dense(const Scene& scene, const std::string& source);
 // Bytes a simulation of this scene holds while it runs, roughly (at least).
 std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator);
 // MemAvailable of /proc/meminfo, or the physical memory where that is missing.

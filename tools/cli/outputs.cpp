@@ -201,6 +201,13 @@ void write_final_csv(const std::filesystem::path& path, const Particles& p) {
   sync_directory(path.parent_path());
 }
 
+nlohmann::ordered_json toggles_json(const Toggles& t) {
+  return {{"external", to_string(t.external)},
+          {"collisions", to_string(t.collisions)},
+          {"area", t.area},
+          {"repulsion", t.repulsion}};
+}
+
 std::string measured(double v, int digits) {
   char buf[40];
   std::snprintf(buf, sizeof buf, "%.*g", digits, v);

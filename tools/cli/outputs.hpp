@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
 
@@ -66,6 +67,9 @@ void write_energy_row(CsvFile& f, std::int64_t step, double t, const EnergyBreak
 void write_trajectory_rows(CsvFile& f, const Particles& p, std::int64_t step, double t);
 // final.csv: `id,x,y,vx,vy`, written atomically.
 void write_final_csv(const std::filesystem::path& path, const Particles& p);
+
+// {"external", "collisions", "area", "repulsion"} for summary.json and view.json.
+nlohmann::ordered_json toggles_json(const Toggles& t);
 
 // A measured value in 6 significant digits (timings, shares: not state to read
 // back), or 9 with `digits`.

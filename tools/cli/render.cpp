@@ -1,5 +1,7 @@
 #include "cli/render.hpp"
 
+#include "cli/palette.hpp"
+
 #include <cairo.h>
 #include <fcntl.h>
 #include <spawn.h>
@@ -27,26 +29,8 @@ namespace psys::cli {
 
 namespace {
 
-struct Rgb {
-  double r, g, b;
-};
-constexpr Rgb kBackground{1.0, 1.0, 1.0};
-constexpr Rgb kWallFill{0.93, 0.93, 0.94};  // the side of a plane no particle may enter
-constexpr Rgb kWallHatch{0.62, 0.62, 0.66};
-constexpr Rgb kWallLine{0.25, 0.25, 0.28};
-constexpr Rgb kSpring{0.55, 0.55, 0.55};
-constexpr Rgb kParticle{0.10, 0.50, 0.45};  // teal: apart from the strain's blue and red
-constexpr Rgb kParticleEdge{0.04, 0.30, 0.27};
-constexpr Rgb kLocked{0.30, 0.30, 0.34};
-constexpr Rgb kLockedEdge{0.0, 0.0, 0.0};
-constexpr Rgb kDrag{0.95, 0.45, 0.0};
-constexpr Rgb kForce{0.50, 0.12, 0.75};
-constexpr Rgb kCompressed{0.20, 0.40, 0.95};
-constexpr Rgb kStretched{0.92, 0.18, 0.12};
-constexpr Rgb kCaption{0.08, 0.08, 0.08};
-
-constexpr double kStrainFull = 0.3;  // |A/A0 - 1| at which a triangle has the full colour
-constexpr int kStrainLevels = 16;    // colour levels on each side of rest (triangles are batched by level)
+using namespace palette;
+constexpr int kStrainLevels = 16;  // colour levels on each side of rest (triangles are batched by level)
 constexpr double kWallWidth = 2.0, kSpringWidth = 1.0, kForceWidth = 1.5;  // [px]
 
 void set_colour(cairo_t* cr, const Rgb& c) { cairo_set_source_rgb(cr, c.r, c.g, c.b); }
@@ -126,9 +110,7 @@ class DiscPaths {
   std::array<std::vector<Px>, kMaxVertices + 1> unit_;
 };
 
-// At most one force arrow per this many pixels of image: beyond, only every k-th
-// particle gets one (arrows of a crowd overlap into a blur, and cost).
-constexpr int kPixelsPerArrow = 256;
+// kPixelsPerArrow (palette.hpp): arrows of a crowd overlap into a blur, and cost.
 constexpr double kMinDotAlpha = 0.25;  // a sub-pixel particle is at least this opaque
 
 }  // namespace

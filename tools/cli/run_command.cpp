@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <sstream>
+#include <tuple>
 
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
@@ -60,18 +61,14 @@ class StopOnSignals {
 };
 
 struct RunArgs {
-  std::string scene;
+  SceneArgs s;
   std::string integrator = "symplectic-euler";
-  std::optional<double> dt;
   std::optional<std::int64_t> steps;
   std::optional<double> duration;
-  std::string external, collisions, area, repulsion;  // empty: as the scene says
-  std::vector<std::string> sets;
   int threads = 0;
   std::string out;
   std::int64_t every = 0;
   std::int64_t energy_every = 1;
-  std::optional<Index> n;
   EngineArgs engine;
   bool quiet = false;
   bool help_parameters = false;
@@ -86,12 +83,6 @@ struct RunArgs {
   std::vector<std::string> given;     // the options given on the command line
   bool was_given(const std::string& name) const { return std::find(given.begin(), given.end(), name) != given.end(); }
 };
-
-bool parse_on_off(const std::string& option, const std::string& value) {
-  if (value == "on") return true;
-  if (value == "off") return false;
-  bad_option(option, "expected on or off, got \"" + value + "\"");
-}
 
 void print_parameters() {
   std::cout << "Scene parameters (scene files: \"parameters\"; command line: --set NAME=VALUE):\n";
@@ -228,7 +219,7 @@ int run(const RunArgs& a) {
   const bool resuming = !a.resume.empty();
   // Options first.
   if (resuming) refuse_with_resume(a);
-  if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
+  check_dt_option(a.s.dt);
   if (a.steps && *a.steps < 0) bad_option("--steps", "must be >= 0");
   if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
     bad_option("--duration", "must be a non-negative finite number");
@@ -241,13 +232,7 @@ int run(const RunArgs& a) {
   if (a.frame_every < 0) bad_option("--frame-every", "must be >= 0 (0: every 1/30 s of simulated time)");
   if (a.fps < 1 || a.fps > 240) bad_option("--fps", "must be in [1, 240]");
   OutputPlan plan;
-  {
-    char x = 0;
-    std::istringstream in(a.render_size);
-    if (!(in >> plan.render_w >> x >> plan.render_h) || x != 'x' || !in.eof() || plan.render_w < 16 ||
-        plan.render_h < 16 || plan.render_w > 16384 || plan.render_h > 16384)
-      bad_option("--render-size", "expected WxH with 16 <= W, H <= 16384, got \"" + a.render_size + "\"");
-  }
+  std::tie(plan.render_w, plan.render_h) = parse_size("--render-size", a.render_size, 16, 16);
   if (!a.video.empty()) {
     const std::string ext = std::filesystem::path(a.video).extension().string();
     if (ext != ".mp4" && ext != ".gif") bad_option("--video", "must end in .mp4 or .gif, got \"" + a.video + "\"");
@@ -263,7 +248,7 @@ int run(const RunArgs& a) {
 
   // The scene and where the run starts: a scene argument at step 0, or a checkpoint.
   Scene scene;
-  std::string source = a.scene;
+  std::string source = a.s.scene;
   std::optional<SimulationState> state;
   std::optional<ResumePoint> resume;
   std::int64_t steps = 0;
@@ -303,9 +288,9 @@ int run(const RunArgs& a) {
       opts.integrator = parse_integrator_option("--integrator", a.integrator);
       if (opts.integrator != c.options.integrator) state->integrator = IntegratorState{};  // starts cold
     }
-    if (a.dt) scene.params.time_step = *a.dt;
-    if (a.dt || a.was_given("--integrator"))
-      std::cerr << "psys: note: resuming with " << (a.dt ? "--dt " : "")
+    if (a.s.dt) scene.params.time_step = *a.s.dt;
+    if (a.s.dt || a.was_given("--integrator"))
+      std::cerr << "psys: note: resuming with " << (a.s.dt ? "--dt " : "")
                 << (a.was_given("--integrator") ? "--integrator " : "")
                 << "changed: the run goes on from the checkpoint's state but is no longer a continuation of it\n";
     if (a.was_given("--checkpoint-every")) plan.checkpoint_every = a.checkpoint_every;
@@ -324,18 +309,7 @@ int run(const RunArgs& a) {
     resume = std::move(r);
   } else {
     opts.integrator = parse_integrator_option("--integrator", a.integrator);
-    ParameterOverrides overrides;
-    for (const auto& s : a.sets) overrides.push_back(parse_override(s));
-    if (a.dt) overrides.emplace_back("time_step", *a.dt);
-    scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
-    if (!a.external.empty())
-      scene.toggles.external = parse_choice<ExternalForce>(
-          "--external", a.external, std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
-    if (!a.collisions.empty())
-      scene.toggles.collisions = parse_choice<CollisionMode>(
-          "--collisions", a.collisions, std::array{CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
-    if (!a.area.empty()) scene.toggles.area = parse_on_off("--area", a.area);
-    if (!a.repulsion.empty()) scene.toggles.repulsion = parse_on_off("--repulsion", a.repulsion);
+    scene = load_scene_args(a.s);
     plan.dir = a.out;
     plan.every = a.every;
     plan.energy_every = a.energy_every;
@@ -353,7 +327,7 @@ int run(const RunArgs& a) {
   if (a.duration) steps = std::llround(*a.duration / h);
   if (!resuming && !a.steps && !a.duration) steps = 1000;
   if (a.duration && double(steps) > 1e12) bad_option("--duration", "needs more than 10^12 steps at this dt");
-  check_run_size(scene, opts.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.scene);
+  check_run_size(scene, opts.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.s.scene);
   if (!resuming)
     plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
 
@@ -374,7 +348,7 @@ int run(const RunArgs& a) {
     try {
       e0 = sim.energy();  // also the first pair sweep: a scene packed too densely is refused here
     } catch (const TooManyPairs& e) {
-      throw SceneError(a.scene, "", e.what());
+      throw SceneError(a.s.scene, "", e.what());
     }
   }
 
@@ -576,10 +550,7 @@ int run(const RunArgs& a) {
     s["triangles"] = sc.triangles.size();
     s["planes"] = sc.planes.size();
     s["drag_springs"] = sc.drags.size();
-    s["toggles"] = {{"external", to_string(sc.toggles.external)},
-                    {"collisions", to_string(sc.toggles.collisions)},
-                    {"area", sc.toggles.area},
-                    {"repulsion", sc.toggles.repulsion}};
+    s["toggles"] = toggles_json(sc.toggles);
     s["threads"] = sim.threads();
     s["reorders"] = sim.reorders();
     if (frames > 0)
@@ -666,19 +637,12 @@ int run(const RunArgs& a) {
 Command add_run_command(CLI::App& app) {
   auto a = std::make_shared<RunArgs>();
   CLI::App* sub = app.add_subcommand("run", "Run a simulation (SCENE: a preset name or a scene file)");
-  sub->add_option("SCENE", a->scene, "Preset name (see `psys scene --list`) or scene file (.json)");
-  sub->add_option("--n", a->n, "Particle count of a sized preset (jelly)");
+  sub->add_option("SCENE", a->s.scene, "Preset name (see `psys scene --list`) or scene file (.json)");
   sub->add_option("--integrator", a->integrator, "euler|symplectic-euler|midpoint|verlet|implicit-euler")
       ->capture_default_str();
-  sub->add_option("--dt", a->dt, "Time step h [s] (default: the scene's time_step)");
+  add_scene_options(*sub, a->s);
   auto* steps = sub->add_option("--steps", a->steps, "Number of steps (default 1000)");
   sub->add_option("--duration", a->duration, "Simulated time [s], rounded to whole steps")->excludes(steps);
-  sub->add_option("--external", a->external, "External force: none|center|gravity (default: the scene's)");
-  sub->add_option("--collisions", a->collisions, "Plane collisions: none|force|impulse (default: the scene's)");
-  sub->add_option("--area", a->area, "Triangle area forces: on|off (default: the scene's)");
-  sub->add_option("--repulsion", a->repulsion, "Radius-limited repulsion: on|off (default: the scene's)");
-  sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable; see --help-parameters)")
-      ->allow_extra_args(false);  // one KEY=VALUE per --set, so SCENE can follow
   sub->add_flag("--help-parameters", a->help_parameters, "List the scene parameters and exit");
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
   add_engine_options(*sub, a->engine);
@@ -709,7 +673,7 @@ Command add_run_command(CLI::App& app) {
                   "from the checkpoint's step on, without frames");
   sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
   sub->callback([a, sub] {
-    if (a->scene.empty() && !a->help_parameters && a->resume.empty()) throw CLI::RequiredError("SCENE");
+    if (a->s.scene.empty() && !a->help_parameters && a->resume.empty()) throw CLI::RequiredError("SCENE");
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) a->given.push_back(o->get_name());
   });

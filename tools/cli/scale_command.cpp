@@ -143,11 +143,7 @@ int scale(const ScaleArgs& a) {
     const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
     for (IntegratorKind k : integrators)
       check_run_size(scene, k, a.steps + a.warmup, a.engine.max_memory_gib, a.scene + " --n " + std::to_string(n));
-    try {
-      (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
-    } catch (const TooManyPairs& e) {
-      throw SceneError(a.scene, "--n " + std::to_string(n), e.what());
-    }
+    refuse_too_dense(scene, a.scene + " --n " + std::to_string(n));
   }
   const std::filesystem::path out =
       a.out.empty() ? std::filesystem::path("out") / ("scale-" + a.scene + ".csv") : std::filesystem::path(a.out);
