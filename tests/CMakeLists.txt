@@ -57,3 +57,15 @@ foreach(mode find_package subdirectory)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cmake_consumer/check.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR} ${mode})
   set_tests_properties(cmake_consumer_${mode} PROPERTIES PASS_REGULAR_EXPRESSION "consumer ok" TIMEOUT 600)
 endforeach()
+
+# The viewer (psys view) under Xvfb, driven by xdotool; skips where either is
+# missing or psys was built without the viewer. Each test spawns its own X server.
+if(TARGET psys)
+  add_executable(psys_viewer_tests test_viewer.cpp)
+  psys_target_defaults(psys_viewer_tests)
+  target_compile_definitions(psys_viewer_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>")
+  target_link_libraries(psys_viewer_tests PRIVATE PkgConfig::CAIRO GTest::gtest_main nlohmann_json::nlohmann_json)
+  add_dependencies(psys_viewer_tests psys)
+  # Serial: X servers, a software renderer and a paced simulation want the CPUs to themselves.
+  gtest_discover_tests(psys_viewer_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE)
+endif()

@@ -18,3 +18,6 @@ target_link_libraries(psys PRIVATE psys::engine CLI11::CLI11 nlohmann_json::nloh
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
 target_link_libraries(psys PRIVATE PkgConfig::CAIRO)
+
+# The interactive viewer (psys view), optional: see viewer/viewer.cmake.
+include(${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer.cmake)

@@ -6,7 +6,8 @@ set -euo pipefail
 packages=(cmake g++ ninja-build pkg-config
           libeigen3-dev libtbb-dev libcli11-dev nlohmann-json3-dev
           libgtest-dev libbenchmark-dev libnanoflann-dev libcairo2-dev zlib1g-dev
-          python3 python3-matplotlib python3-scipy libbenchmark-tools)
+          python3 python3-matplotlib python3-scipy libbenchmark-tools
+          libglfw3-dev libimgui-dev libgl-dev xvfb xauth xdotool)
 
 missing=()
 for p in "${packages[@]}"; do

@@ -23,5 +23,7 @@ Command add_run_command(CLI::App& app);
 Command add_scene_command(CLI::App& app);
 Command add_scale_command(CLI::App& app);
 Command add_stability_command(CLI::App& app);
+// tools/viewer: the interactive viewer, or a stub that says it was not built.
+Command add_view_command(CLI::App& app);
 
 }  // namespace psys::cli

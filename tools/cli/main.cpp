@@ -21,6 +21,7 @@ int main(int argc, char** argv) {
   add(add_scene_command);
   add(add_scale_command);
   add(add_stability_command);
+  add(add_view_command);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
