@@ -121,42 +121,7 @@ TEST(Checkpoint, EveryFieldSurvives) {
   Simulation sim(s, o);
   for (int i = 0; i < 3; ++i) ASSERT_TRUE(sim.step());
   const Checkpoint c = decode_checkpoint(encode_checkpoint(sim, ""), "mem");
-  const Scene& a = c.scene;
-  const Scene& b = sim.scene();
-  EXPECT_EQ(a.name, b.name);
-  for (const auto& p : parameter_table()) EXPECT_EQ(a.params.*(p.member), b.params.*(p.member)) << p.name;
-  EXPECT_EQ(a.toggles.external, b.toggles.external);
-  EXPECT_EQ(a.toggles.collisions, b.toggles.collisions);
-  EXPECT_EQ(a.toggles.area, b.toggles.area);
-  EXPECT_EQ(a.toggles.repulsion, b.toggles.repulsion);
-  EXPECT_TRUE(same_bits(a.particles.x, b.particles.x));
-  EXPECT_TRUE(same_bits(a.particles.v, b.particles.v));
-  EXPECT_EQ(a.particles.mass, b.particles.mass);
-  EXPECT_EQ(a.particles.inv_mass, b.particles.inv_mass);
-  EXPECT_EQ(a.particles.radius, b.particles.radius);
-  EXPECT_EQ(a.particles.locked, b.particles.locked);
-  EXPECT_EQ(a.particles.id, b.particles.id);
-  EXPECT_EQ(a.springs.ij, b.springs.ij);
-  EXPECT_EQ(a.springs.rest, b.springs.rest);
-  EXPECT_EQ(a.springs.stiffness, b.springs.stiffness);
-  EXPECT_EQ(a.springs.damping, b.springs.damping);
-  EXPECT_EQ(a.triangles.ijk, b.triangles.ijk);
-  EXPECT_EQ(a.triangles.rest_area, b.triangles.rest_area);
-  EXPECT_EQ(a.triangles.stiffness, b.triangles.stiffness);
-  EXPECT_TRUE(same_bits(a.planes.normal, b.planes.normal));
-  EXPECT_EQ(a.planes.offset, b.planes.offset);
-  EXPECT_EQ(a.planes.given, b.planes.given);
-  EXPECT_EQ(a.drags.particle, b.drags.particle);
-  EXPECT_EQ(a.drags.stiffness, b.drags.stiffness);
-  EXPECT_EQ(a.drags.damping, b.drags.damping);
-  ASSERT_EQ(a.drags.path.size(), b.drags.path.size());
-  for (std::size_t d = 0; d < a.drags.path.size(); ++d) {
-    ASSERT_EQ(a.drags.path[d].size(), b.drags.path[d].size());
-    for (std::size_t k = 0; k < a.drags.path[d].size(); ++k) {
-      EXPECT_EQ(a.drags.path[d][k].t, b.drags.path[d][k].t);
-      EXPECT_EQ(a.drags.path[d][k].y, b.drags.path[d][k].y);
-    }
-  }
+  test::expect_same_scene(c.scene, sim.scene());
   EXPECT_EQ(c.options.integrator, o.integrator);
   EXPECT_EQ(c.options.implicit.preconditioner, o.implicit.preconditioner);
   EXPECT_EQ(c.options.implicit.newton_iterations, o.implicit.newton_iterations);

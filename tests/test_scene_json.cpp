@@ -10,42 +10,12 @@
 #include "psys/presets.hpp"
 #include "psys/scene_io.hpp"
 #include "psys/simulation.hpp"
+#include "test_scenes.hpp"
 
 namespace psys {
 namespace {
 
-void expect_same_scene(const Scene& a, const Scene& b) {
-  EXPECT_EQ(a.name, b.name);
-  for (const auto& p : parameter_table()) EXPECT_EQ(a.params.*(p.member), b.params.*(p.member)) << p.name;
-  EXPECT_EQ(a.toggles.external, b.toggles.external);
-  EXPECT_EQ(a.toggles.collisions, b.toggles.collisions);
-  EXPECT_EQ(a.toggles.area, b.toggles.area);
-  EXPECT_EQ(a.toggles.repulsion, b.toggles.repulsion);
-  EXPECT_EQ(a.particles.x, b.particles.x);
-  EXPECT_EQ(a.particles.v, b.particles.v);
-  EXPECT_EQ(a.particles.mass, b.particles.mass);
-  EXPECT_EQ(a.particles.inv_mass, b.particles.inv_mass);
-  EXPECT_EQ(a.particles.radius, b.particles.radius);
-  EXPECT_EQ(a.particles.locked, b.particles.locked);
-  EXPECT_EQ(a.springs.ij, b.springs.ij);
-  EXPECT_EQ(a.springs.rest, b.springs.rest);
-  EXPECT_EQ(a.springs.stiffness, b.springs.stiffness);
-  EXPECT_EQ(a.springs.damping, b.springs.damping);
-  EXPECT_EQ(a.triangles.ijk, b.triangles.ijk);
-  EXPECT_EQ(a.triangles.rest_area, b.triangles.rest_area);
-  EXPECT_EQ(a.triangles.stiffness, b.triangles.stiffness);
-  EXPECT_EQ(a.planes.normal, b.planes.normal);
-  EXPECT_EQ(a.planes.offset, b.planes.offset);
-  EXPECT_EQ(a.drags.particle, b.drags.particle);
-  ASSERT_EQ(a.drags.path.size(), b.drags.path.size());
-  for (std::size_t d = 0; d < a.drags.path.size(); ++d) {
-    ASSERT_EQ(a.drags.path[d].size(), b.drags.path[d].size());
-    for (std::size_t k = 0; k < a.drags.path[d].size(); ++k) {
-      EXPECT_EQ(a.drags.path[d][k].t, b.drags.path[d][k].t);
-      EXPECT_EQ(a.drags.path[d][k].y, b.drags.path[d][k].y);
-    }
-  }
-}
+using test::expect_same_scene;
 
 TEST(SceneJson, EveryPresetRoundTripsAndRunsTheSame) {
   for (const auto& info : presets()) {

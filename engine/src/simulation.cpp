@@ -96,8 +96,8 @@ bool Simulation::step() {
     solver_.max_cg_iterations = std::max(solver_.max_cg_iterations, r->cg_iterations);
     solver_.newton_iterations += r->newton_iterations;
     if (!(r->relative_residual <= solver_.worst_residual)) solver_.worst_residual = r->relative_residual;  // NaN too
-    // A solve that diverged (its residual overflowed) is what went wrong first,
-    // whatever particle the check found.
+    // A solve that ended with a non-finite residual (diverged, or met a NaN) is
+    // what went wrong first, whatever particle the check found.
     if (!std::isfinite(r->relative_residual)) {
       const std::string diverged = "CG diverged (relative residual " + std::to_string(r->relative_residual) +
                                    " after " + std::to_string(r->cg_iterations) + " iterations)";

@@ -88,7 +88,7 @@ CsvFile::CsvFile(CsvFile&& o) noexcept
 
 CsvFile& CsvFile::operator=(CsvFile&& o) noexcept {
   if (this != &o) {
-    if (fd_ >= 0) ::close(fd_);
+    release();
     path_ = std::move(o.path_);
     fd_ = std::exchange(o.fd_, -1);
     row_ = std::move(o.row_);
@@ -100,13 +100,16 @@ CsvFile& CsvFile::operator=(CsvFile&& o) noexcept {
   return *this;
 }
 
-CsvFile::~CsvFile() {
+CsvFile::~CsvFile() { release(); }
+
+void CsvFile::release() noexcept {
   if (fd_ < 0) return;
   try {
     flush();
-  } catch (...) {  // a destructor cannot report it; close() does
+  } catch (...) {  // nowhere to report it from here; close() does
   }
   ::close(fd_);
+  fd_ = -1;
 }
 
 void CsvFile::separator() {

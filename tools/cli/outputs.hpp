@@ -53,6 +53,7 @@ class CsvFile {
  private:
   void separator();
   void append(std::string_view text);
+  void release() noexcept;  // flushes what it can and closes (destructor, move-assignment)
   std::filesystem::path path_;
   int fd_ = -1;
   std::string row_, buffer_;
