@@ -754,6 +754,28 @@ TEST_F(Cli, KilledRunResumesToTheSameOutputs) {
   }
 }
 
+// A resumed run continues the frames: the ParaView series and the PNG numbering
+// (with the view box the first frame chose) come out as if never interrupted.
+TEST_F(Cli, ResumedRunContinuesTheFrames) {
+  const fs::path o = out("run");
+  const std::string frames = " --vtk " + (o / "vtk").string() + " --render " + (o / "png").string() +
+                             " --render-size 160x120 --frame-every 20 ";
+  ASSERT_EQ(psys("run chain --steps 100 --checkpoint-every 50 -q --out " + o.string() + frames).code, 0);
+  std::map<std::string, std::string> first;
+  for (const auto& d : {o / "vtk", o / "png"})
+    for (const auto& f : fs::directory_iterator(d)) first[f.path().string()] = bytes_of(f.path());
+  ASSERT_EQ(first.size(), 2u * 6u + 1u);  // frames at 0, 20, .., 100 in both, and series.pvd
+  // Frames 3, 4 and 5 (steps 60, 80, 100) come after the checkpoint at step 50:
+  // removed, the resumed run must write them again, byte for byte.
+  for (const char* f : {"vtk/frame_000003.vtp", "vtk/frame_000004.vtp", "vtk/frame_000005.vtp", "png/frame_000003.png",
+                        "png/frame_000004.png", "png/frame_000005.png"})
+    ASSERT_TRUE(fs::remove(o / f)) << f;
+  fs::remove(o / "vtk" / "series.pvd");
+  const auto r = psys("run --resume " + (o / "checkpoint.bin").string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  for (const auto& [path, bytes] : first) EXPECT_TRUE(fs::exists(path) && bytes_of(path) == bytes) << path;
+}
+
 // What a checkpoint can be instead of one: each is refused with its message and
 // exit 2, before anything is written.
 TEST_F(Cli, BadCheckpointsAreRefused) {
