@@ -101,6 +101,7 @@ TEST(Checkpoint, TheWarmStartIsPartOfTheState) {
 TEST(Checkpoint, EveryFieldSurvives) {
   Scene s = rich_scene();
   s.name = "every field";
+  s.recommended_integrator = IntegratorKind::midpoint;
   s.params.restitution = 0.25;
   s.toggles.external = ExternalForce::center;
   s.toggles.collisions = CollisionMode::impulse;
@@ -195,7 +196,7 @@ TEST(CheckpointRefuses, TheHeaderCases) {
   EXPECT_NE(decode_error("{\"format\": 1}").find("not a psys checkpoint"), std::string::npos);
   std::string v = whole;
   v[8] = 9;  // version 9
-  EXPECT_NE(decode_error(v).find("format version 9, this psys reads version 1"), std::string::npos);
+  EXPECT_NE(decode_error(v).find("format version 9, this psys reads version 2"), std::string::npos);
   std::string m = whole;
   std::swap(m[12], m[15]);
   EXPECT_NE(decode_error(m).find("other byte order"), std::string::npos);
@@ -223,6 +224,8 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
       {"particles.inv_mass[1]: does not match", [](Checkpoint& c) { c.scene.particles.inv_mass[1] = 3.0; }},
       {"particles: 3 entries where there are", [](Checkpoint& c) { c.scene.particles.radius.resize(3); }},
       {"parameters.time_step:", [](Checkpoint& c) { c.scene.params.time_step = -1.0; }},
+      {"scene: unknown recommended integrator 10",
+       [](Checkpoint& c) { c.scene.recommended_integrator = IntegratorKind(9); }},
       {"planes.normal[0]: not a unit normal", [](Checkpoint& c) { c.scene.planes.normal[0] *= 2.0; }},
       {"drag_springs.particle[0]: not a particle", [](Checkpoint& c) { c.scene.drags.particle[0] = 12; }},
       {"drag_springs.path[0]: no keyframes", [](Checkpoint& c) { c.scene.drags.path[0].clear(); }},

@@ -272,6 +272,79 @@ TEST_F(Cli, SizedPresets) {
   }
 }
 
+// Issue 14, item 4: a scene names the integrator it runs with when --integrator
+// is not given (the jelly: implicit Euler, since symplectic Euler blows it up at
+// its h = 0.001); summary.json says which integrator ran and where it came from.
+TEST_F(Cli, PresetsRunAtTheirDefaultsWithTheSceneIntegrator) {
+  auto summary = [&](const std::string& dir) {
+    return nlohmann::json::parse(read(fs::path(out(dir)) / "summary.json"));
+  };
+  const auto r = psys("run jelly --duration 1 --out " + out("scene"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("steps of implicit-euler (the scene's integrator)"), std::string::npos) << r.err;
+  const auto s = summary("scene");
+  EXPECT_EQ(s["integrator"], "implicit-euler");
+  EXPECT_EQ(s["integrator_source"], "scene");
+  EXPECT_EQ(s["steps"], 1000);
+  EXPECT_EQ(s["blew_up"], false);
+
+  // --integrator wins (at a step verlet is stable at on the jelly).
+  ASSERT_EQ(psys("run jelly --integrator verlet --dt 1e-4 --steps 100 --out " + out("option")).code, 0);
+  EXPECT_EQ(summary("option")["integrator"], "verlet");
+  EXPECT_EQ(summary("option")["integrator_source"], "option");
+  // A scene that names none runs with the default.
+  ASSERT_EQ(psys("run octagon --steps 10 --out " + out("default")).code, 0);
+  EXPECT_EQ(summary("default")["integrator"], "symplectic-euler");
+  EXPECT_EQ(summary("default")["integrator_source"], "default");
+
+  // The scene file keeps the recommendation, and runs as the preset does.
+  ASSERT_EQ(psys("scene jelly -o " + out("jelly.json")).code, 0);
+  EXPECT_EQ(nlohmann::json::parse(read(out("jelly.json")))["integrator"], "implicit-euler");
+  ASSERT_EQ(psys("run " + out("jelly.json") + " --duration 1 --out " + out("file")).code, 0);
+  EXPECT_EQ(summary("file")["integrator"], "implicit-euler");
+  EXPECT_EQ(summary("file")["integrator_source"], "scene");
+  EXPECT_EQ(read(fs::path(out("file")) / "final.csv"), read(fs::path(out("scene")) / "final.csv"));
+
+  // A resumed run keeps where its integrator came from.
+  ASSERT_EQ(psys("run jelly --n 100 --steps 40 --checkpoint-every 20 -q --out " + out("ck")).code, 0);
+  ASSERT_EQ(psys("run --resume " + out("ck") + "/checkpoint.bin -q").code, 0);
+  EXPECT_EQ(summary("ck")["integrator"], "implicit-euler");
+  EXPECT_EQ(summary("ck")["integrator_source"], "scene");
+  EXPECT_EQ(summary("ck")["resumed_from"]["step"], 20);
+
+  // psys scale without --integrator: the preset's.
+  ASSERT_EQ(psys("scale jelly --n 100 --steps 2 --warmup 0 -q --out " + out("scale.csv")).code, 0);
+  std::ifstream csv(out("scale.csv"));
+  std::string header, row;
+  ASSERT_TRUE(std::getline(csv, header) && std::getline(csv, row));
+  EXPECT_EQ(row.substr(0, row.find(',', row.find(',') + 1)), "jelly,implicit-euler") << row;
+}
+
+// A bad "integrator" in a scene file: exit 2, the message names the file, the key
+// and the values allowed, and nothing is written or changed.
+TEST_F(Cli, ABadSceneIntegratorIsRefused) {
+  const std::string text = R"({"version": 1, "integrator": "rk4", "particles": [{"x": [0, 0]}]})";
+  const std::string bad = write("bad.json", text);
+  const std::string number = write("number.json", R"({"version": 1, "integrator": 2, "particles": [{"x": [0, 0]}]})");
+  for (const std::string& cmd :
+       {"run " + bad + " --steps 10 --out " + out("o"), "run " + bad + " --integrator verlet --out " + out("o"),
+        "stability " + bad + " --out " + out("o")}) {
+    SCOPED_TRACE(cmd);
+    const auto r = psys(cmd);
+    EXPECT_EQ(r.code, 2) << r.err;
+    for (const std::string& e :
+         std::vector<std::string>{bad + ": integrator: unknown value \"rk4\"",
+                                  "(expected one of: euler, symplectic-euler, midpoint, verlet, implicit-euler)"})
+      EXPECT_NE(r.err.find(e), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(out("o")));
+  }
+  const auto r = psys("run " + number + " --out " + out("o"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find(number + ": integrator: expected a string, found a number"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out("o")));
+  EXPECT_EQ(read(bad), text);  // the scene file itself is untouched
+}
+
 // Reordered arrays do not show: final.csv lists the same ids in the same order, and
 // the same values to round-off, as a run that never reorders.
 TEST_F(Cli, ReorderingKeepsTheOutputsInIdOrder) {
@@ -792,7 +865,7 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
   std::string flipped = good;
   flipped[good.size() / 3] = char(flipped[good.size() / 3] ^ 4);
   std::string versioned = good;
-  versioned[8] = 2;
+  versioned[8] = 3;
   const std::string changed_rows = variant("changed", good);
   {
     std::string e = bytes_of(o / "energy.csv");
@@ -809,7 +882,7 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
       {"run --resume " + variant("cut4", good.substr(0, good.size() - 4)), {"truncated"}},
       {"run --resume " + variant("flipped", flipped), {"checksum mismatch"}},
       {"run --resume " + variant("trailing", good + "xyz"), {"trailing data"}},
-      {"run --resume " + variant("version", versioned), {"format version 2, this psys reads version 1"}},
+      {"run --resume " + variant("version", versioned), {"format version 3, this psys reads version 2"}},
       {"run --resume " + changed_rows, {"energy.csv", "differ from the ones the checkpoint saw"}},
       {"run --resume " + no_rows, {"energy.csv", "cannot reopen"}},
       {"run octagon --resume " + (o / "checkpoint.bin").string(), {"SCENE", "cannot be changed when resuming"}},

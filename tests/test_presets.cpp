@@ -5,7 +5,11 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <optional>
 #include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
 
 #include "psys/presets.hpp"
 #include "psys/simulation.hpp"
@@ -34,6 +38,66 @@ TEST(Presets, TheSixCourseScenesExistAndRunWithEveryIntegrator) {
   EXPECT_THROW(make_preset("octagon", {.n = 100}), std::invalid_argument);
   EXPECT_THROW(make_preset("jelly", {.n = 1}), std::invalid_argument);
 }
+
+// Issue 14, item 4: every preset runs at its defaults. Each preset at its
+// default size, and each sized one at n = 20000, runs 1 s of simulated time
+// (psys run PRESET --duration 1) with the integrator a run told none gets
+// (resolve_integrator: the scene's, else the default) without blowing up: the
+// energy stays finite and does not grow (the scenes are damped), and the
+// particles move. Symplectic Euler blows up the jelly within 22 steps at h =
+// 0.001; the jelly recommends implicit Euler.
+struct DefaultRun {
+  std::string_view preset;
+  std::optional<Index> n;
+};
+std::string default_run_name(const testing::TestParamInfo<DefaultRun>& info) {
+  return std::string(info.param.preset) + (info.param.n ? "_n" + std::to_string(*info.param.n) : "");
+}
+void PrintTo(const DefaultRun& r, std::ostream* os) {  // short ctest names
+  *os << r.preset << (r.n ? " --n " + std::to_string(*r.n) : "");
+}
+std::vector<DefaultRun> default_runs() {
+  std::vector<DefaultRun> runs;
+  for (const PresetInfo& p : presets()) runs.push_back({p.name, std::nullopt});
+  for (const PresetInfo& p : presets())
+    if (p.sized) runs.push_back({p.name, Index(20'000)});
+  return runs;
+}
+
+class PresetAtItsDefaults : public testing::TestWithParam<DefaultRun> {};
+
+TEST_P(PresetAtItsDefaults, RunsOneSecondWithItsIntegratorWithoutBlowingUp) {
+  const DefaultRun& run = GetParam();
+  Scene scene = *make_preset(run.preset, {.n = run.n});
+  const IntegratorChoice choice = resolve_integrator(std::nullopt, scene);
+  if (run.preset == "jelly") {
+    EXPECT_EQ(choice.kind, IntegratorKind::implicit_euler);
+    EXPECT_EQ(choice.source, IntegratorSource::scene);
+  } else {
+    EXPECT_EQ(choice.kind, kDefaultIntegrator);
+    EXPECT_EQ(choice.source, IntegratorSource::default_integrator);
+  }
+  const std::vector<Vec2> x0 = scene.particles.x;
+  const auto steps = std::llround(1.0 / scene.params.time_step);  // as psys run --duration 1
+  SimulationOptions o;
+  o.integrator = choice.kind;
+  o.keep_last_good = false;  // nothing to roll back to: a blow-up fails the test
+  Simulation sim(std::move(scene), o);
+  const double E0 = sim.energy().total();
+  for (std::int64_t k = 0; k < steps; ++k)
+    ASSERT_TRUE(sim.step()) << to_string(choice.kind) << ": " << describe(*sim.blow_up());
+  EXPECT_EQ(sim.steps_taken(), steps);
+  const double E1 = sim.energy().total();
+  ASSERT_TRUE(std::isfinite(E1));
+  EXPECT_LE(E1, E0 + 1e-6 * std::max(1.0, std::abs(E0))) << "the energy grew: " << E0 << " -> " << E1;
+  // Moved: the particle that moved most went a visible distance (ids: the arrays may be reordered).
+  const Particles& p = sim.scene().particles;
+  double moved = 0.0;
+  for (Index i = 0; i < p.size(); ++i) moved = std::max(moved, (p.x[i] - x0[std::size_t(p.id[i])]).norm());
+  EXPECT_GT(moved, 0.01);
+}
+
+INSTANTIATE_TEST_SUITE_P(EveryPreset, PresetAtItsDefaults, testing::ValuesIn(default_runs()), default_run_name);
 
 TEST(Presets, JellyLayout) {
   const Scene s = make_jelly(100);

@@ -179,8 +179,41 @@ INSTANTIATE_TEST_SUITE_P(
         BadCase{"unknown_toggle_value", doc(R"("toggles": {"external": "wind"})"), "toggles.external",
                 "unknown value \"wind\""},
         BadCase{"unknown_toggle", doc(R"("toggles": {"show_forces": true})"), "toggles.show_forces", "unknown key"},
-        BadCase{"toggle_area_string", doc(R"("toggles": {"area": "on"})"), "toggles.area", "expected true or false"}),
+        BadCase{"toggle_area_string", doc(R"("toggles": {"area": "on"})"), "toggles.area", "expected true or false"},
+        BadCase{"unknown_integrator", doc(R"("integrator": "rk4")"), "integrator",
+                "unknown value \"rk4\" (expected one of: euler, symplectic-euler, midpoint, verlet, implicit-euler)"},
+        BadCase{"integrator_not_a_string", doc(R"("integrator": 3)"), "integrator", "expected a string"}),
     [](const auto& tc) { return std::string(tc.param.name); });
+
+// "integrator": the integrator the scene is meant to run with, written only when
+// there is one; the jelly preset names implicit Euler, the other presets none.
+TEST(SceneJson, TheRecommendedIntegratorRoundTrips) {
+  for (IntegratorKind k : kAllIntegrators) {
+    SCOPED_TRACE(std::string(to_string(k)));
+    const Scene s = scene_from_json(doc("\"integrator\": \"" + std::string(to_string(k)) + "\""), "t.json");
+    ASSERT_EQ(s.recommended_integrator, k);
+    EXPECT_EQ(scene_from_json(scene_to_json(s), "again").recommended_integrator, k);
+    EXPECT_EQ(resolve_integrator(std::nullopt, s).kind, k);
+    EXPECT_EQ(resolve_integrator(std::nullopt, s).source, IntegratorSource::scene);
+    EXPECT_EQ(resolve_integrator(IntegratorKind::verlet, s).kind, IntegratorKind::verlet);
+    EXPECT_EQ(resolve_integrator(IntegratorKind::verlet, s).source, IntegratorSource::option);
+  }
+  const Scene none = scene_from_json(doc(""), "t.json");
+  EXPECT_FALSE(none.recommended_integrator.has_value());
+  EXPECT_EQ(scene_to_json(none).find("\"integrator\""), std::string::npos);
+  EXPECT_EQ(resolve_integrator(std::nullopt, none).kind, kDefaultIntegrator);
+  EXPECT_EQ(resolve_integrator(std::nullopt, none).source, IntegratorSource::default_integrator);
+  EXPECT_EQ(to_string(IntegratorSource::default_integrator), "default");
+
+  const std::string jelly = scene_to_json(*make_preset("jelly", {.n = 16}));
+  EXPECT_NE(jelly.find("\"integrator\": \"implicit-euler\""), std::string::npos);
+  // --set goes through the scene file: the recommendation stays.
+  EXPECT_EQ(scene_from_json(jelly, "jelly", {{"gravity", 1.0}}).recommended_integrator, IntegratorKind::implicit_euler);
+  for (const auto& info : presets())
+    if (info.name != "jelly") {
+      EXPECT_FALSE(make_preset(info.name)->recommended_integrator.has_value()) << info.name;
+    }
+}
 
 TEST(SceneJson, BadOverridesAreRejected) {
   EXPECT_THROW(scene_from_json(doc(""), "t.json", {{"nonsense", 1}}), SceneError);

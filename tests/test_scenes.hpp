@@ -97,6 +97,7 @@ inline void expect_same_scene(const Scene& a, const Scene& b) {
     return u.size() == w.size() && std::memcmp(u.data(), w.data(), u.size() * sizeof(Vec2)) == 0;
   };
   EXPECT_EQ(a.name, b.name);
+  EXPECT_EQ(a.recommended_integrator, b.recommended_integrator);
   for (const auto& p : parameter_table()) EXPECT_EQ(a.params.*(p.member), b.params.*(p.member)) << p.name;
   EXPECT_EQ(a.toggles.external, b.toggles.external);
   EXPECT_EQ(a.toggles.collisions, b.toggles.collisions);

@@ -403,6 +403,24 @@ class Viewer : public ::testing::Test {
   std::string window_;
 };
 
+// psys view jelly starts with the jelly's own integrator (implicit Euler; the
+// default symplectic Euler blows it up within 22 steps) and runs without stopping.
+TEST_F(Viewer, TheJellyStartsWithTheScenesIntegratorAndStaysStable) {
+  const fs::path out = dir_ / "jelly";
+  fs::create_directories(out);
+  Child viewer({PSYS_BINARY, "view", "jelly", "--size", "900x600", "--threads", "1", "--exit-after-seconds", "4",
+                "--out", out.string()},
+               out / "stdout.txt", out / "stderr.txt", -1, {"DISPLAY=" + x_->display(), asan_options()});
+  ASSERT_TRUE(viewer.started());
+  ASSERT_TRUE(viewer.wait_for(std::chrono::seconds(90))) << "the viewer did not exit by itself";
+  ASSERT_EQ(viewer.exit_code(), 0) << read_file(out / "stderr.txt");
+  const nlohmann::json j = nlohmann::json::parse(read_file(out / "view.json"));
+  EXPECT_EQ(j.at("integrator"), "implicit-euler");
+  EXPECT_EQ(j.at("integrator_source"), "scene");
+  EXPECT_TRUE(j.at("stopped").is_null()) << j.at("stopped");
+  EXPECT_GT(j.at("steps").get<long>(), 100);
+}
+
 TEST_F(Viewer, MouseDragPullsTheParticleToTheCursorAndKeysChangeTheSettings) {
   Session with, without;
   ASSERT_NO_FATAL_FAILURE(session("drag", true, with));

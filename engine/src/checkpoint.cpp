@@ -30,6 +30,7 @@ static_assert(sizeof(SolverSummary) == 48, "update the checkpoint's state sectio
 static_assert(sizeof(SimulationState) == 144, "update the checkpoint's state section");
 static_assert(sizeof(Particles) == 7 * sizeof(std::vector<double>), "update the checkpoint's particles section");
 static_assert(sizeof(DragSprings) == 4 * sizeof(std::vector<double>), "update the checkpoint's drag section");
+static_assert(sizeof(Scene) == 704, "update the checkpoint's scene section");
 
 // Types written as their bytes: trivially copyable ones, and Eigen's fixed-size
 // vectors (plain doubles, though not formally trivially copyable).
@@ -147,6 +148,8 @@ E enum_value(Reader& r, int count, const char* what) {
 void write_scene(Writer& w, const Scene& s) {
   w.section("scene");
   w.str(s.name);
+  // 0: none, else 1 + the integrator.
+  w.pod(std::uint8_t(s.recommended_integrator ? 1 + int(*s.recommended_integrator) : 0));
   w.section("parameters");
   const auto table = parameter_table();
   w.pod(std::uint32_t(table.size()));
@@ -178,6 +181,8 @@ Scene read_scene(Reader& r) {
   Scene s;
   r.section("scene");
   s.name = r.str();
+  if (const auto k = enum_value<std::uint8_t>(r, 1 + int(std::size(kAllIntegrators)), "recommended integrator"))
+    s.recommended_integrator = IntegratorKind(k - 1);
   r.section("parameters");
   const auto table = parameter_table();
   const auto count = r.pod<std::uint32_t>();

@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "psys/integrator.hpp"
+
 namespace psys {
 
 namespace {
@@ -66,6 +68,10 @@ Scene make_jelly(Index n) {
   const double a = 0.8 / double(side - 1);
   const double m = 1.0 / double(side) / double(side);
   Scene s = base("jelly");
+  // Symplectic Euler at h = 0.001 blows up within 22 steps at the default size
+  // (its limit is about 6e-4 s there, and shrinks like 1/side); the implicit
+  // step is stable at h = 0.001 at every size.
+  s.recommended_integrator = IntegratorKind::implicit_euler;
   s.toggles.area = true;
   s.params.particle_mass = m;
   s.params.particle_radius = 0.5 * a;

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "psys/integrator.hpp"
 #include "psys/scene_io.hpp"
 
 namespace psys {
@@ -166,8 +167,8 @@ class Reader {
   std::string source_;
 };
 
-template <class E>
-E parse_enum(const Reader& r, const json& j, const std::string& where, std::initializer_list<E> values) {
+template <class E, class Values = std::initializer_list<E>>
+E parse_enum(const Reader& r, const json& j, const std::string& where, const Values& values) {
   const std::string s = r.string(j, where);
   std::string list;
   for (E e : values) {
@@ -322,8 +323,8 @@ Scene scene_from_json(std::string_view text, const std::string& source, const Pa
   }
   const Reader r(source);
   r.keys(doc, "",
-         {"format", "version", "name", "parameters", "toggles", "particles", "springs", "triangles", "planes",
-          "drag_springs"},
+         {"format", "version", "name", "integrator", "parameters", "toggles", "particles", "springs", "triangles",
+          "planes", "drag_springs"},
          {"version"});
   if (doc.contains("format") && r.string(doc["format"], "format") != "psys-scene")
     r.fail("format", "expected \"psys-scene\"");
@@ -333,16 +334,19 @@ Scene scene_from_json(std::string_view text, const std::string& source, const Pa
 
   Scene s;
   s.name = doc.contains("name") ? r.string(doc["name"], "name") : "scene";
+  if (doc.contains("integrator"))
+    s.recommended_integrator = parse_enum<IntegratorKind>(r, doc["integrator"], "integrator", kAllIntegrators);
   read_parameters(r, doc, s.params, overrides);
   if (doc.contains("toggles")) {
     const json& t = doc["toggles"];
     r.keys(t, "toggles", {"external", "collisions", "area", "repulsion"});
     if (t.contains("external"))
-      s.toggles.external = parse_enum(r, t["external"], "toggles.external",
-                                      {ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
+      s.toggles.external = parse_enum<ExternalForce>(
+          r, t["external"], "toggles.external", {ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
     if (t.contains("collisions"))
-      s.toggles.collisions = parse_enum(r, t["collisions"], "toggles.collisions",
-                                        {CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
+      s.toggles.collisions =
+          parse_enum<CollisionMode>(r, t["collisions"], "toggles.collisions",
+                                    {CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
     if (t.contains("area")) s.toggles.area = r.boolean(t["area"], "toggles.area");
     if (t.contains("repulsion")) s.toggles.repulsion = r.boolean(t["repulsion"], "toggles.repulsion");
   }
@@ -368,6 +372,7 @@ std::string scene_to_json(const Scene& s) {
   doc["format"] = "psys-scene";
   doc["version"] = kSceneFormatVersion;
   doc["name"] = s.name;
+  if (s.recommended_integrator) doc["integrator"] = to_string(*s.recommended_integrator);
   json params = json::object();
   for (const auto& p : kParameters) params[std::string(p.name)] = s.params.*(p.member);
   doc["parameters"] = params;

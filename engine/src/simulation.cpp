@@ -153,6 +153,21 @@ void Simulation::name_dominant_force(BlowUp& b) {
   }
 }
 
+std::string_view to_string(IntegratorSource s) {
+  switch (s) {
+    case IntegratorSource::option: return "option";
+    case IntegratorSource::scene: return "scene";
+    case IntegratorSource::default_integrator: return "default";
+  }
+  return "?";
+}
+
+IntegratorChoice resolve_integrator(std::optional<IntegratorKind> requested, const Scene& scene) {
+  if (requested) return {*requested, IntegratorSource::option};
+  if (scene.recommended_integrator) return {*scene.recommended_integrator, IntegratorSource::scene};
+  return {kDefaultIntegrator, IntegratorSource::default_integrator};
+}
+
 std::string describe(const BlowUp& b) {
   std::ostringstream o;
   o << "blow-up at step " << b.step << " (t = " << b.time << "): ";

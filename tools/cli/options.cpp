@@ -24,6 +24,17 @@ void add_scene_options(CLI::App& sub, SceneArgs& a) {
       ->allow_extra_args(false);  // one KEY=VALUE per --set, so SCENE can follow
 }
 
+void add_integrator_option(CLI::App& sub, std::optional<std::string>& value) {
+  sub.add_option("--integrator", value,
+                 "euler|symplectic-euler|midpoint|verlet|implicit-euler (default: the scene's \"integrator\", else " +
+                     std::string(to_string(kDefaultIntegrator)) + ")");
+}
+
+std::optional<IntegratorKind> requested_integrator(const std::string& option, const std::optional<std::string>& value) {
+  if (!value) return std::nullopt;
+  return parse_integrator_option(option, *value);
+}
+
 bool parse_on_off(const std::string& option, const std::string& value) {
   if (value == "on") return true;
   if (value == "off") return false;

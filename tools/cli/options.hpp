@@ -33,6 +33,13 @@ inline IntegratorKind parse_integrator_option(const std::string& option, const s
   return parse_choice<IntegratorKind>(option, name, kAllIntegrators);
 }
 
+// --integrator of psys run and psys view. Not given: the scene's recommended
+// integrator, else kDefaultIntegrator (resolve_integrator, which every command
+// uses to decide).
+void add_integrator_option(CLI::App& sub, std::optional<std::string>& value);
+// The integrator asked for, if any (SceneError naming `option` for an unknown name).
+std::optional<IntegratorKind> requested_integrator(const std::string& option, const std::optional<std::string>& value);
+
 // The scene a command works on and the changes the command line makes to it
 // (psys run, psys view). SCENE itself is each command's own positional.
 struct SceneArgs {

@@ -62,7 +62,7 @@ class StopOnSignals {
 
 struct RunArgs {
   SceneArgs s;
-  std::string integrator = "symplectic-euler";
+  std::optional<std::string> integrator;  // none: the scene's, else the default (resolve_integrator)
   std::optional<std::int64_t> steps;
   std::optional<double> duration;
   int threads = 0;
@@ -100,6 +100,13 @@ nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
   for (ForceKind k : kAllForceKinds) by_kind[std::string(to_string(k))] = e.potential[int(k)];
   j["potential_by_force"] = by_kind;
   return j;
+}
+
+// "option", "scene" or "default" (a checkpoint's application data).
+IntegratorSource parse_integrator_source(const std::string& name) {
+  for (IntegratorSource s : {IntegratorSource::option, IntegratorSource::scene, IntegratorSource::default_integrator})
+    if (to_string(s) == name) return s;
+  throw std::invalid_argument("unknown integrator_source \"" + name + "\"");
 }
 
 // Reads and checks a checkpoint file whole (SceneError naming it otherwise).
@@ -245,6 +252,7 @@ int run(const RunArgs& a) {
   if (!a.trace.empty() && std::filesystem::is_directory(a.trace))
     bad_option("--trace", a.trace + " is a directory (give a file name)");
   SimulationOptions opts = engine_options(a.engine);
+  const std::optional<IntegratorKind> requested = requested_integrator("--integrator", a.integrator);
 
   // The scene and where the run starts: a scene argument at step 0, or a checkpoint.
   Scene scene;
@@ -252,6 +260,7 @@ int run(const RunArgs& a) {
   std::optional<SimulationState> state;
   std::optional<ResumePoint> resume;
   std::int64_t steps = 0;
+  IntegratorSource integrator_source = IntegratorSource::default_integrator;
   if (resuming) {
     Checkpoint c = read_checkpoint_file(a.resume);
     ResumePoint r;
@@ -262,6 +271,7 @@ int run(const RunArgs& a) {
       if (app.at("format").get<std::string>() != "psys run") throw std::invalid_argument("not written by psys run");
       source = app.at("source").get<std::string>();
       steps = app.at("steps").get<std::int64_t>();
+      integrator_source = parse_integrator_source(app.at("integrator_source").get<std::string>());
       plan = plan_from_json(app.at("outputs"));
       r.energy_csv = stream_from_json(app.at("streams").at("energy_csv"));
       r.trajectory_csv = stream_from_json(app.at("streams").at("trajectory_csv"));
@@ -284,8 +294,9 @@ int run(const RunArgs& a) {
     opts.execution = runtime.execution;
     scene = std::move(c.scene);
     state = std::move(c.state);
-    if (a.was_given("--integrator")) {
-      opts.integrator = parse_integrator_option("--integrator", a.integrator);
+    if (requested) {
+      opts.integrator = *requested;
+      integrator_source = IntegratorSource::option;
       if (opts.integrator != c.options.integrator) state->integrator = IntegratorState{};  // starts cold
     }
     if (a.s.dt) scene.params.time_step = *a.s.dt;
@@ -308,8 +319,10 @@ int run(const RunArgs& a) {
     }
     resume = std::move(r);
   } else {
-    opts.integrator = parse_integrator_option("--integrator", a.integrator);
     scene = load_scene_args(a.s);
+    const IntegratorChoice choice = resolve_integrator(requested, scene);
+    opts.integrator = choice.kind;
+    integrator_source = choice.source;
     plan.dir = a.out;
     plan.every = a.every;
     plan.energy_every = a.energy_every;
@@ -472,6 +485,7 @@ int run(const RunArgs& a) {
       app["format"] = "psys run";
       app["source"] = source;
       app["steps"] = steps;
+      app["integrator_source"] = to_string(integrator_source);
       app["outputs"] = plan_json(plan);
       app["streams"] = {{"energy_csv", stream_json(energy_csv)}, {"trajectory_csv", stream_json(trajectory_csv)}};
       app["energy"] = {{"initial", energy_state_json(e0)},
@@ -541,6 +555,7 @@ int run(const RunArgs& a) {
     s["source"] = source;
     if (resume) s["resumed_from"] = {{"checkpoint", resume->checkpoint}, {"step", resume->step}};
     s["integrator"] = to_string(sim.integrator());
+    s["integrator_source"] = to_string(integrator_source);
     s["dt"] = h;
     s["steps_requested"] = steps;
     s["steps"] = sim.steps_taken();
@@ -598,6 +613,7 @@ int run(const RunArgs& a) {
     write_chrome_trace(a.trace, *profiler,
                        {{"scene", sc.name},
                         {"integrator", std::string(to_string(sim.integrator()))},
+                        {"integrator_source", std::string(to_string(integrator_source))},
                         {"particles", sc.particles.size()},
                         {"threads", sim.threads()},
                         {"dt", h},
@@ -625,7 +641,8 @@ int run(const RunArgs& a) {
     return kBlowUp;
   }
   if (!a.quiet)
-    std::cerr << sc.name << ": " << sim.steps_taken() << " steps of " << to_string(sim.integrator()) << " (h = " << h
+    std::cerr << sc.name << ": " << sim.steps_taken() << " steps of " << to_string(sim.integrator())
+              << (integrator_source == IntegratorSource::scene ? " (the scene's integrator)" : "") << " (h = " << h
               << ", " << sc.particles.size() << " particles, " << sim.threads() << " threads) in " << wall
               << " s; energy " << e0.total() << " -> " << e_last.total()
               << (dir.empty() ? "" : "; wrote " + dir.string()) << "\n";
@@ -638,8 +655,7 @@ Command add_run_command(CLI::App& app) {
   auto a = std::make_shared<RunArgs>();
   CLI::App* sub = app.add_subcommand("run", "Run a simulation (SCENE: a preset name or a scene file)");
   sub->add_option("SCENE", a->s.scene, "Preset name (see `psys scene --list`) or scene file (.json)");
-  sub->add_option("--integrator", a->integrator, "euler|symplectic-euler|midpoint|verlet|implicit-euler")
-      ->capture_default_str();
+  add_integrator_option(*sub, a->integrator);
   add_scene_options(*sub, a->s);
   auto* steps = sub->add_option("--steps", a->steps, "Number of steps (default 1000)");
   sub->add_option("--duration", a->duration, "Simulated time [s], rounded to whole steps")->excludes(steps);

@@ -25,7 +25,7 @@ namespace {
 struct ScaleArgs {
   std::string scene;
   std::string sizes;
-  std::string integrators = "symplectic-euler";
+  std::optional<std::string> integrators;  // none: the preset's, else the default (resolve_integrator)
   std::string threads = "0";
   std::int64_t steps = 20;
   std::int64_t warmup = 2;
@@ -106,9 +106,14 @@ RunResult run_one(Scene scene, const SimulationOptions& opts, const ScaleArgs& a
 
 int scale(const ScaleArgs& a) {
   // Options first: nothing runs or is written until all of them are valid.
-  std::vector<IntegratorKind> integrators;
-  for (const std::string& name : split_list("--integrator", a.integrators))
-    integrators.push_back(parse_integrator_option("--integrator", name));
+  // Each integrator asked for; none asked for: one run per size and thread count
+  // with the preset's own (resolve_integrator).
+  std::vector<std::optional<IntegratorKind>> integrators;
+  if (a.integrators)
+    for (const std::string& name : split_list("--integrator", *a.integrators))
+      integrators.push_back(parse_integrator_option("--integrator", name));
+  else
+    integrators.push_back(std::nullopt);
   const std::vector<std::int64_t> sizes = parse_int_list("--n", a.sizes, 1);
   std::vector<int> threads;
   for (std::int64_t t : parse_int_list("--threads", a.threads, 0)) {
@@ -141,8 +146,9 @@ int scale(const ScaleArgs& a) {
   // instead of being recorded as a blow-up.
   for (std::int64_t n : sizes) {
     const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
-    for (IntegratorKind k : integrators)
-      check_run_size(scene, k, a.steps + a.warmup, a.engine.max_memory_gib, a.scene + " --n " + std::to_string(n));
+    for (const std::optional<IntegratorKind>& k : integrators)
+      check_run_size(scene, resolve_integrator(k, scene).kind, a.steps + a.warmup, a.engine.max_memory_gib,
+                     a.scene + " --n " + std::to_string(n));
     refuse_too_dense(scene, a.scene + " --n " + std::to_string(n));
   }
   const std::filesystem::path out =
@@ -156,16 +162,17 @@ int scale(const ScaleArgs& a) {
   std::size_t done = 0;
   bool any_blew_up = false;
   std::string csv = csv_header() + "\n";
-  for (IntegratorKind integrator : integrators)
+  for (const std::optional<IntegratorKind>& requested : integrators)
     for (std::int64_t n : sizes)
       for (int t : threads) {
         ++done;
+        Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
+        const IntegratorKind integrator = resolve_integrator(requested, scene).kind;
         if (!a.quiet) {
           std::fprintf(stderr, "[%zu/%zu] %s n=%lld threads=%d %s ... ", done, total, a.scene.c_str(),
                        static_cast<long long>(n), t, std::string(to_string(integrator)).c_str());
           std::fflush(stderr);
         }
-        Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
         SimulationOptions opts = engine;
         opts.integrator = integrator;
         opts.threads = t;
@@ -197,7 +204,9 @@ Command add_scale_command(CLI::App& app) {
   CLI::App* sub = app.add_subcommand("scale", "Time a sized preset at several sizes, integrators and thread counts");
   sub->add_option("SCENE", a->scene, "A sized preset: jelly, gas or bodies")->required();
   sub->add_option("--n", a->sizes, "Particle counts, comma-separated (1000,10000,1e5)")->required();
-  sub->add_option("--integrator", a->integrators, "Integrators, comma-separated")->capture_default_str();
+  sub->add_option("--integrator", a->integrators,
+                  "Integrators, comma-separated (default: the preset's \"integrator\", else " +
+                      std::string(to_string(kDefaultIntegrator)) + ")");
   sub->add_option("--threads", a->threads, "Thread counts, comma-separated (0: all cores)")->capture_default_str();
   sub->add_option("--steps", a->steps, "Timed steps per run")->capture_default_str();
   sub->add_option("--warmup", a->warmup, "Untimed steps before them (first-touch allocations, caches)")

@@ -153,6 +153,10 @@ int stability(const StabilityArgs& a) {
              (none ? std::string(",,") : measured(s.E0) + "," + measured(s.E_end) + "," + measured(s.E_max)) + "," +
              csv_quote(L.at_unstable.why) + "\n";
   }
+  // Every integrator is studied whatever the scene recommends; the note says
+  // which of them a run told none would use (resolve_integrator).
+  if (const IntegratorChoice run = resolve_integrator(std::nullopt, scene); run.source == IntegratorSource::scene)
+    text << "the scene's integrator (psys run without --integrator): " << to_string(run.kind) << "\n";
   text << "energy against time at the shared dt = " << measured(shared) << " s: " << (dir / "energy.csv").string()
        << "\n";
 

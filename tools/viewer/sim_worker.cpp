@@ -78,6 +78,10 @@ SimWorker::SimWorker(Scene scene, WorkerOptions options)
   stats_.show_forces = opt_.show_forces;
   stats_.paused = opt_.paused;
   stats_.speed = clean_speed(opt_.speed);
+  // The integrator is always resolve_integrator(requested, the scene as loaded):
+  // one other than the scene's own counts as asked for.
+  if (opt_.simulation.integrator != resolve_integrator(opt_.requested_integrator, initial_).kind)
+    opt_.requested_integrator = opt_.simulation.integrator;
   adopt(make_simulation(initial_, opt_.simulation.integrator));
 }
 
@@ -135,6 +139,7 @@ void SimWorker::adopt(std::unique_ptr<Simulation> sim) {
   profiler_.reset();
   const Scene& s = sim_->scene();
   stats_.integrator = sim_->integrator();
+  stats_.integrator_source = resolve_integrator(opt_.requested_integrator, initial_).source;
   stats_.scene = s.name;
   stats_.particles = s.particles.size();
   stats_.springs = s.springs.size();
@@ -165,6 +170,8 @@ void SimWorker::apply(const Command& c) {
   using K = Command::Kind;
   switch (c.kind) {
     case K::integrator:
+      opt_.requested_integrator = c.integrator;  // chosen: presets loaded from now on keep it
+      stats_.integrator_source = IntegratorSource::option;
       if (c.integrator != sim_->integrator()) carry_over(c.integrator);  // fixed at construction
       break;
     case K::toggles:
@@ -194,14 +201,17 @@ void SimWorker::apply(const Command& c) {
       // Everything is built first: a failure leaves the current simulation as it was.
       std::optional<Scene> made;
       std::unique_ptr<Simulation> next;
+      IntegratorKind integrator = sim_->integrator();
       const char* what = c.kind == K::load ? "load: " : "reset: ";
       try {
         Scene s;
         if (c.kind == K::load) {
           made = make_preset(c.preset, PresetOptions{c.n});
           if (!made) break;
+          // As psys view PRESET: the integrator chosen, else the preset's own.
+          integrator = resolve_integrator(opt_.requested_integrator, *made).kind;
           // As on the command line: refused if the run would not fit in memory.
-          cli::check_run_size(*made, sim_->integrator(), 0, opt_.max_memory_gib, c.preset);
+          cli::check_run_size(*made, integrator, 0, opt_.max_memory_gib, c.preset);
           s = *made;
         } else {
           // The scene as loaded, with the settings now in force.
@@ -209,7 +219,7 @@ void SimWorker::apply(const Command& c) {
           s.toggles = sim_->scene().toggles;
           for (const auto& p : kEditable) set_parameter(s, p, sim_->scene().params.*p.member);
         }
-        next = make_simulation(std::move(s), sim_->integrator());
+        next = make_simulation(std::move(s), integrator);
       } catch (const std::exception& e) {  // a size out of range, too little memory
         stats_.notice = what + std::string(e.what());
         break;

@@ -81,6 +81,9 @@ struct Stats {
   Index particles = 0, springs = 0, triangles = 0, planes = 0;
   // The settings in force.
   IntegratorKind integrator = IntegratorKind::symplectic_euler;
+  // Where it came from: "option" once chosen (--integrator, the i key, the panel),
+  // otherwise the scene's recommendation or the default (resolve_integrator).
+  IntegratorSource integrator_source = IntegratorSource::default_integrator;
   Toggles toggles{};
   Parameters params{};
   bool show_forces = false, paused = false;
@@ -120,7 +123,11 @@ struct Frame {
 };
 
 struct WorkerOptions {
-  SimulationOptions simulation;
+  SimulationOptions simulation;  // its integrator: resolve_integrator(requested_integrator, the scene)
+  // --integrator, if given. Until one is chosen (here, or later with the i key or
+  // the panel), a preset loaded from the panel runs with its own recommended
+  // integrator, as psys view PRESET would.
+  std::optional<IntegratorKind> requested_integrator;
   bool paused = false;
   bool show_forces = false;
   double speed = 1.0;

@@ -23,7 +23,7 @@ namespace {
 
 struct ViewArgs {
   SceneArgs s;
-  std::string integrator = "symplectic-euler";
+  std::optional<std::string> integrator;  // none: the scene's, else the default (resolve_integrator)
   int threads = 0;
   EngineArgs engine;
   std::string out, screenshot;
@@ -36,7 +36,7 @@ struct ViewArgs {
 };
 
 int view(const ViewArgs& a) {
-  const IntegratorKind kind = parse_integrator_option("--integrator", a.integrator);
+  const std::optional<IntegratorKind> requested = requested_integrator("--integrator", a.integrator);
   if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
   if (!(a.exit_after >= 0) || !std::isfinite(a.exit_after)) bad_option("--exit-after-seconds", "must be >= 0");
   if (!(a.speed == 0 || (a.speed >= 1e-3 && a.speed <= 1e3)))
@@ -53,11 +53,11 @@ int view(const ViewArgs& a) {
       bad_option("--screenshot", "the directory of " + a.screenshot + " does not exist");
   }
   SimulationOptions opts = engine_options(a.engine);
-  opts.integrator = kind;
   opts.threads = a.threads;
   Scene scene = load_scene_args(a.s);
+  opts.integrator = resolve_integrator(requested, scene).kind;  // the worker keeps following this rule
   // h in range, memory (--max-memory) for the running simulation and the copy kept to reset to.
-  check_run_size(scene, kind, 0, a.engine.max_memory_gib, a.s.scene, 2);
+  check_run_size(scene, opts.integrator, 0, a.engine.max_memory_gib, a.s.scene, 2);
   refuse_too_dense(scene, a.s.scene);
   if (!a.out.empty()) {  // created now, so that a directory that cannot be is refused before the session
     std::error_code made;
@@ -67,6 +67,7 @@ int view(const ViewArgs& a) {
 
   viewer::WorkerOptions wo;
   wo.simulation = opts;
+  wo.requested_integrator = requested;
   wo.paused = a.paused;
   wo.show_forces = a.show_forces;
   wo.speed = a.speed;
@@ -98,6 +99,7 @@ int view(const ViewArgs& a) {
     j["scene"] = sc.name;
     j["source"] = a.s.scene;
     j["integrator"] = to_string(s.integrator);
+    j["integrator_source"] = to_string(s.integrator_source);
     j["dt"] = sc.params.time_step;
     j["steps"] = s.steps;
     j["time"] = s.time;
@@ -136,8 +138,7 @@ Command add_view_command(CLI::App& app) {
   CLI::App* sub =
       app.add_subcommand("view", "Run a simulation live in a window (SCENE: a preset name or a scene file)");
   sub->add_option("SCENE", a->s.scene, "Preset name (see `psys scene --list`) or scene file (.json)")->required();
-  sub->add_option("--integrator", a->integrator, "euler|symplectic-euler|midpoint|verlet|implicit-euler")
-      ->capture_default_str();
+  add_integrator_option(*sub, a->integrator);
   add_scene_options(*sub, a->s);
   sub->add_option("--threads", a->threads, "Worker threads of the simulation (0: all cores)")->capture_default_str();
   add_engine_options(*sub, a->engine);

@@ -79,6 +79,7 @@ struct App {
   }
   void set_integrator(IntegratorKind k) {
     ui.integrator = k;
+    ui.integrator_source = IntegratorSource::option;
     Command c{Command::Kind::integrator};
     c.integrator = k;
     send(c);
@@ -378,6 +379,7 @@ void App::panel() {
   const char* integrators[] = {"explicit Euler", "symplectic Euler", "midpoint", "velocity Verlet", "implicit Euler"};
   if (ImGui::Combo("integrator (i)", &integrator, integrators, IM_ARRAYSIZE(integrators)))
     set_integrator(kAllIntegrators[integrator]);
+  if (ui.integrator_source == IntegratorSource::scene) ImGui::TextDisabled("(the scene's integrator)");
   int external = int(ui.toggles.external);
   const char* externals[] = {"none", "center", "gravity"};
   if (ImGui::Combo("external (f)", &external, externals, 3)) {

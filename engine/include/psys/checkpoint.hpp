@@ -2,14 +2,16 @@
 // from one continues bit-identically to the run that wrote it.
 //
 // A checkpoint holds the scene (particles with every per-particle array,
-// topology, planes, drag paths, parameters, toggles), the options that change
-// results (integrator, implicit settings, reordering), the clock, the solver
-// counters, the integrator's carried state (the implicit step's warm start) and
-// an opaque application string (psys run keeps its plan and output offsets there).
+// topology, planes, drag paths, parameters, toggles, the recommended
+// integrator), the options that change results (integrator, implicit settings,
+// reordering), the clock, the solver counters, the integrator's carried state
+// (the implicit step's warm start) and an opaque application string (psys run
+// keeps its plan and output offsets there).
 // Thread count, pinning and task sizes are not kept: results do not depend on
 // them.
 //
-// Format, version 1, the machine's byte order (a marker refuses the other):
+// Format, version 2 (version 1 had no recommended integrator), the machine's
+// byte order (a marker refuses the other):
 //   "PSYSCKPT"  u32 version  u32 byte-order marker  u64 payload bytes
 //   payload (length-prefixed sections)  u32 CRC-32 of everything before it
 // Decoding checks the framing and the checksum first, then every count, index
@@ -25,7 +27,7 @@
 
 namespace psys {
 
-inline constexpr int kCheckpointFormatVersion = 1;
+inline constexpr int kCheckpointFormatVersion = 2;
 
 struct Checkpoint {
   Scene scene;

@@ -38,7 +38,9 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
 // not depend on its spacing), k_A = k_s / a^2; viscous and spring damping scale
 // with the particle mass so the damping rates (d/m = 1/s, k_d/m = 10/s) are the
 // course's. Collision stiffness stays 1000 N/m per particle. The explicit
-// stability limit shrinks like 1/side; the implicit step is what it is for.
+// stability limit shrinks like 1/side (symplectic Euler: about 6e-4 s at the
+// default 1024, below the preset's h = 0.001); the implicit step is what it is
+// for, and the scene recommends it (Scene::recommended_integrator).
 Scene make_jelly(Index n);
 inline constexpr Index kDefaultJellyParticles = 1024;
 

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <array>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -18,6 +19,9 @@
 namespace psys {
 
 enum class ExternalForce { none, center, gravity };
+// The time integrators; defined, with their names, in integrator.hpp. Declared
+// here so that a scene can name the one it is meant to run with.
+enum class IntegratorKind;
 enum class CollisionMode { none, force, impulse };
 
 std::string_view to_string(ExternalForce e);
@@ -129,6 +133,11 @@ struct Scene {
   Triangles triangles;
   Planes planes;
   DragSprings drags;
+  // The integrator the scene is meant to run with (scene files: "integrator"),
+  // used when a command is not told one; none: the engine's default
+  // (resolve_integrator in simulation.hpp). A preset too stiff for the default at
+  // its own time step names one that is stable there (jelly: implicit Euler).
+  std::optional<IntegratorKind> recommended_integrator;
 
   // Adds a spring whose rest length is the current distance.
   void add_spring(Index i, Index j);

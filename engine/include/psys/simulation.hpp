@@ -9,6 +9,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "psys/execution.hpp"
@@ -19,8 +20,24 @@
 
 namespace psys {
 
+// The integrator of a run told none and given a scene that recommends none.
+inline constexpr IntegratorKind kDefaultIntegrator = IntegratorKind::symplectic_euler;
+
+// Where a run's integrator came from: asked for (a command-line option), the
+// scene's recommendation (Scene::recommended_integrator), or kDefaultIntegrator.
+enum class IntegratorSource { option, scene, default_integrator };
+std::string_view to_string(IntegratorSource s);  // "option", "scene", "default"
+
+struct IntegratorChoice {
+  IntegratorKind kind;
+  IntegratorSource source;
+};
+// The one rule every command follows: the integrator asked for, else the
+// scene's, else kDefaultIntegrator.
+IntegratorChoice resolve_integrator(std::optional<IntegratorKind> requested, const Scene& scene);
+
 struct SimulationOptions {
-  IntegratorKind integrator = IntegratorKind::symplectic_euler;
+  IntegratorKind integrator = kDefaultIntegrator;
   int threads = 0;  // 0: as many as the machine has
   // Pin arena slot i to the i-th allowed CPU while it works (thread_pinning.hpp);
   // helps when another process competes for the CPUs. Results do not change.
