@@ -8,12 +8,41 @@ psys_target_defaults(psys_bench)
 target_include_directories(psys_bench PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 target_link_libraries(psys_bench PRIVATE psys::engine benchmark::benchmark)
 
-# The implicit step's linear algebra against Eigen baselines (Eigen's parallel SpMV
-# needs OpenMP, so only this target links it). Has its own main (extra --psys_* flags).
+# The implicit step (psys's preconditioners at h = 0.001 .. 0.05) against Eigen
+# baselines (Eigen's parallel SpMV needs OpenMP, so only this target links it) and,
+# if installed, PETSc (KSPCG + PCGAMG; tools/install-deps.sh with PSYS_WITH_PETSC=1).
+# Has its own main (extra --psys_* flags).
 find_package(OpenMP REQUIRED)
 add_executable(psys_bench_implicit bench_implicit.cpp)
 psys_target_defaults(psys_bench_implicit)
 target_link_libraries(psys_bench_implicit PRIVATE psys::engine benchmark::benchmark OpenMP::OpenMP_CXX)
+option(PSYS_BENCH_PETSC "psys_bench_implicit: the PETSc baseline, if PETSc is found" ON)
+set(psys_petsc_found FALSE)
+if(PSYS_BENCH_PETSC)
+  find_package(PkgConfig QUIET)
+  if(PkgConfig_FOUND)
+    pkg_check_modules(PETSC QUIET IMPORTED_TARGET PETSc)
+    if(NOT PETSC_FOUND)
+      pkg_check_modules(PETSC QUIET IMPORTED_TARGET petsc)
+    endif()
+  endif()
+  if(PETSC_FOUND)
+    # PETSc's headers include mpi.h, which its pkg-config file does not point to (the
+    # MPI C API from C++: the project has no C language, and needs no MPI C++ bindings).
+    set(MPI_CXX_SKIP_MPICXX TRUE)
+    find_package(MPI QUIET COMPONENTS CXX)
+    if(MPI_CXX_FOUND)
+      set(psys_petsc_found TRUE)
+    endif()
+  endif()
+endif()
+if(psys_petsc_found)
+  target_link_libraries(psys_bench_implicit PRIVATE PkgConfig::PETSC MPI::MPI_CXX)
+  target_compile_definitions(psys_bench_implicit PRIVATE PSYS_HAVE_PETSC)
+  message(STATUS "PETSc ${PETSC_VERSION}: psys_bench_implicit has the PETSc baseline")
+elseif(PSYS_BENCH_PETSC)
+  message(STATUS "PETSc (pkg-config PETSc or petsc, and MPI) not found: psys_bench_implicit is built without the PETSc baseline")
+endif()
 
 # Neighbour search and repulsion: the grid against all pairs and, if installed, a
 # nanoflann k-d tree. Uses internal engine headers (the kernels, the all-pairs oracle,
@@ -49,7 +78,8 @@ rows=$(grep -c '^| BM_' <<<"$table" || true)
 [ "$rows" -ge 6 ] || { echo "bench_table_smoke: expected >= 6 table rows, got $rows" >&2; exit 1; }
 ]=] bench_table_smoke $<TARGET_FILE:psys_bench> ${PROJECT_SOURCE_DIR}/tools/bench_table.py
                    ${CMAKE_CURRENT_BINARY_DIR}/bench_table_smoke.json)
-  # The same on the smallest jelly only; also fails if BM_Verify finds psys and Eigen disagree.
+  # The same on the smallest jelly only (every h); also fails if BM_Verify finds psys
+  # and a baseline disagree.
   add_test(NAME bench_implicit_smoke
            COMMAND psys_bench_implicit --psys_sizes=1000 --psys_triad_mib=8 --benchmark_min_time=0.001
                    --benchmark_format=console)

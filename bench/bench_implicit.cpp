@@ -1,45 +1,116 @@
-// The implicit Euler step's linear algebra on the jelly preset, against two Eigen
-// baselines, with a STREAM-style triad for the machine's memory bandwidth.
+// The implicit Euler step on the jelly preset at the step sizes users pick it for,
+// psys's preconditioners against Eigen and PETSc baselines, plus the step's linear
+// algebra in pieces and a STREAM-style triad for the machine's memory bandwidth.
 //
-//   psys:      assembly (solver Jacobians + SystemMatrix::assemble, and assemble
-//              alone), SpMV, one block-Jacobi PCG iteration, the whole step
-//              (Simulation::step), with the engine's phase timers as ms_<phase> counters.
-//   Eigen (a): "straightforward": every step, triplets of M - h D - h^2 K from the
-//              same psys solver blocks, setFromTriplets into a RowMajor
-//              SparseMatrix, Eigen::ConjugateGradient<..., Lower|Upper> with its
-//              default diagonal preconditioner, OpenMP SpMV.
-//   Eigen (b): "careful": the pattern built once, values refilled each step with
-//              coeffRef, the same CG.
-// Both baselines use psys's ForceSystem for forces, Jacobian blocks and K v (in a
+// The state: make_jelly(n) with params.time_step = h, after 20 implicit steps of
+// that h (psys, automatic preconditioner): one prepared state per (n, h), shared by
+// every benchmark. After those 20 steps (0.02 s at h = 0.001, 0.2 s at 0.01) the
+// jelly is still falling; at h = 0.05 (1 s) it has landed on the floor (plane
+// contacts in the system).
+//
+// Whole steps (names .../pc:<preconditioner>/h:<h>/n:<n>/threads:<t>):
+//   BM_PsysStep           Simulation::step, implicit Euler, pc: block-jacobi, amg,
+//                         auto (ImplicitSettings::preconditioner), warm start from
+//                         the previous dv (as every baseline).
+//   BM_PsysStepExtrapolated  the same with pc:auto and psys's default warm start
+//                         (linear extrapolation of the last two dv): what psys run does.
+//   BM_EigenStepTriplets  Eigen (a), "straightforward": every step, triplets of
+//                         M - h D - h^2 K from the same psys solver blocks,
+//                         setFromTriplets into a RowMajor SparseMatrix,
+//                         Eigen::ConjugateGradient<..., Lower|Upper> with its
+//                         default diagonal preconditioner (pc:jacobi), OpenMP SpMV.
+//   BM_EigenStepRefill    Eigen (b), "careful": the pattern built once, values
+//                         refilled each step with coeffRef, the same CG.
+//   BM_PetscStep          PETSc (if CMake found it): psys's SystemMatrix (assembled
+//                         as in psys's step) copied into a MATSEQAIJ of block size 2
+//                         (MatSetValuesBlocked), KSPCG + PCGAMG (near-null space:
+//                         the two translations), unpreconditioned residual norm,
+//                         KSPSetInitialGuessNonzero; pc:gamg sets GAMG up for every
+//                         step's matrix, pc:gamg-reuse once per restart
+//                         (KSPSetReusePreconditioner). bench_petsc.hpp.
+// All baselines use psys's ForceSystem for forces, Jacobian blocks and K v (in a
 // task arena of the same thread count), the same right-hand side h (f0 + h K v0)
 // (penalty plane contacts linearised at x0 + h v0, as ImplicitEuler::step does),
-// the same relative tolerance (scene cg_tolerance) and iteration cap, and warm
-// start from the previous dv, so only the linear algebra differs. BM_Verify checks
-// once per size, outside timing, that all three solve the same system to the
-// tolerance (and that this file's copy of the step is bit-identical to
-// Simulation::step).
+// the same relative tolerance (scene cg_tolerance, 1e-6) and iteration cap
+// (cg_max_iterations, 1000), and warm start from the previous dv, so only the
+// linear algebra differs. A solve that reaches the cap is counted (unconverged),
+// not an error: Eigen's diagonal CG at h = 0.05 needs ~800-950 iterations at 10k
+// and is not expected to converge at 50k and 200k.
+// Every step benchmark starts from the prepared state and its warm start, takes
+// one untimed step (allocations, one-off setups such as AMG's aggregation or the
+// reused GAMG), and then times one step per iteration, letting the state evolve
+// and restarting the same way every 40 steps (run_steps_with_restarts, shared).
+// Counters, per timed step:
+//   cg_iters        CG iterations (psys: from Simulation::solver_summary())
+//   unconverged     timed steps whose solve missed the tolerance (a count)
+//   ms_step         the step's wall time (psys: the profiler's step time)
+//   ms_<phase>      psys: the engine's phase timers (profile.hpp: ms_assembly,
+//                   ms_preconditioner, ms_amg_setup, ms_amg_refresh, ms_amg_vcycle,
+//                   ms_cg, ms_force/spring, ...); the baselines: ms_jacobians,
+//                   ms_forces, ms_applyK, ms_contacts, ms_rhs, ms_matrix (Eigen's
+//                   triplets or refill; PETSc: psys's SystemMatrix::assemble),
+//                   ms_petsc_copy (MatSetValuesBlocked + MatAssembly), ms_pc_setup
+//                   (Eigen's cg.compute, PETSc's KSPSetUp + PCSetUp: GAMG's
+//                   setup), ms_cg, ms_update
+//   used_amg        pc:auto: the fraction of timed steps that used AMG (1 or 0
+//                   unless auto switched during the run)
+//   ms_first_step   the untimed first step after a restart (mean over restarts);
+//                   psys also first_ms_amg_setup (AMG's setup happens there: the
+//                   jelly's pattern never changes)
+//   petsc_levels    GAMG's levels
+// PETSc's linear algebra is serial (one MPI process, no mpirun; Open MPI starts
+// an idle orted beside it): at threads:2 only psys's forces, Jacobians and
+// assembly use the second thread.
 //
-// The state: make_jelly(n) after 20 implicit steps (falling, moving). Whole-step
-// benchmarks let the state evolve and restart from that state every 40 steps.
+// Pieces, on the state prepared at the first --psys_dts value (their cost does not
+// depend on h): BM_PsysJacobiansAssemble, BM_PsysAssemble, BM_EigenTriplets,
+// BM_EigenRefill, BM_PsysSpMV, BM_EigenSpMV, and one block-Jacobi PCG iteration
+// (BM_PsysCgIteration) against Eigen's diagonal CG (BM_EigenCgIteration).
 //
-// Every parallel benchmark runs at 1 and 2 threads: psys in a tbb::task_arena of
-// that many threads (Simulation: SimulationOptions::threads), Eigen with
-// Eigen::setNbThreads. Times are wall-clock (real_time); cpu_time is the whole
-// process's CPU time, so cpu/real ~ 2 means both threads were busy.
+// BM_Verify/h:<h>/n:<n>, once per (n, h), outside timing (the run exits 1 if one
+// fails): the ways solve the same system to the tolerance, and this file's copy of
+// the step is bit-identical to Simulation::step. Counters:
+//   matrix_rel_diff   max |A_eigen - A_psys| / max |A| (a's triplets vs psys's BCSR)
+//   refill_rel_diff   the same for b's refilled matrix vs a's
+//   petsc_spmv_diff   |A_petsc v - A_psys v| / |A_psys v| (the PETSc copy)
+//   cond_bound        an upper bound of cond(A): Gershgorin's max row sum over the
+//                     smallest mass (-h D - h^2 K is positive semidefinite)
+//   it_/res_/dx_/conv_{bj,amg,eigen,petsc}  one solve from x = 0 each: iterations,
+//                     true relative residual |b - A x| / |b|, |x - x_ref| / |x_ref|
+//                     (x_ref: psys with AMG, or the first that converged), converged.
+//                     A converged solve must have res <= 2 tol and dx <= 4 tol
+//                     cond_bound (what two such residuals allow); one that did not
+//                     converge is reported, not failed.
+//   step_bitwise      1 if PsysStepper's step equals Simulation::step bit for bit
+//                     (pc:auto, cold start)
+//   step_dv_eigen/petsc   |dv - dv_sim| / |dv_sim| over that one whole step (Eigen
+//                     (a) and PETSc (pc:gamg)), bounded as dx
+//   ..._contact       the same from the state moved onto the floor (plane contacts)
+//   prep_s, prep_cg_iters, prep_used_amg   preparing the state: seconds, mean CG
+//                     iterations per step, fraction of steps that used AMG
 //
-// Extra flags (before the --benchmark_* ones or mixed with them):
-//   --psys_sizes=1000,10000,50000,200000   jelly particle counts
-//   --psys_threads=1,2                     thread counts
-//   --psys_triad_mib=64                    size of each triad array
-//   --psys_pin                             pin threads to CPUs (TBB slot i and OpenMP
-//                                          thread i on CPU i mod #CPUs)
-// Run: build/release/bench/psys_bench_implicit --benchmark_filter=n:50000
+// Every parallel benchmark runs at each --psys_threads count: psys in a
+// tbb::task_arena of that many threads (Simulation: SimulationOptions::threads),
+// Eigen with Eigen::setNbThreads. Times are wall-clock (real_time); cpu_time is
+// the whole process's CPU time, so cpu/real ~ 2 means both threads were busy.
+//
+// Extra flags (before the --benchmark_* ones or mixed with them; --help lists them):
+//   --psys_sizes=10000,50000,200000   jelly particle counts
+//   --psys_dts=0.001,0.01,0.05        step sizes h
+//   --psys_threads=1,2                thread counts
+//   --psys_triad_mib=64               size of each triad array
+//   --psys_pin                        pin threads to CPUs (TBB slot i and OpenMP
+//                                     thread i on CPU i mod #CPUs)
+// Run: build/release/bench/psys_bench_implicit --benchmark_filter='Step.*/h:0.01/n:50000/'
 #include <benchmark/benchmark.h>
 
 #include <omp.h>
 #include <pthread.h>
 #include <sched.h>
 #include "bench_flags.hpp"
+#ifdef PSYS_HAVE_PETSC
+#include "bench_petsc.hpp"
+#endif
 
 #include <oneapi/tbb/blocked_range.h>
 #include <oneapi/tbb/parallel_for.h>
@@ -56,6 +127,8 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <exception>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
@@ -63,10 +136,12 @@
 #include <string>
 #include <string_view>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "psys/implicit.hpp"
 #include "psys/presets.hpp"
+#include "psys/profile.hpp"
 #include "psys/simulation.hpp"
 
 namespace {
@@ -80,7 +155,8 @@ constexpr int kPrepSteps = 20;     // implicit steps from the initial state to t
 constexpr int kRestartEvery = 40;  // whole-step benchmarks go back to the prepared state this often
 constexpr int kCgIterations = 50;  // iterations of the fixed-count solves
 
-std::vector<std::int64_t> g_sizes = {1000, 10000, 50000, 200000};
+std::vector<std::int64_t> g_sizes = {10000, 50000, 200000};
+std::vector<double> g_dts = {0.001, 0.01, 0.05};
 std::vector<std::int64_t> g_threads = {1, 2};
 std::size_t g_triad_mib = 64;
 bool g_pin = false;
@@ -88,6 +164,13 @@ int g_cpus = 1;
 bool g_verify_failed = false;
 
 double seconds(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
+// "0.001", "0.05": h as it appears in benchmark names and labels.
+std::string format_h(double h) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", h);
+  return buf;
+}
 
 // ---------------------------------------------------------------------------------
 // Thread pinning (--psys_pin). An affinity mask is a property of the OS thread, so
@@ -170,20 +253,22 @@ void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
 }
 
 // ---------------------------------------------------------------------------------
-// The psys implicit step through the public API: ImplicitEuler::step with its
-// defaults (block Jacobi, one linear solve) but warm-started from the previous dv
-// like the Eigen baselines, with its phases timed.
-// BM_Verify checks that it is bit-identical to Simulation::step.
+// What the steppers below record. Every stepper has step(Phases&): one whole step,
+// its phases' times and its solve's outcome added to the Phases.
 
 struct Phases {
-  double jacobians = 0, forces = 0, apply = 0, contacts = 0, rhs = 0, build = 0, precond = 0, cg = 0, update = 0;
-  std::int64_t cg_iterations = 0, unconverged = 0, steps = 0;
-  double total() const { return jacobians + forces + apply + contacts + rhs + build + precond + cg + update; }
+  // SimStepper: the engine's own timers go to this profiler (null: none), not to
+  // the fields below.
+  Profiler* profiler = nullptr;
+  double jacobians = 0, forces = 0, apply = 0, contacts = 0, rhs = 0, build = 0, copy = 0, precond = 0, cg = 0,
+         update = 0;
+  std::int64_t cg_iterations = 0, unconverged = 0, amg_steps = 0, blow_ups = 0, steps = 0;
+  double total() const { return jacobians + forces + apply + contacts + rhs + build + copy + precond + cg + update; }
 };
 
-// The linearisation of ImplicitEuler::step, shared by all three steps: the smooth
-// forces and their solver blocks at (x0, v0); penalty plane contacts at the
-// predicted position x0 + h v0 (their forces go to the right-hand side, their
+// The linearisation of ImplicitEuler::step, shared by all steps of this file: the
+// smooth forces and their solver blocks at (x0, v0); penalty plane contacts at
+// the predicted position x0 + h v0 (their forces go to the right-hand side, their
 // blocks into particle_K). Right-hand side b = h (f0 + h K v0) + h f_c.
 struct Linearisation {
   JacobianBlocks J, contact_J;
@@ -239,12 +324,20 @@ struct Linearisation {
   }
 };
 
+// ---------------------------------------------------------------------------------
+// The psys implicit step through the public API: ImplicitEuler::step with one
+// linear solve through make_linear_solver(pc), warm-started from the previous dv.
+// It prepares the states; BM_Verify checks that it is bit-identical to
+// Simulation::step, which makes Linearisation (and so the baselines' systems) the
+// engine's.
+
 class PsysStepper {
  public:
-  PsysStepper(const Scene& s, const std::vector<Vec2>& dv)
+  PsysStepper(const Scene& s, const std::vector<Vec2>& dv, Preconditioner pc)
       : scene_(s),
         fs_(scene_),
         A_(scene_),
+        solver_(make_linear_solver(pc)),
         dv_(dv.empty() ? std::vector<Vec2>(s.particles.x.size(), Vec2::Zero()) : dv) {
     b_.resize(scene_.particles.x.size());
   }
@@ -262,8 +355,8 @@ class PsysStepper {
     const auto t4 = Clock::now();
     A_.assemble(ex, lin_.J, h);
     const auto t5 = Clock::now();
-    const CgStats st = cg_.solve(ex, A_, Preconditioner::block_jacobi, b_, dv_, scene_.params.cg_tolerance,
-                                 int(scene_.params.cg_max_iterations));
+    const CgStats st = solver_->solve(ex, A_, b_, dv_, scene_.params.cg_tolerance,
+                                      int(scene_.params.cg_max_iterations), nullptr);
     const auto t6 = Clock::now();
     for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
       for (std::size_t i = b; i < e; ++i)
@@ -276,10 +369,11 @@ class PsysStepper {
     ++steps_;
     ph.rhs += seconds(t3, t4);
     ph.build += seconds(t4, t5);
-    ph.cg += seconds(t5, t6);  // includes the block-Jacobi inverses and the initial residual
+    ph.cg += seconds(t5, t6);  // includes the preconditioner's set-up and the initial residual
     ph.update += seconds(t6, t7);
     ph.cg_iterations += st.iterations;
     ph.unconverged += st.converged ? 0 : 1;
+    ph.amg_steps += st.preconditioner == Preconditioner::amg ? 1 : 0;
     ++ph.steps;
   }
 
@@ -290,32 +384,59 @@ class PsysStepper {
   Scene scene_;
   ForceSystem fs_;
   SystemMatrix A_;
-  ConjugateGradient cg_;
+  std::unique_ptr<LinearSolver> solver_;
   Linearisation lin_;
   std::vector<Vec2> b_, dv_;
   std::int64_t steps_ = 0;
 };
 
-// ---------------------------------------------------------------------------------
-// Prepared states, one per size, shared by all benchmarks.
+// Simulation::step as a stepper (the engine's phases go to ph.profiler).
+class SimStepper {
+ public:
+  SimStepper(const Scene& s, const SimulationOptions& o) : sim_(s, o) {}
 
-struct Prepared {
-  Scene scene;              // make_jelly(n) after kPrepSteps implicit steps
-  std::vector<Vec2> dv;     // the last of those steps' dv: the next step's warm start
-  double prep_seconds = 0;  // how long preparing took (2 threads)
+  void step(Phases& ph) {
+    sim_.set_profiler(ph.profiler);
+    const std::int64_t before = sim_.solver_summary().cg_iterations;
+    const bool ok = sim_.step();
+    ph.cg_iterations += sim_.solver_summary().cg_iterations - before;
+    if (const SolveReport* r = sim_.last_solve()) {
+      ph.unconverged += r->converged ? 0 : 1;
+      ph.amg_steps += r->preconditioner == Preconditioner::amg ? 1 : 0;
+    }
+    ph.blow_ups += ok ? 0 : 1;
+    ++ph.steps;
+  }
+
+  const Scene& scene() const { return sim_.scene(); }
+
+ private:
+  Simulation sim_;
 };
 
-const Prepared& prepared(Index n) {
-  static std::map<Index, std::unique_ptr<Prepared>> cache;
-  auto& p = cache[n];
+// ---------------------------------------------------------------------------------
+// Prepared states, one per (n, h), shared by all benchmarks.
+
+struct Prepared {
+  Scene scene;              // make_jelly(n) at time step h after kPrepSteps implicit steps
+  std::vector<Vec2> dv;     // the last of those steps' dv: the next step's warm start
+  double prep_seconds = 0;  // how long preparing took (all CPUs)
+  Phases prep;              // those steps' solves
+};
+
+const Prepared& prepared(Index n, double h) {
+  static std::map<std::pair<Index, double>, std::unique_ptr<Prepared>> cache;
+  auto& p = cache[{n, h}];
   if (!p) {
     const auto t0 = Clock::now();
-    auto stepper = std::make_unique<PsysStepper>(make_jelly(n), std::vector<Vec2>{});
+    Scene scene = make_jelly(n);
+    scene.params.time_step = h;
+    auto stepper = std::make_unique<PsysStepper>(scene, std::vector<Vec2>{}, Preconditioner::automatic);
     Phases ph;
     Arena(g_cpus).run([&] {  // the result does not depend on the thread count
       for (int s = 0; s < kPrepSteps; ++s) stepper->step(ph);
     });
-    p = std::make_unique<Prepared>(Prepared{stepper->scene(), stepper->dv(), seconds(t0, Clock::now())});
+    p = std::make_unique<Prepared>(Prepared{stepper->scene(), stepper->dv(), seconds(t0, Clock::now()), ph});
   }
   return *p;
 }
@@ -456,6 +577,75 @@ class EigenStepper {
 };
 
 // ---------------------------------------------------------------------------------
+// The PETSc baseline: psys's linearisation and SystemMatrix, PETSc's CG + GAMG.
+
+#ifdef PSYS_HAVE_PETSC
+class PetscStepper {
+ public:
+  PetscStepper(const Scene& s, const std::vector<Vec2>& dv, bool reuse_preconditioner)
+      : scene_(s),
+        fs_(scene_),
+        A_(scene_),
+        ksp_(reuse_preconditioner),
+        dv_(dv.empty() ? std::vector<Vec2>(s.particles.x.size(), Vec2::Zero()) : dv) {
+    b_.resize(scene_.particles.x.size());
+  }
+
+  void step(Phases& ph) {
+    auto& p = scene_.particles;
+    const std::size_t n = p.x.size();
+    const double h = scene_.params.time_step;
+    const Execution& ex = fs_.execution();
+    lin_.compute(fs_, scene_, double(steps_) * h, &ph);
+    const auto t3 = Clock::now();
+    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) b_[i] = lin_.rhs(scene_, i);
+    });
+    const auto t4 = Clock::now();
+    A_.assemble(ex, lin_.J, h);
+    const auto t5 = Clock::now();
+    ksp_.set_matrix(A_);
+    const auto t6 = Clock::now();
+    ksp_.setup();
+    const auto t7 = Clock::now();
+    const bench::PetscSolve st =
+        ksp_.solve(b_, dv_, scene_.params.cg_tolerance, int(scene_.params.cg_max_iterations));
+    const auto t8 = Clock::now();
+    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i)
+        if (!p.locked[i]) {
+          p.v[i] += dv_[i];
+          p.x[i] += h * p.v[i];
+        }
+    });
+    const auto t9 = Clock::now();
+    ++steps_;
+    ph.rhs += seconds(t3, t4);
+    ph.build += seconds(t4, t5);
+    ph.copy += seconds(t5, t6);
+    ph.precond += seconds(t6, t7);
+    ph.cg += seconds(t7, t8);
+    ph.update += seconds(t8, t9);
+    ph.cg_iterations += st.iterations;
+    ph.unconverged += st.converged ? 0 : 1;
+    ++ph.steps;
+  }
+
+  const Scene& scene() const { return scene_; }
+  int levels() const { return ksp_.levels(); }
+
+ private:
+  Scene scene_;
+  ForceSystem fs_;
+  SystemMatrix A_;
+  bench::GamgCg ksp_;
+  Linearisation lin_;
+  std::vector<Vec2> b_, dv_;
+  std::int64_t steps_ = 0;
+};
+#endif
+
+// ---------------------------------------------------------------------------------
 // Byte models (compulsory traffic, each array touched once).
 
 // psys BCSR y = A x: per block 32 B values + 4 B column; per row 4 B row start,
@@ -479,25 +669,9 @@ void set_eigen_threads(int threads) {
   Eigen::setNbThreads(threads);
 }
 
-void per_step_counters(benchmark::State& state, const Phases& ph) {
-  const double steps = double(std::max<std::int64_t>(1, ph.steps));
-  auto ms = [&](const char* name, double s) { state.counters[name] = 1e3 * s / steps; };
-  state.counters["cg_iters"] = double(ph.cg_iterations) / steps;
-  state.counters["unconverged"] = double(ph.unconverged);
-  ms("ms_jacobians", ph.jacobians);
-  ms("ms_forces", ph.forces);
-  ms("ms_applyK", ph.apply);
-  ms("ms_contacts", ph.contacts);
-  ms("ms_rhs", ph.rhs);
-  ms("ms_matrix", ph.build);
-  if (ph.precond > 0) ms("ms_cg_compute", ph.precond);
-  ms("ms_cg", ph.cg);
-  ms("ms_update", ph.update);
-}
-
 // A scene's matrix and blocks at the prepared state, for the component benchmarks.
 struct PsysSystem {
-  explicit PsysSystem(Index n) : scene(prepared(n).scene), fs(scene), A(scene) {
+  PsysSystem(Index n, double h) : scene(prepared(n, h).scene), fs(scene), A(scene) {
     lin.compute(fs, scene, 0.0, nullptr);
     b.resize(scene.particles.x.size());
     for (std::size_t i = 0; i < b.size(); ++i) b[i] = lin.rhs(scene, i);
@@ -522,18 +696,17 @@ struct EigenSystem {
   Eigen::VectorXd b;
 };
 
-void common(benchmark::State& state, Index n) {
+void common(benchmark::State& state, Index n, double h) {
   state.SetItemsProcessed(std::int64_t(state.iterations()) * n);
-  state.SetLabel("jelly n=" + std::to_string(n));
+  state.SetLabel("jelly n=" + std::to_string(n) + " h=" + format_h(h));
 }
 
 // ---------------------------------------------------------------------------------
-// psys benchmarks. Args: n, threads.
+// psys pieces. Args: n, threads.
 
-void BM_PsysJacobiansAssemble(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_PsysJacobiansAssemble(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   Arena(int(state.range(1))).run([&] {
-    const double h = s.scene.params.time_step;
     const ForceState st{0.0, s.scene.particles.x, s.scene.particles.v};
     for (auto _ : state) {
       s.fs.jacobians(st, s.J, JacobianMode::solver);
@@ -541,24 +714,24 @@ void BM_PsysJacobiansAssemble(benchmark::State& state) {
       benchmark::ClobberMemory();
     }
   });
-  common(state, s.A.rows());
+  common(state, s.A.rows(), h);
 }
 
-void BM_PsysAssemble(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_PsysAssemble(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   Arena(int(state.range(1))).run([&] {
     for (auto _ : state) {
-      s.A.assemble(s.fs.execution(), s.J, s.scene.params.time_step);
+      s.A.assemble(s.fs.execution(), s.J, h);
       benchmark::ClobberMemory();
     }
   });
-  common(state, s.A.rows());
+  common(state, s.A.rows(), h);
   state.counters["blocks_per_row"] =
       (double(s.A.fixed().blocks()) + double(s.A.pairs().col.size())) / double(s.A.rows());
 }
 
-void BM_PsysSpMV(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_PsysSpMV(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   std::vector<Vec2> y(s.b.size());
   const std::vector<Vec2>& x = s.scene.particles.v;
   Arena(int(state.range(1))).run([&] {
@@ -568,7 +741,7 @@ void BM_PsysSpMV(benchmark::State& state) {
       benchmark::ClobberMemory();
     }
   });
-  common(state, s.A.rows());
+  common(state, s.A.rows(), h);
   const double bytes = psys_spmv_bytes(s.A);
   state.SetBytesProcessed(std::int64_t(double(state.iterations()) * bytes));
   state.counters["bytes_per_spmv"] = bytes;
@@ -579,8 +752,8 @@ void BM_PsysSpMV(benchmark::State& state) {
 // Block-Jacobi PCG with tolerance 0 for exactly kCgIterations iterations from x = 0;
 // per-iteration counters divide by that count (the setup, one SpMV and the 2x2
 // inverses, is included: about 1/kCgIterations of a solve).
-void BM_PsysCgIteration(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_PsysCgIteration(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   ConjugateGradient cg;
   std::vector<Vec2> x(s.b.size());
   int iterations = 0;
@@ -595,128 +768,41 @@ void BM_PsysCgIteration(benchmark::State& state) {
   const double per_solve = double(kCgIterations);
   state.SetItemsProcessed(std::int64_t(state.iterations()) * s.A.rows() * kCgIterations);
   state.SetBytesProcessed(std::int64_t(double(state.iterations()) * per_solve * psys_cg_iteration_bytes(s.A)));
-  state.SetLabel("jelly n=" + std::to_string(s.A.rows()) + ", items = particle-iterations");
+  state.SetLabel("jelly n=" + std::to_string(s.A.rows()) + " h=" + format_h(h) + ", items = particle-iterations");
   state.counters["s_per_cg_iter"] =
       benchmark::Counter(per_solve, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
   state.counters["spmv_share_bytes"] = psys_spmv_bytes(s.A) / psys_cg_iteration_bytes(s.A);
 }
 
-// The whole step: Simulation::step with implicit Euler (block Jacobi). Warm start
-// from the previous dv, as the Eigen baselines do (BM_PsysStep: the same linear
-// algebra problem), or psys's default linear extrapolation of the last two dv
-// (BM_PsysStepExtrapolated: what psys run does).
-template <ImplicitSettings::WarmStart Warm>
-void BM_PsysStep(benchmark::State& state) {
-  const Index n = Index(state.range(0));
-  const Prepared& prep = prepared(n);
-  SimulationOptions opts{IntegratorKind::implicit_euler};
-  opts.implicit.warm_start = Warm;
-  opts.threads = int(state.range(1));
-  opts.keep_last_good = false;
-  std::unique_ptr<Simulation> sim;
-  auto restart = [&] {  // the prepared state, and one untimed step to warm CG's start
-    sim = std::make_unique<Simulation>(prep.scene, opts);
-    sim->step();
-  };
-  restart();
-  // The engine's own phase timers (profile.hpp): ms_<phase> per step.
-  Profiler profiler;
-  sim->set_profiler(&profiler);
-  std::int64_t cg = 0, steps = 0, since = 0;
-  for (auto _ : state) {
-    if (since == kRestartEvery) {
-      state.PauseTiming();
-      restart();
-      sim->set_profiler(&profiler);
-      since = 0;
-      state.ResumeTiming();
-    }
-    const std::int64_t before = sim->solver_summary().cg_iterations;
-    if (!sim->step()) state.SkipWithError("blow-up");
-    cg += sim->solver_summary().cg_iterations - before;
-    ++steps;
-    ++since;
-  }
-  common(state, sim->scene().particles.size());
-  state.counters["cg_iters"] = double(cg) / double(std::max<std::int64_t>(1, steps));
-  state.counters["unconverged"] = double(sim->solver_summary().unconverged_steps);
-  for (int k = 0; k < kPhaseCount; ++k)
-    if (profiler.calls(Phase(k)) > 0)
-      state.counters["ms_" + std::string(to_string(Phase(k)))] =
-          1e3 * profiler.seconds(Phase(k)) / double(std::max<std::int64_t>(1, profiler.steps()));
-}
-
-// Times stepper->step(ph) once per iteration in an arena of `threads`, starting
-// from make() (the prepared state and its warm start, plus one untimed step for the
-// allocations) and starting over every kRestartEvery steps. Returns the stepper.
-template <class Make>
-auto run_steps_with_restarts(benchmark::State& state, int threads, Make&& make, Phases& ph) {
-  decltype(make()) st;
-  Phases untimed;
-  Arena(threads).run([&] {
-    auto restart = [&] {
-      st = make();
-      st->step(untimed);
-    };
-    restart();
-    std::int64_t since = 0;
-    for (auto _ : state) {
-      if (since == kRestartEvery) {
-        state.PauseTiming();
-        restart();
-        since = 0;
-        state.ResumeTiming();
-      }
-      st->step(ph);
-      ++since;
-    }
-  });
-  return st;
-}
-
 // ---------------------------------------------------------------------------------
-// Eigen benchmarks. Args: n, threads.
-
-template <EigenMode Mode>
-void BM_EigenStep(benchmark::State& state) {
-  const Index n = Index(state.range(0));
-  const int threads = int(state.range(1));
-  const Prepared& prep = prepared(n);
-  set_eigen_threads(threads);
-  Phases ph;
-  const auto st = run_steps_with_restarts(
-      state, threads, [&] { return std::make_unique<EigenStepper>(prep.scene, prep.dv, Mode); }, ph);
-  common(state, st->scene().particles.size());
-  per_step_counters(state, ph);
-  state.counters["nnz_per_row"] = double(st->matrix().nonZeros()) / double(st->matrix().rows());
-}
+// Eigen pieces. Args: n, threads.
 
 // Assembly alone: triplets pushed from the blocks + setFromTriplets (baseline a). Serial.
-void BM_EigenTriplets(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_EigenTriplets(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   EigenSystem e(s);
   for (auto _ : state) {
-    build_triplets(s.scene, s.J, s.scene.params.time_step, e.triplets, e.A);
+    build_triplets(s.scene, s.J, h, e.triplets, e.A);
     benchmark::ClobberMemory();
   }
-  common(state, s.A.rows());
+  common(state, s.A.rows(), h);
   state.counters["nnz_per_row"] = double(e.A.nonZeros()) / double(e.A.rows());
   state.counters["triplets_per_particle"] = double(e.triplets.size()) / double(s.A.rows());
 }
 
 // Assembly alone: zero the values and coeffRef += every entry (baseline b). Serial.
-void BM_EigenRefill(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_EigenRefill(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   EigenSystem e(s);
   for (auto _ : state) {
-    refill(s.scene, s.J, s.scene.params.time_step, e.A);
+    refill(s.scene, s.J, h, e.A);
     benchmark::ClobberMemory();
   }
-  common(state, s.A.rows());
+  common(state, s.A.rows(), h);
 }
 
-void BM_EigenSpMV(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_EigenSpMV(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   EigenSystem e(s);
   set_eigen_threads(int(state.range(1)));
   const Eigen::VectorXd x = flat(s.scene.particles.v);
@@ -726,7 +812,7 @@ void BM_EigenSpMV(benchmark::State& state) {
     benchmark::DoNotOptimize(y.data());
     benchmark::ClobberMemory();
   }
-  common(state, s.A.rows());
+  common(state, s.A.rows(), h);
   const double bytes = eigen_spmv_bytes(e.A);
   state.SetBytesProcessed(std::int64_t(double(state.iterations()) * bytes));
   state.counters["bytes_per_spmv"] = bytes;
@@ -735,8 +821,8 @@ void BM_EigenSpMV(benchmark::State& state) {
 
 // Eigen's CG (diagonal preconditioner) with tolerance 0 for exactly kCgIterations
 // iterations from x = 0.
-void BM_EigenCgIteration(benchmark::State& state) {
-  PsysSystem s(Index(state.range(0)));
+void BM_EigenCgIteration(benchmark::State& state, double h) {
+  PsysSystem s(Index(state.range(0)), h);
   EigenSystem e(s);
   set_eigen_threads(int(state.range(1)));
   EigenCg cg;
@@ -752,10 +838,136 @@ void BM_EigenCgIteration(benchmark::State& state) {
   const double per_solve = double(kCgIterations);
   state.SetItemsProcessed(std::int64_t(state.iterations()) * s.A.rows() * kCgIterations);
   state.SetBytesProcessed(std::int64_t(double(state.iterations()) * per_solve * eigen_cg_iteration_bytes(e.A)));
-  state.SetLabel("jelly n=" + std::to_string(s.A.rows()) + ", items = particle-iterations");
+  state.SetLabel("jelly n=" + std::to_string(s.A.rows()) + " h=" + format_h(h) + ", items = particle-iterations");
   state.counters["s_per_cg_iter"] =
       benchmark::Counter(per_solve, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
+
+// ---------------------------------------------------------------------------------
+// Whole steps. Args: n, threads.
+
+// Times st->step(ph) once per iteration, starting from make() (a stepper at the
+// prepared state with its warm start) and one untimed step into `first`
+// (allocations, one-off setups), and starting over the same way every
+// kRestartEvery steps. arena_threads: the task arena the steps run in (0: none,
+// for Simulation, which has its own). Returns the last stepper.
+template <class Make>
+auto run_steps_with_restarts(benchmark::State& state, int arena_threads, Make&& make, Phases& ph, Phases& first) {
+  decltype(make()) st;
+  auto loop = [&] {
+    auto restart = [&] {
+      st.reset();  // the old one first: one state in memory at a time
+      st = make();
+      st->step(first);
+    };
+    restart();
+    std::int64_t since = 0;
+    for (auto _ : state) {
+      if (since == kRestartEvery) {
+        state.PauseTiming();
+        restart();
+        since = 0;
+        state.ResumeTiming();
+      }
+      st->step(ph);
+      ++since;
+    }
+  };
+  if (arena_threads > 0)
+    Arena(arena_threads).run(loop);
+  else
+    loop();
+  if (ph.blow_ups + first.blow_ups > 0) state.SkipWithError("blow-up");
+  return st;
+}
+
+// The counters of a whole-step benchmark (see the file's comment).
+void step_counters(benchmark::State& state, const Phases& ph, const Phases& first) {
+  const double steps = double(std::max<std::int64_t>(1, ph.steps));
+  const double firsts = double(std::max<std::int64_t>(1, first.steps));
+  state.counters["cg_iters"] = double(ph.cg_iterations) / steps;
+  state.counters["unconverged"] = double(ph.unconverged);
+  if (ph.profiler) {  // Simulation: the engine's phase timers
+    const Profiler& p = *ph.profiler;
+    state.counters["ms_step"] = 1e3 * p.step_seconds() / steps;
+    for (int k = 0; k < kPhaseCount; ++k) {
+      const Phase phase = Phase(k);
+      const bool always = phase == Phase::assembly || phase == Phase::preconditioner || phase == Phase::amg_setup ||
+                          phase == Phase::amg_refresh || phase == Phase::amg_vcycle || phase == Phase::cg;
+      if (always || p.calls(phase) > 0)
+        state.counters["ms_" + std::string(to_string(phase))] = 1e3 * p.seconds(phase) / steps;
+    }
+    state.counters["ms_first_step"] = 1e3 * first.profiler->step_seconds() / firsts;
+    state.counters["first_ms_amg_setup"] = 1e3 * first.profiler->seconds(Phase::amg_setup) / firsts;
+    return;
+  }
+  auto ms = [&](const char* name, double s) { state.counters[name] = 1e3 * s / steps; };
+  ms("ms_step", ph.total());
+  ms("ms_jacobians", ph.jacobians);
+  ms("ms_forces", ph.forces);
+  ms("ms_applyK", ph.apply);
+  ms("ms_contacts", ph.contacts);
+  ms("ms_rhs", ph.rhs);
+  ms("ms_matrix", ph.build);
+  if (ph.copy > 0) ms("ms_petsc_copy", ph.copy);
+  if (ph.precond > 0) ms("ms_pc_setup", ph.precond);
+  ms("ms_cg", ph.cg);
+  ms("ms_update", ph.update);
+  state.counters["ms_first_step"] = 1e3 * first.total() / firsts;
+}
+
+// Simulation::step, implicit Euler with preconditioner pc and warm start `warm`.
+void BM_PsysStep(benchmark::State& state, Preconditioner pc, ImplicitSettings::WarmStart warm, double h) {
+  const Index n = Index(state.range(0));
+  const Prepared& prep = prepared(n, h);
+  SimulationOptions opts{IntegratorKind::implicit_euler};
+  opts.implicit.preconditioner = pc;
+  opts.implicit.warm_start = warm;
+  opts.threads = int(state.range(1));
+  opts.keep_last_good = false;
+  Profiler timed, untimed;
+  Phases ph, first;
+  ph.profiler = &timed;
+  first.profiler = &untimed;
+  const auto st = run_steps_with_restarts(
+      state, 0, [&] { return std::make_unique<SimStepper>(prep.scene, opts); }, ph, first);
+  common(state, st->scene().particles.size(), h);
+  step_counters(state, ph, first);
+  if (pc == Preconditioner::automatic)
+    state.counters["used_amg"] = double(ph.amg_steps) / double(std::max<std::int64_t>(1, ph.steps));
+}
+
+void BM_EigenStep(benchmark::State& state, EigenMode mode, double h) {
+  const Index n = Index(state.range(0));
+  const int threads = int(state.range(1));
+  const Prepared& prep = prepared(n, h);
+  set_eigen_threads(threads);
+  Phases ph, first;
+  const auto st = run_steps_with_restarts(
+      state, threads, [&] { return std::make_unique<EigenStepper>(prep.scene, prep.dv, mode); }, ph, first);
+  common(state, st->scene().particles.size(), h);
+  step_counters(state, ph, first);
+  state.counters["nnz_per_row"] = double(st->matrix().nonZeros()) / double(st->matrix().rows());
+}
+
+#ifdef PSYS_HAVE_PETSC
+void BM_PetscStep(benchmark::State& state, bool reuse_preconditioner, double h) {
+  const Index n = Index(state.range(0));
+  const Prepared& prep = prepared(n, h);
+  bench::petsc_initialize();  // here, on the main thread
+  Phases ph, first;
+  try {
+    const auto st = run_steps_with_restarts(
+        state, int(state.range(1)),
+        [&] { return std::make_unique<PetscStepper>(prep.scene, prep.dv, reuse_preconditioner); }, ph, first);
+    common(state, st->scene().particles.size(), h);
+    step_counters(state, ph, first);
+    state.counters["petsc_levels"] = st->levels();
+  } catch (const std::exception& e) {
+    state.SkipWithError(e.what());
+  }
+}
+#endif
 
 // ---------------------------------------------------------------------------------
 // STREAM triad a = b + s c over arrays of --psys_triad_mib MiB each; 24 B per element.
@@ -820,184 +1032,344 @@ void BM_TriadOMP(benchmark::State& state) {
 }
 
 // ---------------------------------------------------------------------------------
-// Once per size, outside timing: the three ways solve the same system to the
-// tolerance, and this file's psys step is Simulation::step. Counters:
-//   matrix_rel_diff   max |A_eigen - A_psys| / max |A| (a's triplets vs psys's BCSR)
-//   refill_rel_diff   the same for b's refilled matrix vs a's
-//   res_psys/a/b      true relative residuals |b - A x| / |b| (A: a's matrix)
-//   dx_a, dx_b        |x_eigen - x_psys| / |x_psys|
-//   step_bitwise      1 if PsysStepper's step equals Simulation::step bit for bit
-//   step_dv_a         |dv_eigen(a) - dv_sim| / |dv_sim| over one whole step
-//   ..._contact       the same from the state moved onto the floor (plane contacts)
-void BM_Verify(benchmark::State& state) {
+// BM_Verify (see the file's comment). Arg: n.
+
+// An upper bound of A's condition number: Gershgorin's bound of its largest
+// eigenvalue over a lower bound of its smallest (A = M - h D - h^2 K with the
+// solver blocks' -h D - h^2 K positive semidefinite, so lambda_min >= min mass).
+double condition_bound(const SpMat& A, const Scene& sc) {
+  double row_max = 0.0;
+  for (Eigen::Index r = 0; r < A.outerSize(); ++r) {
+    double s = 0.0;
+    for (SpMat::InnerIterator it(A, r); it; ++it) s += std::abs(it.value());
+    row_max = std::max(row_max, s);
+  }
+  const auto& m = sc.particles.mass;
+  return row_max / *std::min_element(m.begin(), m.end());
+}
+
+void BM_Verify(benchmark::State& state, double h) {
   const Index n = Index(state.range(0));
-  const Prepared& prep = prepared(n);
+  const Prepared& prep = prepared(n, h);
   const double tol = prep.scene.params.cg_tolerance;
   const int max_it = int(prep.scene.params.cg_max_iterations);
   set_eigen_threads(g_cpus);
+#ifdef PSYS_HAVE_PETSC
+  bench::petsc_initialize();
+#endif
+  std::string notes;
+  bool failed = false;
   for (auto _ : state) {
-    Arena(g_cpus).run([&] {
-      PsysSystem s(n);
-      EigenSystem e(s);
-      const double Amax = e.A.coeffs().abs().maxCoeff();
-      const SpMat psysA = s.A.fixed().to_eigen() + s.A.pairs().to_eigen();
-      const double matrix_diff = SpMat(e.A - psysA).coeffs().abs().maxCoeff() / Amax;
-      SpMat Ab = e.A;
-      refill(s.scene, s.J, s.scene.params.time_step, Ab);
-      const double refill_diff = SpMat(Ab - e.A).coeffs().abs().maxCoeff() / Amax;
+    try {
+      Arena(g_cpus).run([&] {
+        PsysSystem s(n, h);
+        EigenSystem e(s);
+        const Execution& ex = s.fs.execution();
+        const double Amax = e.A.coeffs().abs().maxCoeff();
+        const SpMat psysA = s.A.fixed().to_eigen() + s.A.pairs().to_eigen();
+        const double matrix_diff = SpMat(e.A - psysA).coeffs().abs().maxCoeff() / Amax;
+        SpMat Ab = e.A;
+        refill(s.scene, s.J, h, Ab);
+        const double refill_diff = SpMat(Ab - e.A).coeffs().abs().maxCoeff() / Amax;
+        const double cond = condition_bound(e.A, s.scene);
+        bool ok = matrix_diff < 1e-12 && refill_diff < 1e-12;
 
-      std::vector<Vec2> xp(s.b.size(), Vec2::Zero());
-      ConjugateGradient cg;
-      const CgStats ps = cg.solve(s.fs.execution(), s.A, Preconditioner::block_jacobi, s.b, xp, tol, max_it);
-      EigenCg ecg;
-      ecg.setTolerance(tol);
-      ecg.setMaxIterations(max_it);
-      ecg.compute(e.A);
-      const Eigen::VectorXd xa = ecg.solve(e.b);
-      const Eigen::Index ita = ecg.iterations();
-      ecg.compute(Ab);
-      const Eigen::VectorXd xb = ecg.solve(e.b);
-      const Eigen::VectorXd xpsys = flat(xp);
-      auto res = [&](const Eigen::VectorXd& x) { return (e.b - e.A * x).norm() / e.b.norm(); };
-      const double rp = res(xpsys), ra = res(xa), rb = res(xb);
-      const double dxa = (xa - xpsys).norm() / xpsys.norm(), dxb = (xb - xpsys).norm() / xpsys.norm();
+        // One solve of the prepared step's system from x = 0 each way.
+        struct Solve {
+          const char* name;
+          std::vector<Vec2> x;
+          int iterations = 0;
+          bool converged = false;
+        };
+        std::vector<Solve> solves;
+        auto zero = [&] { return std::vector<Vec2>(s.b.size(), Vec2::Zero()); };
+        {
+          Solve amg{"amg", zero()};
+          const CgStats st = make_linear_solver(Preconditioner::amg)->solve(ex, s.A, s.b, amg.x, tol, max_it, nullptr);
+          amg.iterations = st.iterations;
+          amg.converged = st.converged;
+          solves.push_back(std::move(amg));
+          Solve bj{"bj", zero()};
+          ConjugateGradient cg;
+          const CgStats sb = cg.solve(ex, s.A, Preconditioner::block_jacobi, s.b, bj.x, tol, max_it);
+          bj.iterations = sb.iterations;
+          bj.converged = sb.converged;
+          solves.push_back(std::move(bj));
+        }
+        {
+          EigenCg ecg;
+          ecg.setTolerance(tol);
+          ecg.setMaxIterations(max_it);
+          ecg.compute(e.A);
+          Solve ea{"eigen", zero()};
+          flat(ea.x) = ecg.solve(e.b);
+          ea.iterations = int(ecg.iterations());
+          ea.converged = ecg.info() == Eigen::Success;
+          solves.push_back(std::move(ea));
+        }
+#ifdef PSYS_HAVE_PETSC
+        {
+          bench::GamgCg ksp(false);
+          ksp.set_matrix(s.A);
+          ksp.setup();
+          std::vector<Vec2> y_petsc(s.b.size()), y_psys(s.b.size());
+          ksp.multiply(s.scene.particles.v, y_petsc);
+          s.A.multiply(ex, s.scene.particles.v, y_psys);
+          const double spmv_diff = (flat(y_petsc) - flat(y_psys)).norm() / flat(y_psys).norm();
+          state.counters["petsc_spmv_diff"] = spmv_diff;
+          ok = ok && spmv_diff < 1e-12;
+          Solve pe{"petsc", zero()};
+          const bench::PetscSolve st = ksp.solve(s.b, pe.x, tol, max_it);
+          pe.iterations = st.iterations;
+          pe.converged = st.converged;
+          solves.push_back(std::move(pe));
+        }
+#endif
+        const auto ref = std::find_if(solves.begin(), solves.end(), [](const Solve& v) { return v.converged; });
+        if (ref == solves.end()) {
+          ok = false;
+          notes += "; no solver converged";
+        }
+        auto res = [&](const std::vector<Vec2>& x) { return (e.b - e.A * flat(x)).norm() / e.b.norm(); };
+        for (const Solve& v : solves) {
+          const std::string k = v.name;
+          const double r = res(v.x);
+          state.counters["it_" + k] = v.iterations;
+          state.counters["conv_" + k] = v.converged ? 1 : 0;
+          state.counters["res_" + k] = r;
+          if (ref == solves.end()) continue;
+          const double dx = (flat(v.x) - flat(ref->x)).norm() / flat(ref->x).norm();
+          state.counters["dx_" + k] = dx;
+          if (!v.converged)
+            notes += "; " + k + " did not converge in " + std::to_string(max_it);
+          else if (!(r <= 2 * tol && dx <= 4 * tol * cond)) {
+            ok = false;
+            notes += "; " + k + " disagrees";
+          }
+        }
 
-      // One whole step with a cold start, three ways: from the prepared state, and
-      // from it moved down so that its bottom row presses into the floor (contacts).
-      struct StepCheck {
-        bool bitwise;
-        double dv_a;
-      };
-      auto check_step = [&](const Scene& from) {
-        SimulationOptions opts{IntegratorKind::implicit_euler};
-        opts.threads = g_cpus;
-        opts.keep_last_good = false;
-        Simulation sim(from, opts);
-        sim.step();
-        PsysStepper mine(from, {});
-        Phases ph;
-        mine.step(ph);
-        EigenStepper ea(from, {}, EigenMode::triplets);
-        Phases eph;
-        ea.step(eph);
-        const Eigen::VectorXd v0 = flat(from.particles.v);
-        const Eigen::VectorXd dv_sim = flat(sim.scene().particles.v) - v0;
-        const Eigen::VectorXd dv_a = flat(ea.scene().particles.v) - v0;
-        return StepCheck{
-            sim.scene().particles.x == mine.scene().particles.x && sim.scene().particles.v == mine.scene().particles.v,
-            (dv_a - dv_sim).norm() / dv_sim.norm()};
-      };
-      const StepCheck free_fall = check_step(prep.scene);
-      Scene pressed = prep.scene;
-      double bottom = 1e300;
-      for (std::size_t i = 0; i < pressed.particles.x.size(); ++i)
-        bottom = std::min(bottom, pressed.particles.x[i].y() - pressed.particles.radius[i]);
-      for (Vec2& x : pressed.particles.x) x.y() += -1.0 - bottom - 0.5 * pressed.particles.radius[0];
-      const StepCheck contact = check_step(pressed);
-      const bool bitwise = free_fall.bitwise && contact.bitwise;
-      const double step_dv = std::max(free_fall.dv_a, contact.dv_a);
+        // One whole step with a cold start, each way: from the prepared state, and
+        // from it moved down so that its bottom row presses into the floor (contacts).
+        auto check_step = [&](const Scene& from, const std::string& suffix) {
+          SimulationOptions opts{IntegratorKind::implicit_euler};
+          opts.threads = g_cpus;
+          opts.keep_last_good = false;
+          opts.implicit.preconditioner = Preconditioner::automatic;
+          Simulation sim(from, opts);
+          sim.step();
+          PsysStepper mine(from, {}, Preconditioner::automatic);
+          Phases ph;
+          mine.step(ph);
+          const bool bitwise =
+              sim.scene().particles.x == mine.scene().particles.x && sim.scene().particles.v == mine.scene().particles.v;
+          state.counters["step_bitwise" + suffix] = bitwise ? 1 : 0;
+          ok = ok && bitwise;
+          const Eigen::VectorXd v0 = flat(from.particles.v);
+          const Eigen::VectorXd dv_sim = flat(sim.scene().particles.v) - v0;
+          EigenStepper ea(from, {}, EigenMode::triplets);
+          Phases eph;
+          ea.step(eph);
+          const double step_cond = condition_bound(ea.matrix(), from);
+          auto compare = [&](const std::string& name, const Scene& sc, const Phases& p) {
+            const double d = (flat(sc.particles.v) - v0 - dv_sim).norm() / dv_sim.norm();
+            state.counters["step_dv_" + name + suffix] = d;
+            if (p.unconverged > 0 || !sim.last_solve()->converged)
+              notes += "; step" + suffix + ": " + name + " or psys did not converge";
+            else if (!(d <= 4 * tol * step_cond)) {
+              ok = false;
+              notes += "; step" + suffix + ": " + name + " disagrees";
+            }
+          };
+          compare("eigen", ea.scene(), eph);
+#ifdef PSYS_HAVE_PETSC
+          PetscStepper pe(from, {}, false);
+          Phases pph;
+          pe.step(pph);
+          compare("petsc", pe.scene(), pph);
+#endif
+        };
+        check_step(prep.scene, "");
+        Scene pressed = prep.scene;
+        double bottom = 1e300;
+        for (std::size_t i = 0; i < pressed.particles.x.size(); ++i)
+          bottom = std::min(bottom, pressed.particles.x[i].y() - pressed.particles.radius[i]);
+        for (Vec2& x : pressed.particles.x) x.y() += -1.0 - bottom - 0.5 * pressed.particles.radius[0];
+        check_step(pressed, "_contact");
 
-      state.counters["matrix_rel_diff"] = matrix_diff;
-      state.counters["refill_rel_diff"] = refill_diff;
-      state.counters["res_psys"] = rp;
-      state.counters["res_a"] = ra;
-      state.counters["res_b"] = rb;
-      state.counters["dx_a"] = dxa;
-      state.counters["dx_b"] = dxb;
-      state.counters["cg_iters_psys"] = ps.iterations;
-      state.counters["cg_iters_eigen"] = double(ita);
-      state.counters["step_bitwise"] = bitwise ? 1 : 0;
-      state.counters["step_dv_a"] = free_fall.dv_a;
-      state.counters["step_bitwise_contact"] = contact.bitwise ? 1 : 0;
-      state.counters["step_dv_a_contact"] = contact.dv_a;
-      state.counters["prep_s"] = prep.prep_seconds;
-      const bool ok = matrix_diff < 1e-12 && refill_diff < 1e-12 && rp < 2 * tol && ra < 2 * tol && rb < 2 * tol &&
-                      dxa < 1e3 * tol && dxb < 1e3 * tol && bitwise && step_dv < 1e3 * tol && ps.converged &&
-                      ecg.info() == Eigen::Success;
-      if (!ok) {
-        g_verify_failed = true;
-        state.SkipWithError("psys and Eigen disagree (see the counters)");
-      }
-    });
+        state.counters["matrix_rel_diff"] = matrix_diff;
+        state.counters["refill_rel_diff"] = refill_diff;
+        state.counters["cond_bound"] = cond;
+        state.counters["prep_s"] = prep.prep_seconds;
+        const double prep_steps = double(std::max<std::int64_t>(1, prep.prep.steps));
+        state.counters["prep_cg_iters"] = double(prep.prep.cg_iterations) / prep_steps;
+        state.counters["prep_used_amg"] = double(prep.prep.amg_steps) / prep_steps;
+        failed = !ok;
+      });
+    } catch (const std::exception& e) {
+      failed = true;
+      notes += std::string("; ") + e.what();
+    }
   }
-  state.SetLabel("jelly n=" + std::to_string(prep.scene.particles.size()));
+  state.SetLabel("jelly n=" + std::to_string(prep.scene.particles.size()) + " h=" + format_h(h) + notes);
+  if (failed) {
+    g_verify_failed = true;
+    state.SkipWithError(("psys and a baseline disagree (see the counters)" + notes).c_str());
+  }
 }
 
 // ---------------------------------------------------------------------------------
 
 void register_all() {
-  using Fn = void (*)(benchmark::State&);
-  // Whole steps at the largest sizes run a fixed count; the rest run for the usual min time.
-  auto step_iterations = [](std::int64_t n, bool eigen) -> std::int64_t {
-    if (n >= 150000) return eigen ? 2 : 3;
-    return 0;
+  using benchmark::RegisterBenchmark;
+  auto timing = [](benchmark::internal::Benchmark* b) {
+    b->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
   };
-  auto sized = [&](const char* name, Fn fn, bool parallel, int step_kind) {
+  auto args = [&](benchmark::internal::Benchmark* b, std::int64_t n, std::int64_t t) {
+    b->Args({n, t})->ArgNames({"n", "threads"});
+    timing(b);
+  };
+  // Whole steps at the largest sizes run a fixed count; the rest run for the usual min time.
+  auto step_iterations = [](benchmark::internal::Benchmark* b, std::int64_t n, bool eigen) {
+    if (n >= 150000) b->Iterations(eigen ? 2 : 3);
+  };
+
+  for (double h : g_dts)
+    for (std::int64_t n : g_sizes)
+      RegisterBenchmark(("BM_Verify/h:" + format_h(h)).c_str(), [h](benchmark::State& s) { BM_Verify(s, h); })
+          ->Arg(n)
+          ->ArgName("n")
+          ->Iterations(1)
+          ->Unit(benchmark::kMillisecond)
+          ->UseRealTime();
+  for (std::int64_t t : g_threads) {
+    timing(RegisterBenchmark("BM_TriadTBB", BM_TriadTBB)->Arg(t)->ArgName("threads"));
+    timing(RegisterBenchmark("BM_TriadOMP", BM_TriadOMP)->Arg(t)->ArgName("threads"));
+  }
+
+  // The pieces, at the first h.
+  const double h0 = g_dts.front();
+  using Piece = void (*)(benchmark::State&, double);
+  auto piece = [&](const char* name, Piece fn, bool parallel) {
     for (std::int64_t n : g_sizes)
       for (std::int64_t t : g_threads) {
         if (!parallel && t != g_threads.front()) continue;
-        auto* b = benchmark::RegisterBenchmark(name, fn)->Args({n, t})->ArgNames({"n", "threads"});
-        b->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
-        if (step_kind) {
-          if (const std::int64_t it = step_iterations(n, step_kind == 2)) b->Iterations(it);
-        }
+        args(RegisterBenchmark((std::string(name) + "/h:" + format_h(h0)).c_str(),
+                               [fn, h0](benchmark::State& s) { fn(s, h0); }),
+             n, t);
       }
   };
-  for (std::int64_t n : g_sizes)
-    benchmark::RegisterBenchmark("BM_Verify", BM_Verify)
-        ->Arg(n)
-        ->ArgName("n")
-        ->Iterations(1)
-        ->Unit(benchmark::kMillisecond)
-        ->UseRealTime();
-  for (std::int64_t t : g_threads) {
-    benchmark::RegisterBenchmark("BM_TriadTBB", BM_TriadTBB)
-        ->Arg(t)
-        ->ArgName("threads")
-        ->UseRealTime()
-        ->MeasureProcessCPUTime()
-        ->Unit(benchmark::kMillisecond);
-    benchmark::RegisterBenchmark("BM_TriadOMP", BM_TriadOMP)
-        ->Arg(t)
-        ->ArgName("threads")
-        ->UseRealTime()
-        ->MeasureProcessCPUTime()
-        ->Unit(benchmark::kMillisecond);
-  }
-  sized("BM_PsysJacobiansAssemble", BM_PsysJacobiansAssemble, true, 0);
-  sized("BM_PsysAssemble", BM_PsysAssemble, true, 0);
-  sized("BM_EigenTriplets", BM_EigenTriplets, false, 0);
-  sized("BM_EigenRefill", BM_EigenRefill, false, 0);
-  sized("BM_PsysSpMV", BM_PsysSpMV, true, 0);
-  sized("BM_EigenSpMV", BM_EigenSpMV, true, 0);
-  sized("BM_PsysCgIteration", BM_PsysCgIteration, true, 0);
-  sized("BM_EigenCgIteration", BM_EigenCgIteration, true, 0);
-  sized("BM_PsysStep", BM_PsysStep<ImplicitSettings::WarmStart::previous>, true, 1);
-  sized("BM_PsysStepExtrapolated", BM_PsysStep<ImplicitSettings::WarmStart::extrapolated>, true, 1);
-  sized("BM_EigenStepTriplets", BM_EigenStep<EigenMode::triplets>, true, 2);
-  sized("BM_EigenStepRefill", BM_EigenStep<EigenMode::refill>, true, 2);
+  piece("BM_PsysJacobiansAssemble", BM_PsysJacobiansAssemble, true);
+  piece("BM_PsysAssemble", BM_PsysAssemble, true);
+  piece("BM_EigenTriplets", BM_EigenTriplets, false);
+  piece("BM_EigenRefill", BM_EigenRefill, false);
+  piece("BM_PsysSpMV", BM_PsysSpMV, true);
+  piece("BM_EigenSpMV", BM_EigenSpMV, true);
+  piece("BM_PsysCgIteration", BM_PsysCgIteration, true);
+  piece("BM_EigenCgIteration", BM_EigenCgIteration, true);
+
+  // Whole steps, grouped by (h, n) so that one (h, n)'s ways sit together.
+  struct Way {
+    std::string name;  // up to the h
+    std::function<void(benchmark::State&, double)> fn;
+    bool eigen;  // fewer fixed iterations at the largest sizes
+  };
+  using WS = ImplicitSettings::WarmStart;
+  std::vector<Way> ways;
+  for (Preconditioner pc : {Preconditioner::block_jacobi, Preconditioner::amg, Preconditioner::automatic})
+    ways.push_back({"BM_PsysStep/pc:" + std::string(to_string(pc)),
+                    [pc](benchmark::State& s, double h) { BM_PsysStep(s, pc, WS::previous, h); }, false});
+  ways.push_back({"BM_PsysStepExtrapolated/pc:auto",
+                  [](benchmark::State& s, double h) { BM_PsysStep(s, Preconditioner::automatic, WS::extrapolated, h); },
+                  false});
+  ways.push_back({"BM_EigenStepTriplets/pc:jacobi",
+                  [](benchmark::State& s, double h) { BM_EigenStep(s, EigenMode::triplets, h); }, true});
+  ways.push_back({"BM_EigenStepRefill/pc:jacobi",
+                  [](benchmark::State& s, double h) { BM_EigenStep(s, EigenMode::refill, h); }, true});
+#ifdef PSYS_HAVE_PETSC
+  ways.push_back({"BM_PetscStep/pc:gamg", [](benchmark::State& s, double h) { BM_PetscStep(s, false, h); }, false});
+  ways.push_back(
+      {"BM_PetscStep/pc:gamg-reuse", [](benchmark::State& s, double h) { BM_PetscStep(s, true, h); }, false});
+#endif
+  for (double h : g_dts)
+    for (std::int64_t n : g_sizes)
+      for (const Way& w : ways)
+        for (std::int64_t t : g_threads) {
+          auto* b = RegisterBenchmark((w.name + "/h:" + format_h(h)).c_str(),
+                                      [fn = w.fn, h](benchmark::State& s) { fn(s, h); });
+          args(b, n, t);
+          step_iterations(b, n, w.eigen);
+        }
 }
+
+// "0.001,0.01" -> {0.001, 0.01}; false on anything else than positive finite numbers.
+bool parse_dts(std::string_view s, std::vector<double>& out) {
+  out.clear();
+  while (!s.empty()) {
+    const auto comma = s.find(',');
+    const std::string item(s.substr(0, comma));
+    char* end = nullptr;
+    const double h = std::strtod(item.c_str(), &end);
+    if (item.empty() || *end != '\0' || !std::isfinite(h) || h <= 0) return false;
+    out.push_back(h);
+    s = comma == std::string_view::npos ? std::string_view{} : s.substr(comma + 1);
+  }
+  return !out.empty();
+}
+
+constexpr const char* kPsysHelp =
+    "psys_bench_implicit: the implicit step on jelly against Eigen and PETSc baselines.\n"
+    "  --psys_sizes=10000,50000,200000   jelly particle counts\n"
+    "  --psys_dts=0.001,0.01,0.05        step sizes h\n"
+    "  --psys_threads=1,2                thread counts\n"
+    "  --psys_triad_mib=64               size of each triad array [MiB]\n"
+    "  --psys_pin                        pin threads to CPUs\n"
+#ifdef PSYS_HAVE_PETSC
+    "PETSc baseline: on (BM_PetscStep; PETSC_OPTIONS reaches KSPSetFromOptions)\n"
+#else
+    "PETSc baseline: off (PETSc was not found when this was built)\n"
+#endif
+    "Google Benchmark's flags:\n";
 
 }  // namespace
 
 int main(int argc, char** argv) {
   g_cpus = std::max(1, int(std::thread::hardware_concurrency()));
-  const bool flags_ok = psys::bench::initialize(argc, argv, g_sizes, g_threads, g_pin, [](std::string_view a) {
+  bool dts_ok = true;
+  const bool flags_ok = psys::bench::initialize(argc, argv, g_sizes, g_threads, g_pin, [&](std::string_view a) {
     if (auto m = psys::bench::flag_value(a, "--psys_triad_mib=")) {
       g_triad_mib = std::size_t(std::stoull(std::string(*m)));
       return true;
     }
+    if (auto d = psys::bench::flag_value(a, "--psys_dts=")) {
+      if (!parse_dts(*d, g_dts)) {
+        std::fprintf(stderr, "--psys_dts: expected positive numbers separated by commas, got '%.*s'\n",
+                     int(d->size()), d->data());
+        dts_ok = false;
+      }
+      return true;
+    }
+    if (a == "--help") std::fputs(kPsysHelp, stdout);  // then Google Benchmark's help, which exits
     return false;
   });
-  if (!flags_ok) return 1;
+  if (!flags_ok || !dts_ok) return 1;
   if (g_pin) pin_all_threads();
   register_all();
   benchmark::AddCustomContext("psys_pinning", g_pin ? "on (TBB slot / OpenMP thread i -> CPU i)" : "off");
   benchmark::AddCustomContext("psys_cpus", std::to_string(g_cpus));
+#ifdef PSYS_HAVE_PETSC
+  benchmark::AddCustomContext("psys_petsc", "PETSc " + std::to_string(PETSC_VERSION_MAJOR) + "." +
+                                                std::to_string(PETSC_VERSION_MINOR) + "." +
+                                                std::to_string(PETSC_VERSION_SUBMINOR) + " (KSPCG + PCGAMG, serial)");
+#else
+  benchmark::AddCustomContext("psys_petsc", "not built (PETSc not found)");
+#endif
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
+#ifdef PSYS_HAVE_PETSC
+  psys::bench::petsc_finalize();
+#endif
   if (g_verify_failed) {
-    std::fprintf(stderr, "BM_Verify: psys and Eigen disagree\n");
+    std::fprintf(stderr, "BM_Verify: psys and a baseline disagree\n");
     return 1;
   }
   return 0;

@@ -19,6 +19,8 @@ add_library(psys_engine
   src/integrators/implicit_euler.cpp
   src/implicit/system_matrix.cpp
   src/implicit/conjugate_gradient.cpp
+  src/implicit/amg.cpp
+  src/implicit/linear_solver.cpp
   src/block_csr.cpp
   src/scene.cpp
   src/scene_json.cpp

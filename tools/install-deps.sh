@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs, with apt-get, whatever psys needs to build and test that is missing.
-# Safe to run again: it does nothing when everything is there.
+# Safe to run again: it does nothing when everything is there. PSYS_WITH_PETSC=1
+# adds PETSc (optional, for one benchmark baseline).
 set -euo pipefail
 
 packages=(cmake g++ ninja-build pkg-config
@@ -8,6 +9,11 @@ packages=(cmake g++ ninja-build pkg-config
           libgtest-dev libbenchmark-dev libnanoflann-dev libcairo2-dev zlib1g-dev
           python3 python3-matplotlib python3-scipy libbenchmark-tools
           libglfw3-dev libimgui-dev libgl-dev xvfb xauth xdotool)
+# Opt-in: PETSc for psys_bench_implicit's PETSc baseline (bench/bench_petsc.hpp).
+# Nothing else needs it, and with Open MPI and its solvers it is ~120 packages, 280 MB.
+if [ "${PSYS_WITH_PETSC:-0}" = 1 ]; then
+  packages+=(petsc-dev)
+fi
 
 missing=()
 for p in "${packages[@]}"; do

@@ -297,7 +297,7 @@ SimulationOptions read_options(Reader& r) {
   SimulationOptions o;
   r.section("options");
   o.integrator = enum_value<IntegratorKind>(r, int(std::size(kAllIntegrators)), "integrator");
-  o.implicit.preconditioner = enum_value<Preconditioner>(r, 3, "preconditioner");
+  o.implicit.preconditioner = enum_value<Preconditioner>(r, kPreconditionerCount, "preconditioner");
   o.implicit.newton_iterations = r.pod<std::int32_t>();
   if (o.implicit.newton_iterations < 1) r.fail("newton iterations below 1");
   o.implicit.newton_tolerance = r.pod<double>();

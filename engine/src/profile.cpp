@@ -32,6 +32,9 @@ std::string_view to_string(Phase p) {
     case Phase::jacobian_product: return "jacobian_product";
     case Phase::assembly: return "assembly";
     case Phase::preconditioner: return "preconditioner";
+    case Phase::amg_setup: return "amg_setup";
+    case Phase::amg_refresh: return "amg_refresh";
+    case Phase::amg_vcycle: return "amg_vcycle";
     case Phase::cg: return "cg";
     case Phase::integration: return "integration";
     case Phase::collisions: return "collisions";

@@ -67,7 +67,8 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
                  "With the repulsion on, sort the particle arrays by grid cell every K steps (0: never); "
                  "outputs keep the ids")
       ->capture_default_str();
-  sub.add_option("--preconditioner", a.preconditioner, "Implicit step: none|jacobi|block-jacobi")
+  sub.add_option("--preconditioner", a.preconditioner, "Implicit step: none|jacobi|block-jacobi|amg|auto (auto: block-Jacobi while it needs few "
+                 "iterations, algebraic multigrid from the first solve that block-Jacobi does not finish in 40)")
       ->capture_default_str();
   sub.add_option("--newton", a.newton, "Implicit step: linear solves per step (1: linearised; more: Newton)")
       ->capture_default_str();
@@ -101,7 +102,8 @@ SimulationOptions engine_options(const EngineArgs& a) {
   o.execution = Execution{a.grain, a.serial_below};
   o.implicit.preconditioner = parse_choice<Preconditioner>(
       "--preconditioner", a.preconditioner,
-      std::array{Preconditioner::none, Preconditioner::jacobi, Preconditioner::block_jacobi});
+      std::array{Preconditioner::none, Preconditioner::jacobi, Preconditioner::block_jacobi, Preconditioner::amg,
+                 Preconditioner::automatic});
   o.implicit.newton_iterations = a.newton;
   o.implicit.single_precision_matrix = a.matrix_precision == "float";
   o.implicit.warm_start =

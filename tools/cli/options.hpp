@@ -61,7 +61,7 @@ struct EngineArgs {
   int reorder_every = SimulationOptions{}.reorder_every;
   std::size_t grain = Execution{}.grain;
   std::size_t serial_below = Execution{}.serial_below;
-  std::string preconditioner = "block-jacobi";
+  std::string preconditioner = "auto";
   int newton = 1;
   std::string matrix_precision = "double";
   std::string warm_start = "extrapolated";

@@ -569,7 +569,11 @@ int run(const RunArgs& a) {
     s["final_energy"] = energy_json(e_last);
     if (sim.integrator() == IntegratorKind::implicit_euler) {
       const SolverSummary& ss = sim.solver_summary();
+      const SolveReport* last = sim.last_solve();
       s["solver"] = {{"preconditioner", to_string(opts.implicit.preconditioner)},
+                     // What auto chose (the last step's; the one given otherwise).
+                     {"preconditioner_used", last && sim.steps_taken() > 0 ? to_string(last->preconditioner)
+                                                                           : to_string(opts.implicit.preconditioner)},
                      {"newton_iterations", opts.implicit.newton_iterations},
                      {"matrix_precision", opts.implicit.single_precision_matrix ? "float" : "double"},
                      {"warm_start", to_string(opts.implicit.warm_start)},

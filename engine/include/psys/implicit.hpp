@@ -1,11 +1,16 @@
 // The implicit (backward) Euler step's linear algebra: the system matrix
 //   A = M - h D - h^2 K
 // in 2x2 block CSR, filled from the solver Jacobian blocks (JacobianMode::solver,
-// so A is symmetric positive definite), and a preconditioned conjugate gradient
-// solver. Locked particles are removed by the constraint filter: their rows and
-// columns act as the identity and their unknowns stay 0.
+// so A is symmetric positive definite), a preconditioned conjugate gradient
+// solver, its preconditioners (diagonal ones, and smoothed-aggregation algebraic
+// multigrid in implicit/amg.hpp), and LinearSolver, the one seam between the
+// integrator and all of this. Locked particles are removed by the constraint
+// filter: their rows and columns act as the identity and their unknowns stay 0.
 #pragma once
 
+#include <cstdint>
+#include <memory>
+#include <optional>
 #include <span>
 #include <string_view>
 #include <vector>
@@ -20,8 +25,11 @@ namespace psys {
 
 class Profiler;
 
-enum class Preconditioner { none, jacobi, block_jacobi };
-std::string_view to_string(Preconditioner p);  // none, jacobi, block-jacobi
+// automatic: block-Jacobi while it is cheap, algebraic multigrid from the first
+// solve that block-Jacobi does not finish in kAutoSwitchIterations (LinearSolver).
+enum class Preconditioner { none, jacobi, block_jacobi, amg, automatic };
+inline constexpr int kPreconditionerCount = 5;
+std::string_view to_string(Preconditioner p);  // none, jacobi, block-jacobi, amg, auto
 
 // A = M - h D - h^2 K. The pattern of the fixed topology (diagonal, springs,
 // triangles) is built once and its values refilled each step through precomputed
@@ -38,6 +46,8 @@ class SystemMatrix {
   explicit SystemMatrix(const Scene& scene);
   // After a change of springs, triangles or particles.
   void rebuild_pattern();
+  // Changes whenever rebuild_pattern() runs (the pairs' pattern is new every assemble).
+  std::uint64_t pattern_version() const { return pattern_version_; }
 
   void assemble(const Execution& ex, const JacobianBlocks& J, double h);
 
@@ -64,6 +74,7 @@ class SystemMatrix {
 
  private:
   const Scene& scene_;
+  std::uint64_t pattern_version_ = 0;
   BlockCsr fixed_, pairs_;
   bool single_ = false;
   std::vector<Eigen::Matrix2f> fixed_f_, pairs_f_;  // float copies of the values (single precision)
@@ -77,22 +88,63 @@ struct CgStats {
   int iterations = 0;
   double relative_residual = 0.0;  // |b - A x| / |b| (recursive residual) at the end
   bool converged = true;
+  Preconditioner preconditioner = Preconditioner::block_jacobi;  // the one used (at the end, for automatic)
 };
+
+namespace detail {
+class Amg;
+}
 
 // Preconditioned conjugate gradients on a SystemMatrix. All dot products are
 // fixed-block sums added in order, so the iterates are bit-identical for any thread
 // count. Scratch vectors are kept across solves.
 class ConjugateGradient {
  public:
-  // Solves A x = b to |r| <= tolerance |b|. x holds the initial guess (warm start)
-  // on entry; its locked entries are set to 0, as are b's. Times the
-  // preconditioner and the iterations into `profiler` (if any).
+  ConjugateGradient();
+  ~ConjugateGradient();
+  // Solves A x = b to |r| <= tolerance |b| with a diagonal preconditioner (none,
+  // jacobi, block-jacobi). x holds the initial guess (warm start) on entry; its
+  // locked entries are set to 0, as are b's. Times the preconditioner and the
+  // iterations into `profiler` (if any).
   CgStats solve(const Execution& ex, const SystemMatrix& A, Preconditioner pc, std::span<const Vec2> b,
+                std::span<Vec2> x, double tolerance, int max_iterations, Profiler* profiler = nullptr);
+  // The same with one V-cycle of `amg` (already refreshed for A) as the preconditioner.
+  CgStats solve(const Execution& ex, const SystemMatrix& A, detail::Amg& amg, std::span<const Vec2> b,
                 std::span<Vec2> x, double tolerance, int max_iterations, Profiler* profiler = nullptr);
 
  private:
+  template <class Precondition>
+  CgStats iterate(const Execution& ex, const SystemMatrix& A, std::span<const Vec2> b, std::span<Vec2> x,
+                  double tolerance, int max_iterations, Profiler* profiler, Precondition&& precondition);
   std::vector<Vec2> r_, z_, p_, q_;
   std::vector<Mat2> inv_diag_;
 };
+
+// The implicit step's linear solve, A dv = b: everything between the integrator
+// and the linear algebra (matrix storage, preconditioner, Krylov method) is behind
+// this one interface, so another backend (a sparse direct solve, PETSc) plugs in
+// here without touching the integrator.
+class LinearSolver {
+ public:
+  virtual ~LinearSolver() = default;
+  // Solves A x = b to |b - A x| <= tolerance |b|, starting from the guess in x.
+  // A's values are new on every call; its pattern_version() says when the pattern is.
+  virtual CgStats solve(const Execution& ex, const SystemMatrix& A, std::span<const Vec2> b, std::span<Vec2> x,
+                        double tolerance, int max_iterations, Profiler* profiler) = 0;
+  // Forgets everything built for earlier matrices and choices made on them.
+  virtual void reset() = 0;
+  // What a checkpoint must carry for a resumed run to continue bit for bit (the
+  // automatic choice), and putting it back.
+  virtual std::vector<double> carried_state() const { return {}; }
+  virtual void restore_carried_state(std::span<const double> s) { (void)s; }
+  // How many carried_state() values this solver has.
+  virtual std::size_t carried_state_size() const { return 0; }
+};
+
+// Block-Jacobi solves longer than this switch Preconditioner::automatic to AMG.
+inline constexpr int kAutoSwitchIterations = 40;
+
+// Preconditioned CG with the given preconditioner (automatic included).
+std::unique_ptr<LinearSolver> make_linear_solver(Preconditioner pc);
 
 }  // namespace psys

@@ -36,7 +36,7 @@ struct StepContext {
 // Options of the implicit step (the CG tolerance and iteration cap are scene
 // parameters: cg_tolerance, cg_max_iterations).
 struct ImplicitSettings {
-  Preconditioner preconditioner = Preconditioner::block_jacobi;
+  Preconditioner preconditioner = Preconditioner::automatic;
   // 1: the linearised step of Baraff & Witkin. More: Newton iterations on the same
   // step, re-linearised at the new state, towards the fully implicit step.
   int newton_iterations = 1;
@@ -59,6 +59,7 @@ struct SolveReport {
   int newton_iterations = 0;     // linear solves this step
   double relative_residual = 0;  // the worst final CG residual of the step
   bool converged = true;         // every solve reached its tolerance
+  Preconditioner preconditioner = Preconditioner::block_jacobi;  // the last solve's (automatic: its choice)
 };
 
 // What a method carries from one step to the next, for checkpoints: arrays with

@@ -46,8 +46,11 @@ enum class Phase : int {
   grid_build,        // the repulsion's uniform grid (counting sort by cell)
   jacobian_product,  // K v from the blocks, without a matrix (implicit right-hand side)
   assembly,          // the implicit step's system matrix values
-  preconditioner,    // CG's preconditioner (inverse diagonal blocks)
-  cg,                // CG iterations
+  preconditioner,    // CG's diagonal preconditioners (inverse diagonal blocks)
+  amg_setup,         // AMG: aggregates and the hierarchy's patterns (after a pattern change)
+  amg_refresh,       // AMG: prolongators, coarse operators, smoother bounds, coarse factor (each solve's matrix)
+  amg_vcycle,        // AMG: the V-cycles applied inside CG
+  cg,                // CG iterations (without the V-cycles)
   integration,       // the integrator's own work: state updates, right-hand sides, copies
   collisions,        // impulse collisions
   check,             // the blow-up check and the copy of the last good state

@@ -102,6 +102,8 @@ class Simulation {
   std::int64_t steps_taken() const { return steps_; }
   const std::optional<BlowUp>& blow_up() const { return blow_up_; }
   const SolverSummary& solver_summary() const { return solver_; }
+  // The last step's linear solves (nullptr for methods that do not solve).
+  const SolveReport* last_solve() const { return integrator_->last_solve(); }
   IntegratorKind integrator() const { return integrator_->kind(); }
   int threads() const;
 

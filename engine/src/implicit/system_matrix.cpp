@@ -1,4 +1,5 @@
 #include <algorithm>
+#include <atomic>
 
 #include "parallel.hpp"
 #include "psys/implicit.hpp"
@@ -8,6 +9,9 @@ namespace psys {
 SystemMatrix::SystemMatrix(const Scene& scene) : scene_(scene) { rebuild_pattern(); }
 
 void SystemMatrix::rebuild_pattern() {
+  // Unique across matrices, so that a new matrix never looks like an old one.
+  static std::atomic<std::uint64_t> versions{0};
+  pattern_version_ = ++versions;
   const Index n = scene_.particles.size();
   const auto& sp = scene_.springs.ij;
   const auto& tr = scene_.triangles.ijk;

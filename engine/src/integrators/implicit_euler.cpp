@@ -1,5 +1,6 @@
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 #include "integrators/common.hpp"
 #include "integrators/methods.hpp"
@@ -11,6 +12,7 @@ void ImplicitEuler::reset() {
   matrix_.reset();
   matrix_scene_ = nullptr;
   dv_history_ = 0;
+  solver_->reset();
 }
 
 void ImplicitEuler::permute(std::span<const Index> new_to_old) {
@@ -22,7 +24,10 @@ void ImplicitEuler::permute(std::span<const Index> new_to_old) {
 }
 
 IntegratorState ImplicitEuler::carried_state() const {
-  return IntegratorState{{dv_, dv_before_}, {double(dv_history_), dv_h_}};
+  IntegratorState s{{dv_, dv_before_}, {double(dv_history_), dv_h_}};
+  const std::vector<double> solver = solver_->carried_state();
+  s.scalars.insert(s.scalars.end(), solver.begin(), solver.end());
+  return s;
 }
 
 void ImplicitEuler::restore_carried_state(const IntegratorState& s) {
@@ -30,9 +35,12 @@ void ImplicitEuler::restore_carried_state(const IntegratorState& s) {
     dv_history_ = 0;
     return;
   }
-  if (s.per_particle.size() != 2 || s.scalars.size() != 2 ||
+  const std::size_t scalars = 2 + solver_->carried_state_size();
+  if (s.per_particle.size() != 2 || s.scalars.size() != scalars ||
       !(s.scalars[0] == 0 || s.scalars[0] == 1 || s.scalars[0] == 2) || !std::isfinite(s.scalars[1]))
-    throw std::invalid_argument("not an implicit-euler warm start (2 arrays, history 0..2 and a finite h)");
+    throw std::invalid_argument("not an implicit-euler warm start (2 arrays, " + std::to_string(scalars) +
+                                " scalars: history 0..2, a finite h and the preconditioner's state)");
+  solver_->restore_carried_state(std::span<const double>(s.scalars).subspan(2));
   dv_ = s.per_particle[0];
   dv_before_ = s.per_particle[1];
   dv_history_ = int(s.scalars[0]);
@@ -69,6 +77,7 @@ void ImplicitEuler::step(const StepContext& c) {
   report_ = SolveReport{};
   auto record = [&](const CgStats& s) {
     report_.cg_iterations += s.iterations;
+    report_.preconditioner = s.preconditioner;
     ++report_.newton_iterations;
     // The worst residual, NaN included (std::max would drop a NaN that comes second).
     if (!(s.relative_residual <= report_.relative_residual)) report_.relative_residual = s.relative_residual;
@@ -121,7 +130,7 @@ void ImplicitEuler::step(const StepContext& c) {
       dv_before_[i] = last;
     }
   });
-  record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, dv_, tol, max_it, prof));
+  record(solver_->solve(ex, *matrix_, b_, dv_, tol, max_it, prof));
 
   if (settings_.newton_iterations > 1) {
     x0_ = p.x;
@@ -148,7 +157,7 @@ void ImplicitEuler::step(const StepContext& c) {
       c.forces.jacobians(sk, J_, JacobianMode::solver);
       assemble();
       std::fill(delta_.begin(), delta_.end(), Vec2::Zero());
-      record(cg_.solve(ex, *matrix_, settings_.preconditioner, b_, delta_, tol, max_it, prof));
+      record(solver_->solve(ex, *matrix_, b_, delta_, tol, max_it, prof));
       for (std::size_t i = 0; i < n; ++i) dv_[i] += delta_[i];
     }
     p.x = x0_;

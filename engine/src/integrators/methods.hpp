@@ -58,12 +58,14 @@ class Verlet final : public Integrator {
 // (implicit_euler.cpp says why).
 class ImplicitEuler final : public Integrator {
  public:
-  explicit ImplicitEuler(const ImplicitSettings& settings) : settings_(settings) {}
+  explicit ImplicitEuler(const ImplicitSettings& settings)
+      : settings_(settings), solver_(make_linear_solver(settings.preconditioner)) {}
   IntegratorKind kind() const override { return IntegratorKind::implicit_euler; }
   void step(const StepContext& c) override;
   void reset() override;
   void permute(std::span<const Index> new_to_old) override;
-  // {dv, dv_before} and {history, h}: the warm start.
+  // {dv, dv_before} and {history, h, the linear solver's carried state}: the warm
+  // start and the automatic preconditioner's choice.
   IntegratorState carried_state() const override;
   void restore_carried_state(const IntegratorState& s) override;
   const SolveReport* last_solve() const override { return &report_; }
@@ -73,7 +75,7 @@ class ImplicitEuler final : public Integrator {
   SolveReport report_;
   std::unique_ptr<SystemMatrix> matrix_;  // built on the first step, for that scene
   const Scene* matrix_scene_ = nullptr;
-  ConjugateGradient cg_;
+  std::unique_ptr<LinearSolver> solver_;
   JacobianBlocks J_, contact_J_;
   std::vector<Vec2> f_, Kv_, b_, dv_, delta_, x0_, v0_;
   std::vector<Vec2> dv_before_;  // the dv of the step before the last (extrapolated warm start)

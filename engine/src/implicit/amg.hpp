@@ -1,0 +1,147 @@
+// Smoothed-aggregation algebraic multigrid for the implicit step's 2x2 block
+// system A = M - h D - h^2 K, used as a CG preconditioner (one V-cycle per
+// iteration).
+//
+// The hierarchy, level 0 being the SystemMatrix itself:
+//   - Aggregates: greedy standard aggregation (Vanek, Mandel & Brezina) on the
+//     block graph of A: a node whose neighbours are all free seeds an aggregate
+//     of itself and its neighbours; the rest join the neighbouring aggregate
+//     they have the most connections to; what is still left forms aggregates of
+//     its own. Every nonzero block is a strong connection (threshold 0), so the
+//     aggregates depend only on A's pattern. Locked particles and nodes with no
+//     neighbour belong to no aggregate (the smoother alone handles them).
+//   - Tentative prolongator T from the near-null space of rigid translations:
+//     T_ia = (w_i / |w_a|) I for i in aggregate a, where w is the translation's
+//     weight (1 on level 0, |w_a| on the next): orthonormal columns.
+//   - Smoothed prolongator P = (I - omega D^-1 A) T, omega = 4 / (3 lambda_p),
+//     lambda_p an estimate of the top of the spectrum of D^-1 A (D: the 2x2
+//     diagonal blocks) by power iteration.
+//   - Coarse operator A_c = R A P with R = P^T (Galerkin), in block CSR.
+//   - Below kCoarseRows rows: a dense Cholesky factor of the coarsest operator.
+// The V-cycle smooths with a Chebyshev polynomial in D^-1 A over
+// [kChebyshevLower lambda, lambda], lambda the Gershgorin bound
+// max_i sum_j |D_i^-1 A_ij|_inf, the same before and after the coarse
+// correction. Such a polynomial smoother is self-adjoint in the A inner product
+// and, since lambda certainly bounds the spectrum, contracting, so the V-cycle is a
+// symmetric positive definite operator and PCG stays valid. A coarse operator
+// that is merely SPD (not exact) keeps it SPD as well.
+//
+// What is rebuilt when: setup() (aggregates, T, and the patterns of P, R, A P
+// and every coarse operator) whenever A's pattern changes: after a topology
+// change or a reorder, and on every solve with repulsion pairs, whose pattern
+// is new each step. refresh() (P's values, the coarse operators, smoother
+// bounds, the coarse factor) on every solve: the values of A change every step,
+// and a hierarchy that is a function of the current matrix alone keeps a resumed
+// run bit-identical to an uninterrupted one.
+//
+// Every loop writes disjoint rows with sums in a fixed order, and the V-cycle has
+// no reductions: the preconditioner is bit-identical for any thread count.
+#pragma once
+
+#include <Eigen/Cholesky>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "psys/execution.hpp"
+#include "psys/implicit.hpp"
+
+namespace psys::detail {
+
+// A block CSR matrix that need not be square (prolongators and restrictions).
+struct BlockRows {
+  Index rows = 0, cols = 0;
+  std::vector<Index> start = {0};  // [rows + 1]
+  std::vector<Index> col;          // increasing within a row
+  std::vector<Mat2> val;
+  Index blocks() const { return Index(col.size()); }
+  // The slot of (r, c), which must be in the pattern.
+  Index slot(Index r, Index c) const;
+};
+
+class Amg {
+ public:
+  // Rows at or below which a level is the coarsest, solved by its Cholesky factor.
+  static constexpr Index kCoarseRows = 64;
+  // Coarsening stops if a level would keep more than this fraction of its rows.
+  static constexpr double kMinCoarsening = 0.7;
+  static constexpr int kMaxLevels = 16;
+  // The Chebyshev smoother: its degree and the lower end of its interval. Degree 1
+  // (damped block-Jacobi, weight 1 / (0.65 lambda)) and 2 cost about the same per
+  // solve on jelly: 26 and 19 iterations on a random right-hand side at 65k.
+  static constexpr int kChebyshevDegree = 1;
+  static constexpr double kChebyshevLower = 0.3;
+  // A coarsest level too large to factor (poor coarsening) is smoothed instead,
+  // with a polynomial of this degree.
+  static constexpr Index kDenseMaxRows = 1024;
+  static constexpr int kCoarseSmootherDegree = 8;
+  // The prolongator's omega = 4 / (3 lambda_p), lambda_p from power iterations on
+  // D^-1 A times a margin (never above the Gershgorin bound). An estimate is not
+  // safe for the smoother: from below, it can leave the polynomial's interval and
+  // lose positive definiteness (measured: margin 1.0 diverged on a 65k jelly),
+  // so the smoother uses the Gershgorin bound, which is certain. The prolongator is
+  // free to be anything; an estimate is just better there (26 iterations against
+  // 39 with Gershgorin's at 65k). Four iterations do as well as twelve.
+  static constexpr int kPowerIterations = 4;
+  static constexpr double kLambdaMargin = 1.1;
+
+  // Brings the hierarchy up to date with A's values (and with its pattern, if that
+  // changed). Times setup and refresh into `profiler` (if any).
+  void update(const Execution& ex, const SystemMatrix& A, Profiler* profiler);
+  void reset();
+  // z = B r: one V-cycle from z = 0. r must be 0 at locked particles; z is.
+  void apply(const Execution& ex, std::span<const Vec2> r, std::span<Vec2> z);
+
+  int levels() const { return int(levels_.size()); }
+  Index rows(int level) const { return levels_[std::size_t(level)].n; }
+  // Blocks of every level's operator over those of level 0.
+  double operator_complexity() const;
+
+ private:
+  struct Level {
+    Index n = 0;
+    BlockRows A;                  // levels >= 1; level 0 is the SystemMatrix
+    std::vector<Index> diag_slot;  // levels >= 1: slot of (i, i) in A
+    std::vector<Mat2> inv_diag;    // D^-1 (0 at locked particles)
+    double lambda = 1.0;           // the smoother's: a certain bound of the spectrum of D^-1 A
+    double lambda_p = 1.0;         // the prolongator's: an estimate of that spectrum's top
+    // Towards the next level (all but the coarsest):
+    std::vector<Index> aggregate;  // [n] aggregate of row i, -1 for none
+    std::vector<double> t;         // [n] T_i = t_i I in column aggregate[i]
+    BlockRows P, R, AP;
+    std::vector<Index> r_from_p;  // [R blocks] the slot of P that R's slot transposes
+    // Where refresh() adds each term: T's block of row i (-1: none); per row (of P,
+    // A P, the next level's A) the start of its terms, and each term's slot.
+    std::vector<Index> p_diag, p_terms, p_slot, ap_terms, ap_slot, ac_terms, ac_slot;
+    // V-cycle vectors (levels >= 1 own b and x; level 0 uses the caller's r and z).
+    std::vector<Vec2> b, x, res, d, q;
+  };
+
+  void setup(const SystemMatrix& A);
+  void refresh(const Execution& ex);
+  void cycle(const Execution& ex, std::size_t l, std::span<const Vec2> b, std::span<Vec2> x);
+  // Chebyshev smoothing of A_l x = b from x (0 if zero_guess). With
+  // leave_residual, res holds b - A x on return.
+  void smooth(const Execution& ex, std::size_t l, std::span<const Vec2> b, std::span<Vec2> x, bool zero_guess,
+              int degree, bool leave_residual);
+  double estimate_lambda(const Execution& ex, std::size_t l);
+  // res -= A_l d.
+  void subtract_product(const Execution& ex, std::size_t l);
+  // fn(column, block) over row i's blocks of level l's operator (filtered: level 0
+  // skips locked columns; locked rows have none).
+  template <class Fn>
+  void for_row(std::size_t l, Index i, Fn&& fn) const;
+  // y_i = (A_l x)_i over rows [b, e).
+  void multiply_rows(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const;
+  bool locked(std::size_t l, Index i) const { return l == 0 && fine_->locked(i); }
+
+  const SystemMatrix* fine_ = nullptr;
+  std::uint64_t pattern_version_ = ~std::uint64_t{0};
+  bool had_pairs_ = false;
+  std::vector<Level> levels_;
+  Eigen::LLT<Eigen::MatrixXd> coarse_factor_;
+  bool coarse_factored_ = false;
+  Eigen::VectorXd coarse_rhs_;
+};
+
+}  // namespace psys::detail

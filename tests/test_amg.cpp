@@ -1,0 +1,402 @@
+// The algebraic multigrid preconditioner (engine/src/implicit/amg.hpp) and the
+// automatic choice of preconditioner: the V-cycle is symmetric positive definite,
+// AMG-PCG solves the real implicit systems (locked particles, drag springs,
+// repulsion pairs) to a direct solver's answer, its iteration count does not grow
+// with the body's size, it is bit-identical for any thread count, and `auto`
+// picks block-Jacobi where that is cheap and AMG where it is not.
+#include <gtest/gtest.h>
+#include <oneapi/tbb/task_arena.h>
+
+#include <Eigen/SparseCholesky>
+#include <cmath>
+#include <cstring>
+#include <random>
+#include <string>
+
+#include "implicit/amg.hpp"
+#include "psys/forces.hpp"
+#include "psys/implicit.hpp"
+#include "psys/presets.hpp"
+#include "psys/profile.hpp"
+#include "psys/simulation.hpp"
+#include "test_arena.hpp"
+
+namespace psys {
+namespace {
+
+// The implicit step's system at the scene's state: A = M - h D - h^2 K, b = h (f + h K v).
+struct System {
+  std::string name;
+  Scene scene;
+  double h = 0.01;
+  std::unique_ptr<ForceSystem> fs;
+  std::unique_ptr<SystemMatrix> A;
+  JacobianBlocks J;
+  std::vector<Vec2> b;
+};
+
+std::unique_ptr<System> assemble(std::string name, Scene scene, double h, const Execution& ex = {}) {
+  auto s = std::make_unique<System>();
+  s->name = std::move(name);
+  s->scene = std::move(scene);
+  s->h = h;
+  s->fs = std::make_unique<ForceSystem>(s->scene, ex);
+  const auto& p = s->scene.particles;
+  const ForceState st{0.0, p.x, p.v};
+  s->fs->jacobians(st, s->J, JacobianMode::solver);
+  std::vector<Vec2> f(p.x.size()), Kv(p.x.size());
+  s->fs->forces(st, f);
+  s->fs->apply(s->J, ForceSystem::Part::K, p.v, Kv);
+  s->b.resize(p.x.size());
+  for (std::size_t i = 0; i < f.size(); ++i) s->b[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * (f[i] + h * Kv[i]));
+  s->A = std::make_unique<SystemMatrix>(s->scene);
+  s->A->assemble(ex, s->J, h);
+  return s;
+}
+
+void lock(Scene& s, Index i) {
+  s.particles.locked[std::size_t(i)] = 1;
+  s.particles.inv_mass[std::size_t(i)] = 0.0;
+  s.particles.v[std::size_t(i)] = Vec2::Zero();
+}
+
+// A jelly, spinning and randomly deformed, its bottom row locked, with a drag spring.
+Scene deformed_jelly(Index n, unsigned seed) {
+  Scene s = make_jelly(n);
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  const double a = 0.8 / (std::sqrt(double(s.particles.size())) - 1.0);
+  for (std::size_t i = 0; i < s.particles.x.size(); ++i) {
+    s.particles.x[i] += 0.2 * a * Vec2(U(rng), U(rng));
+    s.particles.v[i] = 2.0 * Vec2(-s.particles.x[i].y(), s.particles.x[i].x()) + 0.1 * Vec2(U(rng), U(rng));
+  }
+  const Index side = Index(std::lround(std::sqrt(double(s.particles.size()))));
+  for (Index i = 0; i < side; ++i) lock(s, i);
+  const Index corner = s.particles.size() - 1;
+  s.drags.particle.push_back(corner);
+  s.drags.stiffness.push_back(50.0);
+  s.drags.damping.push_back(0.1);
+  s.drags.path.push_back({Keyframe{0.0, s.particles.x[std::size_t(corner)]}, Keyframe{0.1, Vec2(0.8, 0.8)}});
+  return s;
+}
+
+// The gas preset's first state: many repulsion pairs (the second matrix), no springs.
+Scene dense_gas(Index n) {
+  Scene s = make_gas(n);
+  s.params.repulsion_strength *= 50.0;  // pairs that matter against the mass
+  return s;
+}
+
+// A jelly whose particles also repel their grid neighbours: springs and pairs together.
+Scene repelling_jelly(Index n) {
+  Scene s = make_jelly(n);
+  const double a = 0.8 / (std::sqrt(double(s.particles.size())) - 1.0);
+  s.toggles.repulsion = true;
+  s.params.repulsion_radius = 1.2 * a;
+  s.params.repulsion_strength = 1e-3;
+  lock(s, 0);
+  return s;
+}
+
+std::vector<std::unique_ptr<System>> systems() {
+  std::vector<std::unique_ptr<System>> out;
+  out.push_back(assemble("jelly-locked-drag", deformed_jelly(1600, 1), 0.01));
+  out.push_back(assemble("gas-pairs", dense_gas(1500), 0.01));
+  out.push_back(assemble("jelly-pairs", repelling_jelly(900), 0.02));
+  return out;
+}
+
+std::vector<Vec2> random_vector(const SystemMatrix& A, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> N(0.0, 1.0);
+  std::vector<Vec2> v(std::size_t(A.rows()));
+  for (Index i = 0; i < A.rows(); ++i) v[std::size_t(i)] = A.locked(i) ? Vec2::Zero() : Vec2(N(rng), N(rng));
+  return v;
+}
+
+double dot(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
+  double s = 0.0;
+  for (std::size_t i = 0; i < a.size(); ++i) s += a[i].dot(b[i]);
+  return s;
+}
+
+Eigen::VectorXd flatten(const std::vector<Vec2>& v) {
+  Eigen::VectorXd r(2 * Eigen::Index(v.size()));
+  for (std::size_t i = 0; i < v.size(); ++i) r.segment<2>(2 * Eigen::Index(i)) = v[i];
+  return r;
+}
+
+bool bit_identical(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec2)) == 0;
+}
+
+TEST(Amg, HierarchyCoarsensEverySystem) {
+  for (const auto& s : systems()) {
+    SCOPED_TRACE(s->name);
+    detail::Amg amg;
+    amg.update(Execution{}, *s->A, nullptr);
+    std::printf("[ amg      ] %-18s levels:", s->name.c_str());
+    for (int l = 0; l < amg.levels(); ++l) std::printf(" %d", amg.rows(l));
+    std::printf("  operator complexity %.3f\n", amg.operator_complexity());
+    EXPECT_GE(amg.levels(), 2);
+    EXPECT_LE(amg.rows(amg.levels() - 1), detail::Amg::kCoarseRows);
+    for (int l = 1; l < amg.levels(); ++l) EXPECT_LT(amg.rows(l), amg.rows(l - 1) / 3);
+    EXPECT_LT(amg.operator_complexity(), 2.0);
+  }
+}
+
+TEST(Amg, VCycleIsSymmetricPositiveDefinite) {
+  for (const auto& s : systems()) {
+    SCOPED_TRACE(s->name);
+    if (s->name == "gas-pairs") {
+      ASSERT_GT(s->A->pairs().blocks(), 10 * s->A->rows());
+    }
+    if (s->name == "jelly-pairs") {
+      ASSERT_GT(s->A->pairs().blocks(), s->A->rows());
+    }
+    detail::Amg amg;
+    amg.update(Execution{}, *s->A, nullptr);
+    const std::size_t n = std::size_t(s->A->rows());
+    std::vector<Vec2> Bx(n), By(n);
+    for (unsigned k = 0; k < 10; ++k) {
+      const std::vector<Vec2> x = random_vector(*s->A, 2 * k + 1), y = random_vector(*s->A, 2 * k + 2);
+      amg.apply(Execution{}, x, Bx);
+      amg.apply(Execution{}, y, By);
+      const double xBy = dot(x, By), yBx = dot(y, Bx);
+      const double scale = std::sqrt(dot(x, x) * dot(By, By));
+      EXPECT_LE(std::abs(xBy - yBx), 1e-12 * scale) << "x.By = " << xBy << ", y.Bx = " << yBx;
+      EXPECT_GT(dot(x, Bx), 0.0);
+      for (std::size_t i = 0; i < n; ++i)
+        if (s->A->locked(Index(i))) {
+          EXPECT_EQ(Bx[i], Vec2::Zero());
+        }
+    }
+    // Positive definite on the smoothest vectors too: the rigid translations.
+    for (int c = 0; c < 2; ++c) {
+      std::vector<Vec2> t(n, Vec2::Zero());
+      for (std::size_t i = 0; i < n; ++i)
+        if (!s->A->locked(Index(i))) t[i][c] = 1.0;
+      amg.apply(Execution{}, t, Bx);
+      EXPECT_GT(dot(t, Bx), 0.0);
+    }
+  }
+}
+
+TEST(Amg, PcgMatchesSparseLdlt) {
+  const double tol = 1e-10;
+  for (const auto& s : systems()) {
+    SCOPED_TRACE(s->name);
+    const Eigen::SparseMatrix<double> As = s->A->to_dense().sparseView();
+    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(As);
+    ASSERT_EQ(ldlt.info(), Eigen::Success);
+    const Eigen::VectorXd b = flatten(s->b), xref = ldlt.solve(b);
+    ASSERT_GT(b.norm(), 0.0);
+    auto solver = make_linear_solver(Preconditioner::amg);
+    std::vector<Vec2> x(s->b.size(), Vec2::Zero());
+    const CgStats st = solver->solve(Execution{}, *s->A, s->b, x, tol, 1000, nullptr);
+    std::printf("[ amg pcg  ] %-18s %d iterations, relative residual %.2e\n", s->name.c_str(), st.iterations,
+                st.relative_residual);
+    EXPECT_TRUE(st.converged);
+    EXPECT_EQ(st.preconditioner, Preconditioner::amg);
+    EXPECT_LE((As * flatten(x) - b).norm(), 100.0 * tol * b.norm());
+    EXPECT_LE((flatten(x) - xref).norm(), 1e-6 * xref.norm());
+    for (std::size_t i = 0; i < x.size(); ++i)
+      if (s->A->locked(Index(i))) {
+        EXPECT_EQ(x[i], Vec2::Zero());
+      }
+  }
+}
+
+// Iterations from x = 0 with a random right-hand side (every mode excited).
+int iterations(const SystemMatrix& A, Preconditioner pc) {
+  auto solver = make_linear_solver(pc);
+  const std::vector<Vec2> b = random_vector(A, 7);
+  std::vector<Vec2> x(b.size(), Vec2::Zero());
+  const CgStats st = solver->solve(Execution{}, A, b, x, 1e-6, 5000, nullptr);
+  EXPECT_TRUE(st.converged) << to_string(pc);
+  return st.iterations;
+}
+
+TEST(Amg, IterationsDoNotGrowWithTheBodysSize) {
+  // jelly at h = 0.01: h^2 k / m grows with n (m = 1/n), so block-Jacobi's
+  // condition number grows with the size, and the body spans more particles.
+  int amg_small = 0, bj_small = 0;
+  for (Index n : {1024, 16384, 65536}) {
+    const auto s = assemble("jelly", make_jelly(n), 0.01);
+    const int amg = iterations(*s->A, Preconditioner::amg);
+    const int bj = iterations(*s->A, Preconditioner::block_jacobi);
+    std::printf("[ amg mesh ] jelly %6d, h = 0.01: AMG %3d iterations, block-Jacobi %4d\n", n, amg, bj);
+    if (n == 1024) {
+      amg_small = amg;
+      bj_small = bj;
+      continue;
+    }
+    EXPECT_LE(double(amg), 1.5 * double(amg_small)) << "n = " << n;
+    // The problem does get harder: block-Jacobi needs far more iterations.
+    EXPECT_GT(double(bj), 2.0 * double(bj_small)) << "n = " << n;
+  }
+}
+
+TEST(Amg, BitIdenticalForAnyThreadCount) {
+  // Large enough for the default execution's parallel paths, and always_parallel.
+  for (const Execution& ex : {Execution{}, Execution::always_parallel()}) {
+    std::vector<Vec2> x1, x2;
+    for (int threads : {1, 2}) {
+      tbb::task_arena arena(threads);
+      arena.execute([&] {
+        if (threads == 2) test_support::all_threads_running();
+        const auto s = assemble("jelly", deformed_jelly(20000, 3), 0.01, ex);
+        auto solver = make_linear_solver(Preconditioner::amg);
+        std::vector<Vec2> x(s->b.size(), Vec2::Zero());
+        const CgStats st = solver->solve(ex, *s->A, s->b, x, 1e-8, 1000, nullptr);
+        EXPECT_TRUE(st.converged);
+        (threads == 1 ? x1 : x2) = x;
+      });
+    }
+    EXPECT_TRUE(bit_identical(x1, x2));
+  }
+}
+
+struct SimRun {
+  std::vector<Vec2> x, v;
+  SolverSummary solver;
+  std::int64_t steps = 0;
+  Preconditioner last = Preconditioner::none;
+};
+
+SimRun run_sim(const Scene& scene, Preconditioner pc, int steps, int threads = 0, Execution ex = {}, int newton = 1) {
+  SimulationOptions o;
+  o.integrator = IntegratorKind::implicit_euler;
+  o.implicit.preconditioner = pc;
+  o.implicit.newton_iterations = newton;
+  o.threads = threads;
+  o.execution = ex;
+  Simulation sim(scene, o);
+  for (int k = 0; k < steps && sim.step(); ++k) {
+  }
+  EXPECT_FALSE(sim.blow_up().has_value()) << (sim.blow_up() ? sim.blow_up()->reason : "");
+  return SimRun{sim.scene().particles.x, sim.scene().particles.v, sim.solver_summary(), sim.steps_taken(),
+             sim.last_solve() ? sim.last_solve()->preconditioner : Preconditioner::none};
+}
+
+TEST(Amg, SimulationsBitIdenticalOnOneAndTwoThreads) {
+  Scene s = repelling_jelly(2500);
+  s.params.time_step = 0.005;
+  for (std::size_t i = 0; i < s.particles.v.size(); ++i)
+    if (!s.particles.locked[i]) s.particles.v[i] = 3.0 * Vec2(-s.particles.x[i].y(), s.particles.x[i].x());
+  for (int newton : {1, 2}) {
+    SCOPED_TRACE("newton " + std::to_string(newton));
+    const SimRun a = run_sim(s, Preconditioner::amg, 5, 1, Execution::always_parallel(), newton);
+    const SimRun b = run_sim(s, Preconditioner::amg, 5, 2, Execution::always_parallel(), newton);
+    const SimRun c = run_sim(s, Preconditioner::amg, 5, 2, Execution{}, newton);
+    ASSERT_EQ(a.steps, 5);
+    for (const SimRun* o : {&b, &c}) {
+      EXPECT_TRUE(bit_identical(a.x, o->x));
+      EXPECT_TRUE(bit_identical(a.v, o->v));
+      EXPECT_EQ(a.solver.cg_iterations, o->solver.cg_iterations);
+    }
+    EXPECT_FALSE(bit_identical(a.x, s.particles.x));
+  }
+}
+
+TEST(Amg, NewtonDragLockedAndRepulsionScenesRun) {
+  struct Case {
+    std::string name;
+    Scene scene;
+    int newton;
+  };
+  std::vector<Case> cases;
+  cases.push_back({"jelly, locked row, drag spring, newton 3", deformed_jelly(1600, 5), 3});
+  cases.push_back({"gas with repulsion", dense_gas(3000), 1});
+  cases.push_back({"jelly with repulsion", repelling_jelly(900), 2});
+  for (Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    c.scene.params.time_step = 0.01;
+    const SimRun r = run_sim(c.scene, Preconditioner::amg, 10, 0, Execution{}, c.newton);
+    EXPECT_EQ(r.steps, 10);
+    EXPECT_EQ(r.solver.unconverged_steps, 0);
+    EXPECT_EQ(r.last, Preconditioner::amg);
+    EXPECT_GE(r.solver.newton_iterations, 10);
+    for (std::size_t i = 0; i < r.x.size(); ++i)
+      if (c.scene.particles.locked[i]) {
+        EXPECT_EQ(r.x[i], c.scene.particles.x[i]);
+      }
+    // The same steps with block-Jacobi reach the same state to the solver's tolerance.
+    const SimRun bj = run_sim(c.scene, Preconditioner::block_jacobi, 10, 0, Execution{}, c.newton);
+    double diff = 0.0, size = 0.0;
+    for (std::size_t i = 0; i < r.x.size(); ++i) {
+      diff = std::max(diff, (r.v[i] - bj.v[i]).norm());
+      size = std::max(size, bj.v[i].norm());
+    }
+    EXPECT_LE(diff, 1e-3 * size);
+  }
+}
+
+TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
+  {
+    Scene s = make_jelly(1024);
+    s.params.time_step = 0.001;  // block-Jacobi converges in a few iterations
+    const SimRun r = run_sim(s, Preconditioner::automatic, 10);
+    EXPECT_EQ(r.last, Preconditioner::block_jacobi);
+    EXPECT_LE(r.solver.max_cg_iterations, kAutoSwitchIterations);
+  }
+  {
+    Scene s = make_jelly(16384);
+    s.params.time_step = 0.01;  // block-Jacobi needs hundreds
+    const SimRun a = run_sim(s, Preconditioner::automatic, 5);
+    EXPECT_EQ(a.last, Preconditioner::amg);
+    EXPECT_EQ(a.solver.unconverged_steps, 0);
+    const SimRun bj = run_sim(s, Preconditioner::block_jacobi, 5);
+    EXPECT_LT(a.solver.cg_iterations, bj.solver.cg_iterations / 5);
+  }
+}
+
+TEST(AutoPreconditioner, ResumedRunKeepsTheChoiceBitForBit) {
+  Scene s = make_jelly(4096);
+  s.params.time_step = 0.01;
+  SimulationOptions o;
+  o.integrator = IntegratorKind::implicit_euler;
+  Simulation straight(s, o);
+  std::optional<SimulationState> mid;
+  Scene mid_scene;  // what a checkpoint holds besides the state
+  for (int k = 0; k < 6; ++k) {
+    ASSERT_TRUE(straight.step());
+    if (k == 2) {
+      mid = straight.state();
+      mid_scene = straight.scene();
+    }
+  }
+  ASSERT_EQ(straight.last_solve()->preconditioner, Preconditioner::amg);
+  ASSERT_EQ(mid->integrator.scalars.size(), 3u);
+  EXPECT_EQ(mid->integrator.scalars[2], 1.0) << "auto had switched to AMG by step 3";
+  Simulation resumed(mid_scene, o);
+  resumed.restore(*mid);
+  for (int k = 3; k < 6; ++k) ASSERT_TRUE(resumed.step());
+  EXPECT_TRUE(bit_identical(straight.scene().particles.x, resumed.scene().particles.x));
+  EXPECT_TRUE(bit_identical(straight.scene().particles.v, resumed.scene().particles.v));
+  EXPECT_EQ(straight.solver_summary().cg_iterations, resumed.solver_summary().cg_iterations);
+  // A state that is not auto's is refused.
+  SimulationState bad = *mid;
+  bad.integrator.scalars[2] = 0.5;
+  Simulation other(mid_scene, o);
+  EXPECT_THROW(other.restore(bad), std::invalid_argument);
+}
+
+TEST(AmgProfile, SetupRefreshAndVCyclesAreTimed) {
+  Scene s = make_jelly(4096);
+  s.params.time_step = 0.01;
+  SimulationOptions o;
+  o.integrator = IntegratorKind::implicit_euler;
+  o.implicit.preconditioner = Preconditioner::amg;
+  Simulation sim(s, o);
+  Profiler prof;
+  sim.set_profiler(&prof);
+  for (int k = 0; k < 3; ++k) ASSERT_TRUE(sim.step());
+  EXPECT_EQ(prof.calls(Phase::amg_setup), 1);  // the pattern does not change
+  EXPECT_EQ(prof.calls(Phase::amg_refresh), 3);
+  EXPECT_EQ(prof.calls(Phase::amg_vcycle), sim.solver_summary().cg_iterations);  // one per iteration
+  EXPECT_GT(prof.seconds(Phase::amg_vcycle), 0.0);
+}
+
+}  // namespace
+}  // namespace psys
