@@ -12,8 +12,9 @@
 //   BM_PsysStep           Simulation::step, implicit Euler, pc: block-jacobi, amg,
 //                         auto (ImplicitSettings::preconditioner), warm start from
 //                         the previous dv (as every baseline).
-//   BM_PsysStepExtrapolated  the same with pc:auto and psys's default warm start
-//                         (linear extrapolation of the last two dv): what psys run does.
+//   BM_PsysStepExtrapolated  the same with psys's default warm start (linear
+//                         extrapolation of the last two dv), pc: block-jacobi (the
+//                         old default) and auto (the default): what psys run does.
 //   BM_EigenStepTriplets  Eigen (a), "straightforward": every step, triplets of
 //                         M - h D - h^2 K from the same psys solver blocks,
 //                         setFromTriplets into a RowMajor SparseMatrix,
@@ -1278,9 +1279,9 @@ void register_all() {
   for (Preconditioner pc : {Preconditioner::block_jacobi, Preconditioner::amg, Preconditioner::automatic})
     ways.push_back({"BM_PsysStep/pc:" + std::string(to_string(pc)),
                     [pc](benchmark::State& s, double h) { BM_PsysStep(s, pc, WS::previous, h); }, false});
-  ways.push_back({"BM_PsysStepExtrapolated/pc:auto",
-                  [](benchmark::State& s, double h) { BM_PsysStep(s, Preconditioner::automatic, WS::extrapolated, h); },
-                  false});
+  for (Preconditioner pc : {Preconditioner::block_jacobi, Preconditioner::automatic})
+    ways.push_back({"BM_PsysStepExtrapolated/pc:" + std::string(to_string(pc)),
+                    [pc](benchmark::State& s, double h) { BM_PsysStep(s, pc, WS::extrapolated, h); }, false});
   ways.push_back({"BM_EigenStepTriplets/pc:jacobi",
                   [](benchmark::State& s, double h) { BM_EigenStep(s, EigenMode::triplets, h); }, true});
   ways.push_back({"BM_EigenStepRefill/pc:jacobi",

@@ -19,6 +19,11 @@ add_executable(psys_tests
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(psys_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# Sanitizer builds run 10-50x slower: the largest runs (20000-particle presets for
+# 1 s, the 65536-particle multigrid size) are left to the release suite there.
+if(PSYS_SANITIZE)
+  target_compile_definitions(psys_tests PRIVATE PSYS_SANITIZED=1)
+endif()
 target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main)
 gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
 

@@ -221,7 +221,12 @@ TEST(Amg, IterationsDoNotGrowWithTheBodysSize) {
   // jelly at h = 0.01: h^2 k / m grows with n (m = 1/n), so block-Jacobi's
   // condition number grows with the size, and the body spans more particles.
   int amg_small = 0, bj_small = 0;
-  for (Index n : {1024, 16384, 65536}) {
+#ifdef PSYS_SANITIZED
+  const std::vector<Index> sizes = {1024, 16384};  // 10-50x slower there
+#else
+  const std::vector<Index> sizes = {1024, 16384, 65536};
+#endif
+  for (Index n : sizes) {
     const auto s = assemble("jelly", make_jelly(n), 0.01);
     const int amg = iterations(*s->A, Preconditioner::amg);
     const int bj = iterations(*s->A, Preconditioner::block_jacobi);
@@ -338,7 +343,7 @@ TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
     s.params.time_step = 0.001;  // block-Jacobi converges in a few iterations
     const SimRun r = run_sim(s, Preconditioner::automatic, 10);
     EXPECT_EQ(r.last, Preconditioner::block_jacobi);
-    EXPECT_LE(r.solver.max_cg_iterations, kAutoSwitchIterations);
+    EXPECT_LT(r.solver.max_cg_iterations, 100);
   }
   {
     Scene s = make_jelly(16384);
@@ -349,6 +354,26 @@ TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
     const SimRun bj = run_sim(s, Preconditioner::block_jacobi, 5);
     EXPECT_LT(a.solver.cg_iterations, bj.solver.cg_iterations / 5);
   }
+}
+
+TEST(AutoPreconditioner, GoesBackToBlockJacobiWhenTheSystemBecomesEasy) {
+  // A stiff step first (h = 0.01: AMG), then tiny ones (block-Jacobi needs a
+  // handful of iterations): auto probes block-Jacobi and keeps it.
+  Scene s = make_jelly(4096);
+  s.params.time_step = 0.01;
+  SimulationOptions o;
+  o.integrator = IntegratorKind::implicit_euler;
+  Simulation sim(s, o);
+  ASSERT_TRUE(sim.step());
+  EXPECT_EQ(sim.last_solve()->preconditioner, Preconditioner::amg);
+  sim.mutable_scene().params.time_step = 1e-5;
+  int amg_solves = 0;
+  for (int k = 0; k < 4 * kAutoProbeEvery + 20; ++k) {
+    ASSERT_TRUE(sim.step());
+    amg_solves += sim.last_solve()->preconditioner == Preconditioner::amg;
+  }
+  EXPECT_EQ(sim.last_solve()->preconditioner, Preconditioner::block_jacobi);
+  EXPECT_LE(amg_solves, 4 * kAutoProbeEvery);
 }
 
 TEST(AutoPreconditioner, ResumedRunKeepsTheChoiceBitForBit) {
@@ -367,7 +392,7 @@ TEST(AutoPreconditioner, ResumedRunKeepsTheChoiceBitForBit) {
     }
   }
   ASSERT_EQ(straight.last_solve()->preconditioner, Preconditioner::amg);
-  ASSERT_EQ(mid->integrator.scalars.size(), 3u);
+  ASSERT_EQ(mid->integrator.scalars.size(), 6u);  // history, h; AMG chosen, the averages, since the probe
   EXPECT_EQ(mid->integrator.scalars[2], 1.0) << "auto had switched to AMG by step 3";
   Simulation resumed(mid_scene, o);
   resumed.restore(*mid);
@@ -379,6 +404,15 @@ TEST(AutoPreconditioner, ResumedRunKeepsTheChoiceBitForBit) {
   SimulationState bad = *mid;
   bad.integrator.scalars[2] = 0.5;
   Simulation other(mid_scene, o);
+  EXPECT_THROW(other.restore(bad), std::invalid_argument);
+  bad = *mid;
+  bad.integrator.scalars[3] = -2.0;
+  EXPECT_THROW(other.restore(bad), std::invalid_argument);
+  bad = *mid;
+  bad.integrator.scalars[5] = 2.5;
+  EXPECT_THROW(other.restore(bad), std::invalid_argument);
+  bad = *mid;
+  bad.integrator.scalars.pop_back();
   EXPECT_THROW(other.restore(bad), std::invalid_argument);
 }
 

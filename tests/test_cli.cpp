@@ -237,6 +237,39 @@ TEST_F(Cli, ImplicitRunReportsItsSolves) {
   EXPECT_LE(solver["worst_relative_residual"].get<double>(), solver["cg_tolerance"].get<double>());
 }
 
+// The preconditioners by name; auto reports what it chose.
+TEST_F(Cli, PreconditionersAndTheAutomaticChoice) {
+  struct Case {
+    std::string args, asked, used;
+  };
+  const std::vector<Case> cases = {
+      {"--n 1024 --dt 0.001 --preconditioner auto", "auto", "block-jacobi"},  // cheap: stays
+      {"--n 4096 --dt 0.01", "auto", "amg"},                                   // the default; hundreds of BJ iterations
+      {"--n 4096 --dt 0.01 --preconditioner amg", "amg", "amg"},
+      {"--n 4096 --dt 0.01 --preconditioner block-jacobi", "block-jacobi", "block-jacobi"},
+  };
+  int amg_mean = 0, bj_mean = 0;
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.args);
+    const auto r = psys("run jelly --steps 5 " + c.args + " --out " + out("p"));
+    ASSERT_EQ(r.code, 0) << r.err;
+    const auto s = nlohmann::json::parse(read(fs::path(out("p")) / "summary.json"));
+    EXPECT_EQ(s["integrator"], "implicit-euler");
+    EXPECT_EQ(s["solver"]["preconditioner"], c.asked);
+    EXPECT_EQ(s["solver"]["preconditioner_used"], c.used);
+    EXPECT_EQ(s["solver"]["unconverged_steps"], 0);
+    if (c.asked == "amg") amg_mean = int(s["solver"]["cg_iterations_mean"].get<double>());
+    if (c.asked == "block-jacobi") bj_mean = int(s["solver"]["cg_iterations_mean"].get<double>());
+    fs::remove_all(out("p"));
+  }
+  EXPECT_LT(5 * amg_mean, bj_mean);
+  const auto r = psys("run jelly --preconditioner multigrid --out " + out("bad"));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--preconditioner"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("amg"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out("bad")));
+}
+
 TEST_F(Cli, UnconvergedSolvesAreCountedOrStopTheRun) {
   const std::string run = "run jelly --n 400 --integrator implicit-euler --steps 20 --set cg_max_iterations=1 ";
   auto r = psys(run + "--out " + out("a"));

@@ -68,6 +68,9 @@ class PresetAtItsDefaults : public testing::TestWithParam<DefaultRun> {};
 
 TEST_P(PresetAtItsDefaults, RunsOneSecondWithItsIntegratorWithoutBlowingUp) {
   const DefaultRun& run = GetParam();
+#ifdef PSYS_SANITIZED
+  if (run.n) GTEST_SKIP() << "sanitizer build: the 20000-particle runs are the release suite's";
+#endif
   Scene scene = *make_preset(run.preset, {.n = run.n});
   const IntegratorChoice choice = resolve_integrator(std::nullopt, scene);
   if (run.preset == "jelly") {

@@ -25,8 +25,8 @@ namespace psys {
 
 class Profiler;
 
-// automatic: block-Jacobi while it is cheap, algebraic multigrid from the first
-// solve that block-Jacobi does not finish in kAutoSwitchIterations (LinearSolver).
+// automatic: block-Jacobi while it is cheap, algebraic multigrid while it is not
+// (kAutoProbeEvery below).
 enum class Preconditioner { none, jacobi, block_jacobi, amg, automatic };
 inline constexpr int kPreconditionerCount = 5;
 std::string_view to_string(Preconditioner p);  // none, jacobi, block-jacobi, amg, auto
@@ -141,8 +141,10 @@ class LinearSolver {
   virtual std::size_t carried_state_size() const { return 0; }
 };
 
-// Block-Jacobi solves longer than this switch Preconditioner::automatic to AMG.
-inline constexpr int kAutoSwitchIterations = 40;
+// Preconditioner::automatic (linear_solver.cpp says how): each solve takes the
+// method whose running average cost is lower; while on AMG, block-Jacobi is tried
+// again every kAutoProbeEvery solves or up to four times as rarely.
+inline constexpr int kAutoProbeEvery = 25;
 
 // Preconditioned CG with the given preconditioner (automatic included).
 std::unique_ptr<LinearSolver> make_linear_solver(Preconditioner pc);

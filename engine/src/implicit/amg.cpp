@@ -267,6 +267,9 @@ void Amg::setup(const SystemMatrix& A) {
     C.A.val.resize(C.A.col.size());
     C.diag_slot.resize(std::size_t(na));
     for (Index a = 0; a < na; ++a) C.diag_slot[a] = C.A.slot(a, a);
+    F.ac_mirror.assign(C.A.col.size(), -1);
+    for (Index a = 0; a < na; ++a)
+      for (Index k = C.A.start[a]; k < C.A.start[a + 1] && C.A.col[k] < a; ++k) F.ac_mirror[k] = C.A.slot(C.A.col[k], a);
   }
   for (Level& L : levels_) {
     const std::size_t n = std::size_t(L.n);
@@ -288,15 +291,12 @@ void Amg::refresh(const Execution& ex) {
     Level& L = levels_[l];
     const std::size_t n = std::size_t(L.n);
     // D^-1, and the Gershgorin bound max_i sum_j |D_i^-1 A_ij| of the spectrum of D^-1 A.
-    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-      for (Index i = Index(b); i < Index(e); ++i) {
-        if (locked(l, i))
-          L.inv_diag[i].setZero();
-        else
-          L.inv_diag[i] = (l == 0 ? fine_->diagonal(i) : L.A.val[L.diag_slot[i]]).inverse();
-      }
-    });
     const double gershgorin = std::max(1.0, parallel_max(ex, n, [&](Index i) {
+                                         if (locked(l, i)) {
+                                           L.inv_diag[i].setZero();
+                                           return 0.0;
+                                         }
+                                         L.inv_diag[i] = diagonal(l, i).inverse();
                                          double s = 0.0;
                                          for_row(l, i, [&](Index, const Mat2& B) { s += inf_norm(L.inv_diag[i] * B); });
                                          return s;
@@ -342,9 +342,16 @@ void Amg::refresh(const Execution& ex) {
         Index term = L.ac_terms[a];
         for (Index k = R.start[a]; k < R.start[a + 1]; ++k) {
           const Index i = R.col[k];
-          for (Index m = AP.start[i]; m < AP.start[i + 1]; ++m) Ac.val[L.ac_slot[term++]] += R.val[k] * AP.val[m];
+          for (Index m = AP.start[i]; m < AP.start[i + 1]; ++m, ++term)
+            if (AP.col[m] >= a) Ac.val[L.ac_slot[term]] += R.val[k] * AP.val[m];
         }
       }
+    });
+    // A_c is symmetric: its lower triangle is the upper one's transpose (which
+    // halves the work, and makes it exactly symmetric).
+    for_ranges(ex, std::size_t(Ac.rows), [&](std::size_t b, std::size_t e) {
+      for (Index a = Index(b); a < Index(e); ++a)
+        for (Index k = Ac.start[a]; k < Ac.start[a + 1] && Ac.col[k] < a; ++k) Ac.val[k] = Ac.val[L.ac_mirror[k]].transpose();
     });
   }
 
@@ -411,6 +418,24 @@ void Amg::smooth(const Execution& ex, std::size_t l, std::span<const Vec2> b, st
   double rho = 1.0 / sigma;
   std::vector<Vec2>& res = L.res;
   std::vector<Vec2>& d = L.d;
+  auto residual = [&] {  // res = b - A x
+    for_ranges(ex, n, [&](std::size_t bg, std::size_t e) {
+      multiply_rows(l, x, res, Index(bg), Index(e));
+      for (std::size_t i = bg; i < e; ++i) res[i] = b[i] - res[i];
+    });
+  };
+  if (degree == 1) {  // damped block-Jacobi, without the recurrence's vectors
+    if (!zero_guess) residual();
+    const std::span<const Vec2> r = zero_guess ? b : std::span<const Vec2>(res);
+    for_ranges(ex, n, [&](std::size_t bg, std::size_t e) {
+      for (std::size_t i = bg; i < e; ++i) {
+        const Vec2 step = L.inv_diag[i] * r[i] / theta;
+        x[i] = zero_guess ? step : Vec2(x[i] + step);
+      }
+    });
+    if (leave_residual) residual();
+    return;
+  }
   if (zero_guess) {
     for_ranges(ex, n, [&](std::size_t bg, std::size_t e) {
       for (std::size_t i = bg; i < e; ++i) {
@@ -420,10 +445,7 @@ void Amg::smooth(const Execution& ex, std::size_t l, std::span<const Vec2> b, st
       }
     });
   } else {
-    for_ranges(ex, n, [&](std::size_t bg, std::size_t e) {  // res = b - A x
-      multiply_rows(l, x, res, Index(bg), Index(e));
-      for (std::size_t i = bg; i < e; ++i) res[i] = b[i] - res[i];
-    });
+    residual();
     for_ranges(ex, n, [&](std::size_t bg, std::size_t e) {
       for (std::size_t i = bg; i < e; ++i) {
         d[i] = L.inv_diag[i] * res[i] / theta;
@@ -452,31 +474,31 @@ void Amg::smooth(const Execution& ex, std::size_t l, std::span<const Vec2> b, st
 double Amg::estimate_lambda(const Execution& ex, std::size_t l) {
   Level& L = levels_[l];
   const std::size_t n = std::size_t(L.n);
-  std::vector<Vec2>& v = L.d;
-  std::vector<Vec2>& w = L.q;
+  std::vector<Vec2>*v = &L.d, *w = &L.q;
   for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t i = b; i < e; ++i)  // a fixed, rough vector: every mode present
-      v[i] = L.inv_diag[i].isZero() ? Vec2::Zero() : Vec2(std::sin(1.0 + double(i)), std::cos(2.0 * double(i)));
+    for (std::size_t i = b; i < e; ++i) {  // a fixed, rough vector: every mode present
+      const std::uint32_t hx = std::uint32_t(i) * 2654435761u, hy = (std::uint32_t(i) ^ 0x5bd1e995u) * 2246822519u;
+      (*v)[i] = locked(l, Index(i)) ? Vec2::Zero() : Vec2(double(hx >> 8) * 0x1p-23 - 1.0, double(hy >> 8) * 0x1p-23 - 1.0);
+    }
   });
   double lambda = 0.0;
   for (int k = 0; k < kPowerIterations; ++k) {
-    const Eigen::Array3d s = deterministic_sum(ex, n, [&](std::size_t b, std::size_t e) {
-      multiply_rows(l, v, w, Index(b), Index(e));
-      Eigen::Array3d acc = Eigen::Array3d::Zero();  // v.Av, v.Dv, |D^-1 A v|_D^2
+    // w = D^-1 A v, with (v, A v) and (v, D v); v is not normalised (a few
+    // iterations grow it by at most the Gershgorin bound each).
+    const Eigen::Array2d s = deterministic_sum(ex, n, [&](std::size_t b, std::size_t e) {
+      multiply_rows(l, *v, *w, Index(b), Index(e));
+      Eigen::Array2d acc = Eigen::Array2d::Zero();
       for (std::size_t i = b; i < e; ++i) {
-        if (L.inv_diag[i].isZero()) continue;
-        const Vec2 z = L.inv_diag[i] * w[i];
-        acc += Eigen::Array3d(v[i].dot(w[i]), v[i].dot(L.inv_diag[i].inverse() * v[i]), z.dot(w[i]));
-        w[i] = z;
+        if (locked(l, Index(i))) continue;
+        const Vec2& vi = (*v)[i];
+        acc += Eigen::Array2d(vi.dot((*w)[i]), vi.dot(diagonal(l, Index(i)) * vi));
+        (*w)[i] = L.inv_diag[i] * (*w)[i];
       }
       return acc;
     });
-    if (!(s[1] > 0.0) || !(s[2] > 0.0)) break;
+    if (!(s[1] > 0.0) || !std::isfinite(s[0])) break;
     lambda = s[0] / s[1];
-    const double scale = 1.0 / std::sqrt(s[2]);
-    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-      for (std::size_t i = b; i < e; ++i) v[i] = scale * w[i];
-    });
+    std::swap(v, w);
   }
   return lambda;
 }

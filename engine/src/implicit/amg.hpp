@@ -113,6 +113,7 @@ class Amg {
     // Where refresh() adds each term: T's block of row i (-1: none); per row (of P,
     // A P, the next level's A) the start of its terms, and each term's slot.
     std::vector<Index> p_diag, p_terms, p_slot, ap_terms, ap_slot, ac_terms, ac_slot;
+    std::vector<Index> ac_mirror;  // [next level's A blocks] below its diagonal: the slot of the transpose
     // V-cycle vectors (levels >= 1 own b and x; level 0 uses the caller's r and z).
     std::vector<Vec2> b, x, res, d, q;
   };
@@ -134,6 +135,9 @@ class Amg {
   // y_i = (A_l x)_i over rows [b, e).
   void multiply_rows(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const;
   bool locked(std::size_t l, Index i) const { return l == 0 && fine_->locked(i); }
+  const Mat2& diagonal(std::size_t l, Index i) const {
+    return l == 0 ? fine_->diagonal(i) : levels_[l].A.val[levels_[l].diag_slot[i]];
+  }
 
   const SystemMatrix* fine_ = nullptr;
   std::uint64_t pattern_version_ = ~std::uint64_t{0};

@@ -1,6 +1,8 @@
 // The implicit step's linear solvers behind LinearSolver: preconditioned CG with a
 // fixed preconditioner, or with the automatic choice between block-Jacobi and AMG.
 #include <algorithm>
+#include <cmath>
+#include <cstdint>
 #include <stdexcept>
 
 #include "implicit/amg.hpp"
@@ -9,6 +11,13 @@
 namespace psys {
 
 namespace {
+
+// The automatic choice's cost model, in block-Jacobi iterations (measured on the
+// jelly at 50k, 2 threads: one block-Jacobi iteration 0.56 ms, an AMG refresh
+// 10 ms, a V-cycle 1.5 ms), and AMG's count before one was seen.
+constexpr double kAmgRefreshCost = 18.0;
+constexpr double kAmgIterationCost = 3.7;
+constexpr double kAmgIterationsGuess = 10.0;
 
 class PcgSolver final : public LinearSolver {
  public:
@@ -21,34 +30,28 @@ class PcgSolver final : public LinearSolver {
       case Preconditioner::automatic: break;
       default: return cg_.solve(ex, A, pc_, b, x, tolerance, max_iterations, profiler);
     }
-    // Automatic: block-Jacobi iterations are cheap, but their number grows with the
-    // square root of the condition number, which grows with h^2 k / m and with the
-    // body's size in particles; AMG's stays nearly constant at several times the
-    // cost of one. Block-Jacobi is tried first, up to kAutoSwitchIterations; a solve
-    // that needs more goes on from where it stopped with AMG, and so do all later
-    // solves. The switch is carried state (checkpoints keep it).
-    if (amg_chosen_) return solve_amg(ex, A, b, x, tolerance, max_iterations, profiler);
-    const int first = std::min(max_iterations, kAutoSwitchIterations);
-    const CgStats bj = cg_.solve(ex, A, Preconditioner::block_jacobi, b, x, tolerance, first, profiler);
-    if (bj.converged || first == max_iterations || !std::isfinite(bj.relative_residual)) return bj;
-    amg_chosen_ = true;
-    CgStats st = solve_amg(ex, A, b, x, tolerance, max_iterations - bj.iterations, profiler);
-    st.iterations += bj.iterations;
-    return st;
+    return solve_automatic(ex, A, b, x, tolerance, max_iterations, profiler);
   }
 
   void reset() override {
     amg_.reset();
-    amg_chosen_ = false;
+    auto_ = AutoState{};
   }
   std::vector<double> carried_state() const override {
-    return pc_ == Preconditioner::automatic ? std::vector<double>{amg_chosen_ ? 1.0 : 0.0} : std::vector<double>{};
+    if (pc_ != Preconditioner::automatic) return {};
+    return {auto_.amg ? 1.0 : 0.0, auto_.bj_iterations, auto_.amg_iterations, double(auto_.since_probe)};
   }
-  std::size_t carried_state_size() const override { return pc_ == Preconditioner::automatic ? 1 : 0; }
+  std::size_t carried_state_size() const override { return pc_ == Preconditioner::automatic ? 4 : 0; }
   void restore_carried_state(std::span<const double> s) override {
-    if (s.size() != carried_state_size() || (!s.empty() && s[0] != 0.0 && s[0] != 1.0))
-      throw std::invalid_argument("not the state of the " + std::string(to_string(pc_)) + " preconditioner");
-    amg_chosen_ = !s.empty() && s[0] == 1.0;
+    auto average = [](double v) { return v == -1.0 || (v >= 0.0 && v <= 1e9); };  // -1: none yet
+    if (s.size() != carried_state_size() ||
+        (!s.empty() && ((s[0] != 0.0 && s[0] != 1.0) || !average(s[1]) || !average(s[2]) || !(s[3] >= 0.0) ||
+                        s[3] > 1e15 || s[3] != std::floor(s[3]))))
+      throw std::invalid_argument("not the state of the " + std::string(to_string(pc_)) +
+                                  " preconditioner (AMG chosen 0 or 1, the two average iteration counts or -1, "
+                                  "solves since the last probe)");
+    if (s.empty()) return;
+    auto_ = AutoState{s[0] == 1.0, s[1], s[2], std::int64_t(s[3])};
   }
 
  private:
@@ -58,10 +61,63 @@ class PcgSolver final : public LinearSolver {
     return cg_.solve(ex, A, amg_, b, x, tolerance, max_iterations, profiler);
   }
 
+  // Automatic: block-Jacobi iterations are cheap, but their number grows with the
+  // square root of the condition number, which grows with h^2 k / m and with the
+  // body's size in particles; AMG's stays nearly constant. Costs are counted in
+  // block-Jacobi iterations: an AMG solve of k iterations costs about
+  // kAmgRefreshCost + kAmgIterationCost k (jelly, 10k-200k). Both counts are kept
+  // as running averages, and each solve takes the cheaper method:
+  //  - block-Jacobi is capped at twice an AMG solve's cost; a solve that reaches
+  //    the cap goes on from where it stopped with AMG, and AMG is chosen;
+  //  - on AMG, block-Jacobi is tried again every kAutoProbeEvery solves (times how
+  //    much dearer it was, at most 4x), capped at one AMG solve's cost, and kept if
+  //    it was cheaper.
+  // Every decision counts iterations, never time, so it is the same on any machine
+  // and thread count; the state is carried in checkpoints.
+  CgStats solve_automatic(const Execution& ex, const SystemMatrix& A, std::span<const Vec2> b, std::span<Vec2> x,
+                          double tolerance, int max_iterations, Profiler* profiler) {
+    AutoState& a = auto_;
+    auto average = [](double avg, double value) { return avg < 0.0 ? value : 0.7 * avg + 0.3 * value; };
+    const double amg_cost =
+        kAmgRefreshCost + kAmgIterationCost * (a.amg_iterations < 0.0 ? kAmgIterationsGuess : a.amg_iterations);
+    auto run_amg = [&](int budget, int spent) {
+      CgStats st = solve_amg(ex, A, b, x, tolerance, budget, profiler);
+      a.amg_iterations = average(a.amg_iterations, st.iterations);
+      st.iterations += spent;
+      return st;
+    };
+    bool probe = false;
+    if (a.amg) {
+      const double dearer = a.bj_iterations < 0.0 ? 1.0 : std::clamp(a.bj_iterations / amg_cost, 1.0, 4.0);
+      if (double(++a.since_probe) < double(kAutoProbeEvery) * dearer) return run_amg(max_iterations, 0);
+      a.since_probe = 0;
+      probe = true;
+    }
+    const int cap = std::min(max_iterations, int(std::ceil((probe ? 1.0 : 2.0) * amg_cost)));
+    const CgStats bj = cg_.solve(ex, A, Preconditioner::block_jacobi, b, x, tolerance, cap, profiler);
+    if (bj.converged || cap == max_iterations || !std::isfinite(bj.relative_residual)) {
+      // A probe's count replaces the average: what it averaged is stale.
+      a.bj_iterations = probe ? double(bj.iterations) : average(a.bj_iterations, bj.iterations);
+      a.amg = a.bj_iterations > amg_cost;
+      a.since_probe = 0;
+      return bj;
+    }
+    a.bj_iterations = average(a.bj_iterations, 2.0 * cap);  // at least cap; how many more is unknown
+    a.amg = true;
+    a.since_probe = 0;
+    return run_amg(max_iterations - bj.iterations, bj.iterations);
+  }
+
   Preconditioner pc_;
   ConjugateGradient cg_;
   detail::Amg amg_;
-  bool amg_chosen_ = false;  // automatic: AMG from now on
+  struct AutoState {
+    bool amg = false;             // AMG is the current choice
+    double bj_iterations = -1.0;  // running averages of each method's iterations per solve (-1: none yet)
+    double amg_iterations = -1.0;
+    std::int64_t since_probe = 0;  // AMG solves since block-Jacobi was last tried
+  };
+  AutoState auto_;
 };
 
 }  // namespace
