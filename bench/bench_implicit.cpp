@@ -28,7 +28,9 @@
 //                         the two translations), unpreconditioned residual norm,
 //                         KSPSetInitialGuessNonzero; pc:gamg sets GAMG up for every
 //                         step's matrix, pc:gamg-reuse once per restart
-//                         (KSPSetReusePreconditioner). bench_petsc.hpp.
+//                         (KSPSetReusePreconditioner). bench_petsc.hpp; it is a
+//                         psys LinearSolver (bench::PetscSolver), run by the same
+//                         stepper as psys's own solvers: the seam a backend uses.
 // All baselines use psys's ForceSystem for forces, Jacobian blocks and K v (in a
 // task arena of the same thread count), the same right-hand side h (f0 + h K v0)
 // (penalty plane contacts linearised at x0 + h v0, as ImplicitEuler::step does),
@@ -332,16 +334,19 @@ struct Linearisation {
 // Simulation::step, which makes Linearisation (and so the baselines' systems) the
 // engine's.
 
+// Any LinearSolver: psys's (make_linear_solver) or PETSc's (bench::PetscSolver).
 class PsysStepper {
  public:
-  PsysStepper(const Scene& s, const std::vector<Vec2>& dv, Preconditioner pc)
+  PsysStepper(const Scene& s, const std::vector<Vec2>& dv, std::unique_ptr<LinearSolver> solver)
       : scene_(s),
         fs_(scene_),
         A_(scene_),
-        solver_(make_linear_solver(pc)),
+        solver_(std::move(solver)),
         dv_(dv.empty() ? std::vector<Vec2>(s.particles.x.size(), Vec2::Zero()) : dv) {
     b_.resize(scene_.particles.x.size());
   }
+  PsysStepper(const Scene& s, const std::vector<Vec2>& dv, Preconditioner pc)
+      : PsysStepper(s, dv, make_linear_solver(pc)) {}
 
   void step(Phases& ph) {
     auto& p = scene_.particles;
@@ -356,9 +361,20 @@ class PsysStepper {
     const auto t4 = Clock::now();
     A_.assemble(ex, lin_.J, h);
     const auto t5 = Clock::now();
+#ifdef PSYS_HAVE_PETSC
+    auto* petsc = dynamic_cast<bench::PetscSolver*>(solver_.get());
+    const double copy0 = petsc ? petsc->copy_seconds : 0.0, setup0 = petsc ? petsc->setup_seconds : 0.0;
+#endif
     const CgStats st = solver_->solve(ex, A_, b_, dv_, scene_.params.cg_tolerance,
                                       int(scene_.params.cg_max_iterations), nullptr);
     const auto t6 = Clock::now();
+#ifdef PSYS_HAVE_PETSC
+    if (petsc) {  // the copy into PETSc's matrix and GAMG's set-up, apart from CG
+      ph.copy += petsc->copy_seconds - copy0;
+      ph.precond += petsc->setup_seconds - setup0;
+      ph.cg -= (petsc->copy_seconds - copy0) + (petsc->setup_seconds - setup0);
+    }
+#endif
     for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
       for (std::size_t i = b; i < e; ++i)
         if (!p.locked[i]) {
@@ -380,6 +396,7 @@ class PsysStepper {
 
   const Scene& scene() const { return scene_; }
   const std::vector<Vec2>& dv() const { return dv_; }
+  const LinearSolver& solver() const { return *solver_; }
 
  private:
   Scene scene_;
@@ -576,75 +593,6 @@ class EigenStepper {
   Eigen::VectorXd b_, dv_;
   std::int64_t steps_ = 0;
 };
-
-// ---------------------------------------------------------------------------------
-// The PETSc baseline: psys's linearisation and SystemMatrix, PETSc's CG + GAMG.
-
-#ifdef PSYS_HAVE_PETSC
-class PetscStepper {
- public:
-  PetscStepper(const Scene& s, const std::vector<Vec2>& dv, bool reuse_preconditioner)
-      : scene_(s),
-        fs_(scene_),
-        A_(scene_),
-        ksp_(reuse_preconditioner),
-        dv_(dv.empty() ? std::vector<Vec2>(s.particles.x.size(), Vec2::Zero()) : dv) {
-    b_.resize(scene_.particles.x.size());
-  }
-
-  void step(Phases& ph) {
-    auto& p = scene_.particles;
-    const std::size_t n = p.x.size();
-    const double h = scene_.params.time_step;
-    const Execution& ex = fs_.execution();
-    lin_.compute(fs_, scene_, double(steps_) * h, &ph);
-    const auto t3 = Clock::now();
-    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-      for (std::size_t i = b; i < e; ++i) b_[i] = lin_.rhs(scene_, i);
-    });
-    const auto t4 = Clock::now();
-    A_.assemble(ex, lin_.J, h);
-    const auto t5 = Clock::now();
-    ksp_.set_matrix(A_);
-    const auto t6 = Clock::now();
-    ksp_.setup();
-    const auto t7 = Clock::now();
-    const bench::PetscSolve st =
-        ksp_.solve(b_, dv_, scene_.params.cg_tolerance, int(scene_.params.cg_max_iterations));
-    const auto t8 = Clock::now();
-    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-      for (std::size_t i = b; i < e; ++i)
-        if (!p.locked[i]) {
-          p.v[i] += dv_[i];
-          p.x[i] += h * p.v[i];
-        }
-    });
-    const auto t9 = Clock::now();
-    ++steps_;
-    ph.rhs += seconds(t3, t4);
-    ph.build += seconds(t4, t5);
-    ph.copy += seconds(t5, t6);
-    ph.precond += seconds(t6, t7);
-    ph.cg += seconds(t7, t8);
-    ph.update += seconds(t8, t9);
-    ph.cg_iterations += st.iterations;
-    ph.unconverged += st.converged ? 0 : 1;
-    ++ph.steps;
-  }
-
-  const Scene& scene() const { return scene_; }
-  int levels() const { return ksp_.levels(); }
-
- private:
-  Scene scene_;
-  ForceSystem fs_;
-  SystemMatrix A_;
-  bench::GamgCg ksp_;
-  Linearisation lin_;
-  std::vector<Vec2> b_, dv_;
-  std::int64_t steps_ = 0;
-};
-#endif
 
 // ---------------------------------------------------------------------------------
 // Byte models (compulsory traffic, each array touched once).
@@ -960,10 +908,14 @@ void BM_PetscStep(benchmark::State& state, bool reuse_preconditioner, double h) 
   try {
     const auto st = run_steps_with_restarts(
         state, int(state.range(1)),
-        [&] { return std::make_unique<PetscStepper>(prep.scene, prep.dv, reuse_preconditioner); }, ph, first);
+        [&] {
+          return std::make_unique<PsysStepper>(prep.scene, prep.dv,
+                                               std::make_unique<bench::PetscSolver>(reuse_preconditioner));
+        },
+        ph, first);
     common(state, st->scene().particles.size(), h);
     step_counters(state, ph, first);
-    state.counters["petsc_levels"] = st->levels();
+    state.counters["petsc_levels"] = dynamic_cast<const bench::PetscSolver&>(st->solver()).levels();
   } catch (const std::exception& e) {
     state.SkipWithError(e.what());
   }
@@ -1183,7 +1135,7 @@ void BM_Verify(benchmark::State& state, double h) {
           };
           compare("eigen", ea.scene(), eph);
 #ifdef PSYS_HAVE_PETSC
-          PetscStepper pe(from, {}, false);
+          PsysStepper pe(from, {}, std::make_unique<bench::PetscSolver>(false));
           Phases pph;
           pe.step(pph);
           compare("petsc", pe.scene(), pph);

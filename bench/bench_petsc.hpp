@@ -12,6 +12,7 @@
 #include <petscksp.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <span>
@@ -253,6 +254,33 @@ class GamgCg {
   bool new_pattern_ = false;
   std::vector<PetscInt> cols_;
   std::vector<PetscScalar> vals_;
+};
+
+// PETSc's GAMG-preconditioned CG behind psys's LinearSolver: the seam an
+// implicit-step backend plugs into (ImplicitEuler would take it unchanged). Keeps
+// the time of the copy into PETSc's matrix and of GAMG's set-up apart.
+class PetscSolver final : public LinearSolver {
+ public:
+  explicit PetscSolver(bool reuse_preconditioner) : ksp_(reuse_preconditioner) {}
+  CgStats solve(const Execution&, const SystemMatrix& A, std::span<const Vec2> b, std::span<Vec2> x,
+                double tolerance, int max_iterations, Profiler*) override {
+    using Clock = std::chrono::steady_clock;
+    const auto t0 = Clock::now();
+    ksp_.set_matrix(A);
+    const auto t1 = Clock::now();
+    ksp_.setup();
+    const auto t2 = Clock::now();
+    const PetscSolve r = ksp_.solve(b, x, tolerance, max_iterations);
+    copy_seconds += std::chrono::duration<double>(t1 - t0).count();
+    setup_seconds += std::chrono::duration<double>(t2 - t1).count();
+    return CgStats{r.iterations, r.relative_residual, r.converged, Preconditioner::none};
+  }
+  void reset() override {}
+  int levels() const { return ksp_.levels(); }
+  double copy_seconds = 0.0, setup_seconds = 0.0;  // accumulated over solves
+
+ private:
+  GamgCg ksp_;
 };
 
 }  // namespace psys::bench
