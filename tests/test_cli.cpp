@@ -31,8 +31,10 @@ struct Result {
 class Cli : public ::testing::Test {
  protected:
   void SetUp() override {
+    // The pid too: two checkouts' suites running at once must not share a directory.
     dir_ = fs::temp_directory_path() /
-           ("psys_cli_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+           ("psys_cli_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "_" +
+            std::to_string(getpid()));
     fs::remove_all(dir_);
     fs::create_directories(dir_);
   }
