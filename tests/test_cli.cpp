@@ -904,4 +904,29 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
     EXPECT_FALSE(fs::exists(dir_ / name / "final.csv")) << name;
 }
 
+
+// The final energy printed is the last state's, with or without outputs.
+TEST_F(Cli, PrintedFinalEnergyIsTheLastStates) {
+  auto printed = [](const std::string& err) {
+    const auto p = err.find("energy ");
+    EXPECT_NE(p, std::string::npos) << err;
+    std::istringstream in(err.substr(p + 7));
+    double e0 = 0, e1 = 0;
+    std::string arrow;
+    in >> e0 >> arrow >> e1;
+    EXPECT_EQ(arrow, "->") << err;
+    return std::pair{e0, e1};
+  };
+  const auto [a0, a1] = printed(psys("run single --steps 3000").err);
+  const auto [b0, b1] = printed(psys("run single --steps 3000 --out " + out("o")).err);
+  const auto [c0, c1] = printed(psys("run single --steps 3000 --energy-every 0 --out " + out("p")).err);
+  const auto summary = nlohmann::json::parse(read(dir_ / "o" / "summary.json"));
+  const double final_total = summary["final_energy"]["total"].get<double>();
+  EXPECT_NE(a0, a1);  // single's energy changes over the run: the figure shows whether it was measured
+  EXPECT_EQ(a0, b0);
+  EXPECT_EQ(a1, b1);
+  EXPECT_EQ(a1, c1);
+  EXPECT_NEAR(a1, final_total, 1e-5 * std::abs(final_total) + 1e-9);
+}
+
 }  // namespace

@@ -535,8 +535,11 @@ int run(const RunArgs& a) {
     stop_checkpoint = (dir / (blow ? "last_good.bin" : "checkpoint.bin")).string();
     if (!write_checkpoint(stop_checkpoint)) stop_checkpoint.clear();
   }
-  if (last_energy_row != sim.steps_taken() && !energy_failure && energy_csv.is_open() &&
-      (last_energy_step == sim.steps_taken() || measure_energy()))
+  // The final energy (printed, summary.json, the closing row) is that of the
+  // last state, with or without outputs: without energy.csv nothing measured it
+  // during the loop.
+  const bool final_energy = !energy_failure && (last_energy_step == sim.steps_taken() || measure_energy());
+  if (last_energy_row != sim.steps_taken() && final_energy && energy_csv.is_open())
     write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
   // A run that stopped early ends with a frame of its last good state.
   if ((vtk || renderer) && last_frame_step != sim.steps_taken() && !energy_failure && !frame_failure &&
