@@ -905,6 +905,51 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
 }
 
 
+// Every file below dir_ (recursively), to check that a refused command wrote nothing.
+std::set<std::string> files_below(const fs::path& d) {
+  std::set<std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(d)) {
+    const std::string name = e.path().filename().string();
+    if (name != "stdout.txt" && name != "stderr.txt") out.insert(e.path().string());
+  }
+  return out;
+}
+
+class CliHostile : public Cli {
+ protected:
+  // Each case: exit code 2, stderr holds every expected piece, nothing new in
+  // dir_ (with_out: `--out dir_/out_bad` appended, so that a run that goes on
+  // would write there) and nothing on stdout.
+  void expect_refused(const std::vector<BadRun>& cases, bool with_out) {
+    for (const auto& c : cases) {
+      SCOPED_TRACE(c.args);
+      const auto before = files_below(dir_);
+      const auto r = psys(c.args + (with_out ? " --out " + out("out_bad") : ""));
+      EXPECT_EQ(r.code, 2) << r.err;
+      for (const auto& e : c.expected) EXPECT_NE(r.err.find(e), std::string::npos) << "stderr: " << r.err;
+      EXPECT_EQ(files_below(dir_), before) << "something was written";
+      EXPECT_EQ(read(dir_ / "stdout.txt"), "");
+    }
+  }
+};
+
+// Class: a key given twice in any object of a scene file is refused, naming the
+// element and the key (the parser's own cases are in test_scene_json.cpp).
+TEST_F(CliHostile, DuplicateKeysInASceneFileAreRefused) {
+  expect_refused(
+      {{"run " + write("px.json", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [1, 0], "x": [2, 0]}]})"),
+        {"px.json", "particles[1].x", "duplicate key"}},
+       {"run " + write("name.json", R"({"version": 1, "name": "a", "particles": [{"x": [0, 0]}], "name": "b"})"),
+        {"name.json", "name", "duplicate key \"name\""}},
+       {"run " + write("par.json", R"({"version": 1, "parameters": {"time_step": 0.01, "time_step": 0.02},
+           "particles": [{"x": [0, 0]}]})"),
+        {"par.json", "parameters.time_step", "duplicate key"}},
+       {"run " + write("tog.json", R"({"version": 1, "toggles": {"area": true, "area": true},
+           "particles": [{"x": [0, 0]}]})"),
+        {"tog.json", "toggles.area", "duplicate key"}}},
+      true);
+}
+
 // The final energy printed is the last state's, with or without outputs.
 TEST_F(Cli, PrintedFinalEnergyIsTheLastStates) {
   auto printed = [](const std::string& err) {

@@ -6,6 +6,8 @@
 #include <cstdio>
 #include <fstream>
 #include <initializer_list>
+#include <set>
+#include <vector>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -307,10 +309,75 @@ void check_parameter(const ParameterInfo& info, double value, const std::string&
   r.check_range(value, where, info.range);
 }
 
+namespace {
+
+// Refuses a key given twice in any object of the document, while it is parsed
+// (nlohmann keeps the last value silently). Tracks the path of the object being
+// read ("particles[3]") so that the error names the element and the key.
+class DuplicateKeyCheck {
+ public:
+  explicit DuplicateKeyCheck(const std::string& source) : source_(source) {}
+
+  bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
+    using E = json::parse_event_t;
+    switch (event) {
+      case E::object_start: frames_.emplace_back(true); break;
+      case E::array_start: frames_.emplace_back(false); break;
+      case E::key: {
+        Frame& f = frames_.back();
+        std::string key = parsed.get<std::string>();
+        if (!f.keys.insert(key).second) {
+          const std::string where = path();
+          throw SceneError(source_, where.empty() ? key : where + "." + key,
+                           "duplicate key \"" + key + "\" (each key may be given once)");
+        }
+        f.key = std::move(key);
+        break;
+      }
+      case E::object_end:
+      case E::array_end:
+        frames_.pop_back();
+        next_element();
+        break;
+      case E::value: next_element(); break;
+    }
+    return true;
+  }
+
+ private:
+  struct Frame {
+    explicit Frame(bool is_object) : object(is_object) {}
+    bool object = false;
+    std::set<std::string> keys;  // objects: the keys so far
+    std::string key;             // objects: the current key
+    std::size_t index = 0;       // arrays: the current element
+  };
+  void next_element() {
+    if (!frames_.empty() && !frames_.back().object) ++frames_.back().index;
+  }
+  // The path of the innermost frame, as the Reader names it ("springs[2]").
+  std::string path() const {
+    std::string p;
+    for (std::size_t i = 0; i + 1 < frames_.size(); ++i) {
+      const Frame& f = frames_[i];
+      if (f.object)
+        p += (p.empty() ? "" : ".") + f.key;
+      else
+        p += "[" + std::to_string(f.index) + "]";
+    }
+    return p;
+  }
+
+  const std::string& source_;
+  std::vector<Frame> frames_;
+};
+
+}  // namespace
+
 Scene scene_from_json(std::string_view text, const std::string& source, const ParameterOverrides& overrides) {
   json doc;
   try {
-    doc = json::parse(text.begin(), text.end());
+    doc = json::parse(text.begin(), text.end(), DuplicateKeyCheck(source));
   } catch (const json::parse_error& e) {
     // nlohmann's message names the line and column.
     std::string msg = e.what();
