@@ -1,6 +1,8 @@
 // `psys run` and `psys scene` as a user runs them: outputs, exit codes, error
 // messages, and that bad input leaves nothing behind.
 #include <gtest/gtest.h>
+#include <sys/socket.h>
+#include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include <chrono>
@@ -9,6 +11,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -875,7 +878,7 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
   const std::string no_rows = variant("norows", good);
   fs::remove(fs::path(no_rows).parent_path() / "energy.csv");
   const std::vector<BadRun> cases = {
-      {"run --resume " + out("nosuch.bin"), {"nosuch.bin", "cannot open the checkpoint"}},
+      {"run --resume " + out("nosuch.bin"), {"nosuch.bin", "cannot read the checkpoint: no such file"}},
       {"run --resume " + variant("empty", ""), {"empty/checkpoint.bin", "not a psys checkpoint"}},
       {"run --resume " + variant("json", R"({"version": 1, "particles": []})"), {"not a psys checkpoint"}},
       {"run --resume " + variant("half", good.substr(0, good.size() / 2)), {"header", "truncated"}},
@@ -932,6 +935,71 @@ class CliHostile : public Cli {
     }
   }
 };
+
+// Class: a path that cannot be read as the input it is given as is refused with
+// the real reason (exit 2), never as malformed JSON or an internal error; and
+// nothing is read without a bound.
+TEST_F(CliHostile, UnreadableInputsAreRefusedWithTheReason) {
+  fs::create_directories(dir_ / "adir");
+  const std::string adir = (dir_ / "adir").string();
+  const std::string sock = (dir_ / "sock").string();
+  {
+    const int fd = ::socket(AF_UNIX, SOCK_STREAM, 0);
+    ASSERT_GE(fd, 0);
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    std::snprintf(addr.sun_path, sizeof addr.sun_path, "%s", sock.c_str());
+    ASSERT_EQ(::bind(fd, reinterpret_cast<const sockaddr*>(&addr), sizeof addr), 0);
+    ::close(fd);
+  }
+  const std::string plain = write("plain.txt", "x");
+  std::vector<BadRun> cases = {
+      {"run --resume " + adir, {adir, "is a directory"}},
+      {"run " + adir + " --steps 5", {adir, "is a directory"}},
+      {"run " + sock + " --steps 5", {sock, "not a regular file"}},
+      {"run --resume " + sock, {sock, "not a regular file"}},
+      {"stability " + adir, {adir, "is a directory"}},
+      {"run " + plain + "/scene.json --steps 5", {"scene.json", "no such file"}},
+      // Unbounded streams: read up to the limit (here 1/8 of --max-memory) and refused.
+      {"run /dev/zero --steps 10 --max-memory 0.01", {"/dev/zero", "not a regular file", "without ending", "--max-memory"}},
+      {"run --resume /dev/zero --max-memory 0.01", {"/dev/zero", "without ending", "--max-memory"}},
+      // A regular file past the limit is refused from its size, before it is read.
+      {"run " + write("big.json", std::string(2'000'000, ' ')) + " --steps 5 --max-memory 0.01",
+       {"big.json", "scene file needs about 8 times that", "--max-memory"}},
+  };
+  if (::geteuid() != 0) {  // root reads anything
+    const std::string secret = write("secret.json", R"({"version": 1, "particles": [{"x": [0, 0]}]})");
+    fs::permissions(secret, fs::perms::none);
+    cases.push_back({"run " + secret + " --steps 5", {"secret.json", "permission denied"}});
+    cases.push_back({"run --resume " + secret, {"secret.json", "permission denied"}});
+  }
+  expect_refused(cases, true);
+}
+
+// A pipe with a writer is a scene file (or a checkpoint) like any other, read to
+// its end; a pipe that gives more than the limit is refused.
+TEST_F(CliHostile, PipesAreReadToTheirEndWithinTheLimit) {
+  const std::string scene = write("s.json", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [0.5, 0]}],
+     "springs": [{"i": 0, "j": 1, "rest": 0.4}]})");
+  auto bash = [&](const std::string& line) {
+    const std::string cmd = "bash -c '" + line + "' > " + out("stdout.txt") + " 2> " + out("stderr.txt");
+    const int status = std::system(cmd.c_str());
+    return Result{WIFEXITED(status) ? WEXITSTATUS(status) : -1, read(dir_ / "stderr.txt")};
+  };
+  const std::string psys_bin = PSYS_BINARY;
+  auto r = bash(psys_bin + " run <(cat " + scene + ") --steps 20 --checkpoint-every 10 --out " + out("p"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "p" / "summary.json"))["steps"], 20);
+  ASSERT_EQ(psys("run " + scene + " --steps 20 --out " + out("f")).code, 0);
+  EXPECT_EQ(read(dir_ / "p" / "final.csv"), read(dir_ / "f" / "final.csv"));
+  r = bash(psys_bin + " run --resume <(cat " + out("p") + "/checkpoint.bin) --steps 30 --out " + out("q"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "q" / "summary.json"))["steps"], 30);
+  r = bash(psys_bin + " run <(head -c 3000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("without ending"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "z"));
+}
 
 // Class: a key given twice in any object of a scene file is refused, naming the
 // element and the key (the parser's own cases are in test_scene_json.cpp).

@@ -426,6 +426,8 @@ Scene scene_from_json(std::string_view text, const std::string& source, const Pa
 }
 
 Scene load_scene_file(const std::filesystem::path& path, const ParameterOverrides& overrides) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw SceneError(path.string(), "", "is a directory, not a scene file");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw SceneError(path.string(), "", "cannot open the file");
   std::ostringstream text;

@@ -6,7 +6,12 @@
 #include <fstream>
 #include <sstream>
 
+#include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
@@ -55,12 +60,12 @@ std::pair<int, int> parse_size(const std::string& option, const std::string& tex
   return {w, h};
 }
 
-Scene load_scene_args(const SceneArgs& a) {
+Scene load_scene_args(const SceneArgs& a, double max_memory_gib) {
   check_dt_option(a.dt);
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
   if (a.dt) overrides.emplace_back("time_step", *a.dt);
-  Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
+  Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n}, max_memory_gib);
   if (!a.external.empty())
     scene.toggles.external = parse_choice<ExternalForce>(
         "--external", a.external, std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
@@ -146,6 +151,73 @@ std::uint64_t available_memory_bytes() {
   return std::uint64_t(sysconf(_SC_PHYS_PAGES)) * std::uint64_t(sysconf(_SC_PAGESIZE));
 }
 
+std::uint64_t memory_limit_bytes(double max_memory_gib) {
+  return max_memory_gib > 0 ? std::uint64_t(max_memory_gib * double(1 << 30)) : available_memory_bytes();
+}
+
+namespace {
+std::string errno_reason(int err) {
+  switch (err) {
+    case ENOENT: return "no such file";
+    case EACCES: return "permission denied";
+    case EISDIR: return "is a directory";
+    case ENOTDIR: return "a component of the path is not a directory";
+    default: return std::strerror(err);
+  }
+}
+std::string gib(double bytes, int digits) { return measured(bytes / double(1 << 30), digits); }
+}  // namespace
+
+bool names_a_file(const std::string& path) {
+  struct stat st {};
+  return ::stat(path.c_str(), &st) == 0 || (errno != ENOENT && errno != ENOTDIR);
+}
+
+std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib) {
+  const std::uint64_t have = memory_limit_bytes(max_memory_gib);
+  const std::string of = max_memory_gib > 0 ? " GiB of --max-memory" : " GiB available";
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) throw SceneError(path, "", "cannot read the " + what + ": " + errno_reason(errno));
+  if (S_ISDIR(st.st_mode)) throw SceneError(path, "", "is a directory, not a " + what);
+  // A pipe, a terminal or a character device (/dev/zero) has no size to check
+  // first: it is read up to the limit and refused past it.
+  const bool regular = S_ISREG(st.st_mode);
+  if (!regular && !S_ISFIFO(st.st_mode) && !S_ISCHR(st.st_mode))
+    throw SceneError(path, "", "not a regular file (nor a pipe): cannot be read as a " + what);
+  if (regular && double(st.st_size) * kInputReadFactor > double(have))
+    throw SceneError(path, "",
+                     "a " + gib(double(st.st_size), 4) + " GiB " + what + " needs about " +
+                         std::to_string(int(kInputReadFactor)) + " times that to read, more than the " +
+                         gib(double(have), 3) + of);
+  const std::uint64_t limit = std::uint64_t(double(have) / kInputReadFactor);
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw SceneError(path, "", "cannot open the " + what + ": " + errno_reason(errno));
+  std::string text;
+  if (regular) text.reserve(std::size_t(st.st_size));
+  std::vector<char> chunk(std::size_t(1) << 20);
+  while (true) {
+    const ssize_t got = ::read(fd, chunk.data(), chunk.size());
+    if (got < 0 && errno == EINTR) continue;
+    if (got < 0) {
+      const int err = errno;
+      ::close(fd);
+      throw SceneError(path, "", "cannot read the " + what + ": " + errno_reason(err));
+    }
+    if (got == 0) break;
+    if (text.size() + std::size_t(got) > limit) {
+      ::close(fd);
+      throw SceneError(path, "",
+                       std::string(regular ? "grew" : "is not a regular file and gave") + " more than " +
+                           gib(double(limit), 3) + " GiB without ending; reading it needs about " +
+                           std::to_string(int(kInputReadFactor)) + " times that, more than the " +
+                           gib(double(have), 3) + of);
+    }
+    text.append(chunk.data(), std::size_t(got));
+  }
+  ::close(fd);
+  return text;
+}
+
 void refuse_too_dense(const Scene& scene, const std::string& source) {
   try {
     (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
@@ -162,8 +234,7 @@ void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t 
                      "time step " + measured(h) + " s is outside [1e-9, 10] s (a step that size is a typo)");
   if (steps > std::int64_t(1e12)) throw SceneError(source, "", std::to_string(steps) + " steps: more than 10^12");
   const std::uint64_t need = estimated_run_bytes(scene, integrator) * std::uint64_t(copies);
-  const std::uint64_t have =
-      max_memory_gib > 0 ? std::uint64_t(max_memory_gib * double(1 << 30)) : available_memory_bytes();
+  const std::uint64_t have = memory_limit_bytes(max_memory_gib);
   if (need > have)
     throw SceneError(source, "",
                      std::to_string(scene.particles.size()) + " particles, " + std::to_string(scene.springs.size()) +

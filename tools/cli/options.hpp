@@ -53,7 +53,9 @@ struct SceneArgs {
 void add_scene_options(CLI::App& sub, SceneArgs& a);
 // SCENE (a preset or a scene file) with --n, --set, --dt and the toggles applied;
 // SceneError naming the file or the option otherwise.
-Scene load_scene_args(const SceneArgs& a);
+// `max_memory_gib`: --max-memory (0: the memory available), the limit of the
+// scene file's read (read_input_file).
+Scene load_scene_args(const SceneArgs& a, double max_memory_gib = 0.0);
 bool parse_on_off(const std::string& option, const std::string& value);
 // --dt, if given: a positive finite number.
 void check_dt_option(const std::optional<double>& dt);
@@ -95,6 +97,24 @@ void refuse_too_dense(const Scene& scene, const std::string& source);
 std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator);
 // MemAvailable of /proc/meminfo, or the physical memory where that is missing.
 std::uint64_t available_memory_bytes();
+
+// --max-memory in bytes if given (> 0), else available_memory_bytes().
+std::uint64_t memory_limit_bytes(double max_memory_gib);
+
+// Reading a scene file or a checkpoint peaks at about this many times its size
+// (the text and what is built from it: 865 MB for a 110 MB scene file).
+inline constexpr double kInputReadFactor = 8.0;
+// Reads a scene file or a checkpoint (`what`, for the messages) whole. Refused
+// with SceneError naming the path and the reason: a path that cannot be read (no such file, permission
+// denied, ...), a directory, anything but a regular file, a pipe or a character
+// device, a regular file whose size times kInputReadFactor exceeds the memory
+// limit (memory_limit_bytes), and a stream that gives more than that limit /
+// kInputReadFactor bytes (a pipe, /dev/zero): it is read in chunks and stopped
+// there, never read without end.
+std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib);
+// Whether `path` names something on disk (or something that exists but cannot be
+// examined): SCENE is then a file, not a preset name.
+bool names_a_file(const std::string& path);
 
 // "a,b,c" -> {"a", "b", "c"}; empty items are an error.
 std::vector<std::string> split_list(const std::string& option, const std::string& text);

@@ -109,13 +109,10 @@ IntegratorSource parse_integrator_source(const std::string& name) {
   throw std::invalid_argument("unknown integrator_source \"" + name + "\"");
 }
 
-// Reads and checks a checkpoint file whole (SceneError naming it otherwise).
-Checkpoint read_checkpoint_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw SceneError(path, "", "cannot open the checkpoint");
-  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) throw SceneError(path, "", "read failed");
-  return decode_checkpoint(bytes, path);
+// Reads and checks a checkpoint file whole (SceneError naming it otherwise),
+// limited as a scene file is (read_input_file).
+Checkpoint read_checkpoint_file(const std::string& path, double max_memory_gib) {
+  return decode_checkpoint(read_input_file(path, "checkpoint", max_memory_gib), path);
 }
 
 nlohmann::ordered_json energy_state_json(const EnergyBreakdown& e) {
@@ -262,7 +259,7 @@ int run(const RunArgs& a) {
   std::int64_t steps = 0;
   IntegratorSource integrator_source = IntegratorSource::default_integrator;
   if (resuming) {
-    Checkpoint c = read_checkpoint_file(a.resume);
+    Checkpoint c = read_checkpoint_file(a.resume, a.engine.max_memory_gib);
     ResumePoint r;
     r.checkpoint = a.resume;
     r.step = c.state.steps;
@@ -319,7 +316,7 @@ int run(const RunArgs& a) {
     }
     resume = std::move(r);
   } else {
-    scene = load_scene_args(a.s);
+    scene = load_scene_args(a.s, a.engine.max_memory_gib);
     const IntegratorChoice choice = resolve_integrator(requested, scene);
     opts.integrator = choice.kind;
     integrator_source = choice.source;

@@ -9,20 +9,14 @@
 
 namespace psys::cli {
 
-Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides, const PresetOptions& options) {
-  if (std::filesystem::exists(arg)) {
+Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides, const PresetOptions& options,
+                          double max_memory_gib) {
+  if (names_a_file(arg)) {
     if (options.n) throw SceneError("--n", "", "sizes a preset, not a scene file (" + arg + ")");
     // Parsing holds the text and its JSON tree: about 8 times the file at its
-    // peak (a 110 MB jelly of 200k particles peaks at 865 MB).
-    std::error_code ec;
-    const std::uintmax_t bytes = std::filesystem::file_size(arg, ec);
-    const std::uint64_t have = available_memory_bytes();
-    if (!ec && double(bytes) * 8.0 > double(have))
-      throw SceneError(arg, "",
-                       "a " + measured(double(bytes) / double(1 << 30), 4) +
-                           " GiB scene file needs about 8 times that to read, more than the " +
-                           measured(double(have) / double(1 << 30), 3) + " GiB available");
-    return load_scene_file(arg, overrides);
+    // peak (a 110 MB jelly of 200k particles peaks at 865 MB); read_input_file
+    // refuses what would not fit, and reads a pipe or a device only that far.
+    return scene_from_json(read_input_file(arg, "scene file", max_memory_gib), arg, overrides);
   }
   std::optional<Scene> preset;
   try {

@@ -54,7 +54,7 @@ int view(const ViewArgs& a) {
   }
   SimulationOptions opts = engine_options(a.engine);
   opts.threads = a.threads;
-  Scene scene = load_scene_args(a.s);
+  Scene scene = load_scene_args(a.s, a.engine.max_memory_gib);
   opts.integrator = resolve_integrator(requested, scene).kind;  // the worker keeps following this rule
   // h in range, memory (--max-memory) for the running simulation and the copy kept to reset to.
   check_run_size(scene, opts.integrator, 0, a.engine.max_memory_gib, a.s.scene, 2);
