@@ -936,6 +936,40 @@ class CliHostile : public Cli {
   }
 };
 
+// Class: an empty value ('' or --option=) for any option that takes a value is
+// bad input naming the option, never the option's default.
+TEST_F(CliHostile, EmptyValuesAreRefusedNamingTheOption) {
+  std::vector<BadRun> run_cases;
+  for (const char* o : {"--dt", "--steps", "--duration", "--threads", "--integrator", "--set", "--every",
+                        "--energy-every", "--max-memory", "--grain", "--serial-below", "--reorder-every", "--newton",
+                        "--preconditioner", "--external", "--collisions", "--area", "--repulsion", "--render-size",
+                        "--frame-every", "--fps", "--checkpoint-every", "--trace", "--vtk", "--render", "--video"})
+    run_cases.push_back(
+        {std::string("run octagon ") + (o == std::string("--steps") || o == std::string("--duration") ? "" : "--steps 5 ") +
+             o + " ''",
+         {o, "empty value"}});
+  run_cases.push_back({"run jelly --steps 5 --n ''", {"--n", "empty value"}});
+  // --option= takes the next word as its value (CLI11), or finds none: refused either way.
+  run_cases.push_back({"run octagon --dt= --steps 5", {"--dt"}});
+  expect_refused(run_cases, true);
+  // Where the option is the output itself, or the command has no --out to append.
+  expect_refused({{"run octagon --steps 5 --out ''", {"--out", "empty value"}},
+                  {"run octagon --steps 5 --out=", {"--out"}},
+                  {"run --resume ''", {"--resume", "empty value"}},
+                  {"run '' --steps 5", {"SCENE"}},
+                  {"scene octagon -o ''", {"--output", "empty value"}},
+                  {"scene jelly --n ''", {"--n", "empty value"}},
+                  {"scene ''", {"NAME", "empty value"}},
+                  {"scale jelly --n '' --steps 1 --out " + out("s.csv"), {"--n", "empty value"}},
+                  {"scale jelly --n 100 --steps '' --out " + out("s.csv"), {"--steps", "empty value"}},
+                  {"scale jelly --n 100 --steps 1 --threads '' --out " + out("s.csv"), {"--threads", "empty value"}},
+                  {"scale jelly --n 100 --steps 1 --out ''", {"--out", "empty value"}},
+                  {"stability octagon --duration '' --out " + out("st"), {"--duration", "empty value"}},
+                  {"stability octagon --dt-range '' --out " + out("st"), {"--dt-range", "empty value"}},
+                  {"stability octagon --out ''", {"--out", "empty value"}}},
+                 false);
+}
+
 // Class: a path that cannot be read as the input it is given as is refused with
 // the real reason (exit 2), never as malformed JSON or an internal error; and
 // nothing is read without a bound.

@@ -4,6 +4,7 @@
 #include <map>
 
 #include "cli/commands.hpp"
+#include "cli/options.hpp"
 #include "psys/scene_io.hpp"
 
 int main(int argc, char** argv) {
@@ -31,10 +32,16 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     app.exit(e);
     return kBadInput;
+  } catch (const psys::SceneError& e) {  // a subcommand's parse callback (refuse_empty_values)
+    std::cerr << "psys: error: " << e.what() << "\n";
+    return kBadInput;
   }
   try {
     for (auto& [sub, run] : commands)
-      if (sub->parsed()) return run();
+      if (sub->parsed()) {
+        refuse_empty_values(*sub);
+        return run();
+      }
   } catch (const psys::SceneError& e) {
     std::cerr << "psys: error: " << e.what() << "\n";
     return kBadInput;

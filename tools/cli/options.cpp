@@ -18,6 +18,14 @@
 
 namespace psys::cli {
 
+void refuse_empty_values(const CLI::App& sub) {
+  for (const CLI::Option* o : sub.get_options()) {
+    if (o->get_type_size_max() == 0) continue;  // a flag: takes no value
+    for (const std::string& value : o->results())
+      if (value.empty()) bad_option(o->get_name(), "empty value (give a value, or leave the option out)");
+  }
+}
+
 void add_scene_options(CLI::App& sub, SceneArgs& a) {
   sub.add_option("--n", a.n, "Particle count of a sized preset (jelly, gas, bodies)");
   sub.add_option("--dt", a.dt, "Time step h [s] (default: the scene's time_step)");

@@ -18,6 +18,13 @@ namespace psys::cli {
   throw SceneError(option, "", what);
 }
 
+// An option given an empty value (`--dt ''`, `--out=`, an empty SCENE) is bad
+// input, whatever the option: CLI11 would take "" as the type's default (0, an
+// empty path) and the command would go on as if it had not been given. main()
+// checks every option of the subcommand that was given before it runs (a
+// subcommand's parse callback may call it earlier). SceneError naming the option.
+void refuse_empty_values(const CLI::App& sub);
+
 // The value of `values` whose to_string is `value`; otherwise an error listing them.
 template <class E, class Values>
 E parse_choice(const std::string& option, const std::string& value, const Values& values) {

@@ -693,6 +693,7 @@ Command add_run_command(CLI::App& app) {
                   "from the checkpoint's step on, without frames");
   sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
   sub->callback([a, sub] {
+    refuse_empty_values(*sub);  // before SCENE is missed: --resume '' names --resume
     if (a->s.scene.empty() && !a->help_parameters && a->resume.empty()) throw CLI::RequiredError("SCENE");
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) a->given.push_back(o->get_name());
