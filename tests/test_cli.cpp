@@ -970,6 +970,48 @@ TEST_F(CliHostile, EmptyValuesAreRefusedNamingTheOption) {
                  false);
 }
 
+// Class: every numeric option has a range, checked before anything runs: NaN,
+// infinities, negative values, values past the cap and values whose derived
+// step count would overflow are refused naming the option.
+TEST_F(CliHostile, NumbersOutsideTheirRangesAreRefused) {
+  expect_refused({{"run octagon --steps 5 --threads 65537", {"--threads", "[0, 1024]"}},
+                  {"run octagon --steps 5 --threads 1025", {"--threads", "[0, 1024]"}},
+                  {"run octagon --steps 5 --threads 2147483647", {"--threads"}},
+                  {"run octagon --duration 1e16", {"--duration", "10^12 steps"}},
+                  {"run octagon --duration 1e300", {"--duration", "10^12 steps"}},
+                  {"run octagon --duration 2000000000 --dt 1e-3", {"--duration", "10^12 steps"}},
+                  {"run octagon --duration inf", {"--duration"}},
+                  {"run octagon --duration nan", {"--duration"}},
+                  {"run octagon --duration -1", {"--duration"}},
+                  {"run octagon --steps 1000000000001", {"--steps", "10^12"}},
+                  {"run octagon --steps 9223372036854775807", {"--steps", "10^12"}},
+                  {"run octagon --steps 5 --every 1000000000001", {"--every", "10^12"}},
+                  {"run octagon --steps 5 --energy-every -1", {"--energy-every"}},
+                  {"run octagon --steps 5 --frame-every -3 --vtk " + out("v"), {"--frame-every"}},
+                  {"run octagon --steps 5 --checkpoint-every 1000000000001", {"--checkpoint-every", "10^12"}},
+                  {"run octagon --steps 5 --max-memory 1e300", {"--max-memory", "2^20"}},
+                  {"run octagon --steps 5 --max-memory nan", {"--max-memory"}},
+                  {"run octagon --steps 5 --max-memory inf", {"--max-memory"}},
+                  {"run octagon --steps 5 --max-memory -1", {"--max-memory"}},
+                  {"run octagon --steps 5 --newton 0", {"--newton", "[1, 100]"}},
+                  {"run octagon --steps 5 --newton 1000000", {"--newton", "[1, 100]"}},
+                  {"run octagon --steps 5 --grain 0", {"--grain"}},
+                  {"run octagon --steps 5 --reorder-every -1", {"--reorder-every"}},
+                  {"run octagon --steps 5 --fps 0 --render " + out("r"), {"--fps"}},
+                  {"run octagon --steps 5 --dt inf", {"--dt"}},
+                  {"run octagon --steps 5 --dt 1e300", {"time_step", "outside"}},
+                  {"run jelly --steps 5 --n 2147483647", {"--n"}},
+                  {"run jelly --steps 5 --n -4", {"--n"}}},
+                 true);
+  expect_refused({{"scale jelly --n 100 --steps 1 --threads 0,65537 --out " + out("s.csv"), {"--threads", "[0, 1024]"}},
+                  {"scale jelly --n 100 --steps 1000000000001 --out " + out("s.csv"), {"--steps", "10^12"}},
+                  {"scale jelly --n 100 --steps 1 --warmup 1000000000001 --out " + out("s.csv"), {"--warmup"}},
+                  {"stability octagon --threads 65537 --out " + out("st"), {"--threads", "[0, 1024]"}},
+                  {"stability octagon --duration nan --out " + out("st"), {"--duration"}},
+                  {"scene jelly --n 2147483647 -o " + out("j.json"), {"--n"}}},
+                 false);
+}
+
 // Class: a path that cannot be read as the input it is given as is refused with
 // the real reason (exit 2), never as malformed JSON or an internal error; and
 // nothing is read without a bound.

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include <fcntl.h>
@@ -52,6 +53,27 @@ bool parse_on_off(const std::string& option, const std::string& value) {
   if (value == "on") return true;
   if (value == "off") return false;
   bad_option(option, "expected on or off, got \"" + value + "\"");
+}
+
+void check_threads_option(const std::string& option, std::int64_t threads) {
+  check_int_option(option, threads, 0, kMaxThreads, "0: all cores");
+}
+
+void check_int_option(const std::string& option, std::int64_t value, std::int64_t min, std::int64_t max,
+                      const std::string& meaning) {
+  if (value < min || value > max) {
+    auto text = [](std::int64_t v) { return v == kMaxSteps ? std::string("10^12") : std::to_string(v); };
+    bad_option(option, "must be in [" + text(min) + ", " + text(max) + "]" + (meaning.empty() ? "" : " (" + meaning + ")") +
+                           ", got " + std::to_string(value));
+  }
+}
+
+std::int64_t duration_steps(const std::string& option, double duration, double h) {
+  if (!(std::isfinite(duration) && duration >= 0)) bad_option(option, "must be a non-negative finite number of seconds");
+  const double steps = std::round(duration / h);  // in double first: llround of a huge value wraps
+  if (!(steps <= double(kMaxSteps)))
+    bad_option(option, measured(duration) + " s at h = " + measured(h) + " s is more than 10^12 steps");
+  return std::int64_t(steps);
 }
 
 void check_dt_option(const std::optional<double>& dt) {
@@ -112,11 +134,12 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
 }
 
 SimulationOptions engine_options(const EngineArgs& a) {
-  if (a.grain == 0) bad_option("--grain", "must be >= 1");
-  if (!(std::isfinite(a.max_memory_gib) && a.max_memory_gib >= 0))
-    bad_option("--max-memory", "must be a non-negative number of GiB");
-  if (a.reorder_every < 0) bad_option("--reorder-every", "must be >= 0 (0: never)");
-  if (a.newton < 1) bad_option("--newton", "must be >= 1 (1: the linearised step)");
+  if (a.grain < 1 || a.grain > (std::size_t(1) << 30)) bad_option("--grain", "must be in [1, 2^30]");
+  if (a.serial_below > (std::size_t(1) << 40)) bad_option("--serial-below", "must be in [0, 2^40]");
+  if (!(std::isfinite(a.max_memory_gib) && a.max_memory_gib >= 0 && a.max_memory_gib <= kMaxMemoryGiB))
+    bad_option("--max-memory", "must be a number of GiB in [0, 2^20] (0: the memory available now)");
+  check_int_option("--reorder-every", a.reorder_every, 0, std::numeric_limits<int>::max(), "0: never");
+  check_int_option("--newton", a.newton, 1, 100, "1: the linearised step");
   if (a.matrix_precision != "double" && a.matrix_precision != "float")
     bad_option("--matrix-precision", "expected double or float, got \"" + a.matrix_precision + "\"");
   using Warm = ImplicitSettings::WarmStart;

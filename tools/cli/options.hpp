@@ -64,6 +64,18 @@ void add_scene_options(CLI::App& sub, SceneArgs& a);
 // scene file's read (read_input_file).
 Scene load_scene_args(const SceneArgs& a, double max_memory_gib = 0.0);
 bool parse_on_off(const std::string& option, const std::string& value);
+// Ranges of the numeric options (README, "psys run options"), checked before
+// anything runs; SceneError naming the option outside them.
+inline constexpr int kMaxThreads = 1024;                      // --threads: [0, 1024]
+inline constexpr std::int64_t kMaxSteps = 1'000'000'000'000;  // steps of a run, and every interval: 10^12
+inline constexpr double kMaxMemoryGiB = 1 << 20;              // --max-memory: [0, 2^20] GiB (1 PiB)
+// --threads: [0, kMaxThreads] (0: all cores).
+void check_threads_option(const std::string& option, std::int64_t threads);
+// An integer option in [min, max]; `meaning` says what its bounds mean ("0: never").
+void check_int_option(const std::string& option, std::int64_t value, std::int64_t min, std::int64_t max,
+                      const std::string& meaning = "");
+// --duration: finite, >= 0, and at most kMaxSteps steps of h (rounded); the steps.
+std::int64_t duration_steps(const std::string& option, double duration, double h);
 // --dt, if given: a positive finite number.
 void check_dt_option(const std::optional<double>& dt);
 // "WxH" with min_w <= W <= 16384 and min_h <= H <= 16384.

@@ -224,16 +224,16 @@ int run(const RunArgs& a) {
   // Options first.
   if (resuming) refuse_with_resume(a);
   check_dt_option(a.s.dt);
-  if (a.steps && *a.steps < 0) bad_option("--steps", "must be >= 0");
+  if (a.steps) check_int_option("--steps", *a.steps, 0, kMaxSteps);
   if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
     bad_option("--duration", "must be a non-negative finite number");
-  if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
-  if (a.every < 0) bad_option("--every", "must be >= 0 (0: no trajectory)");
-  if (a.energy_every < 0) bad_option("--energy-every", "must be >= 0 (0: first and last step only)");
-  if (a.checkpoint_every < 0) bad_option("--checkpoint-every", "must be >= 0 (0: only at a signal or a blow-up)");
+  check_threads_option("--threads", a.threads);
+  check_int_option("--every", a.every, 0, kMaxSteps, "0: no trajectory");
+  check_int_option("--energy-every", a.energy_every, 0, kMaxSteps, "0: first and last step only");
+  check_int_option("--checkpoint-every", a.checkpoint_every, 0, kMaxSteps, "0: only at a signal or a blow-up");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.checkpoint_every > 0 && a.out.empty() && !resuming) bad_option("--checkpoint-every", "needs --out DIR");
-  if (a.frame_every < 0) bad_option("--frame-every", "must be >= 0 (0: every 1/30 s of simulated time)");
+  check_int_option("--frame-every", a.frame_every, 0, kMaxSteps, "0: every 1/30 s of simulated time");
   if (a.fps < 1 || a.fps > 240) bad_option("--fps", "must be in [1, 240]");
   OutputPlan plan;
   std::tie(plan.render_w, plan.render_h) = parse_size("--render-size", a.render_size, 16, 16);
@@ -334,9 +334,8 @@ int run(const RunArgs& a) {
   const double h = scene.params.time_step;
   // --steps and --duration count from step 0, also when resuming (the run's end).
   if (a.steps) steps = *a.steps;
-  if (a.duration) steps = std::llround(*a.duration / h);
+  if (a.duration) steps = duration_steps("--duration", *a.duration, h);
   if (!resuming && !a.steps && !a.duration) steps = 1000;
-  if (a.duration && double(steps) > 1e12) bad_option("--duration", "needs more than 10^12 steps at this dt");
   check_run_size(scene, opts.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.s.scene);
   if (!resuming)
     plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));

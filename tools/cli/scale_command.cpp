@@ -117,11 +117,11 @@ int scale(const ScaleArgs& a) {
   const std::vector<std::int64_t> sizes = parse_int_list("--n", a.sizes, 1);
   std::vector<int> threads;
   for (std::int64_t t : parse_int_list("--threads", a.threads, 0)) {
-    if (t > 1024) bad_option("--threads", "at most 1024");
+    check_threads_option("--threads", t);
     threads.push_back(int(t));
   }
-  if (a.steps < 1) bad_option("--steps", "must be >= 1");
-  if (a.warmup < 0) bad_option("--warmup", "must be >= 0");
+  check_int_option("--steps", a.steps, 1, kMaxSteps);
+  check_int_option("--warmup", a.warmup, 0, kMaxSteps);
   const SimulationOptions engine = engine_options(a.engine);
   if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
   const auto preset =

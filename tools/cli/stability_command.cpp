@@ -75,7 +75,7 @@ int stability(const StabilityArgs& a) {
   if (!(std::isfinite(a.end_growth) && a.end_growth >= 0)) bad_option("--end-growth", "must be >= 0");
   if (!(std::isfinite(a.ratio) && a.ratio > 1.0 && a.ratio <= 2.0)) bad_option("--ratio", "must be in (1, 2]");
   if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0)) bad_option("--plot-dt", "must be > 0");
-  if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
+  check_threads_option("--threads", a.threads);
   if (a.duration / lo > 1e8) bad_option("--dt-range", "the smallest step needs more than 10^8 steps per run");
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));

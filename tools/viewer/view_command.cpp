@@ -37,7 +37,7 @@ struct ViewArgs {
 
 int view(const ViewArgs& a) {
   const std::optional<IntegratorKind> requested = requested_integrator("--integrator", a.integrator);
-  if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
+  check_threads_option("--threads", a.threads);
   if (!(a.exit_after >= 0) || !std::isfinite(a.exit_after)) bad_option("--exit-after-seconds", "must be >= 0");
   if (!(a.speed == 0 || (a.speed >= 1e-3 && a.speed <= 1e3)))
     bad_option("--speed", "must be 0 (as fast as possible) or in [0.001, 1000] simulated seconds per second");
