@@ -1,6 +1,8 @@
 // `psys run` and `psys scene` as a user runs them: outputs, exit codes, error
 // messages, and that bad input leaves nothing behind.
 #include <gtest/gtest.h>
+#include <sys/socket.h>
+#include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
 #include <chrono>
@@ -9,6 +11,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -910,7 +913,7 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
   const std::string no_rows = variant("norows", good);
   fs::remove(fs::path(no_rows).parent_path() / "energy.csv");
   const std::vector<BadRun> cases = {
-      {"run --resume " + out("nosuch.bin"), {"nosuch.bin", "cannot open the checkpoint"}},
+      {"run --resume " + out("nosuch.bin"), {"nosuch.bin", "cannot read the checkpoint: no such file"}},
       {"run --resume " + variant("empty", ""), {"empty/checkpoint.bin", "not a psys checkpoint"}},
       {"run --resume " + variant("json", R"({"version": 1, "particles": []})"), {"not a psys checkpoint"}},
       {"run --resume " + variant("half", good.substr(0, good.size() / 2)), {"header", "truncated"}},
@@ -937,6 +940,217 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
   EXPECT_EQ(bytes_of(o / "energy.csv"), energy_before);
   for (const char* name : {"empty", "half", "flipped", "changed", "version"})
     EXPECT_FALSE(fs::exists(dir_ / name / "final.csv")) << name;
+}
+
+
+// Every file below dir_ (recursively), to check that a refused command wrote nothing.
+std::set<std::string> files_below(const fs::path& d) {
+  std::set<std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(d)) {
+    const std::string name = e.path().filename().string();
+    if (name != "stdout.txt" && name != "stderr.txt") out.insert(e.path().string());
+  }
+  return out;
+}
+
+class CliHostile : public Cli {
+ protected:
+  // Each case: exit code 2, stderr holds every expected piece, nothing new in
+  // dir_ (with_out: `--out dir_/out_bad` appended, so that a run that goes on
+  // would write there) and nothing on stdout.
+  void expect_refused(const std::vector<BadRun>& cases, bool with_out) {
+    for (const auto& c : cases) {
+      SCOPED_TRACE(c.args);
+      const auto before = files_below(dir_);
+      const auto r = psys(c.args + (with_out ? " --out " + out("out_bad") : ""));
+      EXPECT_EQ(r.code, 2) << r.err;
+      for (const auto& e : c.expected) EXPECT_NE(r.err.find(e), std::string::npos) << "stderr: " << r.err;
+      EXPECT_EQ(files_below(dir_), before) << "something was written";
+      EXPECT_EQ(read(dir_ / "stdout.txt"), "");
+    }
+  }
+};
+
+// Class: an empty value ('' or --option=) for any option that takes a value is
+// bad input naming the option, never the option's default.
+TEST_F(CliHostile, EmptyValuesAreRefusedNamingTheOption) {
+  std::vector<BadRun> run_cases;
+  for (const char* o : {"--dt", "--steps", "--duration", "--threads", "--integrator", "--set", "--every",
+                        "--energy-every", "--max-memory", "--grain", "--serial-below", "--reorder-every", "--newton",
+                        "--preconditioner", "--external", "--collisions", "--area", "--repulsion", "--render-size",
+                        "--frame-every", "--fps", "--checkpoint-every", "--trace", "--vtk", "--render", "--video"})
+    run_cases.push_back(
+        {std::string("run octagon ") + (o == std::string("--steps") || o == std::string("--duration") ? "" : "--steps 5 ") +
+             o + " ''",
+         {o, "empty value"}});
+  run_cases.push_back({"run jelly --steps 5 --n ''", {"--n", "empty value"}});
+  // --option= takes the next word as its value (CLI11), or finds none: refused either way.
+  run_cases.push_back({"run octagon --dt= --steps 5", {"--dt"}});
+  expect_refused(run_cases, true);
+  // Where the option is the output itself, or the command has no --out to append.
+  expect_refused({{"run octagon --steps 5 --out ''", {"--out", "empty value"}},
+                  {"run octagon --steps 5 --out=", {"--out"}},
+                  {"run --resume ''", {"--resume", "empty value"}},
+                  {"run '' --steps 5", {"SCENE"}},
+                  {"scene octagon -o ''", {"--output", "empty value"}},
+                  {"scene jelly --n ''", {"--n", "empty value"}},
+                  {"scene ''", {"NAME", "empty value"}},
+                  {"scale jelly --n '' --steps 1 --out " + out("s.csv"), {"--n", "empty value"}},
+                  {"scale jelly --n 100 --steps '' --out " + out("s.csv"), {"--steps", "empty value"}},
+                  {"scale jelly --n 100 --steps 1 --threads '' --out " + out("s.csv"), {"--threads", "empty value"}},
+                  {"scale jelly --n 100 --steps 1 --out ''", {"--out", "empty value"}},
+                  {"stability octagon --duration '' --out " + out("st"), {"--duration", "empty value"}},
+                  {"stability octagon --dt-range '' --out " + out("st"), {"--dt-range", "empty value"}},
+                  {"stability octagon --out ''", {"--out", "empty value"}}},
+                 false);
+}
+
+// Class: every numeric option has a range, checked before anything runs: NaN,
+// infinities, negative values, values past the cap and values whose derived
+// step count would overflow are refused naming the option.
+TEST_F(CliHostile, NumbersOutsideTheirRangesAreRefused) {
+  expect_refused({{"run octagon --steps 5 --threads 65537", {"--threads", "[0, 1024]"}},
+                  {"run octagon --steps 5 --threads 1025", {"--threads", "[0, 1024]"}},
+                  {"run octagon --steps 5 --threads 2147483647", {"--threads"}},
+                  {"run octagon --duration 1e16", {"--duration", "10^12 steps"}},
+                  {"run octagon --duration 1e300", {"--duration", "10^12 steps"}},
+                  {"run octagon --duration 2000000000 --dt 1e-3", {"--duration", "10^12 steps"}},
+                  {"run octagon --duration inf", {"--duration"}},
+                  {"run octagon --duration nan", {"--duration"}},
+                  {"run octagon --duration -1", {"--duration"}},
+                  {"run octagon --steps 1000000000001", {"--steps", "10^12"}},
+                  {"run octagon --steps 9223372036854775807", {"--steps", "10^12"}},
+                  {"run octagon --steps 5 --every 1000000000001", {"--every", "10^12"}},
+                  {"run octagon --steps 5 --energy-every -1", {"--energy-every"}},
+                  {"run octagon --steps 5 --frame-every -3 --vtk " + out("v"), {"--frame-every"}},
+                  {"run octagon --steps 5 --checkpoint-every 1000000000001", {"--checkpoint-every", "10^12"}},
+                  {"run octagon --steps 5 --max-memory 1e300", {"--max-memory", "2^20"}},
+                  {"run octagon --steps 5 --max-memory nan", {"--max-memory"}},
+                  {"run octagon --steps 5 --max-memory inf", {"--max-memory"}},
+                  {"run octagon --steps 5 --max-memory -1", {"--max-memory"}},
+                  {"run octagon --steps 5 --newton 0", {"--newton", "[1, 100]"}},
+                  {"run octagon --steps 5 --newton 1000000", {"--newton", "[1, 100]"}},
+                  {"run octagon --steps 5 --grain 0", {"--grain"}},
+                  {"run octagon --steps 5 --reorder-every -1", {"--reorder-every"}},
+                  {"run octagon --steps 5 --fps 0 --render " + out("r"), {"--fps"}},
+                  {"run octagon --steps 5 --dt inf", {"--dt"}},
+                  {"run octagon --steps 5 --dt 1e300", {"time_step", "outside"}},
+                  {"run jelly --steps 5 --n 2147483647", {"--n"}},
+                  {"run jelly --steps 5 --n -4", {"--n"}}},
+                 true);
+  expect_refused({{"scale jelly --n 100 --steps 1 --threads 0,65537 --out " + out("s.csv"), {"--threads", "[0, 1024]"}},
+                  {"scale jelly --n 100 --steps 1000000000001 --out " + out("s.csv"), {"--steps", "10^12"}},
+                  {"scale jelly --n 100 --steps 1 --warmup 1000000000001 --out " + out("s.csv"), {"--warmup"}},
+                  {"stability octagon --threads 65537 --out " + out("st"), {"--threads", "[0, 1024]"}},
+                  {"stability octagon --duration nan --out " + out("st"), {"--duration"}},
+                  {"scene jelly --n 2147483647 -o " + out("j.json"), {"--n"}}},
+                 false);
+}
+
+// Class: a path that cannot be read as the input it is given as is refused with
+// the real reason (exit 2), never as malformed JSON or an internal error; and
+// nothing is read without a bound.
+TEST_F(CliHostile, UnreadableInputsAreRefusedWithTheReason) {
+  fs::create_directories(dir_ / "adir");
+  const std::string adir = (dir_ / "adir").string();
+  const std::string sock = (dir_ / "sock").string();
+  {
+    const int fd = ::socket(AF_UNIX, SOCK_STREAM, 0);
+    ASSERT_GE(fd, 0);
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    std::snprintf(addr.sun_path, sizeof addr.sun_path, "%s", sock.c_str());
+    ASSERT_EQ(::bind(fd, reinterpret_cast<const sockaddr*>(&addr), sizeof addr), 0);
+    ::close(fd);
+  }
+  const std::string plain = write("plain.txt", "x");
+  std::vector<BadRun> cases = {
+      {"run --resume " + adir, {adir, "is a directory"}},
+      {"run " + adir + " --steps 5", {adir, "is a directory"}},
+      {"run " + sock + " --steps 5", {sock, "not a regular file"}},
+      {"run --resume " + sock, {sock, "not a regular file"}},
+      {"stability " + adir, {adir, "is a directory"}},
+      {"run " + plain + "/scene.json --steps 5", {"scene.json", "no such file"}},
+      // Unbounded streams: read up to the limit (here 1/8 of --max-memory) and refused.
+      {"run /dev/zero --steps 10 --max-memory 0.01", {"/dev/zero", "not a regular file", "without ending", "--max-memory"}},
+      {"run --resume /dev/zero --max-memory 0.01", {"/dev/zero", "without ending", "--max-memory"}},
+      // A regular file past the limit is refused from its size, before it is read.
+      {"run " + write("big.json", std::string(2'000'000, ' ')) + " --steps 5 --max-memory 0.01",
+       {"big.json", "scene file needs about 8 times that", "--max-memory"}},
+  };
+  if (::geteuid() != 0) {  // root reads anything
+    const std::string secret = write("secret.json", R"({"version": 1, "particles": [{"x": [0, 0]}]})");
+    fs::permissions(secret, fs::perms::none);
+    cases.push_back({"run " + secret + " --steps 5", {"secret.json", "permission denied"}});
+    cases.push_back({"run --resume " + secret, {"secret.json", "permission denied"}});
+  }
+  expect_refused(cases, true);
+}
+
+// A pipe with a writer is a scene file (or a checkpoint) like any other, read to
+// its end; a pipe that gives more than the limit is refused.
+TEST_F(CliHostile, PipesAreReadToTheirEndWithinTheLimit) {
+  const std::string scene = write("s.json", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [0.5, 0]}],
+     "springs": [{"i": 0, "j": 1, "rest": 0.4}]})");
+  auto bash = [&](const std::string& line) {
+    const std::string cmd = "bash -c '" + line + "' > " + out("stdout.txt") + " 2> " + out("stderr.txt");
+    const int status = std::system(cmd.c_str());
+    return Result{WIFEXITED(status) ? WEXITSTATUS(status) : -1, read(dir_ / "stderr.txt")};
+  };
+  const std::string psys_bin = PSYS_BINARY;
+  auto r = bash(psys_bin + " run <(cat " + scene + ") --steps 20 --checkpoint-every 10 --out " + out("p"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "p" / "summary.json"))["steps"], 20);
+  ASSERT_EQ(psys("run " + scene + " --steps 20 --out " + out("f")).code, 0);
+  EXPECT_EQ(read(dir_ / "p" / "final.csv"), read(dir_ / "f" / "final.csv"));
+  r = bash(psys_bin + " run --resume <(cat " + out("p") + "/checkpoint.bin) --steps 30 --out " + out("q"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "q" / "summary.json"))["steps"], 30);
+  r = bash(psys_bin + " run <(head -c 3000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("without ending"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "z"));
+}
+
+// Class: a key given twice in any object of a scene file is refused, naming the
+// element and the key (the parser's own cases are in test_scene_json.cpp).
+TEST_F(CliHostile, DuplicateKeysInASceneFileAreRefused) {
+  expect_refused(
+      {{"run " + write("px.json", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [1, 0], "x": [2, 0]}]})"),
+        {"px.json", "particles[1].x", "duplicate key"}},
+       {"run " + write("name.json", R"({"version": 1, "name": "a", "particles": [{"x": [0, 0]}], "name": "b"})"),
+        {"name.json", "name", "duplicate key \"name\""}},
+       {"run " + write("par.json", R"({"version": 1, "parameters": {"time_step": 0.01, "time_step": 0.02},
+           "particles": [{"x": [0, 0]}]})"),
+        {"par.json", "parameters.time_step", "duplicate key"}},
+       {"run " + write("tog.json", R"({"version": 1, "toggles": {"area": true, "area": true},
+           "particles": [{"x": [0, 0]}]})"),
+        {"tog.json", "toggles.area", "duplicate key"}}},
+      true);
+}
+
+// The final energy printed is the last state's, with or without outputs.
+TEST_F(Cli, PrintedFinalEnergyIsTheLastStates) {
+  auto printed = [](const std::string& err) {
+    const auto p = err.find("energy ");
+    EXPECT_NE(p, std::string::npos) << err;
+    std::istringstream in(err.substr(p + 7));
+    double e0 = 0, e1 = 0;
+    std::string arrow;
+    in >> e0 >> arrow >> e1;
+    EXPECT_EQ(arrow, "->") << err;
+    return std::pair{e0, e1};
+  };
+  const auto [a0, a1] = printed(psys("run single --steps 3000").err);
+  const auto [b0, b1] = printed(psys("run single --steps 3000 --out " + out("o")).err);
+  const auto [c0, c1] = printed(psys("run single --steps 3000 --energy-every 0 --out " + out("p")).err);
+  const auto summary = nlohmann::json::parse(read(dir_ / "o" / "summary.json"));
+  const double final_total = summary["final_energy"]["total"].get<double>();
+  EXPECT_NE(a0, a1);  // single's energy changes over the run: the figure shows whether it was measured
+  EXPECT_EQ(a0, b0);
+  EXPECT_EQ(a1, b1);
+  EXPECT_EQ(a1, c1);
+  EXPECT_NEAR(a1, final_total, 1e-5 * std::abs(final_total) + 1e-9);
 }
 
 }  // namespace

@@ -18,6 +18,13 @@ namespace psys::cli {
   throw SceneError(option, "", what);
 }
 
+// An option given an empty value (`--dt ''`, `--out=`, an empty SCENE) is bad
+// input, whatever the option: CLI11 would take "" as the type's default (0, an
+// empty path) and the command would go on as if it had not been given. main()
+// checks every option of the subcommand that was given before it runs (a
+// subcommand's parse callback may call it earlier). SceneError naming the option.
+void refuse_empty_values(const CLI::App& sub);
+
 // The value of `values` whose to_string is `value`; otherwise an error listing them.
 template <class E, class Values>
 E parse_choice(const std::string& option, const std::string& value, const Values& values) {
@@ -53,8 +60,22 @@ struct SceneArgs {
 void add_scene_options(CLI::App& sub, SceneArgs& a);
 // SCENE (a preset or a scene file) with --n, --set, --dt and the toggles applied;
 // SceneError naming the file or the option otherwise.
-Scene load_scene_args(const SceneArgs& a);
+// `max_memory_gib`: --max-memory (0: the memory available), the limit of the
+// scene file's read (read_input_file).
+Scene load_scene_args(const SceneArgs& a, double max_memory_gib = 0.0);
 bool parse_on_off(const std::string& option, const std::string& value);
+// Ranges of the numeric options (README, "psys run options"), checked before
+// anything runs; SceneError naming the option outside them.
+inline constexpr int kMaxThreads = 1024;                      // --threads: [0, 1024]
+inline constexpr std::int64_t kMaxSteps = 1'000'000'000'000;  // steps of a run, and every interval: 10^12
+inline constexpr double kMaxMemoryGiB = 1 << 20;              // --max-memory: [0, 2^20] GiB (1 PiB)
+// --threads: [0, kMaxThreads] (0: all cores).
+void check_threads_option(const std::string& option, std::int64_t threads);
+// An integer option in [min, max]; `meaning` says what its bounds mean ("0: never").
+void check_int_option(const std::string& option, std::int64_t value, std::int64_t min, std::int64_t max,
+                      const std::string& meaning = "");
+// --duration: finite, >= 0, and at most kMaxSteps steps of h (rounded); the steps.
+std::int64_t duration_steps(const std::string& option, double duration, double h);
 // --dt, if given: a positive finite number.
 void check_dt_option(const std::optional<double>& dt);
 // "WxH" with min_w <= W <= 16384 and min_h <= H <= 16384.
@@ -95,6 +116,24 @@ void refuse_too_dense(const Scene& scene, const std::string& source);
 std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator);
 // MemAvailable of /proc/meminfo, or the physical memory where that is missing.
 std::uint64_t available_memory_bytes();
+
+// --max-memory in bytes if given (> 0), else available_memory_bytes().
+std::uint64_t memory_limit_bytes(double max_memory_gib);
+
+// Reading a scene file or a checkpoint peaks at about this many times its size
+// (the text and what is built from it: 865 MB for a 110 MB scene file).
+inline constexpr double kInputReadFactor = 8.0;
+// Reads a scene file or a checkpoint (`what`, for the messages) whole. Refused
+// with SceneError naming the path and the reason: a path that cannot be read (no such file, permission
+// denied, ...), a directory, anything but a regular file, a pipe or a character
+// device, a regular file whose size times kInputReadFactor exceeds the memory
+// limit (memory_limit_bytes), and a stream that gives more than that limit /
+// kInputReadFactor bytes (a pipe, /dev/zero): it is read in chunks and stopped
+// there, never read without end.
+std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib);
+// Whether `path` names something on disk (or something that exists but cannot be
+// examined): SCENE is then a file, not a preset name.
+bool names_a_file(const std::string& path);
 
 // "a,b,c" -> {"a", "b", "c"}; empty items are an error.
 std::vector<std::string> split_list(const std::string& option, const std::string& text);

@@ -109,13 +109,10 @@ IntegratorSource parse_integrator_source(const std::string& name) {
   throw std::invalid_argument("unknown integrator_source \"" + name + "\"");
 }
 
-// Reads and checks a checkpoint file whole (SceneError naming it otherwise).
-Checkpoint read_checkpoint_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw SceneError(path, "", "cannot open the checkpoint");
-  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) throw SceneError(path, "", "read failed");
-  return decode_checkpoint(bytes, path);
+// Reads and checks a checkpoint file whole (SceneError naming it otherwise),
+// limited as a scene file is (read_input_file).
+Checkpoint read_checkpoint_file(const std::string& path, double max_memory_gib) {
+  return decode_checkpoint(read_input_file(path, "checkpoint", max_memory_gib), path);
 }
 
 nlohmann::ordered_json energy_state_json(const EnergyBreakdown& e) {
@@ -227,16 +224,16 @@ int run(const RunArgs& a) {
   // Options first.
   if (resuming) refuse_with_resume(a);
   check_dt_option(a.s.dt);
-  if (a.steps && *a.steps < 0) bad_option("--steps", "must be >= 0");
+  if (a.steps) check_int_option("--steps", *a.steps, 0, kMaxSteps);
   if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
     bad_option("--duration", "must be a non-negative finite number");
-  if (a.threads < 0) bad_option("--threads", "must be >= 0 (0: all cores)");
-  if (a.every < 0) bad_option("--every", "must be >= 0 (0: no trajectory)");
-  if (a.energy_every < 0) bad_option("--energy-every", "must be >= 0 (0: first and last step only)");
-  if (a.checkpoint_every < 0) bad_option("--checkpoint-every", "must be >= 0 (0: only at a signal or a blow-up)");
+  check_threads_option("--threads", a.threads);
+  check_int_option("--every", a.every, 0, kMaxSteps, "0: no trajectory");
+  check_int_option("--energy-every", a.energy_every, 0, kMaxSteps, "0: first and last step only");
+  check_int_option("--checkpoint-every", a.checkpoint_every, 0, kMaxSteps, "0: only at a signal or a blow-up");
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.checkpoint_every > 0 && a.out.empty() && !resuming) bad_option("--checkpoint-every", "needs --out DIR");
-  if (a.frame_every < 0) bad_option("--frame-every", "must be >= 0 (0: every 1/30 s of simulated time)");
+  check_int_option("--frame-every", a.frame_every, 0, kMaxSteps, "0: every 1/30 s of simulated time");
   if (a.fps < 1 || a.fps > 240) bad_option("--fps", "must be in [1, 240]");
   OutputPlan plan;
   std::tie(plan.render_w, plan.render_h) = parse_size("--render-size", a.render_size, 16, 16);
@@ -262,7 +259,7 @@ int run(const RunArgs& a) {
   std::int64_t steps = 0;
   IntegratorSource integrator_source = IntegratorSource::default_integrator;
   if (resuming) {
-    Checkpoint c = read_checkpoint_file(a.resume);
+    Checkpoint c = read_checkpoint_file(a.resume, a.engine.max_memory_gib);
     ResumePoint r;
     r.checkpoint = a.resume;
     r.step = c.state.steps;
@@ -319,7 +316,7 @@ int run(const RunArgs& a) {
     }
     resume = std::move(r);
   } else {
-    scene = load_scene_args(a.s);
+    scene = load_scene_args(a.s, a.engine.max_memory_gib);
     const IntegratorChoice choice = resolve_integrator(requested, scene);
     opts.integrator = choice.kind;
     integrator_source = choice.source;
@@ -337,9 +334,8 @@ int run(const RunArgs& a) {
   const double h = scene.params.time_step;
   // --steps and --duration count from step 0, also when resuming (the run's end).
   if (a.steps) steps = *a.steps;
-  if (a.duration) steps = std::llround(*a.duration / h);
+  if (a.duration) steps = duration_steps("--duration", *a.duration, h);
   if (!resuming && !a.steps && !a.duration) steps = 1000;
-  if (a.duration && double(steps) > 1e12) bad_option("--duration", "needs more than 10^12 steps at this dt");
   check_run_size(scene, opts.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.s.scene);
   if (!resuming)
     plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
@@ -535,8 +531,11 @@ int run(const RunArgs& a) {
     stop_checkpoint = (dir / (blow ? "last_good.bin" : "checkpoint.bin")).string();
     if (!write_checkpoint(stop_checkpoint)) stop_checkpoint.clear();
   }
-  if (last_energy_row != sim.steps_taken() && !energy_failure && energy_csv.is_open() &&
-      (last_energy_step == sim.steps_taken() || measure_energy()))
+  // The final energy (printed, summary.json, the closing row) is that of the
+  // last state, with or without outputs: without energy.csv nothing measured it
+  // during the loop.
+  const bool final_energy = !energy_failure && (last_energy_step == sim.steps_taken() || measure_energy());
+  if (last_energy_row != sim.steps_taken() && final_energy && energy_csv.is_open())
     write_energy_row(energy_csv, sim.steps_taken(), sim.time(), e_last);
   // A run that stopped early ends with a frame of its last good state.
   if ((vtk || renderer) && last_frame_step != sim.steps_taken() && !energy_failure && !frame_failure &&
@@ -693,6 +692,7 @@ Command add_run_command(CLI::App& app) {
                   "from the checkpoint's step on, without frames");
   sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
   sub->callback([a, sub] {
+    refuse_empty_values(*sub);  // before SCENE is missed: --resume '' names --resume
     if (a->s.scene.empty() && !a->help_parameters && a->resume.empty()) throw CLI::RequiredError("SCENE");
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) a->given.push_back(o->get_name());
