@@ -356,14 +356,19 @@ TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
   }
 }
 
-TEST(AutoPreconditioner, GoesBackToBlockJacobiWhenTheSystemBecomesEasy) {
-  // A stiff step first (h = 0.01: AMG), then tiny ones (block-Jacobi needs a
-  // handful of iterations): auto probes block-Jacobi and keeps it.
+// A 4096 jelly at h = 0.01 (block-Jacobi needs hundreds of iterations), implicit
+// Euler with the default (auto) preconditioner.
+Scene stiff_jelly() {
   Scene s = make_jelly(4096);
   s.params.time_step = 0.01;
-  SimulationOptions o;
-  o.integrator = IntegratorKind::implicit_euler;
-  Simulation sim(s, o);
+  return s;
+}
+const SimulationOptions kImplicit{IntegratorKind::implicit_euler};
+
+TEST(AutoPreconditioner, GoesBackToBlockJacobiWhenTheSystemBecomesEasy) {
+  // A stiff step first (AMG), then tiny ones (block-Jacobi needs a handful of
+  // iterations): auto probes block-Jacobi and keeps it.
+  Simulation sim(stiff_jelly(), kImplicit);
   ASSERT_TRUE(sim.step());
   EXPECT_EQ(sim.last_solve()->preconditioner, Preconditioner::amg);
   sim.mutable_scene().params.time_step = 1e-5;
@@ -377,11 +382,8 @@ TEST(AutoPreconditioner, GoesBackToBlockJacobiWhenTheSystemBecomesEasy) {
 }
 
 TEST(AutoPreconditioner, ResumedRunKeepsTheChoiceBitForBit) {
-  Scene s = make_jelly(4096);
-  s.params.time_step = 0.01;
-  SimulationOptions o;
-  o.integrator = IntegratorKind::implicit_euler;
-  Simulation straight(s, o);
+  const SimulationOptions& o = kImplicit;
+  Simulation straight(stiff_jelly(), o);
   std::optional<SimulationState> mid;
   Scene mid_scene;  // what a checkpoint holds besides the state
   for (int k = 0; k < 6; ++k) {
