@@ -47,6 +47,26 @@ auto deterministic_sum(const Execution& ex, std::size_t n, Term&& term) {
   return sum;
 }
 
+// The largest of value(i) over [0, n) (and 0): a maximum does not depend on the
+// order of its terms, so any split gives the same result. value may write state
+// owned by item i.
+template <class Value>
+double deterministic_max(const Execution& ex, std::size_t n, Value&& value) {
+  const std::size_t blocks = (n + kReductionBlock - 1) / kReductionBlock;
+  std::vector<double> partial(blocks, 0.0);
+  for_ranges(Execution{1, ex.serial_below / kReductionBlock}, blocks, [&](std::size_t b0, std::size_t b1) {
+    for (std::size_t b = b0; b < b1; ++b) {
+      double m = 0.0;
+      for (std::size_t i = b * kReductionBlock, e = std::min(n, (b + 1) * kReductionBlock); i < e; ++i)
+        m = std::max(m, double(value(i)));
+      partial[b] = m;
+    }
+  });
+  double m = 0.0;
+  for (double p : partial) m = std::max(m, p);
+  return m;
+}
+
 // In place: v[0] = 0 and v[k + 1] holds count k on entry; on return v[k] is the sum
 // of counts 0 .. k-1 (so v is a CSR start array). Integer sums, so the split does
 // not matter; blocks of kScanBlock run in parallel above serial_below.

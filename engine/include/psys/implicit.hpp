@@ -10,7 +10,6 @@
 
 #include <cstdint>
 #include <memory>
-#include <optional>
 #include <span>
 #include <string_view>
 #include <vector>
@@ -137,8 +136,6 @@ class LinearSolver {
   // automatic choice), and putting it back.
   virtual std::vector<double> carried_state() const { return {}; }
   virtual void restore_carried_state(std::span<const double> s) { (void)s; }
-  // How many carried_state() values this solver has.
-  virtual std::size_t carried_state_size() const { return 0; }
 };
 
 // Preconditioner::automatic (linear_solver.cpp says how): each solve takes the

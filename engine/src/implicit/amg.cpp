@@ -16,25 +16,6 @@ Index BlockRows::slot(Index r, Index c) const {
 
 namespace {
 
-// The largest of value(i) over [0, n). A maximum does not depend on the order of
-// its terms, so any split gives the same result.
-template <class Value>
-double parallel_max(const Execution& ex, std::size_t n, Value&& value) {
-  const std::size_t blocks = (n + kReductionBlock - 1) / kReductionBlock;
-  std::vector<double> partial(blocks, 0.0);
-  for_ranges(Execution{1, ex.serial_below / kReductionBlock}, blocks, [&](std::size_t b0, std::size_t b1) {
-    for (std::size_t b = b0; b < b1; ++b) {
-      double m = 0.0;
-      for (std::size_t i = b * kReductionBlock, e = std::min(n, (b + 1) * kReductionBlock); i < e; ++i)
-        m = std::max(m, value(Index(i)));
-      partial[b] = m;
-    }
-  });
-  double m = 0.0;
-  for (double p : partial) m = std::max(m, p);
-  return m;
-}
-
 // The induced infinity norm of a 2x2 block (the largest absolute row sum).
 double inf_norm(const Mat2& B) {
   return std::max(std::abs(B(0, 0)) + std::abs(B(0, 1)), std::abs(B(1, 0)) + std::abs(B(1, 1)));
@@ -291,7 +272,8 @@ void Amg::refresh(const Execution& ex) {
     Level& L = levels_[l];
     const std::size_t n = std::size_t(L.n);
     // D^-1, and the Gershgorin bound max_i sum_j |D_i^-1 A_ij| of the spectrum of D^-1 A.
-    const double gershgorin = std::max(1.0, parallel_max(ex, n, [&](Index i) {
+    const double gershgorin = std::max(1.0, deterministic_max(ex, n, [&](std::size_t row) {
+                                         const Index i = Index(row);
                                          if (locked(l, i)) {
                                            L.inv_diag[i].setZero();
                                            return 0.0;
@@ -304,10 +286,10 @@ void Amg::refresh(const Execution& ex) {
     // (D^-1 A has trace 2n, so its top eigenvalue is at least 1.)
     L.lambda = gershgorin;
     if (l + 1 == levels_.size()) break;
-    L.lambda_p = std::min(gershgorin, std::max(1.0, kLambdaMargin * estimate_lambda(ex, l)));
+    const double lambda_p = std::min(gershgorin, std::max(1.0, kLambdaMargin * estimate_lambda(ex, l)));
 
     // P = T - omega D^-1 A T.
-    const double omega = 4.0 / (3.0 * L.lambda_p);
+    const double omega = 4.0 / (3.0 * lambda_p);
     BlockRows& P = L.P;
     for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
       for (Index i = Index(b); i < Index(e); ++i) {

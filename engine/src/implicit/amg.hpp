@@ -104,7 +104,6 @@ class Amg {
     std::vector<Index> diag_slot;  // levels >= 1: slot of (i, i) in A
     std::vector<Mat2> inv_diag;    // D^-1 (0 at locked particles)
     double lambda = 1.0;           // the smoother's: a certain bound of the spectrum of D^-1 A
-    double lambda_p = 1.0;         // the prolongator's: an estimate of that spectrum's top
     // Towards the next level (all but the coarsest):
     std::vector<Index> aggregate;  // [n] aggregate of row i, -1 for none
     std::vector<double> t;         // [n] T_i = t_i I in column aggregate[i]

@@ -41,10 +41,9 @@ class PcgSolver final : public LinearSolver {
     if (pc_ != Preconditioner::automatic) return {};
     return {auto_.amg ? 1.0 : 0.0, auto_.bj_iterations, auto_.amg_iterations, double(auto_.since_probe)};
   }
-  std::size_t carried_state_size() const override { return pc_ == Preconditioner::automatic ? 4 : 0; }
   void restore_carried_state(std::span<const double> s) override {
     auto average = [](double v) { return v == -1.0 || (v >= 0.0 && v <= 1e9); };  // -1: none yet
-    if (s.size() != carried_state_size() ||
+    if (s.size() != (pc_ == Preconditioner::automatic ? 4u : 0u) ||
         (!s.empty() && ((s[0] != 0.0 && s[0] != 1.0) || !average(s[1]) || !average(s[2]) || !(s[3] >= 0.0) ||
                         s[3] > 1e15 || s[3] != std::floor(s[3]))))
       throw std::invalid_argument("not the state of the " + std::string(to_string(pc_)) +

@@ -35,7 +35,7 @@ void ImplicitEuler::restore_carried_state(const IntegratorState& s) {
     dv_history_ = 0;
     return;
   }
-  const std::size_t scalars = 2 + solver_->carried_state_size();
+  const std::size_t scalars = 2 + solver_->carried_state().size();
   if (s.per_particle.size() != 2 || s.scalars.size() != scalars ||
       !(s.scalars[0] == 0 || s.scalars[0] == 1 || s.scalars[0] == 2) || !std::isfinite(s.scalars[1]))
     throw std::invalid_argument("not an implicit-euler warm start (2 arrays, " + std::to_string(scalars) +
