@@ -30,6 +30,7 @@ add_library(psys_engine
   src/stability.cpp
   src/checkpoint.cpp
   src/thread_pinning.cpp
+  src/atomic_file.cpp
 )
 add_library(psys::engine ALIAS psys_engine)
 set_target_properties(psys_engine PROPERTIES EXPORT_NAME engine OUTPUT_NAME psys)

@@ -52,7 +52,8 @@ if(TARGET psys)
   psys_target_defaults(psys_cli_tests)
   target_compile_definitions(psys_cli_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>"
                                                     PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  target_link_libraries(psys_cli_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
+  # The engine too: tests forge checkpoints past their checksum (decode, edit, encode).
+  target_link_libraries(psys_cli_tests PRIVATE psys::engine GTest::gtest_main nlohmann_json::nlohmann_json)
   add_dependencies(psys_cli_tests psys)
   gtest_discover_tests(psys_cli_tests DISCOVERY_TIMEOUT 60)
 endif()

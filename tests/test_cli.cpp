@@ -22,6 +22,8 @@
 #include <tuple>
 #include <vector>
 
+#include "psys/checkpoint.hpp"
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -1075,8 +1077,8 @@ TEST_F(CliHostile, UnreadableInputsAreRefusedWithTheReason) {
       {"run /dev/zero --steps 10 --max-memory 0.01", {"/dev/zero", "not a regular file", "without ending", "--max-memory"}},
       {"run --resume /dev/zero --max-memory 0.01", {"/dev/zero", "without ending", "--max-memory"}},
       // A regular file past the limit is refused from its size, before it is read.
-      {"run " + write("big.json", std::string(2'000'000, ' ')) + " --steps 5 --max-memory 0.01",
-       {"big.json", "scene file needs about 8 times that", "--max-memory"}},
+      {"run " + write("big.json", std::string(6'000'000, ' ')) + " --steps 5 --max-memory 0.01",
+       {"big.json", "scene file needs about 2 times that", "--max-memory"}},
   };
   if (::geteuid() != 0) {  // root reads anything
     const std::string secret = write("secret.json", R"({"version": 1, "particles": [{"x": [0, 0]}]})");
@@ -1106,7 +1108,7 @@ TEST_F(CliHostile, PipesAreReadToTheirEndWithinTheLimit) {
   r = bash(psys_bin + " run --resume <(cat " + out("p") + "/checkpoint.bin) --steps 30 --out " + out("q"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(nlohmann::json::parse(read(dir_ / "q" / "summary.json"))["steps"], 30);
-  r = bash(psys_bin + " run <(head -c 3000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
+  r = bash(psys_bin + " run <(head -c 8000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
   EXPECT_EQ(r.code, 2) << r.err;
   EXPECT_NE(r.err.find("without ending"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir_ / "z"));
@@ -1154,3 +1156,147 @@ TEST_F(Cli, PrintedFinalEnergyIsTheLastStates) {
 }
 
 }  // namespace
+
+// Every file below `d` with its bytes: a refused command must leave all of them as
+// they were, not only add none.
+std::map<std::string, std::string> contents_below(const fs::path& d) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(d))
+    if (e.is_regular_file()) {
+      const std::string name = e.path().filename().string();
+      if (name != "stdout.txt" && name != "stderr.txt") out[e.path().string()] = bytes_of(e.path());
+    }
+  return out;
+}
+
+// Class: output paths that cannot work, seen before the run, are exit 2 up front
+// (nothing written, no temporary left beside them), for every command that writes.
+TEST_F(CliHostile, UnusableOutputPathsAreRefusedUpFront) {
+  fs::create_directories(dir_ / "adir");
+  fs::create_directories(dir_ / "final_is_dir" / "final.csv");
+  fs::create_directories(dir_ / "summary_is_dir" / "summary.json");
+  fs::create_directories(dir_ / "vtk_pvd_is_dir" / "series.pvd");
+  fs::create_directories(dir_ / "stab" / "stability.csv");
+  fs::create_directories(dir_ / "clip.mp4");
+  write("afile", "x");
+  const std::string adir = out("adir"), afile = out("afile");
+  expect_refused({{"scene octagon -o " + adir, {"-o", "is a directory"}},
+                  {"scene octagon -o " + out("nosuch/x.json"), {"-o", "does not exist"}},
+                  {"scene octagon -o " + afile + "/x.json", {"-o", "is not a directory"}},
+                  {"run octagon --steps 5 --out " + afile, {"--out", "not a directory"}},
+                  {"run octagon --steps 5 --out " + afile + "/sub", {"--out", "is not a directory"}},
+                  {"run octagon --steps 5 --out " + out("final_is_dir"), {"--out", "final.csv", "is a directory"}},
+                  {"run octagon --steps 5 --out " + out("summary_is_dir"), {"--out", "summary.json"}},
+                  {"run octagon --steps 5 --vtk " + afile, {"--vtk", "not a directory"}},
+                  {"run octagon --steps 5 --vtk " + out("vtk_pvd_is_dir"), {"--vtk", "series.pvd"}},
+                  {"run octagon --steps 5 --render " + afile + "/png", {"--render", "is not a directory"}},
+                  {"run octagon --steps 5 --render " + out("png") + " --video " + out("clip.mp4"),
+                   {"--video", "is a directory"}},
+                  {"run octagon --steps 5 --trace " + adir, {"--trace", "is a directory"}},
+                  {"run octagon --steps 5 --trace " + afile + "/t.json", {"--trace", "is not a directory"}},
+                  {"scale jelly --n 100 --steps 1 --out " + adir, {"--out", "is a directory"}},
+                  {"scale jelly --n 100 --steps 1 --out " + afile + "/s.csv", {"--out", "is not a directory"}},
+                  {"stability octagon --out " + out("stab"), {"--out", "stability.csv"}},
+                  {"stability octagon --out " + afile, {"--out", "not a directory"}}},
+                 false);
+  // No temporary beside the directory (it was EXISTING_DIR.tmp.PID before).
+  for (const auto& f : files_below(dir_)) EXPECT_EQ(f.find(".tmp"), std::string::npos) << f;
+}
+
+// Class: a resume that is refused has changed nothing (every check runs before
+// any file is touched), including a --steps / --duration that ends before the
+// checkpoint.
+TEST_F(CliHostile, RefusedResumesChangeNothing) {
+  const fs::path o = out("run");
+  ASSERT_EQ(psys("run chain --steps 200 --every 20 --checkpoint-every 100 -q --vtk " + (o / "vtk").string() +
+                 " --frame-every 50 --out " + o.string())
+                .code,
+            0);
+  const std::string ck = (o / "checkpoint.bin").string();
+  auto refused = [&](const std::string& args, const std::vector<std::string>& expected, const fs::path& removed) {
+    SCOPED_TRACE(args);
+    const std::string kept = removed.empty() ? "" : bytes_of(removed);
+    if (!removed.empty()) fs::remove(removed);
+    const auto before = contents_below(dir_);
+    const auto r = psys(args);
+    EXPECT_EQ(r.code, 2) << r.err;
+    for (const auto& e : expected) EXPECT_NE(r.err.find(e), std::string::npos) << "stderr: " << r.err;
+    EXPECT_TRUE(contents_below(dir_) == before) << "a refused resume changed a file";
+    if (!removed.empty()) std::ofstream(removed, std::ios::binary) << kept;
+  };
+  refused("run --resume " + ck, {"trajectory.csv", "cannot reopen"}, o / "trajectory.csv");
+  refused("run --resume " + ck, {"energy.csv", "cannot reopen"}, o / "energy.csv");
+  refused("run --resume " + ck, {"ParaView frame 1", "missing"}, o / "vtk" / "frame_000001.vtp");
+  refused("run --resume " + ck + " --steps 99", {"--steps", "before the checkpoint's step 100"}, {});
+  refused("run --resume " + ck + " --duration 0.05", {"--duration", "before the checkpoint's step 100"}, {});
+  fs::create_directories(dir_ / "elsewhere" / "final.csv");
+  refused("run --resume " + ck + " --out " + out("elsewhere"), {"--out", "final.csv"}, {});
+  // The outputs are still whole: the resume goes through once nothing is missing.
+  const auto r = psys("run --resume " + ck + " -q");
+  EXPECT_EQ(r.code, 0) << r.err;
+}
+
+// Class: a checkpoint forged past its checksum (plan and application data edited,
+// CRC recomputed) is checked as strictly as a scene file: refused, exit 2,
+// nothing changed.
+TEST_F(CliHostile, ForgedCheckpointPlansAreRefused) {
+  const fs::path o = out("run");
+  ASSERT_EQ(psys("run octagon --steps 300 --every 50 --checkpoint-every 100 -q --out " + o.string()).code, 0);
+  const std::string good = bytes_of(o / "checkpoint.bin");
+  const psys::Checkpoint original = psys::decode_checkpoint(good, "checkpoint.bin");
+  ASSERT_EQ(original.state.steps, 200);
+  using Edit = void (*)(nlohmann::json&);
+  const std::vector<std::tuple<std::string, Edit, std::string>> cases = {
+      {"every0", [](nlohmann::json& a) { a["outputs"]["every"] = 0; }, "trajectory stream"},
+      {"every_neg", [](nlohmann::json& a) { a["outputs"]["every"] = -4; }, "outputs.every"},
+      {"energy_every", [](nlohmann::json& a) { a["outputs"]["energy_every"] = -1; }, "outputs.energy_every"},
+      {"checkpoint_every", [](nlohmann::json& a) { a["outputs"]["checkpoint_every"] = -3; }, "checkpoint_every"},
+      {"frame_every", [](nlohmann::json& a) { a["outputs"]["frame_every"] = 0; }, "outputs.frame_every"},
+      {"fps", [](nlohmann::json& a) { a["outputs"]["fps"] = 100000; }, "outputs.fps"},
+      {"size", [](nlohmann::json& a) { a["outputs"]["render_size"] = {0, 0}; }, "render_size"},
+      {"view", [](nlohmann::json& a) { a["outputs"]["view"] = {1.0, 1.0, 0.0, 0.0}; }, "outputs.view"},
+      {"steps_neg", [](nlohmann::json& a) { a["steps"] = -5; }, "steps = -5"},
+      {"steps_huge", [](nlohmann::json& a) { a["steps"] = std::int64_t(1) << 60; }, "outside [0, 10^12]"},
+      {"beyond_end", [](nlohmann::json& a) { a["steps"] = 150; }, "beyond the end"},
+      {"energy_step", [](nlohmann::json& a) { a["energy"]["last_step"] = 1000000; }, "energy.last_step"},
+      {"frames", [](nlohmann::json& a) { a["frames"]["count"] = -1; }, "frames.count"},
+      {"vtk_times", [](nlohmann::json& a) { a["frames"]["vtk_times"] = {0.0}; }, "vtk_times"},
+      {"relative", [](nlohmann::json& a) { a["outputs"]["vtk"] = "rel/dir"; }, "absolute"},
+  };
+  for (const auto& [name, edit, expected] : cases) {
+    SCOPED_TRACE(name);
+    const fs::path d = dir_ / name;
+    fs::copy(o, d, fs::copy_options::recursive);
+    psys::Checkpoint c = original;
+    nlohmann::json app = nlohmann::json::parse(c.application);
+    edit(app);
+    c.application = app.dump();
+    std::ofstream(d / "checkpoint.bin", std::ios::binary | std::ios::trunc) << psys::encode_checkpoint(c);
+    const auto before = contents_below(d);
+    const auto r = psys("run --resume " + (d / "checkpoint.bin").string());
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find("not a psys run checkpoint"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
+    EXPECT_TRUE(contents_below(d) == before) << "a refused resume changed a file";
+  }
+  // The unedited checkpoint, encoded the same way, is taken: the edits are what is refused.
+  const fs::path d = dir_ / "unedited";
+  fs::copy(o, d, fs::copy_options::recursive);
+  std::ofstream(d / "checkpoint.bin", std::ios::binary | std::ios::trunc) << psys::encode_checkpoint(original);
+  EXPECT_EQ(psys("run --resume " + (d / "checkpoint.bin").string() + " -q").code, 0);
+}
+
+// Class: --max-memory bounds the whole run, parsing included. A scene of many
+// small elements parses to about 16 times its text; it is refused before it is
+// parsed when that does not fit, whatever the file's size alone would say.
+TEST_F(CliHostile, TheMemoryLimitHoldsWhileParsing) {
+  std::string text = R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [1, 0]}], "springs": [)";
+  for (int k = 0; k < 100000; ++k) text += std::string(k ? "," : "") + R"({"i":0,"j":1})";
+  text += "]}";
+  const std::string scene = write("springs.json", text);  // 1.4 MB: 22 MB to parse
+  expect_refused({{"run " + scene + " --steps 1 --max-memory 0.01", {"springs.json", "needs about", "--max-memory"}},
+                  {"run " + scene + " --steps 1 --max-memory 0.001", {"springs.json", "2 times", "--max-memory"}}},
+                 true);
+  const auto r = psys("run " + scene + " --steps 1 -q --max-memory 0.05 --out " + out("fits"));
+  EXPECT_EQ(r.code, 0) << r.err;
+}

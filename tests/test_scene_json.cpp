@@ -1,12 +1,17 @@
 // Scene files: round trips, overrides, and every kind of bad input naming the
 // element and field at fault.
 #include <gtest/gtest.h>
+#include <malloc.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
+#include "psys/atomic_file.hpp"
 #include "psys/presets.hpp"
 #include "psys/scene_io.hpp"
 #include "psys/simulation.hpp"
@@ -275,6 +280,65 @@ TEST(FuzzRegressions, SeedsLoadAndSavedInputsAreHandled) {
 }
 
 TEST(SceneJson, MissingFileIsASceneError) { EXPECT_THROW(load_scene_file("/nonexistent/psys/scene.json"), SceneError); }
+
+
+// scene_parse_bytes is a bound the CLI refuses files by (--max-memory): it must be
+// at least what parsing holds (the text and the JSON tree, measured here as the
+// heap the tree takes), for every shape of document, and not wildly above it.
+TEST(SceneParseBytes, BoundsTheTreeOfEveryShape) {
+  auto repeated = [](const std::string& head, const std::string& item, std::size_t n, const std::string& tail) {
+    std::string s = head;
+    for (std::size_t k = 0; k < n; ++k) s += (k ? "," : "") + item;
+    return s + tail;
+  };
+  std::string many_keys = "{";
+  for (int k = 0; k < 5000; ++k) many_keys += (k ? ",\"key_number_" : "\"key_number_") + std::to_string(k) + "\":1";
+  many_keys += "}";
+  const std::vector<std::pair<std::string, std::string>> shapes = {
+      {"springs", repeated(R"({"version":1,"particles":[{"x":[0,0]},{"x":[1,0]}],"springs":[)", R"({"i":0,"j":1})",
+                           100000, "]}")},
+      {"particles", repeated(R"({"version":1,"particles":[)", R"({"x":[0.5,0.25],"v":[0,0],"mass":1})", 50000, "]}")},
+      {"numbers", repeated(R"({"version":1,"particles":[{"x":[)", "0", 200000, "]}]}")},
+      {"long strings", repeated("[", "\"" + std::string(100, 'a') + "\"", 20000, "]")},
+      {"nested", std::string(20000, '[') + std::string(20000, ']')},
+      {"object of many keys", many_keys},
+  };
+  for (const auto& [name, text] : shapes) {
+    SCOPED_TRACE(name);
+    const std::size_t before = mallinfo2().uordblks;
+    std::size_t tree = 0;
+    {
+      const auto doc = nlohmann::ordered_json::parse(text);
+      tree = mallinfo2().uordblks - before;
+    }
+    const std::uint64_t estimate = scene_parse_bytes(text);
+    EXPECT_GE(estimate, text.size() + tree);
+    EXPECT_LE(estimate, 3 * (text.size() + tree));
+  }
+}
+
+// A refused or failed write leaves neither a half file nor its temporary.
+TEST(AtomicFile, AFailedWriteLeavesNothingBehind) {
+  const auto dir = std::filesystem::temp_directory_path() / ("psys_atomic_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir / "a_directory");
+  // The rename onto a directory fails: an error naming the path, and no temporary.
+  EXPECT_THROW(save_scene_file(make_preset("octagon").value(), dir / "a_directory"), std::runtime_error);
+  EXPECT_THROW(write_file_atomically(dir / "a_directory", "text"), std::runtime_error);
+  {
+    AtomicFile f(dir / "abandoned.txt");
+    f.put("never committed");
+  }
+  std::vector<std::string> names;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) names.push_back(e.path().filename().string());
+  EXPECT_EQ(names, std::vector<std::string>{"a_directory"});
+  write_file_atomically(dir / "done.txt", "whole");
+  std::ifstream in(dir / "done.txt");
+  std::string got;
+  std::getline(in, got);
+  EXPECT_EQ(got, "whole");
+  std::filesystem::remove_all(dir);
+}
 
 }  // namespace
 }  // namespace psys

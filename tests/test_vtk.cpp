@@ -3,6 +3,7 @@
 // file against the VTK XML format and decodes it; these tests compare what it
 // decoded with the scenes that were written, bit for bit.
 #include "cli/vtk_output.hpp"
+#include "psys/atomic_file.hpp"
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -78,7 +79,7 @@ class Vtk : public ::testing::Test {
   static std::size_t tmp_files(const fs::path& dir) {
     std::size_t n = 0;
     for (const auto& e : fs::directory_iterator(dir))
-      if (e.path().extension() == ".tmp") ++n;
+      if (e.path().filename().string().find(".tmp") != std::string::npos) ++n;
     return n;
   }
 
@@ -398,21 +399,21 @@ TEST_F(Vtk, FailedWritesThrowAndLeaveTheSeriesConsistent) {
   const fs::path out = dir_ / "out";
   VtkSeries series(out);
   // A directory where the frame's temporary file would go.
-  fs::create_directories(out / "frame_000000.vtp.tmp");
+  fs::create_directories(temporary_path(out / "frame_000000.vtp"));
   std::string msg = error_of([&] { series.write_frame(s, {}, 0, 0.0); });
   EXPECT_NE(msg.find((out / "frame_000000.vtp").string()), std::string::npos) << msg;
   EXPECT_EQ(series.frames(), 0u);
-  fs::remove(out / "frame_000000.vtp.tmp");
+  fs::remove(temporary_path(out / "frame_000000.vtp"));
   series.write_frame(s, {}, 0, 0.0);
 
   // The collection cannot be replaced: the frame is not counted and the next
   // write reuses its name.
-  fs::create_directories(out / "series.pvd.tmp");
+  fs::create_directories(temporary_path(out / "series.pvd"));
   msg = error_of([&] { series.write_frame(s, {}, 1, 0.1); });
   EXPECT_NE(msg.find((out / "series.pvd").string()), std::string::npos) << msg;
   EXPECT_EQ(series.frames(), 1u);
   expect_collection(check(series.collection_path()), {0.0});
-  fs::remove(out / "series.pvd.tmp");
+  fs::remove(temporary_path(out / "series.pvd"));
   series.write_frame(s, {}, 2, 0.2);
   expect_collection(check(series.collection_path()), {0.0, 0.2});
   EXPECT_EQ(tmp_files(out), 0u);

@@ -2,6 +2,8 @@
 // ("springs[3].j") so that every error names the element and the field.
 #include <unistd.h>
 
+#include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -11,6 +13,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "psys/atomic_file.hpp"
 #include "psys/integrator.hpp"
 #include "psys/scene_io.hpp"
 
@@ -311,51 +314,81 @@ void check_parameter(const ParameterInfo& info, double value, const std::string&
 
 namespace {
 
-// Refuses a key given twice in any object of the document, while it is parsed
-// (nlohmann keeps the last value silently). Tracks the path of the object being
-// read ("particles[3]") so that the error names the element and the key.
-class DuplicateKeyCheck {
+// Builds the document from the parser's events (nlohmann's SAX interface) and
+// refuses a key given twice in any object, naming the element and the key
+// (nlohmann would keep the last value silently). Its own builder because both of
+// nlohmann's take time quadratic in a container's size on hostile input: the
+// callback parser scans the parent array at every object's end, and both look a
+// key up linearly in an ordered object before inserting it. Here a value is
+// appended in O(1) and a key checked in O(log k).
+class TreeBuilder final : public nlohmann::json_sax<json> {
  public:
-  explicit DuplicateKeyCheck(const std::string& source) : source_(source) {}
+  TreeBuilder(json& root, const std::string& source) : root_(root), source_(source) {}
 
-  bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
-    using E = json::parse_event_t;
-    switch (event) {
-      case E::object_start: frames_.emplace_back(true); break;
-      case E::array_start: frames_.emplace_back(false); break;
-      case E::key: {
-        Frame& f = frames_.back();
-        std::string key = parsed.get<std::string>();
-        if (!f.keys.insert(key).second) {
-          const std::string where = path();
-          throw SceneError(source_, where.empty() ? key : where + "." + key,
-                           "duplicate key \"" + key + "\" (each key may be given once)");
-        }
-        f.key = std::move(key);
-        break;
-      }
-      case E::object_end:
-      case E::array_end:
-        frames_.pop_back();
-        next_element();
-        break;
-      case E::value: next_element(); break;
+  bool null() override { return value(nullptr); }
+  bool boolean(bool v) override { return value(v); }
+  bool number_integer(number_integer_t v) override { return value(v); }
+  bool number_unsigned(number_unsigned_t v) override { return value(v); }
+  bool number_float(number_float_t v, const string_t&) override { return value(v); }
+  bool string(string_t& v) override { return value(std::move(v)); }
+  bool binary(binary_t& v) override { return value(json::binary(std::move(v))); }
+  bool start_object(std::size_t) override { return open(json::object(), true); }
+  bool start_array(std::size_t) override { return open(json::array(), false); }
+  bool end_object() override { return close(); }
+  bool end_array() override { return close(); }
+  bool key(string_t& k) override {
+    Frame& f = frames_.back();
+    if (!f.keys.insert(k).second) {
+      const std::string where = path();
+      throw SceneError(source_, where.empty() ? k : where + "." + k,
+                       "duplicate key \"" + k + "\" (each key may be given once)");
     }
+    f.key = std::move(k);
     return true;
+  }
+  bool parse_error(std::size_t, const std::string&, const nlohmann::detail::exception& e) override {
+    std::string msg = e.what();
+    if (e.id == 406) {  // a number literal beyond double's range, e.g. 1e999
+      if (auto p = msg.find("] "); p != std::string::npos) msg = msg.substr(p + 2);
+      throw SceneError(source_, "", "malformed JSON: " + msg + " (not a finite number)");
+    }
+    if (auto p = msg.find("parse error"); p != std::string::npos) msg = msg.substr(p);  // names line and column
+    throw SceneError(source_, "", "malformed JSON: " + msg);
   }
 
  private:
   struct Frame {
-    explicit Frame(bool is_object) : object(is_object) {}
-    bool object = false;
+    Frame(json* c, bool is_object) : container(c), object(is_object) {}
+    json* container;
+    bool object;
     std::set<std::string> keys;  // objects: the keys so far
     std::string key;             // objects: the current key
-    std::size_t index = 0;       // arrays: the current element
   };
-  void next_element() {
-    if (!frames_.empty() && !frames_.back().object) ++frames_.back().index;
+  // Where the next value goes: the root, the end of an array, or the current key.
+  json* place() {
+    if (frames_.empty()) return &root_;
+    Frame& f = frames_.back();
+    if (f.object) {
+      auto& members = static_cast<std::vector<std::pair<const std::string, json>>&>(f.container->get_ref<json::object_t&>());
+      return &members.emplace_back(f.key, nullptr).second;  // a copy: path() names the key while its value is read
+    }
+    return &f.container->get_ref<json::array_t&>().emplace_back();
   }
-  // The path of the innermost frame, as the Reader names it ("springs[2]").
+  bool value(json v) {
+    *place() = std::move(v);
+    return true;
+  }
+  bool open(json empty, bool object) {
+    json* c = place();
+    *c = std::move(empty);
+    frames_.emplace_back(c, object);
+    return true;
+  }
+  bool close() {
+    frames_.pop_back();
+    return true;
+  }
+  // The path of the innermost object, as the Reader names it ("springs[2]").
   std::string path() const {
     std::string p;
     for (std::size_t i = 0; i + 1 < frames_.size(); ++i) {
@@ -363,31 +396,93 @@ class DuplicateKeyCheck {
       if (f.object)
         p += (p.empty() ? "" : ".") + f.key;
       else
-        p += "[" + std::to_string(f.index) + "]";
+        p += "[" + std::to_string(f.container->size() - 1) + "]";
     }
     return p;
   }
 
+  json& root_;
   const std::string& source_;
   std::vector<Frame> frames_;
 };
 
 }  // namespace
 
+namespace {
+// glibc malloc's chunk for a request of n bytes (16-byte granules, 8 of header, 32 at least).
+constexpr std::uint64_t chunk(std::uint64_t n) { return std::max<std::uint64_t>(32, (n + 8 + 15) / 16 * 16); }
+// What a std::vector of n elements that grew by push_back holds: capacity the next power of two.
+constexpr std::uint64_t grown(std::uint64_t n, std::uint64_t element) {
+  return n == 0 ? 0 : chunk(std::bit_ceil(n) * element);
+}
+}  // namespace
+
+std::uint64_t scene_parse_bytes(std::string_view text) {
+  // The tree is a nlohmann::ordered_json: a value is 16 bytes in its parent's
+  // vector; an object holds its members as (std::string key, value) pairs of 48
+  // bytes in a vector of its own, an array its values (16 bytes each); a string
+  // longer than std::string's 15 inline characters has its own chunk.
+  constexpr std::uint64_t kValue = sizeof(json), kMember = sizeof(std::pair<const std::string, json>);
+  constexpr std::uint64_t kContainer = chunk(sizeof(std::vector<json>));
+  struct Open {
+    bool object;
+    std::uint64_t items;
+  };
+  std::vector<Open> open;  // the containers being read
+  std::uint64_t tree = 0, copies = 0;
+  auto item = [&] {
+    if (!open.empty()) ++open.back().items;
+  };
+  for (std::size_t i = 0; i < text.size(); ++i) {
+    const char c = text[i];
+    switch (c) {
+      case '{':
+      case '[':
+        if (open.empty() || !open.back().object) item();  // in an object its key counted it
+        tree += kContainer;
+        open.push_back({c == '{', 0});
+        break;
+      case '}':
+      case ']':
+        if (!open.empty()) {
+          tree += grown(open.back().items, open.back().object ? kMember : kValue);
+          open.pop_back();
+        }
+        break;
+      case '"': {
+        const std::size_t start = ++i;
+        while (i < text.size() && text[i] != '"') i += text[i] == '\\' ? 2 : 1;
+        const std::uint64_t length = i - start;  // escapes make it at most this long
+        if (length > 15) tree += chunk(length + 1), copies += 2 * length;  // the scene's copy, and the run's
+        // A key is counted as its member; a string value as an item of an array
+        // (in an object its key counted it).
+        const std::size_t next = text.find_first_not_of(" \t\r\n", i + 1);
+        const bool key = next != std::string_view::npos && text[next] == ':';
+        if (key || open.empty() || !open.back().object) item();
+        break;
+      }
+      default:
+        // A number, true, false or null starts an item in an array (in an object
+        // its key counted it); the rest of the token is skipped.
+        if (!open.empty() && !open.back().object && (c == '-' || (c >= '0' && c <= '9') || c == 't' || c == 'f' || c == 'n')) {
+          item();
+          while (i + 1 < text.size() && text[i + 1] != ',' && text[i + 1] != ']' && text[i + 1] != '}' &&
+                 text[i + 1] != ' ' && text[i + 1] != '\n')
+            ++i;
+        }
+        break;
+    }
+  }
+  // The scene built while the tree is alive holds less than half of it per
+  // element (a spring: 32 bytes in the scene, 176 in the tree); see the README's
+  // measured ratios.
+  return std::uint64_t(text.size()) + tree + tree / 2 + copies;
+}
+
 Scene scene_from_json(std::string_view text, const std::string& source, const ParameterOverrides& overrides) {
   json doc;
-  try {
-    doc = json::parse(text.begin(), text.end(), DuplicateKeyCheck(source));
-  } catch (const json::parse_error& e) {
-    // nlohmann's message names the line and column.
-    std::string msg = e.what();
-    if (auto p = msg.find("parse error"); p != std::string::npos) msg = msg.substr(p);
-    throw SceneError(source, "", "malformed JSON: " + msg);
-  } catch (const json::out_of_range& e) {  // a number literal beyond double's range, e.g. 1e999
-    std::string msg = e.what();
-    if (auto p = msg.find("] "); p != std::string::npos) msg = msg.substr(p + 2);
-    throw SceneError(source, "", "malformed JSON: " + msg + " (not a finite number)");
-  }
+  TreeBuilder builder(doc, source);
+  json::sax_parse(text.begin(), text.end(), &builder);
   const Reader r(source);
   r.keys(doc, "",
          {"format", "version", "name", "integrator", "parameters", "toggles", "particles", "springs", "triangles",
@@ -494,21 +589,7 @@ std::string scene_to_json(const Scene& s) {
 }
 
 void save_scene_file(const Scene& scene, const std::filesystem::path& path) {
-  const std::string text = scene_to_json(scene);
-  std::filesystem::path tmp = path;
-  tmp += ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error(path.string() + ": cannot write (" + tmp.string() + ")");
-    out << text;
-    out.flush();
-    if (!out) {
-      std::error_code ec;
-      std::filesystem::remove(tmp, ec);
-      throw std::runtime_error(path.string() + ": write failed");
-    }
-  }
-  std::filesystem::rename(tmp, path);
+  write_file_atomically(path, scene_to_json(scene));
 }
 
 }  // namespace psys

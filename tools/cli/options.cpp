@@ -204,7 +204,8 @@ bool names_a_file(const std::string& path) {
   return ::stat(path.c_str(), &st) == 0 || (errno != ENOENT && errno != ENOTDIR);
 }
 
-std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib) {
+std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib,
+                            double peak_factor) {
   const std::uint64_t have = memory_limit_bytes(max_memory_gib);
   const std::string of = max_memory_gib > 0 ? " GiB of --max-memory" : " GiB available";
   struct stat st {};
@@ -215,12 +216,12 @@ std::string read_input_file(const std::string& path, const std::string& what, do
   const bool regular = S_ISREG(st.st_mode);
   if (!regular && !S_ISFIFO(st.st_mode) && !S_ISCHR(st.st_mode))
     throw SceneError(path, "", "not a regular file (nor a pipe): cannot be read as a " + what);
-  if (regular && double(st.st_size) * kInputReadFactor > double(have))
+  if (regular && double(st.st_size) * peak_factor > double(have))
     throw SceneError(path, "",
                      "a " + gib(double(st.st_size), 4) + " GiB " + what + " needs about " +
-                         std::to_string(int(kInputReadFactor)) + " times that to read, more than the " +
+                         measured(peak_factor, 2) + " times that to read, more than the " +
                          gib(double(have), 3) + of);
-  const std::uint64_t limit = std::uint64_t(double(have) / kInputReadFactor);
+  const std::uint64_t limit = std::uint64_t(double(have) / peak_factor);
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw SceneError(path, "", "cannot open the " + what + ": " + errno_reason(errno));
   std::string text;
@@ -240,13 +241,22 @@ std::string read_input_file(const std::string& path, const std::string& what, do
       throw SceneError(path, "",
                        std::string(regular ? "grew" : "is not a regular file and gave") + " more than " +
                            gib(double(limit), 3) + " GiB without ending; reading it needs about " +
-                           std::to_string(int(kInputReadFactor)) + " times that, more than the " +
+                           measured(peak_factor, 2) + " times that, more than the " +
                            gib(double(have), 3) + of);
     }
     text.append(chunk.data(), std::size_t(got));
   }
   ::close(fd);
   return text;
+}
+
+void check_scene_parse_size(std::string_view text, const std::string& source, double max_memory_gib) {
+  const std::uint64_t need = scene_parse_bytes(text), have = memory_limit_bytes(max_memory_gib);
+  if (need > have)
+    throw SceneError(source, "",
+                     "reading this " + gib(double(text.size()), 3) + " GiB scene needs about " + gib(double(need), 3) +
+                         " GiB (the text, its JSON tree and the scene), more than the " + gib(double(have), 3) +
+                         (max_memory_gib > 0 ? " GiB of --max-memory" : " GiB available"));
 }
 
 void refuse_too_dense(const Scene& scene, const std::string& source) {

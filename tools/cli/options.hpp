@@ -120,17 +120,24 @@ std::uint64_t available_memory_bytes();
 // --max-memory in bytes if given (> 0), else available_memory_bytes().
 std::uint64_t memory_limit_bytes(double max_memory_gib);
 
-// Reading a scene file or a checkpoint peaks at about this many times its size
-// (the text and what is built from it: 865 MB for a 110 MB scene file).
-inline constexpr double kInputReadFactor = 8.0;
+// Reading an input peaks at least at this many times its size: a scene file holds
+// its text and a JSON tree at least as large (check_scene_parse_size then
+// estimates the real peak from the text), a checkpoint its bytes, the scene and
+// state decoded from them and the simulation's copy (measured: README, "Limits").
+inline constexpr double kSceneReadFactor = 2.0;
+inline constexpr double kCheckpointReadFactor = 3.0;
 // Reads a scene file or a checkpoint (`what`, for the messages) whole. Refused
-// with SceneError naming the path and the reason: a path that cannot be read (no such file, permission
-// denied, ...), a directory, anything but a regular file, a pipe or a character
-// device, a regular file whose size times kInputReadFactor exceeds the memory
-// limit (memory_limit_bytes), and a stream that gives more than that limit /
-// kInputReadFactor bytes (a pipe, /dev/zero): it is read in chunks and stopped
-// there, never read without end.
-std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib);
+// with SceneError naming the path and the reason: a path that cannot be read (no
+// such file, permission denied, ...), a directory, anything but a regular file, a
+// pipe or a character device, a regular file whose size times `peak_factor`
+// exceeds the memory limit (memory_limit_bytes), and a stream that gives more
+// than that limit / `peak_factor` bytes (a pipe, /dev/zero): it is read in chunks
+// and stopped there, never read without end.
+std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib,
+                            double peak_factor);
+// A scene text whose parse would peak above the memory limit (scene_parse_bytes)
+// is refused before it is parsed: SceneError naming `source`.
+void check_scene_parse_size(std::string_view text, const std::string& source, double max_memory_gib);
 // Whether `path` names something on disk (or something that exists but cannot be
 // examined): SCENE is then a file, not a preset name.
 bool names_a_file(const std::string& path);

@@ -1,5 +1,7 @@
 #include "cli/outputs.hpp"
 
+#include "cli/options.hpp"
+
 #include <fcntl.h>
 #include <unistd.h>
 #include <zlib.h>
@@ -48,17 +50,18 @@ CsvFile::CsvFile(const std::filesystem::path& path, std::string_view header) : p
   flush();  // a file that exists holds at least its header
 }
 
-CsvFile CsvFile::resume(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc) {
-  CsvFile f;
-  f.path_ = path;
-  f.fd_ = ::open(path.c_str(), O_RDWR | O_CLOEXEC);
-  if (f.fd_ < 0) fail_errno(path, "cannot reopen the file to continue it");
-  // The first `bytes` must be what the checkpoint saw.
+void CsvFile::verify_prefix(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) fail_errno(path, "cannot reopen the file to continue it");
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
   std::uint32_t c = crc_update(0, {});
   std::vector<char> chunk(1 << 20);
   std::uint64_t done = 0;
   while (done < bytes) {
-    const ssize_t n = ::read(f.fd_, chunk.data(), std::size_t(std::min<std::uint64_t>(chunk.size(), bytes - done)));
+    const ssize_t n = ::read(fd, chunk.data(), std::size_t(std::min<std::uint64_t>(chunk.size(), bytes - done)));
     if (n < 0 && errno == EINTR) continue;
     if (n < 0) fail_errno(path, "read failed");
     if (n == 0)
@@ -70,6 +73,13 @@ CsvFile CsvFile::resume(const std::filesystem::path& path, std::uint64_t bytes, 
   if (c != crc)
     throw std::runtime_error(path.string() + ": its first " + std::to_string(bytes) +
                              " bytes differ from the ones the checkpoint saw (changed since, or another run's)");
+}
+
+CsvFile CsvFile::reopen_at(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc) {
+  CsvFile f;
+  f.path_ = path;
+  f.fd_ = ::open(path.c_str(), O_RDWR | O_CLOEXEC);
+  if (f.fd_ < 0) fail_errno(path, "cannot reopen the file to continue it");
   if (::ftruncate(f.fd_, off_t(bytes)) != 0) fail_errno(path, "cannot cut back to the checkpoint");
   if (::lseek(f.fd_, off_t(bytes), SEEK_SET) < 0) fail_errno(path, "seek failed");
   f.bytes_ = bytes;
@@ -195,12 +205,17 @@ void write_trajectory_rows(CsvFile& f, const Particles& p, std::int64_t step, do
 }
 
 void write_final_csv(const std::filesystem::path& path, const Particles& p) {
-  std::filesystem::path tmp = path;
-  tmp += ".tmp";
-  CsvFile f(tmp, "id,x,y,vx,vy");
-  for (Index i : by_id(p)) particle_fields(f, p, i);
-  f.close(true);
-  std::filesystem::rename(tmp, path);
+  const std::filesystem::path tmp = temporary_path(path);
+  try {
+    CsvFile f(tmp, "id,x,y,vx,vy");
+    for (Index i : by_id(p)) particle_fields(f, p, i);
+    f.close(true);
+    std::filesystem::rename(tmp, path);
+  } catch (const std::exception& e) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw std::runtime_error(path.string() + ": cannot write the file (" + e.what() + ")");
+  }
   sync_directory(path.parent_path());
 }
 
@@ -224,31 +239,40 @@ std::string csv_quote(const std::string& s) {
   return q + "\"";
 }
 
-void write_file_atomically(const std::filesystem::path& path, std::string_view text, bool durable) {
-  std::filesystem::path tmp = path;
-  tmp += ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) fail_errno(path, "cannot create the file");
-  try {
-    write_all(fd, text, path);
-    if (durable && ::fsync(fd) != 0) fail_errno(path, "fsync failed");
-  } catch (...) {
-    ::close(fd);
-    std::filesystem::remove(tmp);
-    throw;
+namespace {
+// The nearest ancestor of `path` that exists must be a directory.
+void check_ancestors(const std::string& option, const std::filesystem::path& path, bool parent_must_exist) {
+  std::error_code ec;
+  const std::filesystem::path parent = std::filesystem::absolute(path, ec).parent_path();
+  for (std::filesystem::path p = parent;; p = p.parent_path()) {
+    const auto st = std::filesystem::status(p, ec);
+    if (std::filesystem::exists(st)) {
+      if (!std::filesystem::is_directory(st)) bad_option(option, p.string() + " is not a directory");
+      if (parent_must_exist && p != parent) bad_option(option, "the directory " + parent.string() + " does not exist");
+      return;
+    }
+    if (p == p.root_path() || p.empty()) return;
   }
-  if (::close(fd) != 0) fail_errno(path, "write failed");
-  std::filesystem::rename(tmp, path);
-  if (durable) sync_directory(path.parent_path());
+}
+}  // namespace
+
+void check_output_file(const std::string& option, const std::filesystem::path& path, bool parent_must_exist) {
+  check_ancestors(option, path, parent_must_exist);
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec))
+    bad_option(option, path.string() + " is a directory (give a file name)");
 }
 
-void sync_directory(const std::filesystem::path& dir) {
-  const std::filesystem::path d = dir.empty() ? "." : dir;
-  const int fd = ::open(d.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) fail_errno(d, "cannot open the directory");
-  const int r = ::fsync(fd);
-  ::close(fd);
-  if (r != 0) fail_errno(d, "fsync failed");
+void check_output_dir(const std::string& option, const std::filesystem::path& dir,
+                      const std::vector<std::string_view>& files) {
+  check_ancestors(option, dir, false);
+  std::error_code ec;
+  const auto st = std::filesystem::status(dir, ec);
+  if (!std::filesystem::exists(st)) return;
+  if (!std::filesystem::is_directory(st)) bad_option(option, dir.string() + " exists and is not a directory");
+  for (std::string_view f : files)
+    if (std::filesystem::is_directory(dir / f, ec))
+      bad_option(option, (dir / f).string() + " is a directory where psys writes a file");
 }
 
 }  // namespace psys::cli

@@ -5,11 +5,14 @@
 
 #include <chrono>
 #include <cstdint>
+#include <initializer_list>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
+#include <vector>
 
+#include "psys/atomic_file.hpp"
 #include "psys/forces.hpp"
 #include "psys/scene.hpp"
 
@@ -28,10 +31,13 @@ class CsvFile {
   CsvFile() = default;
   // Creates (truncates) `path` and writes the header.
   CsvFile(const std::filesystem::path& path, std::string_view header);
-  // Reopens a file this class wrote, for appending after its first `bytes` bytes,
-  // which must have CRC-32 `crc`; the rest is cut off. Throws std::runtime_error
-  // naming the file if it is shorter or its first bytes differ.
-  static CsvFile resume(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc);
+  // Checks, reading only, that a file this class wrote still begins with the
+  // `bytes` bytes of CRC-32 `crc` a checkpoint recorded. Throws std::runtime_error
+  // naming the file if it is missing, shorter or its first bytes differ.
+  static void verify_prefix(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc);
+  // Reopens such a file (verify_prefix first: this does not check again) for
+  // appending after its first `bytes` bytes; the rest is cut off.
+  static CsvFile reopen_at(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc);
   CsvFile(CsvFile&& o) noexcept;
   CsvFile& operator=(CsvFile&& o) noexcept;
   CsvFile(const CsvFile&) = delete;
@@ -78,11 +84,14 @@ std::string measured(double v, int digits = 6);
 // A CSV field, quoted if it holds a comma, a quote or a newline.
 std::string csv_quote(const std::string& s);
 
-// Writes `text` to `path` through a temporary file and a rename, so a reader never
-// sees half of it. With `durable`, the file and then its directory are fsynced
-// (checkpoints: the new file survives a crash of the machine, not only of psys).
-void write_file_atomically(const std::filesystem::path& path, std::string_view text, bool durable = false);
-// fsync of a directory, so that a rename in it is on disk.
-void sync_directory(const std::filesystem::path& dir);
+// Output paths that can be seen to be unusable before anything runs are bad
+// input (SceneError naming the option: exit 2, nothing written): something on
+// the way to them that is not a directory, a file output that is a directory.
+// `parent_must_exist`: the command does not create the file's directory.
+void check_output_file(const std::string& option, const std::filesystem::path& path, bool parent_must_exist = false);
+// A directory output: it is not something else, and none of `files` (the files the
+// command writes in it) is a directory.
+void check_output_dir(const std::string& option, const std::filesystem::path& dir,
+                      const std::vector<std::string_view>& files = {});
 
 }  // namespace psys::cli

@@ -1,6 +1,7 @@
 #include "cli/render.hpp"
 
 #include "cli/palette.hpp"
+#include "psys/atomic_file.hpp"
 
 #include <cairo.h>
 #include <fcntl.h>
@@ -481,15 +482,16 @@ void FrameRenderer::render_png(const Scene& scene, std::span<const Vec2> forces,
   cairo_surface_flush(surface.get());
   if (cairo_status(cr) != CAIRO_STATUS_SUCCESS)
     throw std::runtime_error("render: drawing failed: " + std::string(cairo_status_to_string(cairo_status(cr))));
-  std::filesystem::path tmp = png;
-  tmp += ".tmp";
+  const std::filesystem::path tmp = temporary_path(png);
   const cairo_status_t st = cairo_surface_write_to_png(surface.get(), tmp.c_str());
-  if (st != CAIRO_STATUS_SUCCESS) {
+  std::error_code ec;
+  if (st == CAIRO_STATUS_SUCCESS) std::filesystem::rename(tmp, png, ec);
+  if (st != CAIRO_STATUS_SUCCESS || ec) {
     std::error_code ignored;
     std::filesystem::remove(tmp, ignored);
-    throw std::runtime_error(png.string() + ": cannot write the PNG (" + cairo_status_to_string(st) + ")");
+    throw std::runtime_error(png.string() + ": cannot write the PNG (" +
+                             (ec ? ec.message() : std::string(cairo_status_to_string(st))) + ")");
   }
-  std::filesystem::rename(tmp, png);
 }
 
 std::filesystem::path frame_path(const std::filesystem::path& dir, std::int64_t frame) {

@@ -60,6 +60,10 @@ class StopOnSignals {
   }, old_term_{};
 };
 
+// The files psys run writes into --out.
+const std::vector<std::string_view> kRunFiles = {
+    "summary.json", "energy.csv", "trajectory.csv", "final.csv", "checkpoint.bin", "last_good.bin"};
+
 struct RunArgs {
   SceneArgs s;
   std::optional<std::string> integrator;  // none: the scene's, else the default (resolve_integrator)
@@ -112,7 +116,7 @@ IntegratorSource parse_integrator_source(const std::string& name) {
 // Reads and checks a checkpoint file whole (SceneError naming it otherwise),
 // limited as a scene file is (read_input_file).
 Checkpoint read_checkpoint_file(const std::string& path, double max_memory_gib) {
-  return decode_checkpoint(read_input_file(path, "checkpoint", max_memory_gib), path);
+  return decode_checkpoint(read_input_file(path, "checkpoint", max_memory_gib, kCheckpointReadFactor), path);
 }
 
 nlohmann::ordered_json energy_state_json(const EnergyBreakdown& e) {
@@ -168,8 +172,27 @@ OutputPlan plan_from_json(const nlohmann::json& j) {
   o.fps = j.at("fps").get<int>();
   o.show_forces = j.at("show_forces").get<bool>();
   if (!j.at("view").is_null()) o.view = j.at("view").get<std::array<double, 4>>();
-  if (o.every < 0 || o.energy_every < 0 || o.checkpoint_every < 0 || o.frame_every < 1 || o.fps < 1)
-    throw std::invalid_argument("output intervals out of range");
+  // As strictly as the command line that wrote them (a forged plan would divide by
+  // zero or run without end).
+  auto in_range = [](const char* field, std::int64_t v, std::int64_t lo, std::int64_t hi) {
+    if (v < lo || v > hi)
+      throw std::invalid_argument(std::string("outputs.") + field + " = " + std::to_string(v) + " is outside [" +
+                                  std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  };
+  in_range("every", o.every, 0, kMaxSteps);
+  in_range("energy_every", o.energy_every, 0, kMaxSteps);
+  in_range("checkpoint_every", o.checkpoint_every, 0, kMaxSteps);
+  in_range("frame_every", o.frame_every, 1, kMaxSteps);
+  in_range("fps", o.fps, 1, 240);
+  in_range("render_size[0]", o.render_w, 16, 16384);
+  in_range("render_size[1]", o.render_h, 16, 16384);
+  if (o.view && !(std::isfinite((*o.view)[0]) && std::isfinite((*o.view)[1]) && std::isfinite((*o.view)[2]) &&
+                  std::isfinite((*o.view)[3]) && (*o.view)[2] > (*o.view)[0] && (*o.view)[3] > (*o.view)[1]))
+    throw std::invalid_argument("outputs.view is not a finite box [x0, y0, x1, y1] with x1 > x0 and y1 > y0");
+  for (const std::string* path : {&o.vtk, &o.render, &o.video})
+    if (!path->empty() && !std::filesystem::path(*path).is_absolute())
+      throw std::invalid_argument("outputs: frame paths are absolute, got \"" + *path + "\"");
+  if (!o.video.empty() && o.render.empty()) throw std::invalid_argument("outputs.video without outputs.render");
   return o;
 }
 
@@ -193,6 +216,51 @@ std::optional<std::pair<std::uint64_t, std::uint32_t>> stream_from_json(const nl
 nlohmann::ordered_json stream_json(const CsvFile& f) {
   if (!f.is_open()) return nullptr;
   return {{"bytes", f.bytes()}, {"crc32", f.crc()}};
+}
+
+// The application data of a checkpoint checked against its own state (`step`,
+// the checkpoint's step): what a run at that step can have written.
+void check_resume_point(const ResumePoint& r, const OutputPlan& plan, std::int64_t end) {
+  auto fail = [](const std::string& what) { throw std::invalid_argument(what); };
+  if (end < 0 || end > kMaxSteps) fail("steps = " + std::to_string(end) + " is outside [0, 10^12]");
+  if (r.step > end)
+    fail("its step " + std::to_string(r.step) + " is beyond the end of its run (" + std::to_string(end) + " steps)");
+  if (r.trajectory_csv && plan.every < 1) fail("a trajectory stream with outputs.every = 0");
+  if (r.last_energy_step < 0 || r.last_energy_step > r.step || r.last_energy_row < 0 || r.last_energy_row > r.step)
+    fail("energy.last_step / last_row outside [0, " + std::to_string(r.step) + "]");
+  for (const EnergyBreakdown* e : {&r.e0, &r.e_last}) {
+    if (!std::isfinite(e->kinetic)) fail("an energy that is not finite");
+    for (double p : e->potential)
+      if (!std::isfinite(p)) fail("an energy that is not finite");
+  }
+  if (r.frames < 0 || r.frames > r.step + 1 || r.last_frame_step < -1 || r.last_frame_step > r.step ||
+      (r.frames == 0) != (r.last_frame_step == -1))
+    fail("frames.count / last_step do not fit its step " + std::to_string(r.step));
+  if (plan.vtk.empty() ? !r.vtk_times.empty() : std::int64_t(r.vtk_times.size()) != r.frames)
+    fail("frames.vtk_times does not list one time per ParaView frame");
+  for (std::size_t k = 0; k < r.vtk_times.size(); ++k)
+    if (!std::isfinite(r.vtk_times[k]) || (k > 0 && r.vtk_times[k] < r.vtk_times[k - 1]))
+      fail("frames.vtk_times is not finite and non-decreasing");
+  if (plan.vtk.empty() && plan.render.empty() && r.frames != 0) fail("frames counted without a frame output");
+}
+
+// Everything a resume into the checkpoint's own directory relies on, checked
+// before any file is touched (a refused resume changes nothing): the streamed
+// files still begin with what the checkpoint saw, and the frames it counted are
+// there.
+void verify_resume_outputs(const OutputPlan& plan, const ResumePoint& r) {
+  if (r.fresh_streams) return;
+  if (r.energy_csv) CsvFile::verify_prefix(plan.dir / "energy.csv", r.energy_csv->first, r.energy_csv->second);
+  if (r.trajectory_csv)
+    CsvFile::verify_prefix(plan.dir / "trajectory.csv", r.trajectory_csv->first, r.trajectory_csv->second);
+  for (std::int64_t k = 0; k < r.frames; ++k) {
+    std::error_code ec;
+    if (!plan.vtk.empty() && !std::filesystem::is_regular_file(plan.vtk / std::filesystem::path(VtkSeries::frame_file(std::size_t(k))), ec))
+      throw std::runtime_error(plan.vtk + ": ParaView frame " + std::to_string(k) + " of the checkpoint is missing");
+    if (!plan.render.empty() && !std::filesystem::is_regular_file(frame_path(plan.render, k), ec))
+      throw std::runtime_error(frame_path(plan.render, k).string() + ": rendered frame " + std::to_string(k) +
+                               " of the checkpoint is missing");
+  }
 }
 
 // A --resume run: the options that would change what is simulated or written
@@ -243,11 +311,12 @@ int run(const RunArgs& a) {
     if (a.render.empty()) bad_option("--video", "needs --render DIR (the frames it is made of)");
   }
   if (a.show_forces && a.render.empty()) bad_option("--show-forces", "needs --render DIR");
+  // Output paths that cannot work are refused now, not after the run.
   for (const auto& [option, path] : {std::pair{"--vtk", a.vtk}, std::pair{"--render", a.render}})
-    if (!path.empty() && std::filesystem::exists(path) && !std::filesystem::is_directory(path))
-      bad_option(option, path + " exists and is not a directory");
-  if (!a.trace.empty() && std::filesystem::is_directory(a.trace))
-    bad_option("--trace", a.trace + " is a directory (give a file name)");
+    if (!path.empty()) check_output_dir(option, path, {"series.pvd"});
+  if (!a.video.empty()) check_output_file("--video", a.video);
+  if (!a.trace.empty()) check_output_file("--trace", a.trace);
+  if (!a.out.empty()) check_output_dir("--out", a.out, kRunFiles);
   SimulationOptions opts = engine_options(a.engine);
   const std::optional<IntegratorKind> requested = requested_integrator("--integrator", a.integrator);
 
@@ -281,6 +350,7 @@ int run(const RunArgs& a) {
       r.frames = fr.at("count").get<std::int64_t>();
       r.last_frame_step = fr.at("last_step").get<std::int64_t>();
       r.vtk_times = fr.at("vtk_times").get<std::vector<double>>();
+      check_resume_point(r, plan, steps);
     } catch (const std::exception& e) {
       throw SceneError(a.resume, "application", std::string("not a psys run checkpoint: ") + e.what());
     }
@@ -336,6 +406,20 @@ int run(const RunArgs& a) {
   if (a.steps) steps = *a.steps;
   if (a.duration) steps = duration_steps("--duration", *a.duration, h);
   if (!resuming && !a.steps && !a.duration) steps = 1000;
+  if (resume && steps < resume->step)
+    bad_option(a.steps ? "--steps" : "--duration",
+               std::to_string(steps) + " steps end before the checkpoint's step " + std::to_string(resume->step) +
+                   " (they count from step 0, not from the checkpoint)");
+  if (resume) {
+    // A resume is refused before it changes anything: where it writes, and what it
+    // continues, are checked first.
+    check_output_dir(a.out.empty() ? "--resume" : "--out", plan.dir, kRunFiles);
+    try {
+      verify_resume_outputs(plan, *resume);
+    } catch (const std::runtime_error& e) {
+      throw SceneError(a.resume, "", std::string("cannot continue its outputs: ") + e.what());
+    }
+  }
   check_run_size(scene, opts.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.s.scene);
   if (!resuming)
     plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
@@ -400,10 +484,10 @@ int run(const RunArgs& a) {
       std::filesystem::create_directories(dir);
       if (resume && !resume->fresh_streams) {
         if (resume->energy_csv)
-          energy_csv = CsvFile::resume(dir / "energy.csv", resume->energy_csv->first, resume->energy_csv->second);
+          energy_csv = CsvFile::reopen_at(dir / "energy.csv", resume->energy_csv->first, resume->energy_csv->second);
         if (resume->trajectory_csv)
-          trajectory_csv =
-              CsvFile::resume(dir / "trajectory.csv", resume->trajectory_csv->first, resume->trajectory_csv->second);
+          trajectory_csv = CsvFile::reopen_at(dir / "trajectory.csv", resume->trajectory_csv->first,
+                                              resume->trajectory_csv->second);
       } else {
         energy_csv = CsvFile(dir / "energy.csv", "step,time,kinetic,potential,total");
         if (plan.every > 0) trajectory_csv = CsvFile(dir / "trajectory.csv", "step,time,id,x,y,vx,vy");

@@ -153,7 +153,7 @@ int scale(const ScaleArgs& a) {
   }
   const std::filesystem::path out =
       a.out.empty() ? std::filesystem::path("out") / ("scale-" + a.scene + ".csv") : std::filesystem::path(a.out);
-  if (std::filesystem::is_directory(out)) bad_option("--out", out.string() + " is a directory");
+  check_output_file("--out", out);
   std::error_code made;
   if (out.has_parent_path()) std::filesystem::create_directories(out.parent_path(), made);
   if (made) bad_option("--out", "cannot create the directory of " + out.string() + ": " + made.message());

@@ -3,13 +3,15 @@
 #include <optional>
 
 #include "cli/commands.hpp"
+#include "cli/options.hpp"
+#include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/presets.hpp"
 
 namespace psys::cli {
 
 namespace {
-struct SceneArgs {
+struct SceneCommandArgs {
   std::string name;
   std::string out;
   bool list = false;
@@ -18,7 +20,7 @@ struct SceneArgs {
 }  // namespace
 
 Command add_scene_command(CLI::App& app) {
-  auto args = std::make_shared<SceneArgs>();
+  auto args = std::make_shared<SceneCommandArgs>();
   CLI::App* sub = app.add_subcommand("scene", "Write a preset as a scene file (or list the presets)");
   sub->add_option("NAME", args->name, "Preset name");
   sub->add_option("-o,--output", args->out, "Scene file to write (default: standard output)");
@@ -39,7 +41,12 @@ Command add_scene_command(CLI::App& app) {
     if (args->out.empty()) {
       std::cout << scene_to_json(*scene);
     } else {
-      save_scene_file(*scene, args->out);
+      check_output_file("-o", args->out, true);
+      try {
+        save_scene_file(*scene, args->out);
+      } catch (const std::runtime_error& e) {
+        throw SceneError("-o", "", e.what());  // found only while writing (no space, no permission)
+      }
     }
     return kOk;
   };

@@ -13,10 +13,12 @@ Scene load_scene_argument(const std::string& arg, const ParameterOverrides& over
                           double max_memory_gib) {
   if (names_a_file(arg)) {
     if (options.n) throw SceneError("--n", "", "sizes a preset, not a scene file (" + arg + ")");
-    // Parsing holds the text and its JSON tree: about 8 times the file at its
-    // peak (a 110 MB jelly of 200k particles peaks at 865 MB); read_input_file
-    // refuses what would not fit, and reads a pipe or a device only that far.
-    return scene_from_json(read_input_file(arg, "scene file", max_memory_gib), arg, overrides);
+    // read_input_file refuses a file whose text alone would not fit, and reads a
+    // pipe or a device only that far; check_scene_parse_size what its parse
+    // would need (the text, its JSON tree, the scene).
+    const std::string text = read_input_file(arg, "scene file", max_memory_gib, kSceneReadFactor);
+    check_scene_parse_size(text, arg, max_memory_gib);
+    return scene_from_json(text, arg, overrides);
   }
   std::optional<Scene> preset;
   try {
@@ -26,7 +28,9 @@ Scene load_scene_argument(const std::string& arg, const ParameterOverrides& over
   }
   if (preset) {
     if (overrides.empty()) return *preset;
-    return scene_from_json(scene_to_json(*preset), "preset " + arg, overrides);
+    const std::string text = scene_to_json(*preset);
+    check_scene_parse_size(text, "preset " + arg, max_memory_gib);
+    return scene_from_json(text, "preset " + arg, overrides);
   }
   std::string names;
   for (const auto& p : presets()) names += (names.empty() ? "" : ", ") + std::string(p.name);

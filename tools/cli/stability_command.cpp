@@ -88,8 +88,7 @@ int stability(const StabilityArgs& a) {
   }
   const std::filesystem::path dir =
       a.out.empty() ? std::filesystem::path("out") / ("stability-" + scene.name) : std::filesystem::path(a.out);
-  if (std::filesystem::exists(dir) && !std::filesystem::is_directory(dir))
-    bad_option("--out", dir.string() + " exists and is not a directory");
+  check_output_dir("--out", dir, {"stability.csv", "energy.csv"});
 
   StabilityCriterion c;
   c.duration = a.duration;

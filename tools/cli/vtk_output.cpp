@@ -13,6 +13,8 @@
 #include <string_view>
 #include <system_error>
 
+#include "psys/atomic_file.hpp"
+
 namespace psys::cli {
 
 namespace fs = std::filesystem;
@@ -24,105 +26,21 @@ static_assert(std::endian::native == std::endian::little || std::endian::native 
 // Raw data go out in memory order; the header says which order that is.
 constexpr std::string_view kByteOrder = std::endian::native == std::endian::little ? "LittleEndian" : "BigEndian";
 
-// Large enough that write() calls cost nothing next to the copying, small enough
-// to stay in cache while it is filled.
-constexpr std::size_t kBufferBytes = std::size_t{1} << 22;
-
-std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
-
-// A file written through a temporary (path + ".tmp") and renamed into place by
-// commit(); destroyed without commit() it removes the temporary. Bytes collect in
-// `buffer` and go out in large write() calls; large contiguous arrays go straight
-// from their memory.
-class AtomicFile {
- public:
-  AtomicFile(fs::path path, std::vector<char>& buffer) : path_(std::move(path)), buf_(buffer) {
-    tmp_ = path_;
-    tmp_ += ".tmp";
-    fd_ = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
-    if (fd_ < 0) fail("cannot create " + tmp_.string(), errno);
-    if (buf_.size() < kBufferBytes) buf_.resize(kBufferBytes);
-  }
-  ~AtomicFile() {
-    if (fd_ >= 0) ::close(fd_);
-    if (!committed_) ::unlink(tmp_.c_str());
-  }
-  AtomicFile(const AtomicFile&) = delete;
-  AtomicFile& operator=(const AtomicFile&) = delete;
-
-  void put(const void* data, std::size_t n) {
-    if (n <= buf_.size() - used_) {
-      if (n) std::memcpy(buf_.data() + used_, data, n);
-      used_ += n;
-      return;
+// Appends make(0), ..., make(n - 1), each a T, straight into the file's buffer.
+template <class T, class Make>
+void put_each(AtomicFile& f, std::size_t n, Make make) {
+  constexpr std::size_t kChunk = std::size_t{1} << 14;  // items formatted per reserve()
+  for (std::size_t i = 0; i < n;) {
+    const std::size_t m = std::min(n - i, kChunk);
+    char* out = f.reserve(m * sizeof(T));
+    for (std::size_t k = 0; k < m; ++k, out += sizeof(T)) {
+      const T item = make(i + k);
+      std::memcpy(out, &item, sizeof(T));
     }
-    flush();
-    if (n < buf_.size() / 2) return put(data, n);
-    write_all(static_cast<const char*>(data), n);
-    written_ += n;
+    f.advance(m * sizeof(T));
+    i += m;
   }
-  void put(std::string_view s) { put(s.data(), s.size()); }
-  template <class T>
-  void put_value(const T& v) {
-    put(&v, sizeof v);
-  }
-
-  // Appends make(0), ..., make(n - 1), each a T, straight into the buffer.
-  template <class T, class Make>
-  void put_each(std::size_t n, Make make) {
-    static_assert(sizeof(T) <= kBufferBytes);
-    for (std::size_t i = 0; i < n;) {
-      if (buf_.size() - used_ < sizeof(T)) flush();
-      const std::size_t m = std::min(n - i, (buf_.size() - used_) / sizeof(T));
-      char* out = buf_.data() + used_;
-      for (std::size_t k = 0; k < m; ++k, out += sizeof(T)) {
-        const T item = make(i + k);
-        std::memcpy(out, &item, sizeof(T));
-      }
-      used_ += m * sizeof(T);
-      i += m;
-    }
-  }
-
-  std::uint64_t size() const { return written_ + used_; }
-
-  void commit() {
-    flush();
-    const int fd = fd_;
-    fd_ = -1;
-    if (::close(fd) != 0) fail("cannot write " + tmp_.string(), errno);
-    std::error_code ec;
-    fs::rename(tmp_, path_, ec);
-    if (ec) throw std::runtime_error(path_.string() + ": cannot replace the file (" + ec.message() + ")");
-    committed_ = true;
-  }
-
- private:
-  void flush() {
-    write_all(buf_.data(), used_);
-    written_ += used_;
-    used_ = 0;
-  }
-  void write_all(const char* p, std::size_t n) {
-    while (n > 0) {
-      const ssize_t w = ::write(fd_, p, n);
-      if (w < 0 && errno == EINTR) continue;
-      if (w <= 0) fail("cannot write " + tmp_.string(), w < 0 ? errno : EIO);
-      p += w;
-      n -= static_cast<std::size_t>(w);
-    }
-  }
-  [[noreturn]] void fail(const std::string& what, int err) const {
-    throw std::runtime_error(path_.string() + ": " + what + " (" + errno_text(err) + ")");
-  }
-
-  fs::path path_, tmp_;
-  std::vector<char>& buf_;
-  int fd_ = -1;
-  std::size_t used_ = 0;
-  std::uint64_t written_ = 0;
-  bool committed_ = false;
-};
+}
 
 // One DataArray of the appended section. Its block is a UInt64 byte count followed
 // by the values; `offset` counts from the byte after the section's '_'.
@@ -173,8 +91,8 @@ void check_sizes(const Scene& scene, std::span<const Vec2> forces) {
                                 " particles");
 }
 
-void write_vtp(const fs::path& path, const Scene& scene, std::span<const Vec2> forces, std::int64_t step, double time,
-               std::vector<char>& buffer) {
+void write_frame_file(const fs::path& path, const Scene& scene, std::span<const Vec2> forces, std::int64_t step,
+                      double time) {
   check_sizes(scene, forces);
   const Particles& p = scene.particles;
   const std::uint64_t n = p.x.size();
@@ -248,7 +166,7 @@ void write_vtp(const fs::path& path, const Scene& scene, std::span<const Vec2> f
   }
   xml += "    </Piece>\n  </PolyData>\n  <AppendedData encoding=\"raw\">\n   _";
 
-  AtomicFile f(path, buffer);
+  AtomicFile f(path);
   f.put(xml);
   const std::uint64_t data_start = f.size();
   auto header = [&](std::size_t k) { f.put_value<std::uint64_t>(b[k].bytes()); };
@@ -259,10 +177,10 @@ void write_vtp(const fs::path& path, const Scene& scene, std::span<const Vec2> f
   header(kStep);
   f.put_value(step);
   header(kVelocity);
-  f.put_each<Xyz>(n, xyz(p.v));
+  put_each<Xyz>(f, n, xyz(p.v));
   if (with_forces) {
     header(kForce);
-    f.put_each<Xyz>(n, xyz(forces));
+    put_each<Xyz>(f, n, xyz(forces));
   }
   header(kMass);
   f.put(p.mass.data(), n * sizeof(double));
@@ -271,30 +189,30 @@ void write_vtp(const fs::path& path, const Scene& scene, std::span<const Vec2> f
   header(kLocked);
   f.put(p.locked.data(), n);
   header(kId);
-  f.put_each<std::int64_t>(n, [&](std::size_t i) { return std::int64_t{p.id[i]}; });
+  put_each<std::int64_t>(f, n, [&](std::size_t i) { return std::int64_t{p.id[i]}; });
   header(kPoints);
-  f.put_each<Xyz>(n, xyz(p.x));
+  put_each<Xyz>(f, n, xyz(p.x));
 
   header(kVertConn);
-  f.put_each<std::int64_t>(n, [](std::size_t i) { return std::int64_t(i); });
+  put_each<std::int64_t>(f, n, [](std::size_t i) { return std::int64_t(i); });
   header(kVertOff);
-  f.put_each<std::int64_t>(n, [](std::size_t i) { return std::int64_t(i + 1); });
+  put_each<std::int64_t>(f, n, [](std::size_t i) { return std::int64_t(i + 1); });
   header(kLineConn);
   const auto& ij = scene.springs.ij;
-  f.put_each<std::array<std::int64_t, 2>>(springs, [&](std::size_t s) {
+  put_each<std::array<std::int64_t, 2>>(f, springs, [&](std::size_t s) {
     return std::array<std::int64_t, 2>{ij[s][0], ij[s][1]};
   });
   header(kLineOff);
-  f.put_each<std::int64_t>(springs, [](std::size_t s) { return std::int64_t(2 * (s + 1)); });
+  put_each<std::int64_t>(f, springs, [](std::size_t s) { return std::int64_t(2 * (s + 1)); });
   header(kStripConn);
   header(kStripOff);
   header(kPolyConn);
   const auto& ijk = scene.triangles.ijk;
-  f.put_each<std::array<std::int64_t, 3>>(triangles, [&](std::size_t t) {
+  put_each<std::array<std::int64_t, 3>>(f, triangles, [&](std::size_t t) {
     return std::array<std::int64_t, 3>{ijk[t][0], ijk[t][1], ijk[t][2]};
   });
   header(kPolyOff);
-  f.put_each<std::int64_t>(triangles, [](std::size_t t) { return std::int64_t(3 * (t + 1)); });
+  put_each<std::int64_t>(f, triangles, [](std::size_t t) { return std::int64_t(3 * (t + 1)); });
 
   // The offsets in the XML were computed from the same counts; a mismatch here
   // would make every later array unreadable, so refuse to publish the file.
@@ -307,8 +225,7 @@ void write_vtp(const fs::path& path, const Scene& scene, std::span<const Vec2> f
 }  // namespace
 
 void write_vtp(const fs::path& path, const Scene& scene, std::span<const Vec2> forces, std::int64_t step, double time) {
-  std::vector<char> buffer;
-  write_vtp(path, scene, forces, step, time, buffer);
+  write_frame_file(path, scene, forces, step, time);
 }
 
 VtkSeries::VtkSeries(fs::path dir, std::string collection) : dir_(std::move(dir)) {
@@ -335,7 +252,7 @@ std::string VtkSeries::frame_file(std::size_t k) {
 
 void VtkSeries::write_frame(const Scene& scene, std::span<const Vec2> forces, std::int64_t step, double time) {
   // The frame is in place before the collection names it.
-  write_vtp(dir_ / frame_file(frames_), scene, forces, step, time, buffer_);
+  write_frame_file(dir_ / frame_file(frames_), scene, forces, step, time);
   const std::string line = entry(frames_, time);
   entries_ += line;
   try {
@@ -363,7 +280,7 @@ void VtkSeries::continue_after(std::span<const double> times) {
 // Rewritten whole each frame (a few dozen bytes per frame) so that it is a valid
 // collection at every moment, even if the run is killed.
 void VtkSeries::write_collection() {
-  AtomicFile f(collection_path(), buffer_);
+  AtomicFile f(collection_path());
   f.put("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"");
   f.put(kByteOrder);
   f.put("\">\n  <Collection>\n");

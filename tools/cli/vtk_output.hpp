@@ -64,7 +64,6 @@ class VtkSeries {
   std::string collection_file_;  // "<collection>.pvd"
   std::string entries_;          // the collection's DataSet lines so far
   std::size_t frames_ = 0;
-  std::vector<char> buffer_;  // write buffer, kept between frames
 };
 
 // Writes one frame as a .vtp file at `path` (atomically), as VtkSeries does.

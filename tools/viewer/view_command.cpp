@@ -43,14 +43,10 @@ int view(const ViewArgs& a) {
     bad_option("--speed", "must be 0 (as fast as possible) or in [0.001, 1000] simulated seconds per second");
   if (!(a.fps >= 1 && a.fps <= 1000)) bad_option("--max-fps", "must be in [1, 1000]");
   const auto [width, height] = parse_size("--size", a.size, 480, 320);
-  if (!a.out.empty() && std::filesystem::exists(a.out) && !std::filesystem::is_directory(a.out))
-    bad_option("--out", a.out + " exists and is not a directory");
+  if (!a.out.empty()) check_output_dir("--out", a.out, {"final.csv", "view.json"});
   if (!a.screenshot.empty()) {
     const std::filesystem::path shot = a.screenshot;
-    if (std::filesystem::is_directory(shot))
-      bad_option("--screenshot", a.screenshot + " is a directory (give a file name)");
-    if (shot.has_parent_path() && !std::filesystem::is_directory(shot.parent_path()))
-      bad_option("--screenshot", "the directory of " + a.screenshot + " does not exist");
+    check_output_file("--screenshot", shot, true);
   }
   SimulationOptions opts = engine_options(a.engine);
   opts.threads = a.threads;

@@ -49,6 +49,12 @@ using ParameterOverrides = std::vector<std::pair<std::string, double>>;
 // are read, so they also change the per-element values left at their defaults.
 Scene scene_from_json(std::string_view text, const std::string& source, const ParameterOverrides& overrides = {});
 Scene load_scene_file(const std::filesystem::path& path, const ParameterOverrides& overrides = {});
+// The memory scene_from_json(text) peaks at, in bytes, at least: the text, the
+// JSON tree parsed from it and the scene built from that, estimated by counting
+// the document's values and containers in one pass over the text (without
+// parsing it), so that a caller can refuse a file before reading it costs that.
+// Malformed text gets an estimate too (its parse then fails).
+std::uint64_t scene_parse_bytes(std::string_view text);
 
 // Writes a scene that scene_from_json reads back to the same simulation.
 // Per-element values equal to the scene-wide default are left out.
