@@ -230,6 +230,10 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
       {"drag_springs.particle[0]: not a particle", [](Checkpoint& c) { c.scene.drags.particle[0] = 12; }},
       {"drag_springs.path[0]: no keyframes", [](Checkpoint& c) { c.scene.drags.path[0].clear(); }},
       {"drag_springs.path[0]: keyframe 1", [](Checkpoint& c) { c.scene.drags.path[0][1].t = -5.0; }},
+      // As a scene file: times increase strictly, and a scene has a particle.
+      {"drag_springs.path[0]: keyframe 1",
+       [](Checkpoint& c) { c.scene.drags.path[0][1].t = c.scene.drags.path[0][0].t; }},
+      {"particles: empty", [](Checkpoint& c) { c.scene.particles = Particles{}; }},
       {"options: newton iterations below 1", [](Checkpoint& c) { c.options.implicit.newton_iterations = 0; }},
       {"state: step counters out of order", [](Checkpoint& c) { c.state.clock_base_step = c.state.steps + 1; }},
       {"integrator_state: array 1 has 5 entries for 12",

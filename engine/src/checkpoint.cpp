@@ -206,6 +206,7 @@ Scene read_scene(Reader& r) {
   r.section("particles");
   p.x = r.array<Vec2>();
   const auto n = std::int64_t(p.x.size());
+  if (n == 0) r.fail("empty (a scene needs at least one particle)");  // as scene files
   if (n > std::numeric_limits<Index>::max()) r.fail("more particles than an index can hold");
   p.v = r.array<Vec2>(n), p.mass = r.array<double>(n), p.inv_mass = r.array<double>(n);
   p.radius = r.array<double>(n), p.locked = r.array<std::uint8_t>(n), p.id = r.array<Index>(n);
@@ -280,8 +281,8 @@ Scene read_scene(Reader& r) {
     auto& path = s.drags.path[std::size_t(k)] = r.array<Keyframe>();
     if (path.empty()) r.fail("no keyframes");
     for (std::size_t i = 0; i < path.size(); ++i)
-      if (!finite(path[i].t) || !finite(path[i].y) || (i > 0 && path[i].t < path[i - 1].t))
-        r.fail("keyframe " + std::to_string(i) + " is not finite or out of time order");
+      if (!finite(path[i].t) || !finite(path[i].y) || (i > 0 && path[i].t <= path[i - 1].t))
+        r.fail("keyframe " + std::to_string(i) + " is not finite or its time does not increase strictly (as scene files)");
   }
   return s;
 }
