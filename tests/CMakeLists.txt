@@ -76,3 +76,8 @@ if(TARGET psys)
   # Serial: X servers, a software renderer and a paced simulation want the CPUs to themselves.
   gtest_discover_tests(psys_viewer_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE)
 endif()
+
+# The documentation: every relative link in README.md, docs/ and
+# bench/results/README.md resolves (files and headings), and nothing points
+# outside the repository.
+add_test(NAME Docs.LinksResolve COMMAND python3 ${PROJECT_SOURCE_DIR}/tools/check_docs_links.py ${PROJECT_SOURCE_DIR})
