@@ -30,6 +30,17 @@ if(PSYS_BUILD_TOOLS)
   add_subdirectory(tools)
 endif()
 
+# The Python module (python/, `import psys`): built when pybind11 and Python 3's
+# headers are found, never in the sanitizer builds (the interpreter and NumPy are
+# not instrumented). python/CMakeLists.txt sets PSYS_PYTHON_MODULE_BUILT.
+option(PSYS_BUILD_PYTHON "Build the Python module psys when pybind11 and Python 3 are found" ${PSYS_IS_TOP_LEVEL})
+set(PSYS_PYTHON_MODULE_BUILT OFF)
+if(PSYS_BUILD_PYTHON AND PSYS_SANITIZE)
+  message(STATUS "psys: the Python module is not built with PSYS_SANITIZE (${PSYS_SANITIZE})")
+elseif(PSYS_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
+
 if(PSYS_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -155,11 +155,12 @@ double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2);
 void permute_particles(Scene& scene, std::span<const Index> new_to_old);
 
 // v[k] = old v[new_to_old[k]] (per-particle state kept outside the scene).
+// In place: v keeps its buffer, so that views of it (the Python module's sim.x,
+// sim.v) stay valid across a reorder; the old values go through a copy.
 template <class T>
 void permute(std::vector<T>& v, std::span<const Index> new_to_old) {
   if (v.size() != new_to_old.size()) return;
-  std::vector<T> old(std::move(v));
-  v.resize(old.size());
+  const std::vector<T> old(v);
   for (std::size_t k = 0; k < new_to_old.size(); ++k) v[k] = old[new_to_old[k]];
 }
 

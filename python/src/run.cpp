@@ -1,0 +1,430 @@
+// psys._run and psys._scale: `psys run` and `psys scale` without their files.
+//
+// Both drive the engine exactly as tools/cli/run_command.cpp and
+// scale_command.cpp do: the same checks in the same order (the command line's
+// own functions, so the same messages), the same scene loading, the same step
+// loop with the energy measured at the same steps as energy.csv, and the same
+// summary fields (summary.json's, built here as there: a change to one wants the
+// other; tests/python/test_run.py compares the two, field names and values, bit
+// for bit). What only concerns files (--out, --every, --vtk, --render,
+// --checkpoint-every, --resume, --trace) is not here: psys.Simulation has
+// checkpoint() and psys.resume().
+#include <pybind11/stl.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+
+#include "bindings.hpp"
+#include "cli/options.hpp"
+#include "cli/outputs.hpp"
+#include "cli/profile_report.hpp"
+#include "cli/scene_source.hpp"
+#include "psys/presets.hpp"
+
+namespace psys::python {
+
+namespace {
+
+// The keyword options of one call, taken out one by one; what is left is a TypeError.
+class Options {
+ public:
+  Options(py::dict d, std::string function) : d_(std::move(d)), function_(std::move(function)) {}
+  bool has(const char* k) const { return d_.contains(k) && !d_[k].is_none(); }
+  template <class T>
+  std::optional<T> take(const char* k) {
+    if (!d_.contains(k)) return std::nullopt;
+    py::object v = d_[k];
+    PyDict_DelItemString(d_.ptr(), k);
+    if (v.is_none()) return std::nullopt;
+    try {
+      return v.cast<T>();
+    } catch (const py::cast_error&) {
+      throw py::type_error(function_ + "(): " + k + "=" + std::string(py::repr(v)) + " has the wrong type");
+    }
+  }
+  py::object take_object(const char* k) {
+    if (!d_.contains(k)) return py::none();
+    py::object v = d_[k];
+    PyDict_DelItemString(d_.ptr(), k);
+    return v;
+  }
+  void finish() const {
+    for (const auto& [k, v] : d_)
+      throw py::type_error(function_ + "() got an unexpected keyword argument '" + std::string(py::str(k)) + "'");
+  }
+
+ private:
+  py::dict d_;
+  std::string function_;
+};
+
+// "on"/"off" or a bool, as the string the command line would have been given.
+std::string on_off_text(const py::object& v) {
+  if (v.is_none()) return "";
+  if (py::isinstance<py::bool_>(v)) return v.cast<bool>() ? "on" : "off";
+  return py::str(v);
+}
+
+// An int, a list of them or the command line's "a,b,c": the comma-separated text.
+std::string list_text(const py::object& v) {
+  if (py::isinstance<py::str>(v)) return v.cast<std::string>();
+  if (py::isinstance<py::int_>(v) || py::isinstance<py::float_>(v)) return py::str(v);
+  std::string text;
+  for (const auto& e : v) text += (text.empty() ? "" : ",") + std::string(py::str(e));
+  return text;
+}
+
+cli::EngineArgs engine_args(Options& o) {
+  cli::EngineArgs a;
+  if (auto v = o.take<bool>("pin_threads")) a.pin_threads = *v;
+  if (auto v = o.take<int>("reorder_every")) a.reorder_every = *v;
+  if (auto v = o.take<std::size_t>("grain")) a.grain = *v;
+  if (auto v = o.take<std::size_t>("serial_below")) a.serial_below = *v;
+  if (auto v = o.take<std::string>("preconditioner")) a.preconditioner = *v;
+  if (auto v = o.take<int>("newton")) a.newton = *v;
+  if (auto v = o.take<std::string>("matrix_precision")) a.matrix_precision = *v;
+  if (auto v = o.take<std::string>("warm_start")) a.warm_start = *v;
+  if (auto v = o.take<bool>("require_convergence")) a.require_convergence = *v;
+  if (auto v = o.take<double>("max_memory")) a.max_memory_gib = *v;
+  return a;
+}
+
+// Steps of a loop without the GIL, taking it back every so often for Ctrl-C
+// (KeyboardInterrupt, no result).
+constexpr std::int64_t kSignalCheck = 1024;
+void check_signals_every(std::int64_t k) {
+  if (k % kSignalCheck != 0) return;
+  py::gil_scoped_acquire acquire;
+  if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+}
+
+py::tuple run(const py::object& scene_arg, py::kwargs kw) {
+  Options o(py::dict(kw), "run");
+  const std::optional<std::string> integrator = o.take<std::string>("integrator");
+  const std::optional<double> dt = o.take<double>("dt");
+  const std::optional<std::int64_t> steps_opt = o.take<std::int64_t>("steps");
+  const std::optional<double> duration = o.take<double>("duration");
+  const std::optional<Index> n = o.take<Index>("n");
+  const int threads = o.take<int>("threads").value_or(0);
+  const py::object set = o.take_object("set");
+  const py::object external = o.take_object("external"), collisions = o.take_object("collisions"),
+                   area = o.take_object("area"), repulsion = o.take_object("repulsion");
+  const std::int64_t energy_every = o.take<std::int64_t>("energy_every").value_or(1);
+  const bool profile = o.take<bool>("profile").value_or(false);
+  const cli::EngineArgs engine = engine_args(o);
+  o.finish();
+
+  // Options first, as psys run checks them.
+  if (steps_opt && duration) cli::bad_option("--duration", "excludes --steps");
+  cli::check_dt_option(dt);
+  if (steps_opt) cli::check_int_option("--steps", *steps_opt, 0, cli::kMaxSteps);
+  if (duration && !(std::isfinite(*duration) && *duration >= 0))
+    cli::bad_option("--duration", "must be a non-negative finite number");
+  cli::check_threads_option("--threads", threads);
+  cli::check_int_option("--energy-every", energy_every, 0, cli::kMaxSteps, "0: first and last step only");
+  SimulationOptions opts = cli::engine_options(engine);
+  const std::optional<IntegratorKind> requested = cli::requested_integrator("--integrator", integrator);
+
+  // The scene: a preset name or a path (load_scene_args), or a Scene.
+  Scene scene;
+  std::string source;
+  cli::SceneArgs sa;
+  sa.n = n;
+  sa.dt = dt;
+  sa.external = external.is_none() ? "" : std::string(py::str(external));
+  sa.collisions = collisions.is_none() ? "" : std::string(py::str(collisions));
+  sa.area = on_off_text(area);
+  sa.repulsion = on_off_text(repulsion);
+  const ParameterOverrides overrides = parse_overrides(set);
+  if (py::isinstance<Scene>(scene_arg)) {
+    scene = scene_arg.cast<Scene>();
+    source = scene.name;
+    if (n) throw SceneError("--n", "", "sizes a preset, not a Scene (" + scene.name + ")");
+    ParameterOverrides all = overrides;
+    if (dt) all.emplace_back("time_step", *dt);
+    if (!all.empty()) {
+      std::string name = scene.name;
+      scene = scene_from_json(scene_to_json(scene), source, all);
+      scene.name = name;
+    }
+    if (!sa.external.empty()) set_toggle(scene.toggles, "external", py::str(sa.external));
+    if (!sa.collisions.empty()) set_toggle(scene.toggles, "collisions", py::str(sa.collisions));
+    if (!sa.area.empty()) set_toggle(scene.toggles, "area", py::str(sa.area));
+    if (!sa.repulsion.empty()) set_toggle(scene.toggles, "repulsion", py::str(sa.repulsion));
+  } else {
+    sa.scene = py::str(scene_arg);  // a str or a pathlib.Path
+    source = sa.scene;
+    if (sa.scene.empty()) cli::bad_option("SCENE", "empty value (give a value, or leave the option out)");
+    // load_scene_args, with the overrides already parsed (exact doubles, no text round trip).
+    ParameterOverrides all = overrides;
+    if (sa.dt) all.emplace_back("time_step", *sa.dt);
+    scene = cli::load_scene_argument(sa.scene, all, PresetOptions{sa.n}, engine.max_memory_gib);
+    if (!sa.external.empty()) set_toggle(scene.toggles, "external", py::str(sa.external));
+    if (!sa.collisions.empty()) set_toggle(scene.toggles, "collisions", py::str(sa.collisions));
+    if (!sa.area.empty()) set_toggle(scene.toggles, "area", py::str(sa.area));
+    if (!sa.repulsion.empty()) set_toggle(scene.toggles, "repulsion", py::str(sa.repulsion));
+  }
+  const IntegratorChoice choice = resolve_integrator(requested, scene);
+  opts.integrator = choice.kind;
+  const double h = scene.params.time_step;
+  std::int64_t steps = 1000;
+  if (steps_opt) steps = *steps_opt;
+  if (duration) steps = cli::duration_steps("--duration", *duration, h);
+  cli::check_run_size(scene, opts.integrator, steps, engine.max_memory_gib, source);
+  opts.threads = threads;
+
+  Simulation sim(std::move(scene), opts);
+  const Scene& sc = sim.scene();
+  EnergyBreakdown e0;
+  try {
+    e0 = sim.energy();
+  } catch (const TooManyPairs& e) {
+    throw SceneError(source, "", e.what());
+  }
+
+  // energy.csv's rows: step 0, every energy_every steps, the last step.
+  std::vector<double> rows;  // step, time, kinetic, potential, total
+  auto add_row = [&](std::int64_t k, double t, const EnergyBreakdown& e) {
+    rows.insert(rows.end(), {double(k), t, e.kinetic, e.potential_total(), e.total()});
+  };
+  add_row(0, 0.0, e0);
+  std::optional<Profiler> profiler;
+  if (profile) profiler.emplace(false);
+  sim.set_profiler(profiler ? &*profiler : nullptr);
+  EnergyBreakdown e_last = e0;
+  std::int64_t last_energy_step = 0, last_energy_row = 0;
+  std::optional<BlowUp> energy_failure;
+  auto measure_energy = [&] {
+    try {
+      e_last = sim.energy();
+      last_energy_step = sim.steps_taken();
+      return true;
+    } catch (const TooManyPairs& e) {
+      energy_failure = BlowUp{sim.steps_taken(), sim.time(), -1, -1, e.what(), std::nullopt, 0.0};
+      return false;
+    }
+  };
+  const auto start = std::chrono::steady_clock::now();
+  {
+    py::gil_scoped_release release;
+    while (sim.steps_taken() < steps) {
+      if (!sim.step()) break;
+      const std::int64_t k = sim.steps_taken();
+      if ((energy_every > 0 && k % energy_every == 0) || k == steps) {
+        if (!measure_energy()) break;
+        const PhaseScope timed(profiler ? &*profiler : nullptr, Phase::output);
+        add_row(k, sim.time(), e_last);
+        last_energy_row = k;
+      }
+      check_signals_every(k);
+    }
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  sim.set_profiler(nullptr);
+  const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure;
+  const bool final_energy = !energy_failure && (last_energy_step == sim.steps_taken() || measure_energy());
+  if (last_energy_row != sim.steps_taken() && final_energy) add_row(sim.steps_taken(), sim.time(), e_last);
+
+  // summary.json's fields (run_command.cpp), less those of outputs this run has not.
+  nlohmann::ordered_json s;
+  s["scene"] = sc.name;
+  s["source"] = source;
+  s["integrator"] = to_string(sim.integrator());
+  s["integrator_source"] = to_string(choice.source);
+  s["dt"] = h;
+  s["steps_requested"] = steps;
+  s["steps"] = sim.steps_taken();
+  s["time"] = sim.time();
+  s["particles"] = sc.particles.size();
+  s["springs"] = sc.springs.size();
+  s["triangles"] = sc.triangles.size();
+  s["planes"] = sc.planes.size();
+  s["drag_springs"] = sc.drags.size();
+  s["toggles"] = cli::toggles_json(sc.toggles);
+  s["threads"] = sim.threads();
+  s["reorders"] = sim.reorders();
+  s["wall_seconds"] = wall;
+  s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
+  if (profile) s["profile"] = cli::profile_json(*profiler, cli::ProfiledRun{wall, sim.steps_taken()});
+  s["initial_energy"] = energy_json(e0);
+  s["final_energy"] = energy_json(e_last);
+  if (sim.integrator() == IntegratorKind::implicit_euler) {
+    const SolverSummary& ss = sim.solver_summary();
+    const SolveReport* last = sim.last_solve();
+    s["solver"] = {{"preconditioner", to_string(opts.implicit.preconditioner)},
+                   {"preconditioner_used", last && sim.steps_taken() > 0 ? to_string(last->preconditioner)
+                                                                         : to_string(opts.implicit.preconditioner)},
+                   {"newton_iterations", opts.implicit.newton_iterations},
+                   {"matrix_precision", opts.implicit.single_precision_matrix ? "float" : "double"},
+                   {"warm_start", to_string(opts.implicit.warm_start)},
+                   {"cg_tolerance", sc.params.cg_tolerance},
+                   {"cg_max_iterations", sc.params.cg_max_iterations},
+                   {"cg_iterations_mean", ss.mean_cg_iterations()},
+                   {"cg_iterations_max", ss.max_cg_iterations},
+                   {"cg_iterations_total", ss.cg_iterations},
+                   {"linear_solves", ss.newton_iterations},
+                   {"unconverged_steps", ss.unconverged_steps},
+                   {"worst_relative_residual", ss.worst_residual}};
+  }
+  s["blew_up"] = blow.has_value();
+  if (blow)
+    s["blow_up"] = {{"step", blow->step},
+                    {"time", blow->time},
+                    {"particle", blow->particle_id},
+                    {"reason", blow->reason},
+                    {"last_good_step", sim.steps_taken()}};
+
+  // final.csv's columns: id, x, y, vx, vy.
+  const auto np = py::ssize_t(sc.particles.size());
+  py::array_t<Index> ids(np);
+  py::array_t<double> x({np, py::ssize_t(2)}), v({np, py::ssize_t(2)});
+  std::memcpy(ids.mutable_data(), sc.particles.id.data(), std::size_t(np) * sizeof(Index));
+  std::memcpy(x.mutable_data(), sc.particles.x.data(), std::size_t(np) * sizeof(Vec2));
+  std::memcpy(v.mutable_data(), sc.particles.v.data(), std::size_t(np) * sizeof(Vec2));
+  py::array_t<double> energies({py::ssize_t(rows.size() / 5), py::ssize_t(5)});
+  if (!rows.empty()) std::memcpy(energies.mutable_data(), rows.data(), rows.size() * sizeof(double));
+  return py::make_tuple(to_python(s), energies, ids, x, v);
+}
+
+// One run of psys scale (scale_command.cpp's run_one).
+struct ScaleResult {
+  Index particles = 0;
+  int threads = 0;
+  std::int64_t steps = 0;
+  double wall = 0.0;
+  double cg_per_step = 0.0;
+  std::string status = "ok";
+  std::array<double, kPhaseCount> seconds{};
+};
+
+ScaleResult scale_one(Scene scene, const SimulationOptions& opts, std::int64_t warmup, std::int64_t steps) {
+  Simulation sim(std::move(scene), opts);
+  ScaleResult r;
+  r.particles = sim.scene().particles.size();
+  r.threads = sim.threads();
+  for (std::int64_t k = 0; k < warmup; ++k)
+    if (!sim.step()) break;
+  Profiler prof;
+  sim.set_profiler(&prof);
+  const auto start = std::chrono::steady_clock::now();
+  const std::int64_t first = sim.steps_taken();
+  const SolverSummary before = sim.solver_summary();
+  if (!sim.blow_up())
+    for (std::int64_t k = 0; k < steps; ++k) {
+      if (!sim.step()) break;
+      check_signals_every(k + 1);
+    }
+  r.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  sim.set_profiler(nullptr);
+  r.steps = sim.steps_taken() - first;
+  if (r.steps > 0) r.cg_per_step = double(sim.solver_summary().cg_iterations - before.cg_iterations) / double(r.steps);
+  for (int k = 0; k < kPhaseCount; ++k) r.seconds[k] = prof.seconds(Phase(k));
+  if (const auto& b = sim.blow_up()) r.status = describe(*b);
+  return r;
+}
+
+py::list scale(const std::string& scene_name, py::kwargs kw) {
+  Options o(py::dict(kw), "scale");
+  const py::object n_arg = o.take_object("n");
+  const py::object integrator_arg = o.take_object("integrator");
+  const py::object threads_arg = o.take_object("threads");
+  const std::int64_t steps = o.take<std::int64_t>("steps").value_or(20);
+  const std::int64_t warmup = o.take<std::int64_t>("warmup").value_or(2);
+  const std::optional<double> dt = o.take<double>("dt");
+  const py::object set = o.take_object("set");
+  const cli::EngineArgs engine = engine_args(o);
+  o.finish();
+  if (n_arg.is_none()) cli::bad_option("--n", "give at least one size");
+
+  // scale_command.cpp's checks, in its order.
+  std::vector<std::optional<IntegratorKind>> integrators;
+  if (!integrator_arg.is_none())
+    for (const std::string& name : cli::split_list("--integrator", list_text(integrator_arg)))
+      integrators.push_back(cli::parse_integrator_option("--integrator", name));
+  else
+    integrators.push_back(std::nullopt);
+  const std::vector<std::int64_t> sizes = cli::parse_int_list("--n", list_text(n_arg), 1);
+  std::vector<int> threads;
+  for (std::int64_t t : cli::parse_int_list("--threads", threads_arg.is_none() ? "0" : list_text(threads_arg), 0)) {
+    cli::check_threads_option("--threads", t);
+    threads.push_back(int(t));
+  }
+  cli::check_int_option("--steps", steps, 1, cli::kMaxSteps);
+  cli::check_int_option("--warmup", warmup, 0, cli::kMaxSteps);
+  const SimulationOptions engine_opts = cli::engine_options(engine);
+  if (dt && !(std::isfinite(*dt) && *dt > 0)) cli::bad_option("--dt", "must be a positive finite number");
+  const auto preset = std::find_if(presets().begin(), presets().end(),
+                                   [&](const PresetInfo& p) { return p.name == scene_name; });
+  if (preset == presets().end() || !preset->sized) {
+    std::string sized;
+    for (const PresetInfo& p : presets())
+      if (p.sized) sized += (sized.empty() ? "" : "|") + std::string(p.name);
+    cli::bad_option(scene_name, "psys scale runs a sized preset (" + sized + ") at each --n");
+  }
+  if (sizes.empty()) cli::bad_option("--n", "give at least one size");
+  ParameterOverrides overrides = parse_overrides(set);
+  if (dt) overrides.emplace_back("time_step", *dt);
+  for (std::int64_t n : sizes)
+    if (n < 4 || n > kMaxPresetParticles)
+      cli::bad_option("--n", std::to_string(n) + " is outside the presets' sizes [4, " +
+                                 std::to_string(kMaxPresetParticles) + "]");
+  for (std::int64_t n : sizes) {
+    const Scene scene = cli::load_scene_argument(scene_name, overrides, PresetOptions{Index(n)});
+    for (const std::optional<IntegratorKind>& k : integrators)
+      cli::check_run_size(scene, resolve_integrator(k, scene).kind, steps + warmup, engine.max_memory_gib,
+                          scene_name + " --n " + std::to_string(n));
+    cli::refuse_too_dense(scene, scene_name + " --n " + std::to_string(n));
+  }
+
+  py::list out;
+  for (const std::optional<IntegratorKind>& requested : integrators)
+    for (std::int64_t n : sizes)
+      for (int t : threads) {
+        Scene scene = cli::load_scene_argument(scene_name, overrides, PresetOptions{Index(n)});
+        SimulationOptions opts = engine_opts;
+        opts.integrator = resolve_integrator(requested, scene).kind;
+        opts.threads = t;
+        opts.keep_last_good = false;
+        ScaleResult r;
+        {
+          py::gil_scoped_release release;
+          r = scale_one(std::move(scene), opts, warmup, steps);
+        }
+        // The CSV's columns (scale_command.cpp's csv_header), numbers at full precision;
+        // a run that blew up has NaN timings.
+        const bool ok = r.status == "ok";
+        const double nan = std::nan("");
+        const double particle_steps = double(r.particles) * double(r.steps);
+        py::dict row;
+        row["scene"] = scene_name;
+        row["integrator"] = std::string(to_string(opts.integrator));
+        row["n"] = n;
+        row["particles"] = r.particles;
+        row["threads"] = r.threads;
+        row["steps"] = r.steps;
+        row["seconds_per_step"] = !ok ? nan : r.steps > 0 ? r.wall / double(r.steps) : 0.0;
+        row["particle_steps_per_second"] = !ok ? nan : r.wall > 0 ? particle_steps / r.wall : 0.0;
+        row["seconds_per_particle_step"] = !ok ? nan : particle_steps > 0 ? r.wall / particle_steps : 0.0;
+        row["cg_iterations_per_step"] = !ok ? nan : r.cg_per_step;
+        row["status"] = r.status;
+        double attributed = 0.0;
+        for (int k = 0; k < kPhaseCount; ++k) {
+          const double share = r.wall > 0 ? r.seconds[k] / r.wall : 0.0;
+          attributed += share;
+          row[py::str("share_" + std::string(to_string(Phase(k))))] = ok ? share : nan;
+        }
+        row["share_unattributed"] = !ok ? nan : r.wall > 0 ? 1.0 - attributed : 0.0;
+        out.append(row);
+      }
+  return out;
+}
+
+}  // namespace
+
+void bind_run(py::module_& m) {
+  m.def("_run", &run, py::arg("scene"), "psys.run's engine part: (summary, energies, ids, x, v).");
+  m.def("_scale", &scale, py::arg("scene"), "psys.scale's engine part: a list of row dicts.");
+}
+
+}  // namespace psys::python

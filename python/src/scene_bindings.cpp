@@ -1,0 +1,273 @@
+// psys.Scene, psys.preset, psys.presets, psys.load_scene, psys.scene_from_json.
+#include <pybind11/stl.h>
+#include <pybind11/stl/filesystem.h>
+
+#include <cmath>
+
+#include "bindings.hpp"
+#include "cli/options.hpp"
+#include "cli/scene_source.hpp"
+#include "psys/presets.hpp"
+
+namespace psys::python {
+
+static_assert(sizeof(Vec2) == 2 * sizeof(double), "Vec2 must be two packed doubles for the (n, 2) views");
+
+py::array vec2_view(std::vector<Vec2>& v, py::handle base, bool writeable) {
+  return view(reinterpret_cast<double*>(v.data()), {py::ssize_t(v.size()), 2},
+              {py::ssize_t(sizeof(Vec2)), py::ssize_t(sizeof(double))}, base, writeable);
+}
+
+py::array scene_array(Scene& s, const std::string& name, py::handle base) {
+  auto& p = s.particles;
+  const auto n = py::ssize_t(p.size());
+  if (name == "ids") return view(p.id.data(), {n}, {py::ssize_t(sizeof(Index))}, base, false);
+  if (name == "mass") return view(p.mass.data(), {n}, {py::ssize_t(sizeof(double))}, base, false);
+  if (name == "radius") return view(p.radius.data(), {n}, {py::ssize_t(sizeof(double))}, base, false);
+  if (name == "locked") {
+    static_assert(sizeof(bool) == sizeof(std::uint8_t));
+    return view(reinterpret_cast<bool*>(p.locked.data()), {n}, {1}, base, false);
+  }
+  if (name == "springs")
+    return view(reinterpret_cast<Index*>(s.springs.ij.data()), {py::ssize_t(s.springs.size()), 2},
+                {py::ssize_t(2 * sizeof(Index)), py::ssize_t(sizeof(Index))}, base, false);
+  if (name == "triangles")
+    return view(reinterpret_cast<Index*>(s.triangles.ijk.data()), {py::ssize_t(s.triangles.size()), 3},
+                {py::ssize_t(3 * sizeof(Index)), py::ssize_t(sizeof(Index))}, base, false);
+  throw std::logic_error("no array " + name);
+}
+
+ParameterOverrides parse_overrides(const py::object& set) {
+  ParameterOverrides o;
+  if (set.is_none()) return o;
+  if (py::isinstance<py::dict>(set)) {
+    for (const auto& [k, v] : set.cast<py::dict>()) {
+      const std::string key = py::str(k);
+      const double value = py::float_(py::reinterpret_borrow<py::object>(v));  // TypeError for a non-number
+      if (!std::isfinite(value))
+        throw SceneError("--set", key, "expected a finite number, got \"" + std::string(py::str(v)) + "\"");
+      o.emplace_back(key, value);
+    }
+    return o;
+  }
+  if (py::isinstance<py::str>(set)) return {cli::parse_override(set.cast<std::string>())};
+  for (const auto& item : set) o.push_back(cli::parse_override(item.cast<std::string>()));
+  return o;
+}
+
+py::object get_toggle(const Toggles& t, const std::string& name) {
+  if (name == "external") return py::str(std::string(to_string(t.external)));
+  if (name == "collisions") return py::str(std::string(to_string(t.collisions)));
+  if (name == "area") return py::bool_(t.area);
+  if (name == "repulsion") return py::bool_(t.repulsion);
+  throw std::logic_error("no toggle " + name);
+}
+
+namespace {
+// True/False, or the command line's "on"/"off".
+bool on_off(const std::string& option, const py::object& v) {
+  if (py::isinstance<py::bool_>(v)) return v.cast<bool>();
+  return cli::parse_on_off(option, py::str(v));
+}
+}  // namespace
+
+void set_toggle(Toggles& t, const std::string& name, const py::object& value) {
+  const std::string option = "--" + name;
+  if (name == "external")
+    t.external = cli::parse_choice<ExternalForce>(
+        option, py::str(value), std::array{ExternalForce::none, ExternalForce::center, ExternalForce::gravity});
+  else if (name == "collisions")
+    t.collisions = cli::parse_choice<CollisionMode>(
+        option, py::str(value), std::array{CollisionMode::none, CollisionMode::force, CollisionMode::impulse});
+  else if (name == "area")
+    t.area = on_off(option, value);
+  else if (name == "repulsion")
+    t.repulsion = on_off(option, value);
+  else
+    throw std::logic_error("no toggle " + name);
+}
+
+nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
+  nlohmann::ordered_json j;
+  j["kinetic"] = e.kinetic;
+  j["potential"] = e.potential_total();
+  j["total"] = e.total();
+  nlohmann::ordered_json by_kind;
+  for (ForceKind k : kAllForceKinds) by_kind[std::string(to_string(k))] = e.potential[int(k)];
+  j["potential_by_force"] = by_kind;
+  return j;
+}
+
+namespace {
+
+std::string preset_names() {
+  std::string names;
+  for (const auto& p : presets()) names += (names.empty() ? "" : ", ") + std::string(p.name);
+  return names;
+}
+
+Scene preset_scene(const std::string& name, std::optional<Index> n, const py::object& set) {
+  const ParameterOverrides overrides = parse_overrides(set);
+  std::optional<Scene> s;
+  try {
+    s = make_preset(name, PresetOptions{n});
+  } catch (const std::invalid_argument& e) {
+    throw SceneError("--n", "", e.what());
+  }
+  if (!s) throw SceneError(name, "", "no such preset (presets: " + preset_names() + ")");
+  if (overrides.empty()) return *s;
+  return scene_from_json(scene_to_json(*s), "preset " + name, overrides);
+}
+
+py::dict parameters_dict(const Parameters& p) {
+  py::dict d;
+  for (const auto& info : parameter_table()) d[py::str(std::string(info.name))] = p.*(info.member);
+  return d;
+}
+
+constexpr const char* kSceneDoc = R"(A scene: particles, springs, triangles, planes, drag springs, parameters and toggles.
+
+Made by psys.preset(name, n=None, set=None), psys.load_scene(path, set=None) or
+psys.scene_from_json(text). Parameters are read as attributes (scene.time_step,
+scene.spring_stiffness, ...; scene.parameters is all of them as a dict); change
+them with scene.with_parameters(name=value, ...), which returns a new scene with
+the per-element values left at the defaults re-resolved, as `psys run --set` does.
+Toggles (external, collisions, area, repulsion) are read-write attributes.
+x, v are (n, 2) float64 views of the scene's arrays (writeable); ids, mass, radius,
+locked, springs (m, 2), triangles (m, 3) are read-only views.
+Scenes pickle (as their scene-file JSON), so they can be sent to Dask workers.)";
+
+}  // namespace
+
+void bind_scene(py::module_& m) {
+  py::class_<Scene> scene(m, "Scene", kSceneDoc);
+  scene
+      .def_readwrite("name", &Scene::name)
+      .def_property_readonly("num_particles", [](const Scene& s) { return s.particles.size(); })
+      .def_property_readonly("num_springs", [](const Scene& s) { return s.springs.size(); })
+      .def_property_readonly("num_triangles", [](const Scene& s) { return s.triangles.size(); })
+      .def_property_readonly("num_planes", [](const Scene& s) { return s.planes.size(); })
+      .def_property_readonly("num_drag_springs", [](const Scene& s) { return s.drags.size(); })
+      .def("__len__", [](const Scene& s) { return s.particles.size(); })
+      .def_property_readonly(
+          "parameters", [](const Scene& s) { return parameters_dict(s.params); },
+          "Every scene parameter by name (a copy).")
+      .def(
+          "with_parameters",
+          [](const Scene& s, py::kwargs kw) {
+            return scene_from_json(scene_to_json(s), s.name, parse_overrides(kw));
+          },
+          "A copy with the given parameters changed before the elements are resolved (as `psys run --set`).")
+      .def_property_readonly(
+          "recommended_integrator",
+          [](const Scene& s) -> py::object {
+            if (!s.recommended_integrator) return py::none();
+            return py::str(std::string(to_string(*s.recommended_integrator)));
+          },
+          "The integrator the scene is meant to run with (None: the engine's default).")
+      .def_property_readonly(
+          "toggles",
+          [](const Scene& s) {
+            py::dict d;
+            for (const char* t : {"external", "collisions", "area", "repulsion"}) d[t] = get_toggle(s.toggles, t);
+            return d;
+          },
+          "The toggles as a dict (a copy).")
+      .def("to_json", &scene_to_json, "The scene file's text (format version 1).")
+      .def("save", [](const Scene& s, const std::filesystem::path& path) { save_scene_file(s, path); },
+           py::arg("path"), "Writes the scene file (atomically).")
+      .def("copy", [](const Scene& s) { return s; })
+      .def("__copy__", [](const Scene& s) { return s; })
+      .def("__deepcopy__", [](const Scene& s, py::dict) { return s; })
+      .def("__repr__",
+           [](const Scene& s) {
+             return "<psys.Scene '" + s.name + "': " + std::to_string(s.particles.size()) + " particles, " +
+                    std::to_string(s.springs.size()) + " springs, " + std::to_string(s.triangles.size()) +
+                    " triangles>";
+           })
+      .def(py::pickle([](const Scene& s) { return py::make_tuple(s.name, scene_to_json(s)); },
+                      [](const py::tuple& t) {
+                        Scene s = scene_from_json(t[1].cast<std::string>(), t[0].cast<std::string>());
+                        s.name = t[0].cast<std::string>();
+                        return s;
+                      }))
+      .def_property(
+          "x", [](py::object self) { return vec2_view(self.cast<Scene&>().particles.x, self, true); },
+          [](Scene& s, py::array_t<double> a) {
+            if (a.ndim() != 2 || a.shape(0) != s.particles.size() || a.shape(1) != 2)
+              throw std::invalid_argument("x: expected an array of shape (" + std::to_string(s.particles.size()) +
+                                          ", 2)");
+            for (Index i = 0; i < s.particles.size(); ++i) s.particles.x[i] = Vec2(a.at(i, 0), a.at(i, 1));
+          },
+          "Positions [m], an (n, 2) float64 view (assigning an array copies into it).")
+      .def_property(
+          "v", [](py::object self) { return vec2_view(self.cast<Scene&>().particles.v, self, true); },
+          [](Scene& s, py::array_t<double> a) {
+            if (a.ndim() != 2 || a.shape(0) != s.particles.size() || a.shape(1) != 2)
+              throw std::invalid_argument("v: expected an array of shape (" + std::to_string(s.particles.size()) +
+                                          ", 2)");
+            for (Index i = 0; i < s.particles.size(); ++i) s.particles.v[i] = Vec2(a.at(i, 0), a.at(i, 1));
+          },
+          "Velocities [m/s], an (n, 2) float64 view.");
+  for (const char* name : {"ids", "mass", "radius", "locked", "springs", "triangles"})
+    scene.def_property_readonly(name, [n = std::string(name)](py::object self) {
+      return scene_array(self.cast<Scene&>(), n, self);
+    });
+  for (const char* name : {"external", "collisions", "area", "repulsion"})
+    scene.def_property(
+        name, [n = std::string(name)](const Scene& s) { return get_toggle(s.toggles, n); },
+        [n = std::string(name)](Scene& s, const py::object& v) { set_toggle(s.toggles, n, v); });
+  for (const auto& info : parameter_table())
+    scene.def_property_readonly(
+        std::string(info.name).c_str(), [member = info.member](const Scene& s) { return s.params.*member; },
+        (std::string(info.meaning) + " [" + std::string(info.unit) + "]").c_str());
+
+  m.def(
+      "presets",
+      [] {
+        py::list l;
+        for (const auto& p : presets())
+          l.append(py::dict(py::arg("name") = std::string(p.name), py::arg("description") = std::string(p.description),
+                            py::arg("sized") = p.sized));
+        return l;
+      },
+      "The built-in scenes: [{'name', 'description', 'sized'}, ...].");
+  m.def("preset", &preset_scene, py::arg("name"), py::arg("n") = py::none(), py::arg("set") = py::none(),
+        "The built-in scene `name`; `n` sizes a sized preset (jelly, gas, bodies); `set` ({name: value} or "
+        "['name=value']) changes parameters before the elements are resolved. ValueError for an unknown name or size.");
+  m.def(
+      "load_scene",
+      [](const std::string& path, const py::object& set, double max_memory) {
+        const ParameterOverrides o = parse_overrides(set);
+        return scene_from_json(cli::read_input_file(path, "scene file", max_memory), path, o);
+      },
+      py::arg("path"), py::arg("set") = py::none(), py::arg("max_memory") = 0.0,
+      "Reads a scene file (JSON); ValueError naming the file, the element and the field for anything invalid.");
+  m.def(
+      "scene_from_json",
+      [](const std::string& text, const std::string& source, const py::object& set) {
+        return scene_from_json(text, source, parse_overrides(set));
+      },
+      py::arg("text"), py::arg("source") = "<string>", py::arg("set") = py::none(), "A scene from scene-file text.");
+  m.def(
+      "parameters",
+      [] {
+        py::list l;
+        const Parameters d;
+        for (const auto& p : parameter_table())
+          l.append(py::dict(py::arg("name") = std::string(p.name), py::arg("unit") = std::string(p.unit),
+                            py::arg("default") = d.*(p.member), py::arg("meaning") = std::string(p.meaning)));
+        return l;
+      },
+      "The scene parameters (psys run --help-parameters): [{'name', 'unit', 'default', 'meaning'}, ...].");
+  m.def(
+      "integrators",
+      [] {
+        py::list l;
+        for (IntegratorKind k : kAllIntegrators) l.append(std::string(to_string(k)));
+        return l;
+      },
+      "The integrators' names.");
+}
+
+}  // namespace psys::python
