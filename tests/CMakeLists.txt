@@ -75,3 +75,23 @@ if(TARGET psys)
   # Serial: X servers, a software renderer and a paced simulation want the CPUs to themselves.
   gtest_discover_tests(psys_viewer_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE)
 endif()
+
+# The Python module (python/): pytest, one ctest test per file, importing the
+# build tree's package (PYTHONPATH) and, for the comparisons with the command
+# line, running this build's psys. Only where the module is built (never in the
+# sanitizer builds). pytest exits 5 when it collects no tests: any exit but 0
+# fails the test, so a file whose tests all vanished does not pass silently.
+if(PSYS_PYTHON_MODULE_BUILT)
+  file(GLOB psys_python_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/test_*.py)
+  foreach(file ${psys_python_tests})
+    get_filename_component(name ${file} NAME_WE)
+    add_test(NAME python_${name}
+             COMMAND ${PSYS_PYTHON_EXECUTABLE} -m pytest -q -p no:cacheprovider -rs ${file})
+    set(env "PYTHONPATH=${PSYS_PYTHON_PATH}" "PYTHONDONTWRITEBYTECODE=1")
+    if(TARGET psys)
+      list(APPEND env "PSYS_BINARY=$<TARGET_FILE:psys>")
+    endif()
+    set_tests_properties(python_${name} PROPERTIES ENVIRONMENT "${env}" TIMEOUT 300
+                                                    FAIL_REGULAR_EXPRESSION "no tests ran")
+  endforeach()
+endif()
