@@ -94,4 +94,10 @@ if(PSYS_PYTHON_MODULE_BUILT)
     set_tests_properties(python_${name} PROPERTIES ENVIRONMENT "${env}" TIMEOUT 300
                                                     FAIL_REGULAR_EXPRESSION "no tests ran")
   endforeach()
+  if(PSYS_INSTALL)
+    add_test(NAME python_install
+             COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/python/check_install.sh ${PROJECT_BINARY_DIR} ${PSYS_PYTHON_EXECUTABLE}
+                     ${PSYS_PYTHON_INSTALL_DIR})
+    set_tests_properties(python_install PROPERTIES PASS_REGULAR_EXPRESSION "installed psys ok" TIMEOUT 120)
+  endif()
 endif()

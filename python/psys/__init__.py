@@ -42,7 +42,7 @@ def run(scene, **options):
     wall_seconds, seconds_per_step, initial_energy, final_energy, solver
     (implicit-euler), blew_up, blow_up, profile (with profile=True)) plus
     'energies' (energy.csv: step, time, kinetic, potential, total) and 'final'
-    (final.csv: id, x, y, vx, vy) as NumPy structured arrays (psys.frame makes
+    (final.csv: id, x, y, vx, vy, in increasing id) as NumPy structured arrays (psys.frame makes
     a pandas DataFrame of them). A blow-up does not raise: blew_up is True and
     blow_up says where, as in summary.json. Bad input raises ValueError.
     """

@@ -17,7 +17,10 @@ def energies(rows):
 
 
 def final(ids, x, v):
-    """final.csv's rows (id, x, y, vx, vy)."""
+    """final.csv's rows (id, x, y, vx, vy), in increasing id as final.csv has them
+    (a reorder leaves the engine's arrays in another order)."""
+    order = np.argsort(ids, kind="stable")
+    ids, x, v = ids[order], x[order], v[order]
     out = np.empty(len(ids), dtype=FINAL_DTYPE)
     out["id"] = ids
     out["x"], out["y"] = x[:, 0], x[:, 1]
