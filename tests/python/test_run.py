@@ -141,7 +141,7 @@ def test_simulation_bad_values():
         psys.preset("nosuch")
     with pytest.raises(ValueError, match="^--external"):
         scene.external = "sideways"
-    with pytest.raises(ValueError, match="parameters.spring_stiffness"):
+    with pytest.raises(ValueError, match="^--set: spring_stiffness: must be >= 0"):
         scene.with_parameters(spring_stiffness=-1.0)
 
 

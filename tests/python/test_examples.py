@@ -1,0 +1,31 @@
+"""The scripts in examples/ run (small sizes, plots into a temporary directory)."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "..", "examples")
+RUNS = {
+    "energy_octagon.py": ["--duration", "0.5"],
+    "scaling_sweep.py": ["--n", "64,100", "--steps", "2", "--threads", "1"],
+    "stability_sweep.py": ["--duration", "0.2", "--points", "4"],
+    "drag_particle.py": ["--seconds", "0.5"],
+}
+
+
+def test_every_example_is_listed():
+    assert sorted(f for f in os.listdir(EXAMPLES) if f.endswith(".py")) == sorted(RUNS)
+
+
+@pytest.mark.parametrize("script", sorted(RUNS))
+def test_example_runs(tmp_path, script):
+    args = [sys.executable, os.path.join(EXAMPLES, script), *RUNS[script]]
+    if "--out" in subprocess.run(args[:2] + ["--help"], capture_output=True, text=True).stdout:
+        args += ["--out", str(tmp_path / "plot.png")]
+    p = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert p.returncode == 0, p.stderr
+    if "--out" in args:
+        assert (tmp_path / "plot.png").stat().st_size > 0
