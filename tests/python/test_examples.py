@@ -5,6 +5,8 @@ import sys
 
 import pytest
 
+import psys
+
 pytest.importorskip("matplotlib")
 
 EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "..", "examples")
@@ -23,9 +25,12 @@ def test_every_example_is_listed():
 @pytest.mark.parametrize("script", sorted(RUNS))
 def test_example_runs(tmp_path, script):
     args = [sys.executable, os.path.join(EXAMPLES, script), *RUNS[script]]
-    if "--out" in subprocess.run(args[:2] + ["--help"], capture_output=True, text=True).stdout:
+    if script != "stability_sweep.py":  # the others plot
         args += ["--out", str(tmp_path / "plot.png")]
-    p = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, env={**os.environ, "MPLBACKEND": "Agg"})
+    # The package these tests import, wherever it is (the build tree, an install).
+    path = os.path.dirname(os.path.dirname(os.path.abspath(psys.__file__)))
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": path}
+    p = subprocess.run(args, capture_output=True, text=True, cwd=tmp_path, env=env)
     assert p.returncode == 0, p.stderr
     if "--out" in args:
         assert (tmp_path / "plot.png").stat().st_size > 0
