@@ -42,6 +42,9 @@ py::array view(T* data, std::vector<py::ssize_t> shape, std::vector<py::ssize_t>
 }
 // Particles::x or ::v (Vec2 = two contiguous doubles) as an (n, 2) float64 view.
 py::array vec2_view(std::vector<Vec2>& v, py::handle base, bool writeable);
+// `sim.x = a`: copies an (n, 2) array into the engine's array (its buffer stays);
+// ValueError naming `name` for another shape.
+void assign_vec2(std::vector<Vec2>& v, const py::array_t<double>& a, const std::string& name);
 // The per-particle and per-element arrays of a scene as views (ids, mass,
 // radius, locked, springs, triangles); `name` as the Python attribute.
 py::array scene_array(Scene& s, const std::string& name, py::handle base);

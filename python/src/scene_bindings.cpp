@@ -18,6 +18,16 @@ py::array vec2_view(std::vector<Vec2>& v, py::handle base, bool writeable) {
               {py::ssize_t(sizeof(Vec2)), py::ssize_t(sizeof(double))}, base, writeable);
 }
 
+void assign_vec2(std::vector<Vec2>& v, const py::array_t<double>& a, const std::string& name) {
+  if (a.ndim() != 2 || a.shape(0) != py::ssize_t(v.size()) || a.shape(1) != 2)
+    throw std::invalid_argument(name + ": expected an array of shape (" + std::to_string(v.size()) + ", 2)");
+  // Through a copy: `a` may be a view of `v` itself (sim.x = sim.x[::-1]).
+  auto r = a.unchecked<2>();
+  std::vector<Vec2> values(v.size());
+  for (py::ssize_t i = 0; i < r.shape(0); ++i) values[std::size_t(i)] = Vec2(r(i, 0), r(i, 1));
+  std::copy(values.begin(), values.end(), v.begin());
+}
+
 py::array scene_array(Scene& s, const std::string& name, py::handle base) {
   auto& p = s.particles;
   const auto n = py::ssize_t(p.size());
@@ -193,21 +203,11 @@ void bind_scene(py::module_& m) {
                       }))
       .def_property(
           "x", [](py::object self) { return vec2_view(self.cast<Scene&>().particles.x, self, true); },
-          [](Scene& s, py::array_t<double> a) {
-            if (a.ndim() != 2 || a.shape(0) != s.particles.size() || a.shape(1) != 2)
-              throw std::invalid_argument("x: expected an array of shape (" + std::to_string(s.particles.size()) +
-                                          ", 2)");
-            for (Index i = 0; i < s.particles.size(); ++i) s.particles.x[i] = Vec2(a.at(i, 0), a.at(i, 1));
-          },
+          [](Scene& s, const py::array_t<double>& a) { assign_vec2(s.particles.x, a, "x"); },
           "Positions [m], an (n, 2) float64 view (assigning an array copies into it).")
       .def_property(
           "v", [](py::object self) { return vec2_view(self.cast<Scene&>().particles.v, self, true); },
-          [](Scene& s, py::array_t<double> a) {
-            if (a.ndim() != 2 || a.shape(0) != s.particles.size() || a.shape(1) != 2)
-              throw std::invalid_argument("v: expected an array of shape (" + std::to_string(s.particles.size()) +
-                                          ", 2)");
-            for (Index i = 0; i < s.particles.size(); ++i) s.particles.v[i] = Vec2(a.at(i, 0), a.at(i, 1));
-          },
+          [](Scene& s, const py::array_t<double>& a) { assign_vec2(s.particles.v, a, "v"); },
           "Velocities [m/s], an (n, 2) float64 view.");
   for (const char* name : {"ids", "mass", "radius", "locked", "springs", "triangles"})
     scene.def_property_readonly(name, [n = std::string(name)](py::object self) {

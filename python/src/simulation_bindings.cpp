@@ -267,10 +267,18 @@ void bind_simulation(py::module_& m) {
       py::arg("path"), "Writes the whole state (psys.resume continues from it bit-identically).");
   c.def_property(
       "x", [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.x, self, true); },
-      nullptr, "Positions [m]: an (n, 2) float64 view of the engine's array (writeable).");
+      [](PySimulation& s, const py::array_t<double>& a) {
+        Exclusive one(s);
+        assign_vec2(s.sim.mutable_scene().particles.x, a, "x");
+      },
+      "Positions [m]: an (n, 2) float64 view of the engine's array (writeable).");
   c.def_property(
       "v", [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.v, self, true); },
-      nullptr, "Velocities [m/s]: an (n, 2) float64 view of the engine's array (writeable).");
+      [](PySimulation& s, const py::array_t<double>& a) {
+        Exclusive one(s);
+        assign_vec2(s.sim.mutable_scene().particles.v, a, "v");
+      },
+      "Velocities [m/s]: an (n, 2) float64 view of the engine's array (writeable).");
   for (const char* name : {"ids", "mass", "radius", "locked", "springs", "triangles"})
     c.def_property_readonly(name, [n = std::string(name)](py::object self) {
       return scene_array(self.cast<PySimulation&>().sim.mutable_scene(), n, self);

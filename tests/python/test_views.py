@@ -54,6 +54,19 @@ def test_writes_reach_the_engine():
     assert sim.x[0, 0] > 0.25
 
 
+def test_assigning_a_whole_array_copies_into_the_same_buffer():
+    sim = psys.Simulation(psys.preset("octagon"))
+    x = sim.x
+    ax = address(x)
+    flipped = x[::-1].copy()
+    sim.x = x[::-1]  # a view of the very buffer it is copied into
+    assert address(sim.x) == ax and np.array_equal(x, flipped)
+    sim.v = np.zeros((9, 2))
+    assert (sim.v == 0).all()
+    with pytest.raises(ValueError, match="expected an array of shape"):
+        sim.x = np.zeros((3, 2))
+
+
 def test_energy_sees_written_positions():
     sim = psys.Simulation(psys.preset("origin"))
     e0 = sim.energy()["potential_by_force"]["gravity"]
