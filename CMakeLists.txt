@@ -39,6 +39,8 @@ if(PSYS_BUILD_PYTHON AND PSYS_SANITIZE)
   message(STATUS "psys: the Python module is not built with PSYS_SANITIZE (${PSYS_SANITIZE})")
 elseif(PSYS_BUILD_PYTHON)
   add_subdirectory(python)
+else()
+  message(STATUS "psys: the Python module is not built (PSYS_BUILD_PYTHON=OFF)")
 endif()
 
 if(PSYS_BUILD_TESTS)

@@ -151,6 +151,7 @@ Scenes pickle (as their scene-file JSON), so they can be sent to Dask workers.)"
 
 void bind_scene(py::module_& m) {
   py::class_<Scene> scene(m, "Scene", kSceneDoc);
+  scene.attr("__module__") = "psys";  // as users name it (and pickle finds it)
   scene
       .def_readwrite("name", &Scene::name)
       .def_property_readonly("num_particles", [](const Scene& s) { return s.particles.size(); })

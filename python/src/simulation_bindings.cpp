@@ -156,6 +156,7 @@ which particle each row holds.)";
 
 void bind_simulation(py::module_& m) {
   py::class_<PySimulation> c(m, "Simulation", kSimulationDoc);
+  c.attr("__module__") = "psys";
   c.def(py::init(&make_simulation), py::arg("scene"), py::arg("integrator") = py::none(), py::arg("dt") = py::none(),
         py::arg("threads") = 0, py::kw_only(), py::arg("preconditioner") = py::none(), py::arg("newton") = 1,
         py::arg("matrix_precision") = "double", py::arg("warm_start") = "extrapolated",

@@ -15,30 +15,31 @@ def test_another_thread_progresses_during_a_long_step():
     per_step = (time.perf_counter() - start) / 20000
     k = int(0.5 / max(per_step, 1e-8))  # about half a second of stepping
 
-    ticks = 0
+    # The other thread notes the time as often as it can. Holding the GIL, the
+    # step would let it run at most one switch interval (5 ms) after the call
+    # began; released, it goes on all along.
+    stamps = []
     stop = threading.Event()
 
     def count():
-        nonlocal ticks
         while not stop.is_set():
-            ticks += 1
+            stamps.append(time.perf_counter())
 
     counter = threading.Thread(target=count)
     counter.start()
     try:
         time.sleep(0.01)
-        before = ticks
         t0 = time.perf_counter()
         sim.step(k)
-        stepped = time.perf_counter() - t0
-        during = ticks - before
+        t1 = time.perf_counter()
     finally:
         stop.set()
         counter.join()
-    # Holding the GIL, the step would have let the counter run for at most a
-    # switch interval or two (5 ms each); released, it counts all along.
-    assert stepped > 0.1, stepped
-    assert during > 10000, (during, stepped)
+    assert t1 - t0 > 0.1, t1 - t0
+    inside = [t for t in stamps if t0 + 0.02 < t < t1 - 0.02]
+    assert len(inside) > 100, (len(inside), t1 - t0)
+    # and not in one burst: it ran through the whole step
+    assert inside[-1] - inside[0] > 0.5 * (t1 - t0 - 0.04), (inside[0] - t0, t1 - inside[-1])
 
 
 def test_a_second_call_while_stepping_is_refused():
