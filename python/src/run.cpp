@@ -59,13 +59,6 @@ class Options {
   std::string function_;
 };
 
-// "on"/"off" or a bool, as the string the command line would have been given.
-std::string on_off_text(const py::object& v) {
-  if (v.is_none()) return "";
-  if (py::isinstance<py::bool_>(v)) return v.cast<bool>() ? "on" : "off";
-  return py::str(v);
-}
-
 // An int, a list of them or the command line's "a,b,c": the comma-separated text.
 std::string list_text(const py::object& v) {
   if (py::isinstance<py::str>(v)) return v.cast<std::string>();
@@ -126,45 +119,29 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   SimulationOptions opts = cli::engine_options(engine);
   const std::optional<IntegratorKind> requested = cli::requested_integrator("--integrator", integrator);
 
-  // The scene: a preset name or a path (load_scene_args), or a Scene.
+  // The scene: a preset name or a path (as load_scene_args loads SCENE), or a
+  // Scene, with --set and --dt applied before the elements are resolved, then the toggles.
+  ParameterOverrides overrides = parse_overrides(set);
+  if (dt) overrides.emplace_back("time_step", *dt);
   Scene scene;
   std::string source;
-  cli::SceneArgs sa;
-  sa.n = n;
-  sa.dt = dt;
-  sa.external = external.is_none() ? "" : std::string(py::str(external));
-  sa.collisions = collisions.is_none() ? "" : std::string(py::str(collisions));
-  sa.area = on_off_text(area);
-  sa.repulsion = on_off_text(repulsion);
-  const ParameterOverrides overrides = parse_overrides(set);
   if (py::isinstance<Scene>(scene_arg)) {
     scene = scene_arg.cast<Scene>();
     source = scene.name;
     if (n) throw SceneError("--n", "", "sizes a preset, not a Scene (" + scene.name + ")");
-    ParameterOverrides all = overrides;
-    if (dt) all.emplace_back("time_step", *dt);
-    if (!all.empty()) {
-      std::string name = scene.name;
-      scene = scene_from_json(scene_to_json(scene), source, all);
+    if (!overrides.empty()) {
+      const std::string name = scene.name;
+      scene = scene_from_json(scene_to_json(scene), source, overrides);
       scene.name = name;
     }
-    if (!sa.external.empty()) set_toggle(scene.toggles, "external", py::str(sa.external));
-    if (!sa.collisions.empty()) set_toggle(scene.toggles, "collisions", py::str(sa.collisions));
-    if (!sa.area.empty()) set_toggle(scene.toggles, "area", py::str(sa.area));
-    if (!sa.repulsion.empty()) set_toggle(scene.toggles, "repulsion", py::str(sa.repulsion));
   } else {
-    sa.scene = py::str(scene_arg);  // a str or a pathlib.Path
-    source = sa.scene;
-    if (sa.scene.empty()) cli::bad_option("SCENE", "empty value (give a value, or leave the option out)");
-    // load_scene_args, with the overrides already parsed (exact doubles, no text round trip).
-    ParameterOverrides all = overrides;
-    if (sa.dt) all.emplace_back("time_step", *sa.dt);
-    scene = cli::load_scene_argument(sa.scene, all, PresetOptions{sa.n}, engine.max_memory_gib);
-    if (!sa.external.empty()) set_toggle(scene.toggles, "external", py::str(sa.external));
-    if (!sa.collisions.empty()) set_toggle(scene.toggles, "collisions", py::str(sa.collisions));
-    if (!sa.area.empty()) set_toggle(scene.toggles, "area", py::str(sa.area));
-    if (!sa.repulsion.empty()) set_toggle(scene.toggles, "repulsion", py::str(sa.repulsion));
+    source = py::str(scene_arg);  // a str or a pathlib.Path
+    if (source.empty()) cli::bad_option("SCENE", "empty value (give a value, or leave the option out)");
+    scene = cli::load_scene_argument(source, overrides, PresetOptions{n}, engine.max_memory_gib);
   }
+  for (const auto& [name, value] : {std::pair{"external", external}, std::pair{"collisions", collisions},
+                                    std::pair{"area", area}, std::pair{"repulsion", repulsion}})
+    if (!value.is_none()) set_toggle(scene.toggles, name, value);
   const IntegratorChoice choice = resolve_integrator(requested, scene);
   opts.integrator = choice.kind;
   const double h = scene.params.time_step;
