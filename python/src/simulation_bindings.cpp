@@ -202,6 +202,10 @@ void bind_simulation(py::module_& m) {
       "dt", [](const PySimulation& s) { return s.sim.scene().params.time_step; },
       [](PySimulation& s, double dt) {
         cli::check_dt_option(dt);
+        // check_run_size's range of h (without copying the scene to call it).
+        if (dt < 1e-9 || dt > 10.0)
+          throw SceneError(s.sim.scene().name, "parameters.time_step",
+                           "time step " + cli::measured(dt) + " s is outside [1e-9, 10] s (a step that size is a typo)");
         Exclusive one(s);
         s.sim.mutable_scene().params.time_step = dt;
       },

@@ -137,6 +137,16 @@ def test_simulation_bad_values():
                            (dict(threads=-1), "--threads"), (dict(warm_start="hot"), "--warm-start")):
         with pytest.raises(ValueError, match="^" + option):
             psys.Simulation(scene, **kwargs)
+    sim = psys.Simulation(scene)
+    sim.dt = 0.002
+    sim.step(10)
+    assert sim.time == pytest.approx(0.02, abs=1e-15)
+    for bad in (0.0, -1.0, float("nan"), 20.0):
+        with pytest.raises(ValueError):
+            sim.dt = bad
+    with pytest.raises(ValueError) as e:
+        psys.Simulation(scene, dt=20.0)
+    assert str(e.value) == cli_error(["run", "octagon", "--dt", "20"])
     with pytest.raises(ValueError, match="no such preset"):
         psys.preset("nosuch")
     with pytest.raises(ValueError, match="^--external"):
