@@ -65,3 +65,17 @@ def test_a_second_call_while_stepping_is_refused():
     t.join()
     if errors and sim.steps < 2_000_000:
         raise errors[0]
+
+
+def test_ctrl_c_stops_a_long_step_after_a_whole_step():
+    import _thread
+    sim = psys.Simulation(psys.preset("octagon"), threads=1)
+    timer = threading.Timer(0.2, _thread.interrupt_main)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sim.step(10**9)  # minutes: only the interrupt ends it
+    finally:
+        timer.cancel()
+    assert 0 < sim.steps < 10**9 and sim.steps % 1024 == 0  # stopped at a check, between whole steps
+    sim.step(10)  # and it goes on from there
