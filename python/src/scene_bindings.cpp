@@ -240,7 +240,9 @@ void bind_scene(py::module_& m) {
       "load_scene",
       [](const std::string& path, const py::object& set, double max_memory) {
         const ParameterOverrides o = parse_overrides(set);
-        return scene_from_json(cli::read_input_file(path, "scene file", max_memory), path, o);
+        // As psys run reads a SCENE that names a file (its limits, its messages).
+        if (!cli::names_a_file(path)) throw SceneError(path, "", "no such file");
+        return cli::load_scene_argument(path, o, {}, max_memory);
       },
       py::arg("path"), py::arg("set") = py::none(), py::arg("max_memory") = 0.0,
       "Reads a scene file (JSON); ValueError naming the file, the element and the field for anything invalid.");

@@ -15,9 +15,15 @@
 #include <pybind11/stl.h>
 #include <pybind11/stl/filesystem.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cstring>
+#include <fstream>
+#include <sstream>
 
 #include "bindings.hpp"
 #include "cli/options.hpp"
@@ -130,6 +136,48 @@ py::object blow_up_dict(const Simulation& sim) {
   d["force_magnitude"] = b->force_magnitude;
   d["message"] = describe(*b);
   return d;
+}
+
+// A whole file into memory (a checkpoint); SceneError naming it otherwise.
+std::string read_file(const std::string& path, const std::string& what) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw SceneError(path, "", "is a directory, not a " + what);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw SceneError(path, "", "cannot read the " + what + ": " + std::strerror(errno));
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw SceneError(path, "", "cannot read the " + what + ": " + std::strerror(errno));
+  return std::move(text).str();
+}
+
+// `bytes` into `path` through a temporary file beside it, fsynced, and a rename:
+// a reader never sees half a checkpoint, and the new file survives a crash.
+void write_durably(const std::filesystem::path& path, std::string_view bytes) {
+  const std::filesystem::path tmp = path.string() + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(errno));
+  std::size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const int err = errno;
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(err));
+    }
+    done += std::size_t(n);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+    ::unlink(tmp.c_str());
+    throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(errno));
+  }
+  std::filesystem::rename(tmp, path);
+  const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
+  if (const int d = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC); d >= 0) {
+    ::fsync(d);
+    ::close(d);
+  }
 }
 
 constexpr const char* kSimulationDoc = R"(A running simulation of a copy of `scene`.
@@ -267,7 +315,7 @@ void bind_simulation(py::module_& m) {
       "checkpoint",
       [](PySimulation& s, const std::filesystem::path& path) {
         Exclusive one(s);
-        cli::write_file_atomically(path, encode_checkpoint(s.sim, R"({"format":"psys python"})"), true);
+        write_durably(path, encode_checkpoint(s.sim, R"({"format":"psys python"})"));
       },
       py::arg("path"), "Writes the whole state (psys.resume continues from it bit-identically).");
   c.def_property(
@@ -298,7 +346,7 @@ void bind_simulation(py::module_& m) {
       "resume",
       [](const std::string& path, int threads, bool pin_threads, bool profile) {
         cli::check_threads_option("--threads", threads);
-        Checkpoint ck = decode_checkpoint(cli::read_input_file(path, "checkpoint", 0.0), path);
+        Checkpoint ck = decode_checkpoint(read_file(path, "checkpoint"), path);
         SimulationOptions opts = ck.options;
         opts.threads = threads;
         opts.pin_threads = pin_threads;
