@@ -52,9 +52,23 @@ if(TARGET psys)
   psys_target_defaults(psys_cli_tests)
   target_compile_definitions(psys_cli_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>"
                                                     PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  target_link_libraries(psys_cli_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json)
+  # util: openpty, for the progress line's pseudo-terminal tests.
+  target_link_libraries(psys_cli_tests PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json util)
   add_dependencies(psys_cli_tests psys)
   gtest_discover_tests(psys_cli_tests DISCOVERY_TIMEOUT 60)
+endif()
+
+# The command-line fuzzer's seeds and saved crashes (tests/fuzz/corpus_cli,
+# tests/fuzz/regressions_cli), replayed without libFuzzer: each must give a
+# documented exit code (tests/fuzz/fuzz_cli.cpp aborts otherwise).
+if(TARGET psys_cli)
+  add_executable(psys_cli_fuzz_replay fuzz/fuzz_cli.cpp fuzz/replay_main.cpp
+                                      ${PROJECT_SOURCE_DIR}/tools/viewer/view_unavailable.cpp)
+  psys_target_defaults(psys_cli_fuzz_replay)
+  target_link_libraries(psys_cli_fuzz_replay PRIVATE psys_cli)
+  add_test(NAME CliFuzzRegressions COMMAND psys_cli_fuzz_replay ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_cli
+                                                               ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/regressions_cli)
+  set_tests_properties(CliFuzzRegressions PROPERTIES PASS_REGULAR_EXPRESSION "replayed [1-9][0-9]* inputs" TIMEOUT 300)
 endif()
 
 # psys is usable from other CMake projects both ways, with the same psys::engine target.

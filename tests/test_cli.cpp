@@ -1,6 +1,9 @@
 // `psys run` and `psys scene` as a user runs them: outputs, exit codes, error
 // messages, and that bad input leaves nothing behind.
 #include <gtest/gtest.h>
+#include <poll.h>
+#include <pty.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <sys/wait.h>
@@ -12,6 +15,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -1151,6 +1155,183 @@ TEST_F(Cli, PrintedFinalEnergyIsTheLastStates) {
   EXPECT_EQ(a1, b1);
   EXPECT_EQ(a1, c1);
   EXPECT_NEAR(a1, final_total, 1e-5 * std::abs(final_total) + 1e-9);
+}
+
+// The progress line (cli/progress.hpp): on a terminal, psys run, scale and
+// stability redraw one line on stderr and erase it before the closing line;
+// with -q, or with stderr not a terminal, nothing of it appears.
+// PSYS_PROGRESS_INTERVAL=0 redraws at every clock reading, so that even a short
+// run draws the line.
+class CliProgress : public Cli {
+ protected:
+  static constexpr const char* kErase = "\r\x1b[K";
+  struct Pty {
+    pid_t pid = -1;
+    int master = -1;
+  };
+  // Starts `args` with stderr on a new pseudo-terminal (80 columns wide; stdout
+  // into dir_/stdout.txt).
+  Pty start(const std::string& args, const std::string& env = "PSYS_PROGRESS_INTERVAL=0") const {
+    int master = -1, slave = -1;
+    winsize ws{};
+    ws.ws_row = 24;
+    ws.ws_col = 200;
+    if (::openpty(&master, &slave, nullptr, nullptr, &ws) != 0) return {};
+    const std::string cmd = "exec env " + env + " " + std::string(PSYS_BINARY) + " " + args + " > " +
+                            (dir_ / "stdout.txt").string() + " < /dev/null";
+    const pid_t pid = fork();
+    if (pid == 0) {
+      ::setsid();
+      ::ioctl(slave, TIOCSCTTY, 0);
+      ::dup2(slave, STDERR_FILENO);
+      ::close(master);
+      ::close(slave);
+      execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    ::close(slave);
+    return {pid, master};
+  }
+  // Reads the terminal until `until` appears (empty: until the program has
+  // closed it) or 60 s have passed; appends to `text`.
+  static void read_pty(const Pty& p, std::string& text, const std::string& until = "") {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    char buf[4096];
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (!until.empty() && text.find(until) != std::string::npos) return;
+      pollfd fd{p.master, POLLIN, 0};
+      if (::poll(&fd, 1, 100) <= 0) continue;
+      const ssize_t n = ::read(p.master, buf, sizeof buf);
+      if (n <= 0) return;  // EIO: every writer has closed the terminal
+      text.append(buf, std::size_t(n));
+    }
+  }
+  static int finish(const Pty& p, std::string& text) {
+    read_pty(p, text);
+    ::close(p.master);
+    int status = 0;
+    ::waitpid(p.pid, &status, 0);
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  }
+  Result on_pty(const std::string& args, const std::string& env = "PSYS_PROGRESS_INTERVAL=0") const {
+    const Pty p = start(args, env);
+    EXPECT_GE(p.pid, 0);
+    std::string text;
+    const int code = finish(p, text);
+    return {code, text};
+  }
+  // `line` (a closing line) is printed once, on a line of its own: right after
+  // the erase sequence that removed the progress line, and no progress after it.
+  static void expect_erased_before(const std::string& text, const std::string& line, const std::string& progress) {
+    const auto at = text.find(line);
+    ASSERT_NE(at, std::string::npos) << text;
+    ASSERT_GE(at, std::strlen(kErase)) << text;
+    EXPECT_EQ(text.substr(at - std::strlen(kErase), std::strlen(kErase)), kErase) << text;
+    EXPECT_EQ(text.find(progress, at), std::string::npos) << "progress after the closing line: " << text;
+  }
+};
+
+TEST_F(CliProgress, RunShowsAndErasesAProgressLineOnATerminal) {
+  const auto r = on_pty("run octagon --steps 300000");
+  ASSERT_EQ(r.code, 0) << r.err;
+  // The line: steps done / total, simulated time, rate and ETA.
+  const auto line = r.err.find("/300000 (");
+  ASSERT_NE(line, std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("\rstep "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(", t = ", line), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(" steps/s", line), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(", ETA ", line), std::string::npos) << r.err;
+  expect_erased_before(r.err, "octagon: 300000 steps of", "/300000 (");
+  // Not a line wider than the terminal (it could not be erased): 200 columns.
+  std::size_t longest = 0;
+  for (std::size_t b = 0, e; b < r.err.size(); b = e + 1) {
+    e = std::min(r.err.find('\r', b), r.err.size());
+    longest = std::max(longest, e - b);
+  }
+  EXPECT_LT(longest, 200u + 3u);
+}
+
+TEST_F(CliProgress, NothingWithQuietOrWhenStderrIsNotATerminal) {
+  const auto quiet = on_pty("run octagon --steps 300000 -q");
+  ASSERT_EQ(quiet.code, 0) << quiet.err;
+  EXPECT_EQ(quiet.err, "");
+  for (const std::string args : {"scale gas --n 100 --steps 30 --threads 1 -q --out " + out("s.csv"),
+                                 "stability octagon --integrators verlet --dt-range 1e-3:0.5 --duration 0.2 "
+                                 "--ratio 1.2 -q --out " + out("st")}) {
+    const auto q = on_pty(args);
+    ASSERT_EQ(q.code, 0) << args << "\n" << q.err;
+    EXPECT_EQ(q.err, "") << args;
+  }
+  // stderr a pipe: the closing line, and nothing of the progress line.
+  const std::string cmd = "PSYS_PROGRESS_INTERVAL=0 " + std::string(PSYS_BINARY) + " run octagon --steps 300000 2>&1 > " +
+                          out("stdout.txt") + " | cat > " + out("piped.txt");
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  const std::string piped = read(out("piped.txt"));
+  EXPECT_EQ(piped.rfind("octagon: 300000 steps of", 0), 0u) << piped;
+  EXPECT_EQ(piped.find("/300000"), std::string::npos) << piped;
+  EXPECT_EQ(piped.find('\x1b'), std::string::npos) << piped;
+  EXPECT_EQ(piped.find('\r'), std::string::npos) << piped;
+  // The same for a file (Cli::psys redirects stderr to one).
+  const auto file = psys("run octagon --steps 300000");
+  EXPECT_EQ(file.err.find("/300000"), std::string::npos) << file.err;
+  EXPECT_EQ(file.err.find('\x1b'), std::string::npos) << file.err;
+}
+
+TEST_F(CliProgress, ScaleShowsTheRunAndItsSteps) {
+  const auto r = on_pty("scale gas --n 100,200 --steps 30 --threads 1 --out " + out("s.csv"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  // The phase (which run of how many, size, threads, integrator), then the steps
+  // of that run (2 warm-up + 30 timed).
+  EXPECT_NE(r.err.find("\r[1/2] gas n=100 threads=1 symplectic-euler: step "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("\r[2/2] gas n=200 threads=1 symplectic-euler: step "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("/32 ("), std::string::npos) << r.err;
+  // Each run's result on a clean line of its own, once it is done.
+  expect_erased_before(r.err, "[1/2] gas n=100 threads=1 symplectic-euler ... ", "[1/2] gas n=100 threads=1 symplectic-euler: step");
+  expect_erased_before(r.err, "[2/2] gas n=200 threads=1 symplectic-euler ... ", ": step ");
+  EXPECT_NE(r.err.find("wrote " + out("s.csv")), std::string::npos) << r.err;
+}
+
+TEST_F(CliProgress, StabilityShowsTheIntegratorAndTheRun) {
+  const auto r = on_pty("stability octagon --integrators euler,verlet --dt-range 1e-3:0.5 --duration 0.2 "
+                        "--ratio 1.2 --out " + out("st"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("\reuler (1/2), run 1/"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("\rverlet (2/2), run "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("\renergy at the shared step: verlet, run "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(", h = 0.5 s: step "), std::string::npos) << r.err;
+  // Each integrator's steps tried, on a clean line when it is done.
+  expect_erased_before(r.err, "euler: 0.5", "euler (1/2)");
+  expect_erased_before(r.err, "verlet: 0.5", "verlet (2/2)");
+  // The last progress line is erased too, and the table is on stdout.
+  EXPECT_EQ(r.err.substr(r.err.size() - std::strlen(kErase)), kErase) << r.err;
+  EXPECT_NE(read(dir_ / "stdout.txt").find("largest stable"), std::string::npos);
+}
+
+// SIGINT: psys run stops after the step and prints why on a clean line; psys
+// scale (which a signal kills) erases the line before it dies.
+TEST_F(CliProgress, SignalsEraseTheLine) {
+  {
+    const Pty p = start("run gas --n 3000 --steps 100000000", "PSYS_PROGRESS_INTERVAL=0.05");
+    ASSERT_GE(p.pid, 0);
+    std::string text;
+    read_pty(p, text, "/100000000 (");
+    ASSERT_NE(text.find("/100000000 ("), std::string::npos) << text;
+    ASSERT_EQ(kill(p.pid, SIGINT), 0);
+    EXPECT_EQ(finish(p, text), 130) << text;
+    expect_erased_before(text, "psys: stopped by SIGINT after step", "/100000000 (");
+  }
+  {
+    const Pty p = start("scale gas --n 3000 --steps 1000000000 --threads 1 --out " + out("s.csv"),
+                        "PSYS_PROGRESS_INTERVAL=0.05");
+    ASSERT_GE(p.pid, 0);
+    std::string text;
+    read_pty(p, text, "/1000000002 (");
+    ASSERT_NE(text.find("/1000000002 ("), std::string::npos) << text;
+    ASSERT_EQ(kill(p.pid, SIGINT), 0);
+    EXPECT_EQ(finish(p, text), 128 + SIGINT) << text;  // killed by it
+    ASSERT_GE(text.size(), std::strlen(kErase));
+    EXPECT_EQ(text.substr(text.size() - std::strlen(kErase)), kErase) << text;
+  }
 }
 
 }  // namespace

@@ -8,7 +8,7 @@
 namespace psys {
 
 StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h, const StabilityCriterion& c,
-                               SimulationOptions options, bool record_energy) {
+                               SimulationOptions options, bool record_energy, const StabilityStepObserver& on_step) {
   if (!(h > 0.0 && std::isfinite(h)) || !(c.duration > 0.0))
     throw std::invalid_argument("run_for_stability: needs h > 0 and duration > 0");
   Scene s = scene;
@@ -21,8 +21,11 @@ StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h
   r.E0 = r.E_max = r.E_end = sim.energy().total();
   const std::int64_t steps = std::max<std::int64_t>(1, std::llround(c.duration / h));
   const double bound = r.E0 + c.max_growth * std::abs(r.E0);
+  if (on_step) on_step(h, 0, steps, 0.0);
   for (std::int64_t k = 0; k < steps; ++k) {
-    if (!sim.step()) {
+    const bool stepped = sim.step();
+    if (on_step) on_step(h, sim.steps_taken(), steps, sim.time());
+    if (!stepped) {
       const BlowUp& b = *sim.blow_up();
       r.why = describe(b);
       return r;
@@ -63,14 +66,15 @@ StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h
 
 StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, double lo, double hi,
                                     const StabilityCriterion& c, double ratio, SimulationOptions options,
-                                    const std::function<void(const StabilityRun&)>& progress) {
+                                    const std::function<void(const StabilityRun&)>& progress,
+                                    const StabilityStepObserver& on_step) {
   if (!(lo > 0.0 && hi > lo && std::isfinite(hi)))
     throw std::invalid_argument("find_stability_limit: needs 0 < lo < hi, got " + std::to_string(lo) + ", " +
                                 std::to_string(hi));
   if (!(ratio > 1.0 + 1e-9)) throw std::invalid_argument("find_stability_limit: ratio must be > 1");
   StabilityLimit L;
   auto run = [&](double h) {
-    StabilityRun r = run_for_stability(scene, kind, h, c, options);
+    StabilityRun r = run_for_stability(scene, kind, h, c, options, false, on_step);
     ++L.runs;
     if (progress) progress(r);
     return r;
@@ -98,6 +102,13 @@ StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, dou
   L.stable_h = L.at_stable.h;
   L.unstable_h = L.at_unstable.h;
   return L;
+}
+
+int max_stability_runs(double lo, double hi, double ratio) {
+  if (!(lo > 0.0 && hi > lo && std::isfinite(hi) && ratio > 1.0 + 1e-9)) return 2;
+  // Each midpoint halves log(unstable / stable), from log(hi / lo) to at most log(ratio).
+  const double halvings = std::log2(std::log(hi / lo) / std::log(ratio));
+  return 2 + (halvings > 0 ? int(std::ceil(halvings - 1e-9)) : 0);
 }
 
 }  // namespace psys

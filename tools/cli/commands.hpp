@@ -19,6 +19,13 @@ enum ExitCode : int {
 
 using Command = std::function<int()>;
 
+// The command-line fuzzer's seam (tests/fuzz/fuzz_cli.cpp sets it; nothing else
+// does): when set, run, scale and stability return kOk as soon as every option
+// and input has been checked, before anything is simulated (and, for run and
+// stability, before anything is written; scale has created its CSV's directory).
+bool dry_run();
+void set_dry_run(bool on);
+
 Command add_run_command(CLI::App& app);
 Command add_scene_command(CLI::App& app);
 Command add_scale_command(CLI::App& app);

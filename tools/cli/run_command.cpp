@@ -20,6 +20,7 @@
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
 #include "cli/profile_report.hpp"
+#include "cli/progress.hpp"
 #include "cli/render.hpp"
 #include "cli/scene_source.hpp"
 #include "cli/vtk_output.hpp"
@@ -360,6 +361,7 @@ int run(const RunArgs& a) {
       throw SceneError(a.s.scene, "", e.what());
     }
   }
+  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
 
   // Everything is valid: outputs may be created from here on. The frame writers
   // first: their directories are the ones most likely to be refused.
@@ -497,9 +499,12 @@ int run(const RunArgs& a) {
     }
   };
   const StopOnSignals signals;
+  Progress progress(a.quiet);  // on a terminal: steps, time, rate and ETA, erased after the loop
+  progress.start(steps, sim.steps_taken());
   while (sim.steps_taken() < steps && signals.signal() == 0) {
     if (!sim.step()) break;
     const std::int64_t k = sim.steps_taken();
+    progress.update(k, sim.time());
     if (energy_csv.is_open() && ((plan.energy_every > 0 && k % plan.energy_every == 0) || k == steps)) {
       if (!measure_energy()) break;
       const PhaseScope timed(prof, Phase::output);
@@ -519,6 +524,7 @@ int run(const RunArgs& a) {
         !write_checkpoint(dir / "checkpoint.bin"))
       break;
   }
+  progress.clear();
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   sim.set_profiler(nullptr);
   const ProfiledRun profiled{wall, sim.steps_taken()};
@@ -690,7 +696,7 @@ Command add_run_command(CLI::App& app) {
                   "Continue the run that wrote checkpoint FILE to its end (or to --steps / --duration, counted from "
                   "step 0), appending to its outputs in the checkpoint's directory; with another --out, new outputs "
                   "from the checkpoint's step on, without frames");
-  sub->add_flag("-q,--quiet", a->quiet, "No closing line on stderr");
+  sub->add_flag("-q,--quiet", a->quiet, "No progress line (on a terminal) and no closing line on stderr");
   sub->callback([a, sub] {
     refuse_empty_values(*sub);  // before SCENE is missed: --resume '' names --resume
     if (a->s.scene.empty() && !a->help_parameters && a->resume.empty()) throw CLI::RequiredError("SCENE");

@@ -15,6 +15,7 @@
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
+#include "cli/progress.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/simulation.hpp"
 
@@ -80,21 +81,26 @@ std::string csv_row(const std::string& scene, IntegratorKind integrator, std::in
   return row + "," + measured(r.wall > 0 ? 1.0 - attributed : 0.0);
 }
 
-RunResult run_one(Scene scene, const SimulationOptions& opts, const ScaleArgs& a) {
+RunResult run_one(Scene scene, const SimulationOptions& opts, const ScaleArgs& a, Progress& progress) {
   Simulation sim(std::move(scene), opts);
   RunResult r;
   r.particles = sim.scene().particles.size();
   r.threads = sim.threads();
-  for (std::int64_t k = 0; k < a.warmup; ++k)
+  progress.start(a.warmup + a.steps);
+  for (std::int64_t k = 0; k < a.warmup; ++k) {
     if (!sim.step()) break;
+    progress.update(sim.steps_taken(), sim.time());
+  }
   Profiler prof;
   sim.set_profiler(&prof);
   const auto start = std::chrono::steady_clock::now();
   const std::int64_t first = sim.steps_taken();
   const SolverSummary before = sim.solver_summary();
   if (!sim.blow_up())
-    for (std::int64_t k = 0; k < a.steps; ++k)
+    for (std::int64_t k = 0; k < a.steps; ++k) {
       if (!sim.step()) break;
+      progress.update(sim.steps_taken(), sim.time());
+    }
   r.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   sim.set_profiler(nullptr);
   r.steps = sim.steps_taken() - first;
@@ -157,10 +163,15 @@ int scale(const ScaleArgs& a) {
   std::error_code made;
   if (out.has_parent_path()) std::filesystem::create_directories(out.parent_path(), made);
   if (made) bad_option("--out", "cannot create the directory of " + out.string() + ": " + made.message());
+  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
 
   const std::size_t total = integrators.size() * sizes.size() * threads.size();
   std::size_t done = 0;
   bool any_blew_up = false;
+  // On a terminal the run's line is the progress line's phase, and is printed
+  // whole when the run is done; elsewhere its start is printed before it runs.
+  Progress progress(a.quiet);
+  progress.clear_on_signals();
   std::string csv = csv_header() + "\n";
   for (const std::optional<IntegratorKind>& requested : integrators)
     for (std::int64_t n : sizes)
@@ -168,20 +179,25 @@ int scale(const ScaleArgs& a) {
         ++done;
         Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
         const IntegratorKind integrator = resolve_integrator(requested, scene).kind;
-        if (!a.quiet) {
-          std::fprintf(stderr, "[%zu/%zu] %s n=%lld threads=%d %s ... ", done, total, a.scene.c_str(),
-                       static_cast<long long>(n), t, std::string(to_string(integrator)).c_str());
+        char what[256];
+        std::snprintf(what, sizeof what, "[%zu/%zu] %s n=%lld threads=%d %s", done, total, a.scene.c_str(),
+                      static_cast<long long>(n), t, std::string(to_string(integrator)).c_str());
+        progress.phase(what);
+        if (!a.quiet && !progress.active()) {
+          std::fprintf(stderr, "%s ... ", what);
           std::fflush(stderr);
         }
         SimulationOptions opts = engine;
         opts.integrator = integrator;
         opts.threads = t;
         opts.keep_last_good = false;                             // the state after a blow-up is not used
-        const RunResult r = run_one(std::move(scene), opts, a);  // a mid-run TooManyPairs is a blow-up
+        const RunResult r = run_one(std::move(scene), opts, a, progress);  // a mid-run TooManyPairs is a blow-up
+        progress.clear();
         any_blew_up = any_blew_up || r.status != "ok";
         csv += csv_row(a.scene, integrator, n, r) + "\n";
         write_file_atomically(out, csv);
         if (!a.quiet) {
+          if (progress.active()) std::fprintf(stderr, "%s ... ", what);
           const double per_step = r.steps > 0 ? r.wall / double(r.steps) : 0.0;
           std::fprintf(stderr, "%.4g ms/step, %.3g particle-steps/s (%lld steps)%s%s\n", per_step * 1e3,
                        r.wall > 0 ? double(r.particles) * double(r.steps) / r.wall : 0.0,
@@ -215,7 +231,7 @@ Command add_scale_command(CLI::App& app) {
   sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable)")->allow_extra_args(false);
   add_engine_options(*sub, a->engine);
   sub->add_option("--out", a->out, "CSV file (default: out/scale-SCENE.csv)");
-  sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr");
+  sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr (the runs' lines, and on a terminal the progress line)");
   return [a] { return scale(*a); };
 }
 

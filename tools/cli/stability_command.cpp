@@ -8,6 +8,7 @@
 // integrator), energy.csv (time series at the shared step). The table goes to
 // stdout. Every option and the output directory are checked before anything runs
 // or is written.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -16,6 +17,7 @@
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
+#include "cli/progress.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/stability.hpp"
 
@@ -90,6 +92,7 @@ int stability(const StabilityArgs& a) {
       a.out.empty() ? std::filesystem::path("out") / ("stability-" + scene.name) : std::filesystem::path(a.out);
   if (std::filesystem::exists(dir) && !std::filesystem::is_directory(dir))
     bad_option("--out", dir.string() + " exists and is not a directory");
+  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
 
   StabilityCriterion c;
   c.duration = a.duration;
@@ -98,13 +101,42 @@ int stability(const StabilityArgs& a) {
   SimulationOptions opts;
   opts.threads = a.threads;
 
+  // Progress: on a terminal, a line with the integrator, the run (of at most
+  // `total_runs`: every bisection's bound, then one energy run per integrator)
+  // and its steps; each integrator's line of steps tried is printed whole when
+  // it is done. Elsewhere that line is printed as the runs end.
+  Progress progress(a.quiet);
+  progress.clear_on_signals();
+  const int bound = max_stability_runs(lo, hi, a.ratio);
+  std::int64_t total_runs = std::int64_t(integrators.size()) * (bound + 1), runs_done = 0;
+  std::string label;  // what the progress line says is running
+  const StabilityStepObserver on_step = [&](double h, std::int64_t done, std::int64_t steps, double time) {
+    if (done == 0) {
+      total_runs = std::max(total_runs, runs_done + 1);
+      progress.phase(label + ", run " + std::to_string(runs_done + 1) + "/" + std::to_string(total_runs) +
+                     ", h = " + measured(h) + " s");
+      progress.start(steps);
+    }
+    progress.update(done, time);
+  };
   std::vector<StabilityLimit> limits;
-  for (IntegratorKind k : integrators) {
-    if (!a.quiet) std::cerr << to_string(k) << ":";
-    limits.push_back(find_stability_limit(scene, k, lo, hi, c, a.ratio, opts, [&](const StabilityRun& r) {
-      if (!a.quiet) std::cerr << " " << measured(r.h) << (r.stable ? "+" : "-") << std::flush;
-    }));
-    if (!a.quiet) std::cerr << "\n";
+  for (std::size_t i = 0; i < integrators.size(); ++i) {
+    const IntegratorKind k = integrators[i];
+    label = std::string(to_string(k)) + " (" + std::to_string(i + 1) + "/" + std::to_string(integrators.size()) + ")";
+    std::string tried = std::string(to_string(k)) + ":";
+    if (!a.quiet && !progress.active()) std::cerr << tried;
+    limits.push_back(find_stability_limit(
+        scene, k, lo, hi, c, a.ratio, opts,
+        [&](const StabilityRun& r) {
+          ++runs_done;
+          const std::string one = " " + measured(r.h) + (r.stable ? "+" : "-");
+          tried += one;
+          if (!a.quiet && !progress.active()) std::cerr << one << std::flush;
+        },
+        on_step));
+    total_runs -= bound - limits.back().runs;
+    progress.clear();
+    if (!a.quiet) std::cerr << (progress.active() ? tried : "") << "\n";
   }
 
   // The shared step of the energy plot: the largest stable step of the explicit
@@ -120,7 +152,9 @@ int stability(const StabilityArgs& a) {
   }
   std::string energy_csv = "integrator,dt,time,energy\n";
   for (IntegratorKind k : integrators) {
-    const StabilityRun r = run_for_stability(scene, k, shared, c, opts, true);
+    label = "energy at the shared step: " + std::string(to_string(k));
+    const StabilityRun r = run_for_stability(scene, k, shared, c, opts, true, on_step);
+    ++runs_done;
     energy_csv += std::string(to_string(k)) + "," + measured(shared, 9) + ",0," + measured(r.E0, 9) + "\n";
     for (const auto& [t, E] : r.energy)
       energy_csv +=
@@ -160,6 +194,7 @@ int stability(const StabilityArgs& a) {
   text << "energy against time at the shared dt = " << measured(shared) << " s: " << (dir / "energy.csv").string()
        << "\n";
 
+  progress.clear();
   std::filesystem::create_directories(dir);
   write_file_atomically(dir / "stability.csv", table);
   write_file_atomically(dir / "energy.csv", energy_csv);
@@ -188,7 +223,7 @@ Command add_stability_command(CLI::App& app) {
   sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable)")->allow_extra_args(false);
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
   sub->add_option("--out", a->out, "Output directory (default out/stability-SCENE)");
-  sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr");
+  sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr (the steps tried, and on a terminal the progress line)");
   return [a] { return stability(*a); };
 }
 

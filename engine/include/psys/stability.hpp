@@ -40,11 +40,17 @@ struct StabilityRun {
   std::vector<std::pair<double, double>> energy;
 };
 
+// Sees a run as it goes: (h, steps taken, steps of the run, simulated time),
+// once with 0 steps taken before the first step and then after every step (a
+// progress display; psys stability).
+using StabilityStepObserver = std::function<void(double h, std::int64_t done, std::int64_t steps, double time)>;
+
 // One run of `scene` at step h (the scene's time_step is replaced). `options`
 // gives everything but the step (threads, implicit settings); its integrator is
-// replaced by `kind`.
+// replaced by `kind`. `on_step` (optional) sees every step.
 StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h, const StabilityCriterion& criterion,
-                               SimulationOptions options = {}, bool record_energy = false);
+                               SimulationOptions options = {}, bool record_energy = false,
+                               const StabilityStepObserver& on_step = {});
 
 struct StabilityLimit {
   enum class Bracket { found, stable_at_top, unstable_at_bottom };
@@ -58,11 +64,16 @@ struct StabilityLimit {
 // The largest stable step in [lo, hi], by bisection on a log scale until
 // unstable_h / stable_h <= ratio. Stability is assumed to hold below the limit and
 // fail above it (true of the methods here on these scenes; a scene where it is not
-// monotone gives one of its limits). `progress` (optional) sees every run.
+// monotone gives one of its limits). `progress` (optional) sees every run as it
+// ends, `on_step` (optional) every step of every run.
 // Throws std::invalid_argument unless 0 < lo < hi and ratio > 1.
 StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, double lo, double hi,
                                     const StabilityCriterion& criterion, double ratio = 1.01,
                                     SimulationOptions options = {},
-                                    const std::function<void(const StabilityRun&)>& progress = {});
+                                    const std::function<void(const StabilityRun&)>& progress = {},
+                                    const StabilityStepObserver& on_step = {});
+// The most runs find_stability_limit makes for these bounds: the two ends and
+// the bisection's midpoints (fewer when a bracket ends at an end).
+int max_stability_runs(double lo, double hi, double ratio);
 
 }  // namespace psys
