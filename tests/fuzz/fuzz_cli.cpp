@@ -25,6 +25,7 @@
 // PSYS_FUZZ_VERBOSE=1 shows every argument vector and psys's own output.
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
@@ -33,6 +34,7 @@
 #include <fstream>
 #include <iostream>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -72,7 +74,7 @@ std::vector<Sub> option_table() {
   for (CLI::App* sub : program->app.get_subcommands({})) {
     Sub s{sub->get_name(), {}};
     for (const CLI::Option* o : sub->get_options()) {
-      const bool takes_value = o->get_type_size_max() > 0;
+      const bool takes_value = o->get_expected_max() > 0;  // a flag expects none
       if (!o->nonpositional()) {
         s.options.push_back({o->get_name(), true, true, kind_of(o->get_name())});
         continue;
@@ -236,6 +238,11 @@ void set_up() {
     std::perror("psys_fuzz_cli: temporary directory");
     std::abort();
   }
+  static fs::path dir = tmpl;
+  std::atexit([] {  // at a normal exit (a crash leaves it to look at)
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+  });
   write_file("scene.json", psys::scene_to_json(*psys::make_preset("triangle", {})));
   write_file("bad.json", "{\"particles\": [");
   write_file("dup.json", "{\"name\": \"a\", \"name\": \"b\", \"particles\": []}");
@@ -266,7 +273,105 @@ void set_up() {
   }
 }
 
+// The bytes that argument_vector decodes to `args` (without "psys"): the seeds.
+// Values with a '/' must be in their option's pool; others are written raw.
+std::string encode(const std::vector<std::string>& args) {
+  const std::vector<Sub>& t = table();
+  std::string b;
+  std::size_t s = 0;
+  while (s < t.size() && t[s].name != args.at(0)) ++s;
+  if (s == t.size()) throw std::invalid_argument("no subcommand " + args[0]);
+  b += char(s);
+  const Sub& sub = t[s];
+  auto index_of = [&](const std::string& name, bool positional) {
+    for (std::size_t i = 0; i < sub.options.size(); ++i)
+      if (sub.options[i].positional == positional && (positional || sub.options[i].name == name)) return int(i);
+    return -1;
+  };
+  auto value = [&](const Opt& o, const std::string& v) {
+    if (v.find('/') == std::string::npos && v.size() <= 24) {
+      b += char(0);  // raw
+      b += char(v.size());
+      b += v;
+      return;
+    }
+    const std::vector<std::string>& pool =
+        o.kind == Kind::input ? kInputs : o.kind == Kind::output ? kOutputs : kValues;
+    const auto at = std::find(pool.begin(), pool.end(), v);
+    if (at == pool.end()) throw std::invalid_argument("not in the pool: " + v);
+    b += char(48);
+    b += char(at - pool.begin());
+  };
+  for (std::size_t i = 1; i < args.size(); ++i) {
+    const int named = index_of(args[i], false);
+    const int k = named >= 0 ? named : index_of("", true);
+    if (k < 0) {  // an argument of its own (psys view's stub takes any)
+      if (args[i].size() > 24 || args[i].find('/') != std::string::npos) throw std::invalid_argument(args[i]);
+      b += char(7);
+      b += char(args[i].size());
+      b += args[i];
+      continue;
+    }
+    const Opt& o = sub.options[std::size_t(k)];
+    b += char(0);
+    b += char(k);
+    if (o.positional) {
+      value(o, args[i]);
+    } else if (o.takes_value) {
+      b += char(3);  // --opt V
+      value(o, args.at(++i));
+    }
+  }
+  return b;
+}
+
 }  // namespace
+
+// Writes the seed corpus (psys_cli_fuzz_replay --write-seeds DIR): typical
+// command lines of every subcommand, as bytes the fuzzer decodes to them.
+extern "C" int psys_fuzz_write_seeds(const char* dir) {
+  const std::vector<std::vector<std::string>> seeds = {
+      {"run", "octagon", "--steps", "5"},
+      {"run", "octagon", "--steps", "10", "--out", "out", "--every", "2", "--energy-every", "1", "-q"},
+      {"run", "jelly", "--n", "100", "--integrator", "implicit-euler", "--preconditioner", "amg", "--newton", "2",
+       "--matrix-precision", "float", "--warm-start", "previous", "--require-convergence"},
+      {"run", "gas", "--n", "200", "--repulsion", "on", "--threads", "2", "--grain", "8", "--serial-below", "0",
+       "--reorder-every", "10", "--pin-threads"},
+      {"run", "scene.json", "--dt", "0.001", "--set", "time_step=0.002", "--duration", "0.5", "--external",
+       "gravity", "--collisions", "impulse", "--area", "off"},
+      {"run", "octagon", "--render", "out", "--render-size", "64x64", "--video", "x.mp4", "--fps", "10",
+       "--show-forces"},
+      {"run", "octagon", "--vtk", "o2", "--frame-every", "3", "--trace", "trace.json", "--profile"},
+      {"run", "--resume", "ck/checkpoint.bin", "--steps", "10"},
+      {"run", "--resume", "ck/checkpoint.bin", "--out", "o2", "--dt", "0.0005", "--integrator", "verlet"},
+      {"run", "--resume", "truncated.bin"},
+      {"run", "octagon", "--checkpoint-every", "2", "--out", "out", "--max-memory", "0.5"},
+      {"run", "adir"},
+      {"run", "bad.json"},
+      {"run", "--help-parameters"},
+      {"scene", "octagon", "-o", "x.json"},
+      {"scene", "--list"},
+      {"scene", "jelly", "--n", "100"},
+      {"scale", "gas", "--n", "100,300", "--steps", "2", "--threads", "1,2", "--integrator", "verlet,euler", "--out",
+       "x.csv"},
+      {"scale", "jelly", "--n", "100", "--warmup", "0", "--steps", "1", "--set", "spring_stiffness=100", "--dt",
+       "0.001", "-q"},
+      {"stability", "octagon", "--integrators", "euler,verlet", "--dt-range", "1e-3:0.1", "--duration", "0.5",
+       "--ratio", "1.1", "--out", "st"},
+      {"stability", "scene.json", "--max-growth", "1", "--end-growth", "0.1", "--plot-dt", "0.001", "--threads",
+       "1", "--set", "damping=0.1"},
+      {"stability", "jelly", "--n", "64", "--integrators", "implicit-euler"},
+      {"view", "octagon"},
+  };
+  int n = 0;
+  for (const auto& args : seeds) {
+    char name[32];
+    std::snprintf(name, sizeof name, "%s-%02d", args[0].c_str(), n++);
+    write_file(fs::path(dir) / name, encode(args));
+  }
+  std::printf("wrote %d seeds into %s\n", n, dir);
+  return 0;
+}
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   set_up();

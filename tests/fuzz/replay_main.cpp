@@ -1,6 +1,9 @@
 // A main() for a libFuzzer target built without libFuzzer (the ordinary suite):
 // runs LLVMFuzzerTestOneInput on every file of the directories (or files) given,
 // as `FUZZER DIR...` would. A crash is the target's abort; prints how many ran.
+//
+//   REPLAY DIR|FILE...        replay
+//   REPLAY --write-seeds DIR  the target's seed corpus, if it makes one
 #include <algorithm>
 #include <cstddef>
 #include <cstdint>
@@ -12,9 +15,13 @@
 #include <vector>
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size);
+// `--write-seeds DIR`: a target that defines it writes its seed corpus there.
+extern "C" __attribute__((weak)) int psys_fuzz_write_seeds(const char* dir);
 
 int main(int argc, char** argv) {
   namespace fs = std::filesystem;
+  if (argc == 3 && std::string(argv[1]) == "--write-seeds" && psys_fuzz_write_seeds)
+    return psys_fuzz_write_seeds(fs::absolute(argv[2]).c_str());
   // Every path first, absolute: a target may change its working directory.
   std::vector<fs::path> files;
   for (int i = 1; i < argc; ++i) {
