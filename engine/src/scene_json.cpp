@@ -508,7 +508,13 @@ void save_scene_file(const Scene& scene, const std::filesystem::path& path) {
       throw std::runtime_error(path.string() + ": write failed");
     }
   }
-  std::filesystem::rename(tmp, path);
+  std::error_code renamed;
+  std::filesystem::rename(tmp, path, renamed);
+  if (renamed) {  // e.g. path became a directory meanwhile: no temporary file is left behind
+    std::error_code ec;
+    std::filesystem::remove(tmp, ec);
+    throw std::runtime_error(path.string() + ": cannot write: " + renamed.message());
+  }
 }
 
 }  // namespace psys

@@ -26,6 +26,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
@@ -228,6 +229,45 @@ int run(const std::vector<std::string>& args) {
 
 void write_file(const fs::path& p, const std::string& text) { std::ofstream(p, std::ios::binary) << text; }
 
+std::vector<fs::path>& fixture_dirs() {
+  static std::vector<fs::path> d;
+  return d;
+}
+std::vector<std::pair<fs::path, std::string>>& fixture_files() {
+  static std::vector<std::pair<fs::path, std::string>> f;
+  return f;
+}
+
+// Back to the directory set_up made, after every input: what an input wrote
+// (psys scene's files, psys scale's CSV directory) must not change what the
+// next one meets, or a crash would depend on the inputs before it.
+void reset_directory() {
+  std::vector<fs::path> extra;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(".", ec); !ec && it != fs::recursive_directory_iterator();
+       it.increment(ec)) {
+    const fs::path& p = it->path();
+    const bool dir = std::find(fixture_dirs().begin(), fixture_dirs().end(), p) != fixture_dirs().end();
+    const bool file = std::find_if(fixture_files().begin(), fixture_files().end(),
+                                   [&](const auto& f) { return f.first == p; }) != fixture_files().end();
+    if (!dir && !file) {
+      extra.push_back(p);
+      if (it->is_directory()) it.disable_recursion_pending();
+    }
+  }
+  for (const fs::path& p : extra) fs::remove_all(p, ec);
+  for (const fs::path& d : fixture_dirs()) {
+    if (!fs::is_directory(d)) fs::remove_all(d, ec);
+    fs::create_directories(d, ec);
+  }
+  for (const auto& [p, text] : fixture_files()) {
+    if (fs::is_directory(p)) fs::remove_all(p, ec);
+    // Rewritten only if changed: rewriting a file in place costs a flush to disk (ext4).
+    std::ifstream in(p, std::ios::binary);
+    if (!in || std::string((std::istreambuf_iterator<char>(in)), {}) != text) write_file(p, text);
+  }
+}
+
 // The directory and its files, once.
 void set_up() {
   static bool done = false;
@@ -264,6 +304,15 @@ void set_up() {
     std::abort();
   }
   write_file("truncated.bin", bytes.substr(0, bytes.size() / 2));
+  // What the directory holds now is what every input starts from.
+  for (const auto& e : fs::recursive_directory_iterator(".")) {
+    if (e.is_directory()) {
+      fixture_dirs().push_back(e.path());
+    } else {
+      std::ifstream in(e.path(), std::ios::binary);
+      fixture_files().emplace_back(e.path(), std::string((std::istreambuf_iterator<char>(in)), {}));
+    }
+  }
   psys::cli::set_dry_run(true);
   (void)table();
   if (!verbose()) {
@@ -383,8 +432,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     for (const std::string& a : args) std::fprintf(stderr, " '%s'", a.c_str());
     std::fprintf(stderr, "\n");
   }
+  const auto start = std::chrono::steady_clock::now();
   const int code = run(args);
-  if (verbose()) std::fprintf(stderr, "psys_fuzz_cli: exit %d\n", code);
+  reset_directory();
+  if (verbose())
+    std::fprintf(stderr, "psys_fuzz_cli: exit %d (%.3g s)\n", code,
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   // The documented exit codes of a command that stops before it runs: 0 (help,
   // a dry run, psys scene), 2 (bad input), 1 only from psys view's stub in a
   // build without the viewer.

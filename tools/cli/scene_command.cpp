@@ -1,4 +1,5 @@
 // psys scene NAME [-o FILE.json] | psys scene --list
+#include <filesystem>
 #include <iostream>
 #include <optional>
 
@@ -36,6 +37,18 @@ Command add_scene_command(CLI::App& app) {
       throw SceneError("--n", "", e.what());
     }
     if (!scene) throw SceneError(args->name, "", "no such preset (see `psys scene --list`)");
+    // A path that cannot take the file is bad input, refused before anything is written.
+    if (!args->out.empty()) {
+      const std::filesystem::path out(args->out), parent = out.parent_path();
+      std::error_code ec;
+      if (std::filesystem::is_directory(out, ec))
+        throw SceneError("--output", "", args->out + " is a directory (give a file name)");
+      if (!parent.empty() && !std::filesystem::is_directory(parent, ec))
+        throw SceneError("--output", "",
+                         parent.string() + (std::filesystem::exists(parent, ec) ? " is not a directory"
+                                                                                 : " does not exist") +
+                             " (the directory of " + args->out + ")");
+    }
     if (args->out.empty()) {
       std::cout << scene_to_json(*scene);
     } else {

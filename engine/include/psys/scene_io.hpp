@@ -53,7 +53,8 @@ Scene load_scene_file(const std::filesystem::path& path, const ParameterOverride
 // Writes a scene that scene_from_json reads back to the same simulation.
 // Per-element values equal to the scene-wide default are left out.
 std::string scene_to_json(const Scene& scene);
-// Atomic: writes a temporary file beside `path`, then renames it.
+// Atomic: writes a temporary file beside `path`, then renames it; std::runtime_error
+// if it cannot, with no temporary file left behind.
 void save_scene_file(const Scene& scene, const std::filesystem::path& path);
 
 }  // namespace psys
