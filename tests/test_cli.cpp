@@ -1133,6 +1133,21 @@ TEST_F(CliHostile, DuplicateKeysInASceneFileAreRefused) {
       true);
 }
 
+// psys scene -o: a path that cannot take the file (a directory, under a file,
+// in a directory that does not exist) is refused before anything is written,
+// and leaves no temporary file (found by the command-line fuzzer).
+TEST_F(CliHostile, SceneOutputPathsAreRefusedUpFront) {
+  fs::create_directories(dir_ / "adir");
+  write("afile", "x");
+  expect_refused({{"scene octagon -o " + out("adir"), {"--output", "is a directory"}},
+                  {"scene octagon -o " + out("adir") + "/", {"--output", "is a directory"}},
+                  {"scene octagon -o " + out("afile") + "/sub.json", {"--output", "afile is not a directory"}},
+                  {"scene octagon -o " + out("nosuch") + "/x.json", {"--output", "nosuch does not exist"}}},
+                 false);
+  ASSERT_EQ(psys("scene octagon -o " + out("adir") + "/x.json").code, 0);
+  EXPECT_TRUE(fs::is_regular_file(dir_ / "adir" / "x.json"));
+}
+
 // The final energy printed is the last state's, with or without outputs.
 TEST_F(Cli, PrintedFinalEnergyIsTheLastStates) {
   auto printed = [](const std::string& err) {

@@ -136,9 +136,10 @@ void Progress::draw(std::int64_t done, double time, Clock::time_point now) {
     line.resize(n);
   }
   const std::string out = "\r" + line + "\x1b[K";
-  write_all(out.data(), out.size());
+  // Shown from before the write: a signal during or just after it must erase it.
   shown_ = true;
   g_shown = 1;
+  write_all(out.data(), out.size());
 }
 
 }  // namespace psys::cli
