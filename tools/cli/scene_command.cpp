@@ -1,4 +1,5 @@
 // psys scene NAME [-o FILE.json] | psys scene --list
+#include <filesystem>
 #include <iostream>
 #include <optional>
 
@@ -41,11 +42,11 @@ Command add_scene_command(CLI::App& app) {
     if (args->out.empty()) {
       std::cout << scene_to_json(*scene);
     } else {
-      check_output_file("-o", args->out, true);
+      check_output_file("--output", args->out, true);  // a path that cannot take the file: exit 2 now
       try {
         save_scene_file(*scene, args->out);
       } catch (const std::runtime_error& e) {
-        throw SceneError("-o", "", e.what());  // found only while writing (no space, no permission)
+        throw SceneError("--output", "", e.what());  // found only while writing (no space, no permission)
       }
     }
     return kOk;

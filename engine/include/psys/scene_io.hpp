@@ -59,7 +59,8 @@ std::uint64_t scene_parse_bytes(std::string_view text);
 // Writes a scene that scene_from_json reads back to the same simulation.
 // Per-element values equal to the scene-wide default are left out.
 std::string scene_to_json(const Scene& scene);
-// Atomic: writes a temporary file beside `path`, then renames it.
+// Atomic: writes a temporary file beside `path`, then renames it; std::runtime_error
+// if it cannot, with no temporary file left behind.
 void save_scene_file(const Scene& scene, const std::filesystem::path& path);
 
 }  // namespace psys
