@@ -59,7 +59,6 @@ py::object get_toggle(const Toggles& t, const std::string& name);
 void set_toggle(Toggles& t, const std::string& name, const py::object& value);
 
 // {"kinetic", "potential", "total", "potential_by_force": {...}} as in summary.json.
-nlohmann::ordered_json energy_json(const EnergyBreakdown& e);
 
 void bind_scene(py::module_& m);
 void bind_simulation(py::module_& m);

@@ -224,25 +224,10 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   s["wall_seconds"] = wall;
   s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
   if (profile) s["profile"] = cli::profile_json(*profiler, cli::ProfiledRun{wall, sim.steps_taken()});
-  s["initial_energy"] = energy_json(e0);
-  s["final_energy"] = energy_json(e_last);
+  s["initial_energy"] = cli::energy_json(e0);
+  s["final_energy"] = cli::energy_json(e_last);
   if (sim.integrator() == IntegratorKind::implicit_euler) {
-    const SolverSummary& ss = sim.solver_summary();
-    const SolveReport* last = sim.last_solve();
-    s["solver"] = {{"preconditioner", to_string(opts.implicit.preconditioner)},
-                   {"preconditioner_used", last && sim.steps_taken() > 0 ? to_string(last->preconditioner)
-                                                                         : to_string(opts.implicit.preconditioner)},
-                   {"newton_iterations", opts.implicit.newton_iterations},
-                   {"matrix_precision", opts.implicit.single_precision_matrix ? "float" : "double"},
-                   {"warm_start", to_string(opts.implicit.warm_start)},
-                   {"cg_tolerance", sc.params.cg_tolerance},
-                   {"cg_max_iterations", sc.params.cg_max_iterations},
-                   {"cg_iterations_mean", ss.mean_cg_iterations()},
-                   {"cg_iterations_max", ss.max_cg_iterations},
-                   {"cg_iterations_total", ss.cg_iterations},
-                   {"linear_solves", ss.newton_iterations},
-                   {"unconverged_steps", ss.unconverged_steps},
-                   {"worst_relative_residual", ss.worst_residual}};
+    s["solver"] = cli::solver_json(sim);
   }
   s["blew_up"] = blow.has_value();
   if (blow)

@@ -97,17 +97,6 @@ void set_toggle(Toggles& t, const std::string& name, const py::object& value) {
     throw std::logic_error("no toggle " + name);
 }
 
-nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
-  nlohmann::ordered_json j;
-  j["kinetic"] = e.kinetic;
-  j["potential"] = e.potential_total();
-  j["total"] = e.total();
-  nlohmann::ordered_json by_kind;
-  for (ForceKind k : kAllForceKinds) by_kind[std::string(to_string(k))] = e.potential[int(k)];
-  j["potential_by_force"] = by_kind;
-  return j;
-}
-
 namespace {
 
 std::string preset_names() {

@@ -279,7 +279,7 @@ void bind_simulation(py::module_& m) {
       "energy",
       [](PySimulation& s) {
         Exclusive one(s);
-        return to_python(energy_json(s.sim.energy()));
+        return to_python(cli::energy_json(s.sim.energy()));
       },
       "{'kinetic', 'potential', 'total', 'potential_by_force': {kind: J}} at the current state [J].");
   c.def(

@@ -219,6 +219,38 @@ void write_final_csv(const std::filesystem::path& path, const Particles& p) {
   sync_directory(path.parent_path());
 }
 
+nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
+  nlohmann::ordered_json j;
+  j["kinetic"] = e.kinetic;
+  j["potential"] = e.potential_total();
+  j["total"] = e.total();
+  nlohmann::ordered_json by_kind;
+  for (ForceKind k : kAllForceKinds) by_kind[std::string(to_string(k))] = e.potential[int(k)];
+  j["potential_by_force"] = by_kind;
+  return j;
+}
+
+nlohmann::ordered_json solver_json(const Simulation& sim) {
+  const ImplicitSettings& o = sim.options().implicit;
+  const Parameters& p = sim.scene().params;
+  const SolverSummary& ss = sim.solver_summary();
+  const SolveReport* last = sim.last_solve();
+  return {{"preconditioner", to_string(o.preconditioner)},
+          {"preconditioner_used",
+           last && sim.steps_taken() > 0 ? to_string(last->preconditioner) : to_string(o.preconditioner)},
+          {"newton_iterations", o.newton_iterations},
+          {"matrix_precision", o.single_precision_matrix ? "float" : "double"},
+          {"warm_start", to_string(o.warm_start)},
+          {"cg_tolerance", p.cg_tolerance},
+          {"cg_max_iterations", p.cg_max_iterations},
+          {"cg_iterations_mean", ss.mean_cg_iterations()},
+          {"cg_iterations_max", ss.max_cg_iterations},
+          {"cg_iterations_total", ss.cg_iterations},
+          {"linear_solves", ss.newton_iterations},
+          {"unconverged_steps", ss.unconverged_steps},
+          {"worst_relative_residual", ss.worst_residual}};
+}
+
 nlohmann::ordered_json toggles_json(const Toggles& t) {
   return {{"external", to_string(t.external)},
           {"collisions", to_string(t.collisions)},

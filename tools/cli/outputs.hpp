@@ -5,7 +5,6 @@
 
 #include <chrono>
 #include <cstdint>
-#include <initializer_list>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -15,6 +14,7 @@
 #include "psys/atomic_file.hpp"
 #include "psys/forces.hpp"
 #include "psys/scene.hpp"
+#include "psys/simulation.hpp"
 
 namespace psys::cli {
 
@@ -75,6 +75,11 @@ void write_trajectory_rows(CsvFile& f, const Particles& p, std::int64_t step, do
 // final.csv: `id,x,y,vx,vy`, written atomically.
 void write_final_csv(const std::filesystem::path& path, const Particles& p);
 
+// {"kinetic", "potential", "total", "potential_by_force": {KIND: ...}} (summary.json, psys.run).
+nlohmann::ordered_json energy_json(const EnergyBreakdown& e);
+// summary.json's "solver" of an implicit run: the settings, what `auto` chose
+// (the last step's; the one given otherwise) and the solve counters.
+nlohmann::ordered_json solver_json(const Simulation& sim);
 // {"external", "collisions", "area", "repulsion"} for summary.json and view.json.
 nlohmann::ordered_json toggles_json(const Toggles& t);
 

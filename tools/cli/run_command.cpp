@@ -96,17 +96,6 @@ void print_parameters() {
     std::cout << "  " << p.name << " [" << p.unit << "] default " << defaults.*(p.member) << ": " << p.meaning << "\n";
 }
 
-nlohmann::ordered_json energy_json(const EnergyBreakdown& e) {
-  nlohmann::ordered_json j;
-  j["kinetic"] = e.kinetic;
-  j["potential"] = e.potential_total();
-  j["total"] = e.total();
-  nlohmann::ordered_json by_kind;
-  for (ForceKind k : kAllForceKinds) by_kind[std::string(to_string(k))] = e.potential[int(k)];
-  j["potential_by_force"] = by_kind;
-  return j;
-}
-
 // "option", "scene" or "default" (a checkpoint's application data).
 IntegratorSource parse_integrator_source(const std::string& name) {
   for (IntegratorSource s : {IntegratorSource::option, IntegratorSource::scene, IntegratorSource::default_integrator})
@@ -672,23 +661,7 @@ int run(const RunArgs& a) {
     s["initial_energy"] = energy_json(e0);
     s["final_energy"] = energy_json(e_last);
     if (sim.integrator() == IntegratorKind::implicit_euler) {
-      const SolverSummary& ss = sim.solver_summary();
-      const SolveReport* last = sim.last_solve();
-      s["solver"] = {{"preconditioner", to_string(opts.implicit.preconditioner)},
-                     // What auto chose (the last step's; the one given otherwise).
-                     {"preconditioner_used", last && sim.steps_taken() > 0 ? to_string(last->preconditioner)
-                                                                           : to_string(opts.implicit.preconditioner)},
-                     {"newton_iterations", opts.implicit.newton_iterations},
-                     {"matrix_precision", opts.implicit.single_precision_matrix ? "float" : "double"},
-                     {"warm_start", to_string(opts.implicit.warm_start)},
-                     {"cg_tolerance", sc.params.cg_tolerance},
-                     {"cg_max_iterations", sc.params.cg_max_iterations},
-                     {"cg_iterations_mean", ss.mean_cg_iterations()},
-                     {"cg_iterations_max", ss.max_cg_iterations},
-                     {"cg_iterations_total", ss.cg_iterations},
-                     {"linear_solves", ss.newton_iterations},
-                     {"unconverged_steps", ss.unconverged_steps},
-                     {"worst_relative_residual", ss.worst_residual}};
+      s["solver"] = solver_json(sim);
     }
     if (!output_error.empty()) s["output_error"] = output_error;
     if (signals.signal() != 0) s["interrupted_by"] = signals.signal() == SIGINT ? "SIGINT" : "SIGTERM";
