@@ -286,6 +286,9 @@ TEST(SceneJson, MissingFileIsASceneError) { EXPECT_THROW(load_scene_file("/nonex
 // at least what parsing holds (the text and the JSON tree, measured here as the
 // heap the tree takes), for every shape of document, and not wildly above it.
 TEST(SceneParseBytes, BoundsTheTreeOfEveryShape) {
+#ifdef PSYS_SANITIZED
+  GTEST_SKIP() << "mallinfo2 does not see the sanitizers' allocator: the tree's heap cannot be measured";
+#endif
   auto repeated = [](const std::string& head, const std::string& item, std::size_t n, const std::string& tail) {
     std::string s = head;
     for (std::size_t k = 0; k < n; ++k) s += (k ? "," : "") + item;
