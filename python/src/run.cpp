@@ -249,43 +249,6 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   return py::make_tuple(to_python(s), energies, ids, x, v);
 }
 
-// One run of psys scale (scale_command.cpp's run_one).
-struct ScaleResult {
-  Index particles = 0;
-  int threads = 0;
-  std::int64_t steps = 0;
-  double wall = 0.0;
-  double cg_per_step = 0.0;
-  std::string status = "ok";
-  std::array<double, kPhaseCount> seconds{};
-};
-
-ScaleResult scale_one(Scene scene, const SimulationOptions& opts, std::int64_t warmup, std::int64_t steps) {
-  Simulation sim(std::move(scene), opts);
-  ScaleResult r;
-  r.particles = sim.scene().particles.size();
-  r.threads = sim.threads();
-  for (std::int64_t k = 0; k < warmup; ++k)
-    if (!sim.step()) break;
-  Profiler prof;
-  sim.set_profiler(&prof);
-  const auto start = std::chrono::steady_clock::now();
-  const std::int64_t first = sim.steps_taken();
-  const SolverSummary before = sim.solver_summary();
-  if (!sim.blow_up())
-    for (std::int64_t k = 0; k < steps; ++k) {
-      if (!sim.step()) break;
-      check_signals_every(k + 1);
-    }
-  r.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  sim.set_profiler(nullptr);
-  r.steps = sim.steps_taken() - first;
-  if (r.steps > 0) r.cg_per_step = double(sim.solver_summary().cg_iterations - before.cg_iterations) / double(r.steps);
-  for (int k = 0; k < kPhaseCount; ++k) r.seconds[k] = prof.seconds(Phase(k));
-  if (const auto& b = sim.blow_up()) r.status = describe(*b);
-  return r;
-}
-
 py::list scale(const std::string& scene_name, py::kwargs kw) {
   Options o(py::dict(kw), "scale");
   const py::object n_arg = o.take_object("n");
@@ -348,10 +311,11 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
         opts.integrator = resolve_integrator(requested, scene).kind;
         opts.threads = t;
         opts.keep_last_good = false;
-        ScaleResult r;
+        cli::TimedRun r;
         {
           py::gil_scoped_release release;
-          r = scale_one(std::move(scene), opts, warmup, steps);
+          r = cli::time_steps(std::move(scene), opts, warmup, steps,
+                              [](const Simulation& sim) { check_signals_every(sim.steps_taken()); });
         }
         // The CSV's columns (scale_command.cpp's csv_header), numbers at full precision;
         // a run that blew up has NaN timings.

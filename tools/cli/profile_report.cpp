@@ -1,5 +1,7 @@
 #include "cli/profile_report.hpp"
 
+#include <chrono>
+
 #include <algorithm>
 #include <cstdio>
 #include <string>
@@ -85,6 +87,35 @@ void write_chrome_trace(const std::filesystem::path& path, const Profiler& p, co
   text += "\n]}\n";
   if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
   write_file_atomically(path, text);
+}
+
+TimedRun time_steps(Scene scene, const SimulationOptions& opts, std::int64_t warmup, std::int64_t steps,
+                    const std::function<void(const Simulation&)>& after_step) {
+  Simulation sim(std::move(scene), opts);
+  TimedRun r;
+  r.particles = sim.scene().particles.size();
+  r.threads = sim.threads();
+  for (std::int64_t k = 0; k < warmup; ++k) {
+    if (!sim.step()) break;
+    after_step(sim);
+  }
+  Profiler prof;
+  sim.set_profiler(&prof);
+  const auto start = std::chrono::steady_clock::now();
+  const std::int64_t first = sim.steps_taken();
+  const SolverSummary before = sim.solver_summary();
+  if (!sim.blow_up())
+    for (std::int64_t k = 0; k < steps; ++k) {
+      if (!sim.step()) break;
+      after_step(sim);
+    }
+  r.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  sim.set_profiler(nullptr);
+  r.steps = sim.steps_taken() - first;
+  if (r.steps > 0) r.cg_per_step = double(sim.solver_summary().cg_iterations - before.cg_iterations) / double(r.steps);
+  for (int k = 0; k < kPhaseCount; ++k) r.seconds[k] = prof.seconds(Phase(k));
+  if (const auto& b = sim.blow_up()) r.status = describe(*b);
+  return r;
 }
 
 }  // namespace psys::cli

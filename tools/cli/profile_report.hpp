@@ -3,11 +3,15 @@
 // trace-event file of `--trace FILE`.
 #pragma once
 
+#include <array>
 #include <filesystem>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <ostream>
+#include <string>
 
 #include "psys/profile.hpp"
+#include "psys/simulation.hpp"
 
 namespace psys::cli {
 
@@ -17,6 +21,22 @@ struct ProfiledRun {
   double wall_seconds = 0.0;
   std::int64_t steps = 0;
 };
+
+// One run of `psys scale` (and `psys.scale`): `warmup` untimed steps, then
+// `steps` steps timed with the phase profiler. `after_step` is called after
+// every step, warm-up included (progress, signals). A blow-up ends the run with
+// its description as the status.
+struct TimedRun {
+  Index particles = 0;
+  int threads = 0;
+  std::int64_t steps = 0;
+  double wall = 0.0;  // of the timed steps
+  double cg_per_step = 0.0;
+  std::string status = "ok";
+  std::array<double, kPhaseCount> seconds{};
+};
+TimedRun time_steps(Scene scene, const SimulationOptions& opts, std::int64_t warmup, std::int64_t steps,
+                    const std::function<void(const Simulation&)>& after_step);
 
 // {"wall_seconds", "steps", "step_seconds", "unattributed_seconds",
 //  "phases": {"force/spring": {"seconds", "per_step_seconds", "share", "calls"}, ...}}

@@ -15,6 +15,7 @@
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
+#include "cli/profile_report.hpp"
 #include "cli/progress.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/simulation.hpp"
@@ -37,16 +38,6 @@ struct ScaleArgs {
   bool quiet = false;
 };
 
-struct RunResult {
-  Index particles = 0;
-  int threads = 0;
-  std::int64_t steps = 0;
-  double wall = 0.0;  // of the timed steps
-  double cg_per_step = 0.0;
-  std::string status = "ok";
-  std::array<double, kPhaseCount> seconds{};
-};
-
 std::string csv_header() {
   std::string h =
       "scene,integrator,n,particles,threads,steps,seconds_per_step,particle_steps_per_second,"
@@ -57,7 +48,7 @@ std::string csv_header() {
 
 // A run that blew up keeps its counts and status but no timings: they would time
 // a broken simulation.
-std::string csv_row(const std::string& scene, IntegratorKind integrator, std::int64_t n, const RunResult& r) {
+std::string csv_row(const std::string& scene, IntegratorKind integrator, std::int64_t n, const TimedRun& r) {
   if (r.status != "ok") {
     std::string row = csv_quote(scene) + "," + std::string(to_string(integrator)) + "," + std::to_string(n) + "," +
                       std::to_string(r.particles) + "," + std::to_string(r.threads) + "," + std::to_string(r.steps) +
@@ -79,35 +70,6 @@ std::string csv_row(const std::string& scene, IntegratorKind integrator, std::in
     row += "," + measured(share);
   }
   return row + "," + measured(r.wall > 0 ? 1.0 - attributed : 0.0);
-}
-
-RunResult run_one(Scene scene, const SimulationOptions& opts, const ScaleArgs& a, Progress& progress) {
-  Simulation sim(std::move(scene), opts);
-  RunResult r;
-  r.particles = sim.scene().particles.size();
-  r.threads = sim.threads();
-  progress.start(a.warmup + a.steps);
-  for (std::int64_t k = 0; k < a.warmup; ++k) {
-    if (!sim.step()) break;
-    progress.update(sim.steps_taken(), sim.time());
-  }
-  Profiler prof;
-  sim.set_profiler(&prof);
-  const auto start = std::chrono::steady_clock::now();
-  const std::int64_t first = sim.steps_taken();
-  const SolverSummary before = sim.solver_summary();
-  if (!sim.blow_up())
-    for (std::int64_t k = 0; k < a.steps; ++k) {
-      if (!sim.step()) break;
-      progress.update(sim.steps_taken(), sim.time());
-    }
-  r.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  sim.set_profiler(nullptr);
-  r.steps = sim.steps_taken() - first;
-  if (r.steps > 0) r.cg_per_step = double(sim.solver_summary().cg_iterations - before.cg_iterations) / double(r.steps);
-  for (int k = 0; k < kPhaseCount; ++k) r.seconds[k] = prof.seconds(Phase(k));
-  if (const auto& b = sim.blow_up()) r.status = describe(*b);
-  return r;
 }
 
 int scale(const ScaleArgs& a) {
@@ -191,7 +153,10 @@ int scale(const ScaleArgs& a) {
         opts.integrator = integrator;
         opts.threads = t;
         opts.keep_last_good = false;                             // the state after a blow-up is not used
-        const RunResult r = run_one(std::move(scene), opts, a, progress);  // a mid-run TooManyPairs is a blow-up
+        progress.start(a.warmup + a.steps);
+        // A mid-run TooManyPairs is a blow-up.
+        const TimedRun r = time_steps(std::move(scene), opts, a.warmup, a.steps,
+                                      [&](const Simulation& sim) { progress.update(sim.steps_taken(), sim.time()); });
         progress.clear();
         any_blew_up = any_blew_up || r.status != "ok";
         csv += csv_row(a.scene, integrator, n, r) + "\n";
