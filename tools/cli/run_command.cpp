@@ -302,8 +302,8 @@ int run(const RunArgs& a) {
   }
   if (a.show_forces && a.render.empty()) bad_option("--show-forces", "needs --render DIR");
   // Output paths that cannot work are refused now, not after the run.
-  for (const auto& [option, path] : {std::pair{"--vtk", a.vtk}, std::pair{"--render", a.render}})
-    if (!path.empty()) check_output_dir(option, path, {"series.pvd"});
+  if (!a.vtk.empty()) check_output_dir("--vtk", a.vtk, {"series.pvd"});
+  if (!a.render.empty()) check_output_dir("--render", a.render);
   if (!a.video.empty()) check_output_file("--video", a.video);
   if (!a.trace.empty()) check_output_file("--trace", a.trace);
   if (!a.out.empty()) check_output_dir("--out", a.out, kRunFiles);
