@@ -909,7 +909,7 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
   std::string flipped = good;
   flipped[good.size() / 3] = char(flipped[good.size() / 3] ^ 4);
   std::string versioned = good;
-  versioned[8] = 3;
+  versioned[8] = 9;
   const std::string changed_rows = variant("changed", good);
   {
     std::string e = bytes_of(o / "energy.csv");
@@ -926,7 +926,7 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
       {"run --resume " + variant("cut4", good.substr(0, good.size() - 4)), {"truncated"}},
       {"run --resume " + variant("flipped", flipped), {"checksum mismatch"}},
       {"run --resume " + variant("trailing", good + "xyz"), {"trailing data"}},
-      {"run --resume " + variant("version", versioned), {"format version 3, this psys reads version 2"}},
+      {"run --resume " + variant("version", versioned), {"format version 9, this psys reads version " + std::to_string(psys::kCheckpointFormatVersion)}},
       {"run --resume " + changed_rows, {"energy.csv", "differ from the ones the checkpoint saw"}},
       {"run --resume " + no_rows, {"energy.csv", "cannot reopen"}},
       {"run octagon --resume " + (o / "checkpoint.bin").string(), {"SCENE", "cannot be changed when resuming"}},

@@ -7,6 +7,7 @@
 #include <cstring>
 #include <iterator>
 #include <limits>
+#include <numbers>
 #include <stdexcept>
 #include <type_traits>
 
@@ -30,7 +31,7 @@ static_assert(sizeof(SolverSummary) == 48, "update the checkpoint's state sectio
 static_assert(sizeof(SimulationState) == 144, "update the checkpoint's state section");
 static_assert(sizeof(Particles) == 7 * sizeof(std::vector<double>), "update the checkpoint's particles section");
 static_assert(sizeof(DragSprings) == 4 * sizeof(std::vector<double>), "update the checkpoint's drag section");
-static_assert(sizeof(Scene) == 704, "update the checkpoint's scene section");
+static_assert(sizeof(Scene) == 816, "update the checkpoint's scene section");
 
 // Types written as their bytes: trivially copyable ones, and Eigen's fixed-size
 // vectors (plain doubles, though not formally trivially copyable).
@@ -170,6 +171,8 @@ void write_scene(Writer& w, const Scene& s) {
   w.array(s.springs.ij), w.array(s.springs.rest), w.array(s.springs.stiffness), w.array(s.springs.damping);
   w.section("triangles");
   w.array(s.triangles.ijk), w.array(s.triangles.rest_area), w.array(s.triangles.stiffness);
+  w.section("bends");
+  w.array(s.bends.ijk), w.array(s.bends.rest_angle), w.array(s.bends.stiffness), w.array(s.bends.damping);
   w.section("planes");
   w.array(s.planes.normal), w.array(s.planes.offset), w.array(s.planes.given);
   w.section("drag_springs");
@@ -254,6 +257,23 @@ Scene read_scene(Reader& r) {
   check_all(
       r, "triangles.rest_area", s.triangles.rest_area, [](double v) { return finite(v); }, "not finite");
   check_all(r, "triangles.stiffness", s.triangles.stiffness, non_negative, "not a stiffness");
+
+  r.section("bends");
+  s.bends.ijk = r.array<std::array<Index, 3>>();
+  const auto nb = std::int64_t(s.bends.ijk.size());
+  s.bends.rest_angle = r.array<double>(nb), s.bends.stiffness = r.array<double>(nb);
+  s.bends.damping = r.array<double>(nb);
+  check_all(
+      r, "bends.ijk", s.bends.ijk,
+      [&](const std::array<Index, 3>& e) {
+        return particle(e[0]) && particle(e[1]) && particle(e[2]) && e[0] != e[1] && e[1] != e[2] && e[0] != e[2];
+      },
+      "not three distinct particles");
+  check_all(
+      r, "bends.rest_angle", s.bends.rest_angle, [](double v) { return finite(v) && v > -std::numbers::pi && v <= std::numbers::pi; },
+      "not an angle in (-pi, pi]");
+  check_all(r, "bends.stiffness", s.bends.stiffness, non_negative, "not a stiffness");
+  check_all(r, "bends.damping", s.bends.damping, non_negative, "not a damping");
 
   r.section("planes");
   s.planes.normal = r.array<Vec2>();
@@ -385,6 +405,7 @@ std::size_t array_bytes(const Scene& s, const SimulationState& st) {
   std::size_t n = p.x.size() * (2 * sizeof(Vec2) + 3 * sizeof(double) + 1 + sizeof(Index));
   n += s.springs.ij.size() * (sizeof(std::array<Index, 2>) + 3 * sizeof(double));
   n += s.triangles.ijk.size() * (sizeof(std::array<Index, 3>) + 2 * sizeof(double));
+  n += s.bends.ijk.size() * (sizeof(std::array<Index, 3>) + 3 * sizeof(double));
   n += s.planes.normal.size() * (sizeof(Vec2) + 4 * sizeof(double));
   n += s.drags.particle.size() * (sizeof(Index) + 2 * sizeof(double) + 8);
   for (const auto& path : s.drags.path) n += path.size() * sizeof(Keyframe);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 namespace psys {
 
@@ -72,6 +73,19 @@ void Scene::add_triangle(Index i, Index j, Index k) {
   triangles.stiffness.push_back(params.area_stiffness);
 }
 
+double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk) {
+  const Vec2 a = xi - xj, b = xk - xj;
+  const double theta = std::atan2(a.x() * b.y() - a.y() * b.x(), a.dot(b));
+  return theta == -std::numbers::pi ? std::numbers::pi : theta;  // a straight line is +pi
+}
+
+void Scene::add_bend(Index i, Index j, Index k) {
+  bends.ijk.push_back({i, j, k});
+  bends.rest_angle.push_back(bend_angle(particles.x[i], particles.x[j], particles.x[k]));
+  bends.stiffness.push_back(params.bending_stiffness);
+  bends.damping.push_back(params.bending_damping);
+}
+
 void Scene::add_box_walls() {
   planes.add(0, 1, 1);   // floor y = -1
   planes.add(0, -1, 1);  // ceiling y = 1
@@ -98,6 +112,8 @@ void permute_particles(Scene& scene, std::span<const Index> new_to_old) {
   for (auto& e : scene.springs.ij)
     for (Index& i : e) i = old_to_new[i];
   for (auto& e : scene.triangles.ijk)
+    for (Index& i : e) i = old_to_new[i];
+  for (auto& e : scene.bends.ijk)
     for (Index& i : e) i = old_to_new[i];
   for (Index& i : scene.drags.particle) i = old_to_new[i];
 }

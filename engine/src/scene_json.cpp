@@ -48,6 +48,8 @@ const ParameterInfo kParameters[] = {
     PSYS_PARAM(repulsion_radius, "m", "cut-off radius R of the repulsion", R::positive),
     PSYS_PARAM(drag_stiffness, "N/m", "default drag spring stiffness", R::non_negative),
     PSYS_PARAM(drag_damping, "kg/s", "default drag spring damping", R::non_negative),
+    PSYS_PARAM(bending_stiffness, "N m/rad^2", "default bending spring stiffness k_b", R::non_negative),
+    PSYS_PARAM(bending_damping, "N m s/rad^2", "default bending spring damping k_d", R::non_negative),
     PSYS_PARAM(escape_radius, "m", "a particle farther than this from the origin has escaped (blow-up)", R::positive),
     PSYS_PARAM(cg_tolerance, "1", "implicit step: CG stops when |r| <= cg_tolerance |b|", R::positive),
     PSYS_PARAM(cg_max_iterations, "1", "implicit step: CG iteration cap", R::positive_integer),

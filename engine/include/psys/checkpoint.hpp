@@ -27,7 +27,7 @@
 
 namespace psys {
 
-inline constexpr int kCheckpointFormatVersion = 2;
+inline constexpr int kCheckpointFormatVersion = 3;
 
 struct Checkpoint {
   Scene scene;

@@ -1,5 +1,5 @@
 // The scene: particles in structure-of-arrays form, the topology of the element
-// forces (springs, triangles, drag springs), planes, scene-wide parameters and toggles.
+// forces (springs, triangles, bends, drag springs), planes, scene-wide parameters and toggles.
 //
 // Everything the simulation reads lives here; the integrators only change
 // Particles::x and Particles::v. Per-element parameters (a spring's stiffness, a
@@ -44,6 +44,8 @@ struct Parameters {
   double repulsion_radius = 0.2;        // cut-off R of the repulsion [m]
   double drag_stiffness = 1000.0;       // default k_s of drag springs [N/m]
   double drag_damping = 1.0;            // default k_d of drag springs [kg/s]
+  double bending_stiffness = 0.0;       // default k_b of bending springs [N m/rad^2]
+  double bending_damping = 0.0;         // default k_d of bending springs [N m s/rad^2]
   double escape_radius = 100.0;         // a particle with |x| beyond this has escaped [m]
   double cg_tolerance = 1e-6;           // implicit step: CG stops at |r| <= this |b|
   double cg_max_iterations = 1000;      // implicit step: CG iteration cap (a whole number)
@@ -90,6 +92,17 @@ struct Triangles {
   Index size() const { return static_cast<Index>(ijk.size()); }
 };
 
+// Damped angular springs over particle triples (i, j, k), j the hinge: they keep
+// the signed angle theta from x_i - x_j to x_k - x_j near a rest angle.
+struct Bends {
+  std::vector<std::array<Index, 3>> ijk;  // i, the hinge j, k
+  std::vector<double> rest_angle;         // theta0 [rad], in (-pi, pi]
+  std::vector<double> stiffness;          // k_b [N m/rad^2]
+  std::vector<double> damping;            // k_d [N m s/rad^2]
+
+  Index size() const { return static_cast<Index>(ijk.size()); }
+};
+
 // Planes a x + b y + c = 0, stored normalised: n = (a, b)/|(a, b)|, offset = c/|(a, b)|.
 struct Planes {
   std::vector<Vec2> normal;                  // unit normal, pointing into the allowed side
@@ -131,6 +144,7 @@ struct Scene {
   Particles particles;
   Springs springs;
   Triangles triangles;
+  Bends bends;
   Planes planes;
   DragSprings drags;
   // The integrator the scene is meant to run with (scene files: "integrator"),
@@ -143,15 +157,19 @@ struct Scene {
   void add_spring(Index i, Index j);
   // Adds a triangle whose rest area is the current signed area.
   void add_triangle(Index i, Index j, Index k);
+  // Adds a bending spring at hinge j whose rest angle is the current angle.
+  void add_bend(Index i, Index j, Index k);
   // The four walls of the course framework's box [-1, 1]^2.
   void add_box_walls();
 };
 
 double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2);
+// The signed angle from x_i - x_j to x_k - x_j, in (-pi, pi] (0 if either is zero).
+double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk);
 
 // Reorders the particle arrays so that new index k holds old particle
 // new_to_old[k] (a permutation), and renumbers everything that refers to particles
-// (springs, triangles, drag springs). Ids travel with their particles.
+// (springs, triangles, bends, drag springs). Ids travel with their particles.
 void permute_particles(Scene& scene, std::span<const Index> new_to_old);
 
 // v[k] = old v[new_to_old[k]] (per-particle state kept outside the scene).
