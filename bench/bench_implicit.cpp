@@ -482,22 +482,22 @@ void for_each_entry(const Scene& sc, const JacobianBlocks& J, double h, Emit&& e
     block(i, i,
           P.mass[std::size_t(i)] * Mat2::Identity() - h * J.particle_D[std::size_t(i)] -
               h2 * J.particle_K[std::size_t(i)]);
-  for (std::size_t s = 0; s < J.spring_K.size(); ++s) {
+  for (std::size_t s = 0; s < J.of(ForceKind::spring).K.size(); ++s) {
     const auto [i, j] = sc.springs.ij[s];
-    const Mat2 B = -h2 * J.spring_K[s] - h * J.spring_D[s];
+    const Mat2 B = -h2 * J.of(ForceKind::spring).K[s] - h * J.of(ForceKind::spring).D[s];
     block(i, i, B);
     block(j, j, B);
     block(i, j, -B);
     block(j, i, -B);
   }
-  for (std::size_t t = 0; t < J.triangle_K.size(); ++t) {
+  for (std::size_t t = 0; t < J.of(ForceKind::area).K.size() / 9; ++t) {
     const auto& c = sc.triangles.ijk[t];
     for (std::size_t a = 0; a < 3; ++a)
-      for (std::size_t b = 0; b < 3; ++b) block(c[a], c[b], -h2 * J.triangle_K[t][3 * a + b]);
+      for (std::size_t b = 0; b < 3; ++b) block(c[a], c[b], -h2 * J.of(ForceKind::area).K[9 * t + 3 * a + b]);
   }
-  for (std::size_t d = 0; d < J.drag_K.size(); ++d) {
+  for (std::size_t d = 0; d < J.of(ForceKind::drag).K.size(); ++d) {
     const Index i = sc.drags.particle[d];
-    block(i, i, -h2 * J.drag_K[d] - h * J.drag_D[d]);
+    block(i, i, -h2 * J.of(ForceKind::drag).K[d] - h * J.of(ForceKind::drag).D[d]);
   }
   for (std::size_t q = 0; q < J.pair_K.size(); ++q) {
     const auto [i, j] = J.pair_ij[q];

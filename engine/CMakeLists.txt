@@ -6,6 +6,8 @@ add_library(psys_engine
   src/forces/spring.cpp
   src/forces/drag.cpp
   src/forces/area.cpp
+  src/forces/bend.cpp
+  src/forces/table.cpp
   src/forces/repulsion.cpp
   src/grid.cpp
   src/force_system.cpp

@@ -15,6 +15,7 @@ add_executable(psys_tests
   test_profile.cpp
   test_stability.cpp
   test_checkpoint.cpp
+  test_bend.cpp
 )
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})

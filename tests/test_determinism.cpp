@@ -173,10 +173,10 @@ TEST(DeterminismForceSystem, ForcesAndEnergyBitIdenticalInArenasOfOneAndTwo) {
     EXPECT_EQ(std::memcmp(&ta, &tb, sizeof(double)), 0) << "total energy";
     expect_blocks_identical(a.jac.particle_K, other->jac.particle_K, "particle_K");
     expect_blocks_identical(a.jac.particle_D, other->jac.particle_D, "particle_D");
-    expect_blocks_identical(a.jac.spring_K, other->jac.spring_K, "spring_K");
-    expect_blocks_identical(a.jac.spring_D, other->jac.spring_D, "spring_D");
-    expect_blocks_identical(a.jac.triangle_K, other->jac.triangle_K, "triangle_K");
-    expect_blocks_identical(a.jac.drag_K, other->jac.drag_K, "drag_K");
+    expect_blocks_identical(a.jac.of(psys::ForceKind::spring).K, other->jac.of(psys::ForceKind::spring).K, "spring_K");
+    expect_blocks_identical(a.jac.of(psys::ForceKind::spring).D, other->jac.of(psys::ForceKind::spring).D, "spring_D");
+    expect_blocks_identical(a.jac.of(psys::ForceKind::area).K, other->jac.of(psys::ForceKind::area).K, "triangle_K");
+    expect_blocks_identical(a.jac.of(psys::ForceKind::drag).K, other->jac.of(psys::ForceKind::drag).K, "drag_K");
     expect_blocks_identical(a.jac.pair_ij, other->jac.pair_ij, "pair_ij");
     expect_blocks_identical(a.jac.pair_K, other->jac.pair_K, "pair_K");
   }

@@ -21,6 +21,8 @@
 // boundary, the repulsion cut-off and the repulsion clamp, where the forces have kinks.
 #include <gtest/gtest.h>
 
+#include "forces/bend.hpp"
+
 #include <Eigen/Core>
 #include <algorithm>
 #include <array>
@@ -66,6 +68,7 @@ Vec2 box_vec(std::mt19937& g, double a) { return {uni(g, -a, a), uni(g, -a, a)};
 struct Coverage {
   int contacts = 0, compressed = 0, stretched = 0, inverted = 0, below_clamp = 0, near_cutoff = 0, pairs = 0;
   int locked_with_spring = 0;
+  int bends = 0;
 };
 
 // True if no particle sits within a kink's reach of the finite-difference steps.
@@ -146,6 +149,19 @@ Scene random_scene(std::mt19937& g, int drags, Coverage* cov = nullptr) {
     std::vector<psys::Keyframe> path;
     for (double t : {0.0, 0.6, 1.3, 2.0}) path.push_back({t, box_vec(g, 1.0)});
     s.drags.path.push_back(path);
+  }
+  // Bending springs on triples with arms of at least 0.05, rest angles up to 2.5 rad
+  // away from the current angle (never near the wrap of theta - theta0 at +-pi).
+  for (int k = 0; k < 6; ++k) {
+    const Index i = pick(g, n), j = pick(g, n), l = pick(g, n);
+    if (i == j || j == l || i == l) continue;
+    const auto& x = s.particles.x;
+    if ((x[i] - x[j]).norm() < 0.05 || (x[l] - x[j]).norm() < 0.05) continue;
+    s.add_bend(i, j, l);
+    s.bends.rest_angle.back() = psys::bend::wrap_angle(s.bends.rest_angle.back() + uni(g, -2.5, 2.5));
+    s.bends.stiffness.back() = log_uni(g, 0.05, 20.0);
+    s.bends.damping.back() = log_uni(g, 0.01, 1.0);
+    if (cov) ++cov->bends;
   }
 
   if (cov) {
@@ -319,6 +335,7 @@ TEST(ForceFdJacobians, EachKindMatchesFiniteDifferences) {
   EXPECT_GE(cov.below_clamp, 25);
   EXPECT_GE(cov.near_cutoff, 25);
   EXPECT_GT(cov.locked_with_spring, 20);
+  EXPECT_GT(cov.bends, 100);
   RecordProperty("worst_relative_error", std::to_string(worst));
 }
 
@@ -338,7 +355,7 @@ TEST(ForceFdJacobians, ActiveKindsTogetherMatchFiniteDifferences) {
       EXPECT_EQ(active.has(ForceKind::gravity), ext == psys::ExternalForce::gravity);
       EXPECT_EQ(active.has(ForceKind::center), ext == psys::ExternalForce::center);
       for (ForceKind k : {ForceKind::damping, ForceKind::plane, ForceKind::spring, ForceKind::drag, ForceKind::area,
-                          ForceKind::repulsion})
+                          ForceKind::bend, ForceKind::repulsion})
         EXPECT_TRUE(active.has(k)) << kind_name(k);
       psys::JacobianBlocks J;
       fs.jacobians(st, J);
@@ -382,9 +399,9 @@ TEST(ForceFdJacobians, ActiveKindsTogetherMatchFiniteDifferences) {
 // (the drag potential depends on t through the target; the gradient is at fixed t).
 TEST(ForceFdEnergy, ConservativeForcesAreMinusEnergyGradient) {
   std::mt19937 g(3003);
-  const std::array<ForceKind, 7> conservative = {ForceKind::gravity,  ForceKind::center, ForceKind::plane,
-                                                 ForceKind::spring,   ForceKind::area,   ForceKind::drag,
-                                                 ForceKind::repulsion};
+  const std::array<ForceKind, 8> conservative = {ForceKind::gravity, ForceKind::center, ForceKind::plane,
+                                                 ForceKind::spring,  ForceKind::area,   ForceKind::drag,
+                                                 ForceKind::bend,    ForceKind::repulsion};
   double worst = 0.0;
   for (int sc = 0; sc < 24; ++sc) {
     const int drags = 1 + sc % 2;
@@ -392,6 +409,7 @@ TEST(ForceFdEnergy, ConservativeForcesAreMinusEnergyGradient) {
     scene.params.viscous_damping = 0.0;
     std::fill(scene.springs.damping.begin(), scene.springs.damping.end(), 0.0);
     std::fill(scene.drags.damping.begin(), scene.drags.damping.end(), 0.0);
+    std::fill(scene.bends.damping.begin(), scene.bends.damping.end(), 0.0);
     ForceSystem fs(scene);
     const double t = random_time(g);
     const ForceState st{t, scene.particles.x, scene.particles.v};
@@ -420,7 +438,7 @@ TEST(ForceFdEnergy, DampedSpringsAtRestAreConservative) {
     ForceSystem fs(scene);
     const double t = 2.5;  // after the last keyframe: dy/dt = 0
     const ForceState st{t, scene.particles.x, scene.particles.v};
-    for (ForceKind kind : {ForceKind::spring, ForceKind::drag}) {
+    for (ForceKind kind : {ForceKind::spring, ForceKind::drag, ForceKind::bend}) {
       std::vector<Vec2> f(scene.particles.x.size());
       fs.forces(st, f, ForceMask::only(kind));
       EXPECT_TRUE(ForcesMatch(f, -fd_energy_gradient(fs, t, scene.particles.x, scene.particles.v, kind)))
@@ -568,10 +586,14 @@ TEST(ForceFdScene, BlockListsHaveElementShape) {
   psys::JacobianBlocks J;
   fs.jacobians(st, J, ForceMask::all());
   EXPECT_EQ(J.particle_K.size(), scene.particles.x.size());
-  EXPECT_EQ(J.spring_K.size(), scene.springs.ij.size());
-  EXPECT_EQ(J.spring_D.size(), scene.springs.ij.size());
-  EXPECT_EQ(J.drag_K.size(), scene.drags.particle.size());
-  EXPECT_EQ(J.triangle_K.size(), scene.triangles.ijk.size());
+  EXPECT_EQ(J.of(psys::ForceKind::spring).K.size(), scene.springs.ij.size());
+  EXPECT_EQ(J.of(psys::ForceKind::spring).D.size(), scene.springs.ij.size());
+  EXPECT_EQ(J.of(psys::ForceKind::drag).K.size(), scene.drags.particle.size());
+  EXPECT_EQ((J.of(psys::ForceKind::area).K.size() / 9), scene.triangles.ijk.size());
+  EXPECT_TRUE(J.of(psys::ForceKind::area).D.empty());
+  EXPECT_GT(scene.bends.size(), 0);
+  EXPECT_EQ(J.of(psys::ForceKind::bend).K.size(), 9 * std::size_t(scene.bends.size()));
+  EXPECT_EQ(J.of(psys::ForceKind::bend).D.size(), 9 * std::size_t(scene.bends.size()));
   ASSERT_EQ(J.pair_ij.size(), J.pair_K.size());
   std::size_t pairs = 0;
   const double R = scene.params.repulsion_radius;
@@ -587,9 +609,10 @@ TEST(ForceFdScene, BlockListsHaveElementShape) {
   }
   // Without a kind in the mask its lists are empty.
   fs.jacobians(st, J, ForceMask::only(ForceKind::gravity));
-  EXPECT_TRUE(J.spring_K.empty());
-  EXPECT_TRUE(J.triangle_K.empty());
-  EXPECT_TRUE(J.drag_K.empty());
+  EXPECT_TRUE(J.of(psys::ForceKind::spring).K.empty());
+  EXPECT_TRUE(J.of(psys::ForceKind::area).K.empty());
+  EXPECT_TRUE(J.of(psys::ForceKind::drag).K.empty());
+  EXPECT_TRUE(J.of(psys::ForceKind::bend).K.empty());
   EXPECT_TRUE(J.pair_K.empty());
   EXPECT_TRUE(J.dense_K(scene).isZero(0.0));
   EXPECT_TRUE(J.dense_D(scene).isZero(0.0));

@@ -40,7 +40,7 @@
 
 #include "forces/repulsion.hpp"
 #include "parallel.hpp"
-#include "psys/detail/incidence.hpp"
+#include "incidence.hpp"
 #include "psys/execution.hpp"
 #include "psys/forces.hpp"
 #include "psys/grid.hpp"

@@ -37,6 +37,13 @@ using namespace psys;
 // ---------------------------------------------------------------------------------
 // Helpers.
 
+// Triangle t's nine blocks, (a, b) at 3 a + b.
+std::array<Mat2, 9> triangle_blocks(const JacobianBlocks& J, std::size_t t) {
+  std::array<Mat2, 9> B;
+  for (std::size_t k = 0; k < 9; ++k) B[k] = J.of(ForceKind::area).K[9 * t + k];
+  return B;
+}
+
 Eigen::VectorXd flatten(const std::vector<Vec2>& v) {
   Eigen::VectorXd r(2 * Eigen::Index(v.size()));
   for (std::size_t i = 0; i < v.size(); ++i) r.segment<2>(2 * Eigen::Index(i)) = v[i];
@@ -180,9 +187,9 @@ TEST(ImplicitSolverJacobians, ElementBlocksAreSymmetricNegativeSemiDefinite) {
     JacobianBlocks S, E;
     fs.jacobians(st, S, JacobianMode::solver);
     fs.jacobians(st, E, JacobianMode::exact);
-    ASSERT_EQ(S.spring_K.size(), std::size_t(sc.springs.size()));
-    ASSERT_EQ(S.triangle_K.size(), std::size_t(sc.triangles.size()));
-    ASSERT_EQ(S.drag_K.size(), std::size_t(sc.drags.size()));
+    ASSERT_EQ(S.of(psys::ForceKind::spring).K.size(), std::size_t(sc.springs.size()));
+    ASSERT_EQ((S.of(psys::ForceKind::area).K.size() / 9), std::size_t(sc.triangles.size()));
+    ASSERT_EQ(S.of(psys::ForceKind::drag).K.size(), std::size_t(sc.drags.size()));
     ASSERT_EQ(S.pair_ij, E.pair_ij);
 
     for (std::size_t i = 0; i < S.particle_K.size(); ++i) {
@@ -193,21 +200,21 @@ TEST(ImplicitSolverJacobians, ElementBlocksAreSymmetricNegativeSemiDefinite) {
       EXPECT_EQ(S.particle_D[i], E.particle_D[i]);
       if (S.particle_K[i] != Mat2::Zero() && sc.toggles.external != ExternalForce::center) ++contacts;
     }
-    for (std::size_t s = 0; s < S.spring_K.size(); ++s) {
+    for (std::size_t s = 0; s < S.of(psys::ForceKind::spring).K.size(); ++s) {
       const std::string w = "spring " + std::to_string(s);
-      expect_symmetric_nsd(two_particle(S.spring_K[s]), w + " K");
-      expect_symmetric_nsd(two_particle(S.spring_D[s]), w + " D");
+      expect_symmetric_nsd(two_particle(S.of(psys::ForceKind::spring).K[s]), w + " K");
+      expect_symmetric_nsd(two_particle(S.of(psys::ForceKind::spring).D[s]), w + " D");
       const auto [i, j] = sc.springs.ij[s];
       if ((rs.x[std::size_t(i)] - rs.x[std::size_t(j)]).norm() < sc.springs.rest[s]) ++compressed;
-      if (max_eigenvalue_of_symmetric_part(two_particle(E.spring_K[s])) > 1e-9 * E.spring_K[s].norm())
+      if (max_eigenvalue_of_symmetric_part(two_particle(E.of(psys::ForceKind::spring).K[s])) > 1e-9 * E.of(psys::ForceKind::spring).K[s].norm())
         ++exact_spring_violations;
     }
-    for (std::size_t t = 0; t < S.triangle_K.size(); ++t) {
-      expect_symmetric_nsd(triangle_full(S.triangle_K[t]), "triangle " + std::to_string(t));
+    for (std::size_t t = 0; t < (S.of(psys::ForceKind::area).K.size() / 9); ++t) {
+      expect_symmetric_nsd(triangle_full(triangle_blocks(S, t)), "triangle " + std::to_string(t));
       const auto& c = sc.triangles.ijk[t];
       const double A = signed_area(rs.x[std::size_t(c[0])], rs.x[std::size_t(c[1])], rs.x[std::size_t(c[2])]);
       if (A * sc.triangles.rest_area[t] < 0.0) ++inverted;
-      const Eigen::MatrixXd Ef = triangle_full(E.triangle_K[t]);
+      const Eigen::MatrixXd Ef = triangle_full(triangle_blocks(E, t));
       if (max_eigenvalue_of_symmetric_part(Ef) > 1e-9 * scale_of(Ef)) ++exact_triangle_violations;
     }
     for (std::size_t p = 0; p < S.pair_K.size(); ++p) {
@@ -216,9 +223,9 @@ TEST(ImplicitSolverJacobians, ElementBlocksAreSymmetricNegativeSemiDefinite) {
         ++exact_pair_violations;
       ++pairs;
     }
-    for (std::size_t d = 0; d < S.drag_K.size(); ++d) {
-      expect_symmetric_nsd(S.drag_K[d], "drag K " + std::to_string(d));
-      expect_symmetric_nsd(S.drag_D[d], "drag D " + std::to_string(d));
+    for (std::size_t d = 0; d < S.of(psys::ForceKind::drag).K.size(); ++d) {
+      expect_symmetric_nsd(S.of(psys::ForceKind::drag).K[d], "drag K " + std::to_string(d));
+      expect_symmetric_nsd(S.of(psys::ForceKind::drag).D[d], "drag D " + std::to_string(d));
     }
     // The assembled solver Jacobians are then negative semi-definite as a whole.
     const Eigen::MatrixXd K = S.dense_K(sc), D = S.dense_D(sc);
@@ -270,17 +277,17 @@ TEST(ImplicitSolverJacobians, EqualExactBlocksWhereProjectedTermsVanish) {
     fs.jacobians(st, S, JacobianMode::solver);
     fs.jacobians(st, E, JacobianMode::exact);
     for (std::size_t k = 0; k < 2; ++k) {
-      const double sc = E.spring_K[k].cwiseAbs().maxCoeff();
-      expect_mat_near(S.spring_K[k], E.spring_K[k], 1e-13 * sc, "spring K " + std::to_string(k));
-      expect_mat_near(S.spring_D[k], E.spring_D[k], 1e-13 * sc, "spring D " + std::to_string(k));
+      const double sc = E.of(psys::ForceKind::spring).K[k].cwiseAbs().maxCoeff();
+      expect_mat_near(S.of(psys::ForceKind::spring).K[k], E.of(psys::ForceKind::spring).K[k], 1e-13 * sc, "spring K " + std::to_string(k));
+      expect_mat_near(S.of(psys::ForceKind::spring).D[k], E.of(psys::ForceKind::spring).D[k], 1e-13 * sc, "spring D " + std::to_string(k));
     }
     for (int b = 0; b < 9; ++b) {
-      const double sc = E.triangle_K[0][std::size_t(b)].cwiseAbs().maxCoeff() + 1e-300;
-      expect_mat_near(S.triangle_K[0][std::size_t(b)], E.triangle_K[0][std::size_t(b)], 1e-13 * sc,
+      const double sc = E.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))].cwiseAbs().maxCoeff() + 1e-300;
+      expect_mat_near(S.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))], E.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))], 1e-13 * sc,
                       "triangle at rest block " + std::to_string(b));
     }
-    expect_mat_near(S.drag_K[0], E.drag_K[0], 1e-13 * E.drag_K[0].cwiseAbs().maxCoeff(), "drag K");
-    expect_mat_near(S.drag_D[0], E.drag_D[0], 1e-13 * E.drag_D[0].cwiseAbs().maxCoeff(), "drag D");
+    expect_mat_near(S.of(psys::ForceKind::drag).K[0], E.of(psys::ForceKind::drag).K[0], 1e-13 * E.of(psys::ForceKind::drag).K[0].cwiseAbs().maxCoeff(), "drag K");
+    expect_mat_near(S.of(psys::ForceKind::drag).D[0], E.of(psys::ForceKind::drag).D[0], 1e-13 * E.of(psys::ForceKind::drag).D[0].cwiseAbs().maxCoeff(), "drag D");
 
     // Control: off its rest area the triangle's blocks do differ, by exactly the
     // dropped -k_A (A - A0) H term.
@@ -288,7 +295,7 @@ TEST(ImplicitSolverJacobians, EqualExactBlocksWhereProjectedTermsVanish) {
     const double e = signed_area(s.particles.x[std::size_t(c[0])], s.particles.x[std::size_t(c[1])],
                                  s.particles.x[std::size_t(c[2])]) -
                      s.triangles.rest_area[1];
-    const Eigen::MatrixXd dK = triangle_full(E.triangle_K[1]) - triangle_full(S.triangle_K[1]);
+    const Eigen::MatrixXd dK = triangle_full(triangle_blocks(E, 1)) - triangle_full(triangle_blocks(S, 1));
     EXPECT_GT(dK.norm(), 0.0);
     Mat2 H01;
     H01 << 0.0, 0.5, -0.5, 0.0;
@@ -308,8 +315,8 @@ TEST(ImplicitSolverJacobians, EqualExactBlocksWhereProjectedTermsVanish) {
   fs.jacobians(ForceState{0, s.particles.x, s.particles.v}, E, JacobianMode::exact);
   const Vec2 u(0.6, 0.8);
   const Mat2 uu = u * u.transpose();
-  expect_mat_near(S.spring_K[0], -1000.0 * uu, 1e-12, "compressed spring solver K");
-  expect_mat_near(E.spring_K[0], -1000.0 * (uu + (1.0 - 1.0 / 0.5) * (Mat2::Identity() - uu)), 1e-12,
+  expect_mat_near(S.of(psys::ForceKind::spring).K[0], -1000.0 * uu, 1e-12, "compressed spring solver K");
+  expect_mat_near(E.of(psys::ForceKind::spring).K[0], -1000.0 * (uu + (1.0 - 1.0 / 0.5) * (Mat2::Identity() - uu)), 1e-12,
                   "compressed spring exact K");
 }
 
@@ -329,8 +336,8 @@ TEST(ImplicitApply, MatchesDenseJacobianTimesVector) {
         JacobianBlocks J;
         fs.jacobians(ForceState{rs.t, rs.x, rs.v}, J, mode);
         ASSERT_FALSE(J.pair_K.empty());
-        ASSERT_FALSE(J.drag_K.empty());
-        ASSERT_FALSE(J.triangle_K.empty());
+        ASSERT_FALSE(J.of(psys::ForceKind::drag).K.empty());
+        ASSERT_FALSE(J.of(psys::ForceKind::area).K.empty());
         std::vector<Vec2> v(rs.x.size()), y(rs.x.size(), Vec2::Constant(std::nan("")));
         for (Vec2& vi : v) vi = Vec2(N(rng), N(rng));
         const Eigen::VectorXd vv = flatten(v);

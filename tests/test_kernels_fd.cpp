@@ -590,7 +590,7 @@ MatrixXd dense_diagonal(const ParticleScene& ps, AddBlocks&& add) {
   const Index n = ps.scene.particles.size();
   const psys::ForceState st{0.0, ps.x, ps.v};
   std::vector<Mat2> B(ps.x.size(), Mat2::Zero());
-  add(psys::detail::ParticleRange{ps.scene, st, 0, n}, B.data());
+  add(psys::detail::ParticleRange{ps.scene, st, 0, n}, B.data(), B.data());  // each kind writes K or D
   MatrixXd M = MatrixXd::Zero(2 * n, 2 * n);
   for (Index i = 0; i < n; ++i) M.block<2, 2>(2 * i, 2 * i) = B[i];
   return M;
@@ -674,7 +674,7 @@ TEST(KernelFdPlane, FloorContactByHand) {
   std::vector<Vec2> f(3, Vec2::Zero());
   std::vector<Mat2> K(3, Mat2::Zero());
   psys::plane::add_forces(r, f.data());
-  psys::plane::add_blocks(r, K.data());
+  psys::plane::add_blocks(r, K.data(), nullptr);
   EXPECT_NEAR(f[0].x(), 0.0, 1e-12);
   EXPECT_NEAR(f[0].y(), 20.0, 1e-9);
   EXPECT_EQ(f[1], Vec2::Zero());

@@ -1,13 +1,6 @@
-#include "forces/area.hpp"
-#include "forces/center.hpp"
-#include "forces/damping.hpp"
-#include "forces/drag.hpp"
-#include "forces/gravity.hpp"
-#include "forces/plane.hpp"
-#include "forces/repulsion.hpp"
-#include "forces/spring.hpp"
+#include "forces/table.hpp"
+#include "incidence.hpp"
 #include "parallel.hpp"
-#include "psys/detail/incidence.hpp"
 #include "psys/forces.hpp"
 #include "psys/profile.hpp"
 
@@ -15,14 +8,10 @@ namespace psys {
 
 std::string_view to_string(ForceKind k) {
   switch (k) {
-    case ForceKind::gravity: return "gravity";
-    case ForceKind::center: return "center";
-    case ForceKind::damping: return "damping";
-    case ForceKind::plane: return "plane";
-    case ForceKind::spring: return "spring";
-    case ForceKind::drag: return "drag";
-    case ForceKind::area: return "area";
-    case ForceKind::repulsion: return "repulsion";
+#define PSYS_FORCE_KIND_NAME(name) \
+  case ForceKind::name: return #name;
+    PSYS_FORCE_KINDS(PSYS_FORCE_KIND_NAME)
+#undef PSYS_FORCE_KIND_NAME
   }
   return "?";
 }
@@ -34,6 +23,8 @@ ForceMask active_forces(const Scene& scene) {
   if (scene.toggles.collisions != CollisionMode::force) m = m.without(ForceKind::plane);
   if (!scene.toggles.area) m = m.without(ForceKind::area);
   if (!scene.toggles.repulsion) m = m.without(ForceKind::repulsion);
+  for (const detail::ForceKindOps* k : detail::force_kinds())
+    if (k->shape == detail::Shape::element && m.has(k->kind) && !k->element.acts(scene)) m = m.without(k->kind);
   return m;
 }
 
@@ -44,6 +35,10 @@ double EnergyBreakdown::potential_total() const {
 }
 
 namespace {
+
+using detail::ForceKindOps;
+using detail::Shape;
+
 // Where a shared stage's time goes when none of its timed pieces ran (zeroing the
 // output only): the first kind evaluated.
 Phase first_phase(ForceMask mask, Phase (*phase_of)(ForceKind)) {
@@ -51,7 +46,33 @@ Phase first_phase(ForceMask mask, Phase (*phase_of)(ForceKind)) {
     if (mask.has(k)) return phase_of(k);
   return Phase::integration;
 }
+
+// The element kinds of `mask` with elements, serial or not.
+template <class Fn>
+void for_element_kinds(const Scene& sc, ForceMask mask, bool serial, Fn&& fn) {
+  for (const ForceKindOps* k : detail::force_kinds())
+    if (k->shape == Shape::element && k->element.serial == serial && mask.has(k->kind) && k->element.count(sc) > 0)
+      fn(*k);
+}
+
+const ForceKindOps* pair_kind(const Scene& sc, ForceMask mask) {
+  if (sc.particles.size() < 2) return nullptr;
+  for (const ForceKindOps* k : detail::force_kinds())
+    if (k->shape == Shape::pairs && mask.has(k->kind)) return k;
+  return nullptr;
+}
+
 }  // namespace
+
+struct ForceSystem::Scratch {
+  // [kind] the element kinds' force slots (stage 1) and particle -> element
+  // incidence: entries are slots_per_element * element + corner.
+  std::array<std::vector<Vec2>, kForceKindCount> slots;
+  std::array<detail::Incidence, kForceKindCount> incidence;
+  std::array<std::vector<Vec2>, kForceKindCount> products;  // apply(): each element's rows (arity > 1, not two-body)
+  std::vector<Vec2> sorted_f;                               // repulsion forces in the grid's sorted order
+  detail::PairScratch pairs;
+};
 
 std::int64_t max_candidate_pairs(Index particles) { return 128 * std::int64_t(particles) + (std::int64_t{1} << 24); }
 
@@ -68,84 +89,94 @@ const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
   return grid_;
 }
 
-ForceSystem::ForceSystem(const Scene& scene, Execution execution) : scene_(scene), exec_(execution) {
+ForceSystem::ForceSystem(const Scene& scene, Execution execution)
+    : scene_(scene), exec_(execution), scratch_(std::make_unique<Scratch>()) {
   rebuild_topology();
 }
 
+ForceSystem::~ForceSystem() = default;
+
 void ForceSystem::rebuild_topology() {
   const Index n = scene_.particles.size();
-  spring_incidence_.build(n, scene_.springs.ij);
-  triangle_incidence_.build(n, scene_.triangles.ijk);
-  spring_f_.resize(scene_.springs.ij.size());
-  triangle_f_.resize(3 * scene_.triangles.ijk.size());
+  for (const ForceKindOps* k : detail::force_kinds()) {
+    if (k->shape != Shape::element) continue;
+    const auto& el = k->element;
+    const Index count = el.count(scene_);
+    const int kind = int(k->kind);
+    if (el.two_body) {
+      // Two-body incidence entries are 2 e + side; slot e serves both sides.
+      scratch_->incidence[kind].build(n, el.corners(scene_), count, 2);
+    } else {
+      scratch_->incidence[kind].build(n, el.corners(scene_), count, el.arity);
+    }
+    scratch_->slots[kind].resize(std::size_t(count) * std::size_t(el.slots_per_element()));
+  }
 }
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f) { forces(s, f, active_forces(scene_)); }
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
   const Scene& sc = scene_;
-  const bool springs = mask.has(ForceKind::spring) && sc.springs.size() > 0;
-  const bool triangles = mask.has(ForceKind::area) && sc.triangles.size() > 0;
-  const bool repulsion = mask.has(ForceKind::repulsion) && sc.particles.size() > 1;
-  if (repulsion) build_grid(s);
+  Scratch& w = *scratch_;
+  const ForceKindOps* pairs = pair_kind(sc, mask);
+  if (pairs) build_grid(s);
 
   // Stage 1: element forces into their own slots.
-  if (springs) {
-    const PhaseScope timed(profiler_, Phase::force_spring);
-    detail::for_ranges(exec_, sc.springs.ij.size(), [&](std::size_t b, std::size_t e) {
-      spring::element_forces(sc, s, Index(b), Index(e), spring_f_.data());
+  for_element_kinds(sc, mask, false, [&](const ForceKindOps& k) {
+    const PhaseScope timed(profiler_, force_phase(k.kind));
+    Vec2* slot = w.slots[int(k.kind)].data();
+    detail::for_ranges(exec_, std::size_t(k.element.count(sc)), [&](std::size_t b, std::size_t e) {
+      k.element.forces(sc, s, Index(b), Index(e), slot);
     });
-  }
-  if (triangles) {
-    const PhaseScope timed(profiler_, Phase::force_area);
-    detail::for_ranges(exec_, sc.triangles.ijk.size(), [&](std::size_t b, std::size_t e) {
-      area::element_forces(sc, s, Index(b), Index(e), triangle_f_.data());
-    });
-  }
+  });
 
-  // Stage 2: per particle, in a fixed order: per-particle kinds, springs, triangles;
-  // then the repulsion over the grid (its own fixed order).
+  // Stage 2: per particle, in a fixed order: the per-particle kinds, then the
+  // element kinds' slots, each in table order; then the pairs (their own fixed order).
   {
     SharedPhases timed(profiler_, first_phase(mask, force_phase));
     detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
       const detail::ParticleRange r{sc, s, Index(b), Index(e)};
       for (std::size_t i = b; i < e; ++i) f[i].setZero();
-      if (mask.has(ForceKind::gravity)) timed.time(Phase::force_gravity, [&] { gravity::add_forces(r, f.data()); });
-      if (mask.has(ForceKind::center)) timed.time(Phase::force_center, [&] { center::add_forces(r, f.data()); });
-      if (mask.has(ForceKind::damping)) timed.time(Phase::force_damping, [&] { damping::add_forces(r, f.data()); });
-      if (mask.has(ForceKind::plane)) timed.time(Phase::force_plane, [&] { plane::add_forces(r, f.data()); });
-      if (springs)
-        timed.time(Phase::force_spring, [&] {
-          for (std::size_t i = b; i < e; ++i)
-            for (Index k = spring_incidence_.start[i]; k < spring_incidence_.start[i + 1]; ++k) {
-              const Index entry = spring_incidence_.entry[k];
-              const Vec2& fs = spring_f_[entry >> 1];
-              if (entry & 1)
-                f[i] -= fs;
-              else
-                f[i] += fs;
-            }
+      for (const ForceKindOps* k : detail::force_kinds())
+        if (k->shape == Shape::per_particle && mask.has(k->kind))
+          timed.time(force_phase(k->kind), [&] { k->particle.add_forces(r, f.data()); });
+      for_element_kinds(sc, mask, false, [&](const ForceKindOps& k) {
+        const detail::Incidence& inc = w.incidence[int(k.kind)];
+        const Vec2* slot = w.slots[int(k.kind)].data();
+        timed.time(force_phase(k.kind), [&] {
+          if (k.element.two_body) {
+            for (std::size_t i = b; i < e; ++i)
+              for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
+                const Index entry = inc.entry[q];
+                if (entry & 1)
+                  f[i] -= slot[entry >> 1];
+                else
+                  f[i] += slot[entry >> 1];
+              }
+          } else {
+            for (std::size_t i = b; i < e; ++i)
+              for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) f[i] += slot[inc.entry[q]];
+          }
         });
-      if (triangles)
-        timed.time(Phase::force_area, [&] {
-          for (std::size_t i = b; i < e; ++i)
-            for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
-              f[i] += triangle_f_[triangle_incidence_.entry[k]];
-        });
+      });
     });
   }
-  if (repulsion) {
-    const PhaseScope timed(profiler_, Phase::force_repulsion);
-    repulsion::add_forces_grid(exec_, sc, grid_, sorted_f_, f.data());
+  if (pairs) {
+    const PhaseScope timed(profiler_, force_phase(pairs->kind));
+    pairs->pair.add_forces(exec_, sc, grid_, w.sorted_f, f.data());
   }
 
-  // Stage 3: drag springs, serially in index order.
-  if (mask.has(ForceKind::drag) && sc.drags.size() > 0) {
-    const PhaseScope timed(profiler_, Phase::force_drag);
-    drag_f_.resize(sc.drags.particle.size());
-    drag::element_forces(sc, s, 0, sc.drags.size(), drag_f_.data());
-    for (Index d = 0; d < sc.drags.size(); ++d) f[sc.drags.particle[d]] += drag_f_[d];
-  }
+  // Stage 3: serial element kinds, evaluated and added in index order.
+  for_element_kinds(sc, mask, true, [&](const ForceKindOps& k) {
+    const PhaseScope timed(profiler_, force_phase(k.kind));
+    const auto& el = k.element;
+    const Index count = el.count(sc);
+    auto& slot = w.slots[int(k.kind)];
+    slot.resize(std::size_t(count) * std::size_t(el.slots_per_element()));
+    el.forces(sc, s, 0, count, slot.data());
+    const Index* c = el.corners(sc);
+    for (std::size_t q = 0; q < std::size_t(count) * std::size_t(el.arity); ++q) f[c[q]] += slot[q];
+  });
 }
 
 void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, JacobianMode mode) {
@@ -165,46 +196,35 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
         out.particle_K[i].setZero();
         out.particle_D[i].setZero();
       }
-      if (mask.has(ForceKind::center))
-        timed.time(Phase::jacobian_center, [&] { center::add_blocks(r, out.particle_K.data()); });
-      if (mask.has(ForceKind::damping))
-        timed.time(Phase::jacobian_damping, [&] { damping::add_blocks(r, out.particle_D.data()); });
-      if (mask.has(ForceKind::plane))
-        timed.time(Phase::jacobian_plane, [&] { plane::add_blocks(r, out.particle_K.data()); });
+      for (const ForceKindOps* k : detail::force_kinds())
+        if (k->shape == Shape::per_particle && k->particle.add_blocks && mask.has(k->kind))
+          timed.time(jacobian_phase(k->kind),
+                     [&] { k->particle.add_blocks(r, out.particle_K.data(), out.particle_D.data()); });
     });
   }
 
-  const std::size_t ns = mask.has(ForceKind::spring) ? sc.springs.ij.size() : 0;
-  out.spring_K.resize(ns);
-  out.spring_D.resize(ns);
-  if (ns > 0) {
-    const PhaseScope timed(profiler_, Phase::jacobian_spring);
-    detail::for_ranges(exec_, ns, [&](std::size_t b, std::size_t e) {
-      spring::element_blocks(sc, s, Index(b), Index(e), mode, out.spring_K.data(), out.spring_D.data());
-    });
+  for (const ForceKindOps* k : detail::force_kinds()) {
+    if (k->shape != Shape::element) continue;
+    const auto& el = k->element;
+    const std::size_t count = mask.has(k->kind) ? std::size_t(el.count(sc)) : 0;
+    ElementBlocks& B = out.of(k->kind);
+    B.K.resize(count * std::size_t(el.blocks_per_element()));
+    B.D.resize(el.damping_blocks ? B.K.size() : 0);
+    if (count == 0) continue;
+    const PhaseScope timed(profiler_, jacobian_phase(k->kind));
+    Mat2* D = el.damping_blocks ? B.D.data() : nullptr;
+    if (el.serial)
+      el.blocks(sc, s, 0, Index(count), mode, B.K.data(), D);
+    else
+      detail::for_ranges(exec_, count, [&](std::size_t b, std::size_t e) {
+        el.blocks(sc, s, Index(b), Index(e), mode, B.K.data(), D);
+      });
   }
 
-  const std::size_t nt = mask.has(ForceKind::area) ? sc.triangles.ijk.size() : 0;
-  out.triangle_K.resize(nt);
-  if (nt > 0) {
-    const PhaseScope timed(profiler_, Phase::jacobian_area);
-    detail::for_ranges(exec_, nt, [&](std::size_t b, std::size_t e) {
-      area::element_blocks(sc, s, Index(b), Index(e), mode, out.triangle_K.data());
-    });
-  }
-
-  const std::size_t nd = mask.has(ForceKind::drag) ? sc.drags.particle.size() : 0;
-  out.drag_K.resize(nd);
-  out.drag_D.resize(nd);
-  if (nd > 0) {
-    const PhaseScope timed(profiler_, Phase::jacobian_drag);
-    drag::element_blocks(sc, s, 0, Index(nd), mode, out.drag_K.data(), out.drag_D.data());
-  }
-
-  if (mask.has(ForceKind::repulsion) && n > 1) {
+  if (const ForceKindOps* pairs = pair_kind(sc, mask)) {
     const UniformGrid& grid = build_grid(s);
-    const PhaseScope timed(profiler_, Phase::jacobian_repulsion);
-    repulsion::pair_blocks_grid(exec_, sc, s, grid, mode, out, pair_scratch_);
+    const PhaseScope timed(profiler_, jacobian_phase(pairs->kind));
+    pairs->pair.blocks(exec_, sc, s, grid, mode, out, scratch_->pairs);
   } else {
     out.pair_ij.clear();
     out.pair_K.clear();
@@ -216,37 +236,56 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
 void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2> v, std::span<Vec2> y) {
   const PhaseScope timed(profiler_, Phase::jacobian_product);
   const Scene& sc = scene_;
+  Scratch& w = *scratch_;
   const bool K = part == Part::K;
   const auto& pd = K ? J.particle_K : J.particle_D;
-  const auto& sd = K ? J.spring_K : J.spring_D;
-  const auto& dd = K ? J.drag_K : J.drag_D;
-  const bool triangles = K && !J.triangle_K.empty();
+  const auto blocks_of = [&](const ForceKindOps& k) -> const std::vector<Mat2>& {
+    return K ? J.of(k.kind).K : J.of(k.kind).D;
+  };
+  const auto element_kinds = [&](bool serial, auto&& fn) {
+    for (const ForceKindOps* k : detail::force_kinds())
+      if (k->shape == Shape::element && k->element.serial == serial && !blocks_of(*k).empty()) fn(*k);
+  };
   const bool pairs = K && !J.pair_K.empty();
-  // Stage 1: each triangle's three output rows into its slots.
-  if (triangles) {
-    triangle_y_.resize(3 * J.triangle_K.size());
-    detail::for_ranges(exec_, J.triangle_K.size(), [&](std::size_t b, std::size_t e) {
-      for (std::size_t t = b; t < e; ++t) {
-        const auto& c = sc.triangles.ijk[t];
-        for (int a = 0; a < 3; ++a)
-          triangle_y_[3 * t + a] = J.triangle_K[t][3 * a + 0] * v[c[0]] + J.triangle_K[t][3 * a + 1] * v[c[1]] +
-                                   J.triangle_K[t][3 * a + 2] * v[c[2]];
-      }
+  // Stage 1: the output rows of each element of arity > 1 (not two-body) into its slots.
+  element_kinds(false, [&](const ForceKindOps& k) {
+    const auto& el = k.element;
+    if (el.two_body) return;
+    const std::vector<Mat2>& B = blocks_of(k);
+    const int A = el.arity;
+    const std::size_t count = B.size() / std::size_t(A * A);
+    const Index* c = el.corners(sc);
+    auto& out = w.products[int(k.kind)];
+    out.resize(count * std::size_t(A));
+    detail::for_ranges(exec_, count, [&](std::size_t b, std::size_t e) {
+      for (std::size_t t = b; t < e; ++t)
+        for (int a = 0; a < A; ++a) {
+          const Mat2* row = &B[std::size_t(A * A) * t + std::size_t(A * a)];
+          Vec2 r = row[0] * v[c[A * t]];
+          for (int q = 1; q < A; ++q) r += row[q] * v[c[A * t + q]];
+          out[std::size_t(A) * t + std::size_t(a)] = r;
+        }
     });
-  }
+  });
   // Stage 2: per particle, in the same fixed order as the force gather.
   detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) {
       Vec2 yi = pd[i] * v[i];
-      if (!sd.empty())
-        for (Index k = spring_incidence_.start[i]; k < spring_incidence_.start[i + 1]; ++k) {
-          const Index s = spring_incidence_.entry[k] >> 1;
-          const Index other = sc.springs.ij[s][(spring_incidence_.entry[k] & 1) ? 0 : 1];
-          yi += sd[s] * (v[i] - v[other]);
+      element_kinds(false, [&](const ForceKindOps& k) {
+        const detail::Incidence& inc = w.incidence[int(k.kind)];
+        if (k.element.two_body) {
+          const std::vector<Mat2>& B = blocks_of(k);
+          const Index* c = k.element.corners(sc);
+          for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
+            const Index el = inc.entry[q] >> 1;
+            const Index other = c[2 * el + ((inc.entry[q] & 1) ? 0 : 1)];
+            yi += B[el] * (v[i] - v[other]);
+          }
+        } else {
+          const Vec2* rows = w.products[int(k.kind)].data();
+          for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) yi += rows[inc.entry[q]];
         }
-      if (triangles)
-        for (Index k = triangle_incidence_.start[i]; k < triangle_incidence_.start[i + 1]; ++k)
-          yi += triangle_y_[triangle_incidence_.entry[k]];
+      });
       if (pairs)
         for (Index k = J.pair_start[i]; k < J.pair_start[i + 1]; ++k) {
           const auto& ij = J.pair_ij[J.pair_entry[k]];
@@ -255,8 +294,17 @@ void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2
       y[i] = yi;
     }
   });
-  // Drag springs, serially in index order.
-  for (std::size_t d = 0; d < dd.size(); ++d) y[sc.drags.particle[d]] += dd[d] * v[sc.drags.particle[d]];
+  // Serial element kinds, in index order.
+  element_kinds(true, [&](const ForceKindOps& k) {
+    const std::vector<Mat2>& B = blocks_of(k);
+    const int A = k.element.arity;
+    const std::size_t count = B.size() / std::size_t(A * A);
+    const Index* c = k.element.corners(sc);
+    for (std::size_t t = 0; t < count; ++t)
+      for (int a = 0; a < A; ++a)
+        for (int q = 0; q < A; ++q)
+          y[c[A * t + a]] += B[std::size_t(A * A) * t + std::size_t(A * a + q)] * v[c[A * t + q]];
+  });
 }
 
 EnergyBreakdown ForceSystem::energy(const ForceState& s) const {
@@ -271,26 +319,35 @@ EnergyBreakdown ForceSystem::energy(const ForceState& s) const {
       if (!sc.particles.locked[i]) k += 0.5 * sc.particles.mass[i] * s.v[i].squaredNorm();
     return k;
   });
-  auto particle_sum = [&](auto&& fn) {
-    return detail::deterministic_sum(exec_, n, [&](std::size_t b, std::size_t e) {
-      return fn(detail::ParticleRange{sc, s, Index(b), Index(e)});
-    });
-  };
-  auto element_sum = [&](std::size_t count, auto&& fn) {
-    return detail::deterministic_sum(exec_, count,
-                                     [&](std::size_t b, std::size_t e) { return fn(sc, s, Index(b), Index(e)); });
-  };
-  auto& U = E.potential;
-  if (mask.has(ForceKind::gravity)) U[int(ForceKind::gravity)] = particle_sum(gravity::range_energy);
-  if (mask.has(ForceKind::center)) U[int(ForceKind::center)] = particle_sum(center::range_energy);
-  if (mask.has(ForceKind::plane)) U[int(ForceKind::plane)] = particle_sum(plane::range_energy);
-  if (mask.has(ForceKind::spring)) U[int(ForceKind::spring)] = element_sum(sc.springs.ij.size(), spring::range_energy);
-  if (mask.has(ForceKind::area)) U[int(ForceKind::area)] = element_sum(sc.triangles.ijk.size(), area::range_energy);
-  if (mask.has(ForceKind::drag)) U[int(ForceKind::drag)] = drag::range_energy(sc, s, 0, sc.drags.size());
-  if (mask.has(ForceKind::repulsion) && n > 1) {
-    build_grid(s);
-    U[int(ForceKind::repulsion)] = detail::deterministic_sum(
-        exec_, n, [&](std::size_t b, std::size_t e) { return repulsion::energy_grid(sc, grid_, Index(b), Index(e)); });
+  for (const ForceKindOps* k : detail::force_kinds()) {
+    if (!mask.has(k->kind)) continue;
+    double& U = E.potential[int(k->kind)];
+    switch (k->shape) {
+      case Shape::per_particle:
+        if (k->particle.energy)
+          U = detail::deterministic_sum(exec_, n, [&](std::size_t b, std::size_t e) {
+            return k->particle.energy(detail::ParticleRange{sc, s, Index(b), Index(e)});
+          });
+        break;
+      case Shape::element: {
+        const auto& el = k->element;
+        if (!el.energy) break;
+        if (el.serial)
+          U = el.energy(sc, s, 0, el.count(sc));
+        else
+          U = detail::deterministic_sum(exec_, std::size_t(el.count(sc)), [&](std::size_t b, std::size_t e) {
+            return el.energy(sc, s, Index(b), Index(e));
+          });
+        break;
+      }
+      case Shape::pairs:
+        if (n > 1) {
+          build_grid(s);
+          U = detail::deterministic_sum(
+              exec_, n, [&](std::size_t b, std::size_t e) { return k->pair.energy(sc, grid_, Index(b), Index(e)); });
+        }
+        break;
+    }
   }
   return E;
 }

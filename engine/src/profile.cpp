@@ -12,22 +12,11 @@ std::int64_t ns_between(Profiler::Clock::time_point a, Profiler::Clock::time_poi
 
 std::string_view to_string(Phase p) {
   switch (p) {
-    case Phase::force_gravity: return "force/gravity";
-    case Phase::force_center: return "force/center";
-    case Phase::force_damping: return "force/damping";
-    case Phase::force_plane: return "force/plane";
-    case Phase::force_spring: return "force/spring";
-    case Phase::force_drag: return "force/drag";
-    case Phase::force_area: return "force/area";
-    case Phase::force_repulsion: return "force/repulsion";
-    case Phase::jacobian_gravity: return "jacobian/gravity";
-    case Phase::jacobian_center: return "jacobian/center";
-    case Phase::jacobian_damping: return "jacobian/damping";
-    case Phase::jacobian_plane: return "jacobian/plane";
-    case Phase::jacobian_spring: return "jacobian/spring";
-    case Phase::jacobian_drag: return "jacobian/drag";
-    case Phase::jacobian_area: return "jacobian/area";
-    case Phase::jacobian_repulsion: return "jacobian/repulsion";
+#define PSYS_FORCE_PHASE_NAME(name)              \
+  case Phase::force_##name: return "force/" #name; \
+  case Phase::jacobian_##name: return "jacobian/" #name;
+    PSYS_FORCE_KINDS(PSYS_FORCE_PHASE_NAME)
+#undef PSYS_FORCE_PHASE_NAME
     case Phase::grid_build: return "grid_build";
     case Phase::jacobian_product: return "jacobian_product";
     case Phase::assembly: return "assembly";

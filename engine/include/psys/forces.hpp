@@ -16,12 +16,12 @@
 #include <Eigen/Core>
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <stdexcept>
 #include <string_view>
 #include <vector>
 
-#include "psys/detail/incidence.hpp"
 #include "psys/execution.hpp"
 #include "psys/grid.hpp"
 #include "psys/math.hpp"
@@ -31,11 +31,28 @@ namespace psys {
 
 class Profiler;
 
-enum class ForceKind : int { gravity, center, damping, plane, spring, drag, area, repulsion };
-inline constexpr int kForceKindCount = 8;
-inline constexpr std::array<ForceKind, kForceKindCount> kAllForceKinds = {
-    ForceKind::gravity, ForceKind::center, ForceKind::damping, ForceKind::plane,
-    ForceKind::spring,  ForceKind::drag,   ForceKind::area,    ForceKind::repulsion};
+// The force kinds, in the order of evaluation within each stage. Each kind is one
+// file in engine/src/forces/ and one row of the table in forces/table.cpp; the
+// force system, the system matrix, the profiler and the energy iterate that table.
+#define PSYS_FORCE_KINDS(X) \
+  X(gravity)                \
+  X(center)                 \
+  X(damping)                \
+  X(plane)                  \
+  X(spring)                 \
+  X(drag)                   \
+  X(area)                   \
+  X(bend)                   \
+  X(repulsion)
+#define PSYS_FORCE_KIND_ENUM(name) name,
+enum class ForceKind : int { PSYS_FORCE_KINDS(PSYS_FORCE_KIND_ENUM) };
+#undef PSYS_FORCE_KIND_ENUM
+#define PSYS_FORCE_KIND_ONE(name) +1
+inline constexpr int kForceKindCount = 0 PSYS_FORCE_KINDS(PSYS_FORCE_KIND_ONE);
+#undef PSYS_FORCE_KIND_ONE
+#define PSYS_FORCE_KIND_ITEM(name) ForceKind::name,
+inline constexpr std::array<ForceKind, kForceKindCount> kAllForceKinds = {PSYS_FORCE_KINDS(PSYS_FORCE_KIND_ITEM)};
+#undef PSYS_FORCE_KIND_ITEM
 std::string_view to_string(ForceKind k);
 
 // A set of force kinds.
@@ -55,7 +72,8 @@ class ForceMask {
 };
 
 // The kinds the scene's toggles switch on (springs, damping and drag springs are
-// always on when present; force-based planes only in CollisionMode::force).
+// always on when present; force-based planes only in CollisionMode::force;
+// bending springs when one has a non-zero stiffness or damping).
 ForceMask active_forces(const Scene& scene);
 
 // Where and when forces are evaluated: the integrators evaluate at intermediate
@@ -80,22 +98,34 @@ struct EnergyBreakdown {
 //   springs and drag springs: the non-symmetric damping term of K is dropped and
 //     (1 - L/l) is clamped at 0 (a compressed spring adds no negative stiffness);
 //   triangles: the (A - A0) H term is dropped, leaving -k_A g g^T;
+//   bending springs: the terms with the angle's Hessian are dropped, leaving
+//     -k_b g g^T and -k_d g g^T with g = dtheta/dx;
 //   repulsion: the (phi/r)(I - n n^T) term is dropped, leaving phi'(r) n n^T.
 // The solver blocks agree with the exact ones to first order near rest.
 enum class JacobianMode { exact, solver };
 
+// The Jacobian blocks of the elements of one element kind (springs, drag springs,
+// triangles, bending springs), in element order. A two-body kind (a spring) keeps
+// one block per element, its (i, i) block: K_jj = K_ii and K_ij = K_ji = -K_ii.
+// Any other kind keeps arity^2 blocks per element, block (a, b) of element e at
+// arity^2 e + arity a + b. D is empty for a kind without velocity dependence.
+struct ElementBlocks {
+  std::vector<Mat2> K, D;
+};
+
 // The Jacobian blocks K = df/dx and D = df/dv of every element, in element order:
 // the input of matrix assembly, and of the finite-difference tests.
 struct JacobianBlocks {
-  std::vector<Mat2> particle_K, particle_D;     // [particles] diagonal blocks of the per-particle forces
-  std::vector<Mat2> spring_K, spring_D;         // [springs] the ii block; jj = ii, ij = ji = -ii
-  std::vector<Mat2> drag_K, drag_D;             // [drag springs] the block on the dragged particle
-  std::vector<std::array<Mat2, 9>> triangle_K;  // [triangles] block (a, b) at 3a + b, a, b corners
-  std::vector<std::array<Index, 2>> pair_ij;    // [repulsion pairs] i < j, sorted
-  std::vector<Mat2> pair_K;                     // [repulsion pairs] the ii block; ij = ji = -ii
+  std::vector<Mat2> particle_K, particle_D;            // [particles] diagonal blocks of the per-particle forces
+  std::array<ElementBlocks, kForceKindCount> element;  // [kind] empty for a kind that is not an element kind
+  std::vector<std::array<Index, 2>> pair_ij;           // [repulsion pairs] i < j, sorted
+  std::vector<Mat2> pair_K;                            // [repulsion pairs] the ii block; ij = ji = -ii
   // Particle -> pair incidence, CSR over particles: entries are pair indices, in
   // increasing order of the partner particle.
   std::vector<Index> pair_start, pair_entry;
+
+  ElementBlocks& of(ForceKind k) { return element[int(k)]; }
+  const ElementBlocks& of(ForceKind k) const { return element[int(k)]; }
 
   // Dense 2n x 2n matrices (tests and small systems only).
   Eigen::MatrixXd dense_K(const Scene& scene) const;
@@ -115,20 +145,15 @@ class TooManyPairs : public std::runtime_error {
 // plus 2^24, so that small scenes may cluster freely.
 std::int64_t max_candidate_pairs(Index particles);
 
-namespace detail {
-// Scratch of the repulsion's pair list (repulsion::pair_blocks_grid).
-struct PairScratch {
-  std::vector<Index> partner;      // [2 pairs] each particle's partners, sorted, CSR by pair_start
-  std::vector<Index> lower;        // [particles] how many of a particle's partners have a lower index
-  std::vector<Index> upper_start;  // [particles + 1] first pair (i, j > i) of each particle i
-};
-}  // namespace detail
 
 class ForceSystem {
  public:
   // Holds a reference to the scene; call rebuild_topology() after changing its
-  // springs or triangles.
+  // element arrays (springs, triangles, bends, drag springs).
   explicit ForceSystem(const Scene& scene, Execution execution = {});
+  ~ForceSystem();
+  ForceSystem(const ForceSystem&) = delete;
+  ForceSystem& operator=(const ForceSystem&) = delete;
 
   void rebuild_topology();
   const Scene& scene() const { return scene_; }
@@ -163,18 +188,12 @@ class ForceSystem {
 
   const Scene& scene_;
   Execution exec_;
-  // Per-element force slots (stage 1): spring s writes slot s (force on its first
-  // particle; the second gets the negative); triangle t writes slots 3t..3t+2.
-  std::vector<Vec2> spring_f_, triangle_f_;
-  std::vector<Vec2> drag_f_;      // drag spring d's force on its particle (stage 3)
-  std::vector<Vec2> triangle_y_;  // scratch of apply(): the product of each triangle's blocks
-  // Particle -> element incidence (incidence.hpp): spring entries are 2s + side,
-  // triangle entries 3t + corner.
-  detail::Incidence spring_incidence_, triangle_incidence_;
-  // Scratch, rebuilt by every evaluation with the repulsion on (also by energy()).
+  // Scratch, reused by every evaluation (forces/table.hpp): each element kind's
+  // force slots and particle incidence, the repulsion's pair list.
+  struct Scratch;
+  std::unique_ptr<Scratch> scratch_;
+  // Rebuilt by every evaluation with the repulsion on (also by energy()).
   mutable UniformGrid grid_;
-  std::vector<Vec2> sorted_f_;  // repulsion forces in the grid's sorted order
-  detail::PairScratch pair_scratch_;
   Profiler* profiler_ = nullptr;
 };
 

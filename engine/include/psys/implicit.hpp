@@ -15,7 +15,6 @@
 #include <vector>
 
 #include "psys/block_csr.hpp"
-#include "psys/detail/incidence.hpp"
 #include "psys/execution.hpp"
 #include "psys/forces.hpp"
 #include "psys/scene.hpp"
@@ -30,19 +29,22 @@ enum class Preconditioner { none, jacobi, block_jacobi, amg, automatic };
 inline constexpr int kPreconditionerCount = 5;
 std::string_view to_string(Preconditioner p);  // none, jacobi, block-jacobi, amg, auto
 
-// A = M - h D - h^2 K. The pattern of the fixed topology (diagonal, springs,
-// triangles) is built once and its values refilled each step through precomputed
+// A = M - h D - h^2 K. The pattern of the fixed topology (diagonal and the
+// element kinds' couplings) is built once and its values refilled each step through precomputed
 // slots; repulsion pairs, which change every step, form a second, off-diagonal
 // matrix rebuilt each step from the pair list (their diagonal parts go into the
 // fixed matrix's diagonal).
 //
 // Assembly is a row gather: row i adds, in a fixed order, its particle's diagonal
-// terms and the blocks of every spring, triangle, drag spring and pair it belongs
-// to, writing only row i's slots. Rows run in parallel without conflicts, and the
+// terms and the blocks of every element (in the order of the force kinds' table)
+// and pair it belongs to, writing only row i's slots; serial element kinds (drag
+// springs) follow in index order. Rows run in parallel without conflicts, and the
 // result does not depend on the thread count.
 class SystemMatrix {
  public:
   explicit SystemMatrix(const Scene& scene);
+  ~SystemMatrix();
+  SystemMatrix(SystemMatrix&&) noexcept;
   // After a change of springs, triangles or particles.
   void rebuild_pattern();
   // Changes whenever rebuild_pattern() runs (the pairs' pattern is new every assemble).
@@ -78,9 +80,11 @@ class SystemMatrix {
   bool single_ = false;
   std::vector<Eigen::Matrix2f> fixed_f_, pairs_f_;  // float copies of the values (single precision)
   std::vector<Index> diag_slot_;                    // [particles] slot of block (i, i)
-  detail::Incidence springs_, triangles_;
-  std::vector<Index> spring_slot_;    // [spring incidence entries] slot of (i, partner)
-  std::vector<Index> triangle_slot_;  // [3 * triangle incidence entries] slot of (i, corner b), b = 0..2
+  // Per element kind: its particle incidence and the slot of every block it adds
+  // (system_matrix.cpp), for the kinds in the pattern.
+  struct ElementSlots;
+  std::unique_ptr<ElementSlots> slots_;
+  ForceMask pattern_kinds_;  // the element kinds whose couplings the pattern holds
 };
 
 struct CgStats {

@@ -25,24 +25,14 @@
 namespace psys {
 
 enum class Phase : int {
-  // Force evaluation of each kind (order of ForceKind).
-  force_gravity,
-  force_center,
-  force_damping,
-  force_plane,
-  force_spring,
-  force_drag,
-  force_area,
-  force_repulsion,
-  // Jacobian blocks of each kind (order of ForceKind; gravity has none).
-  jacobian_gravity,
-  jacobian_center,
-  jacobian_damping,
-  jacobian_plane,
-  jacobian_spring,
-  jacobian_drag,
-  jacobian_area,
-  jacobian_repulsion,
+  // Force evaluation of each kind, then its Jacobian blocks (order of ForceKind):
+  // force_gravity, ..., force_repulsion, jacobian_gravity, ..., jacobian_repulsion.
+#define PSYS_FORCE_PHASE(name) force_##name,
+  PSYS_FORCE_KINDS(PSYS_FORCE_PHASE)
+#undef PSYS_FORCE_PHASE
+#define PSYS_JACOBIAN_PHASE(name) jacobian_##name,
+  PSYS_FORCE_KINDS(PSYS_JACOBIAN_PHASE)
+#undef PSYS_JACOBIAN_PHASE
   grid_build,        // the repulsion's uniform grid (counting sort by cell)
   jacobian_product,  // K v from the blocks, without a matrix (implicit right-hand side)
   assembly,          // the implicit step's system matrix values
@@ -62,8 +52,8 @@ inline constexpr int kPhaseCount = int(Phase::output) + 1;
 
 // "force/spring", "jacobian/area", "grid_build", "cg", ...
 std::string_view to_string(Phase p);
-constexpr Phase force_phase(ForceKind k) { return Phase(int(Phase::force_gravity) + int(k)); }
-constexpr Phase jacobian_phase(ForceKind k) { return Phase(int(Phase::jacobian_gravity) + int(k)); }
+constexpr Phase force_phase(ForceKind k) { return Phase(int(k)); }
+constexpr Phase jacobian_phase(ForceKind k) { return Phase(kForceKindCount + int(k)); }
 
 // One timed interval, for a trace (Chrome / Perfetto trace-event format).
 struct TraceEvent {

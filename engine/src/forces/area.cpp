@@ -13,12 +13,14 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
   }
 }
 
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode,
-                    std::array<Mat2, 9>* K) {
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
+                    Mat2* D) {
+  (void)D;
   const auto& tr = scene.triangles;
   for (Index t = begin; t < end; ++t) {
     const auto [a, b, c] = tr.ijk[t];
-    K[t] = blocks(s.x[a], s.x[b], s.x[c], tr.stiffness[t], tr.rest_area[t], mode);
+    const std::array<Mat2, 9> B = blocks(s.x[a], s.x[b], s.x[c], tr.stiffness[t], tr.rest_area[t], mode);
+    for (int k = 0; k < 9; ++k) K[9 * t + k] = B[k];
   }
 }
 
@@ -31,5 +33,15 @@ double range_energy(const Scene& scene, const ForceState& s, Index begin, Index 
   }
   return u;
 }
+
+namespace {
+Index count(const Scene& s) { return s.triangles.size(); }
+const Index* corners(const Scene& s) { return detail::corners_of(s.triangles.ijk); }
+bool acts(const Scene&) { return true; }
+}  // namespace
+
+const detail::ForceKindOps kind = {
+    ForceKind::area, detail::Shape::element, {},
+    {3, false, false, false, count, corners, acts, element_forces, element_blocks, range_energy}};
 
 }  // namespace psys::area

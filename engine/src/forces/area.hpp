@@ -8,7 +8,7 @@
 #pragma once
 #include <array>
 
-#include "psys/forces.hpp"
+#include "forces/table.hpp"
 
 namespace psys::area {
 
@@ -59,8 +59,9 @@ inline double energy(const Vec2& x0, const Vec2& x1, const Vec2& x2, double kA, 
 
 // Range functions over triangles [begin, end); slot[3t + a] = force on corner a.
 void element_forces(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* slot);
-void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode,
-                    std::array<Mat2, 9>* K);
+void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
+                    Mat2* D);  // only K, 9 per triangle
 double range_energy(const Scene& scene, const ForceState& s, Index begin, Index end);
+extern const detail::ForceKindOps kind;
 
 }  // namespace psys::area

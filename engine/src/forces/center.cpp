@@ -9,7 +9,8 @@ void add_forces(const detail::ParticleRange& r, Vec2* f) {
     if (!p.locked[i]) f[i] -= c * r.s.x[i];
 }
 
-void add_blocks(const detail::ParticleRange& r, Mat2* K) {
+void add_blocks(const detail::ParticleRange& r, Mat2* K, Mat2* D) {
+  (void)D;
   const auto& p = r.scene.particles;
   const double c = r.scene.params.center_strength;
   for (Index i = r.begin; i < r.end; ++i)
@@ -24,5 +25,7 @@ double range_energy(const detail::ParticleRange& r) {
     if (!p.locked[i]) u += 0.5 * c * r.s.x[i].squaredNorm();
   return u;
 }
+
+const detail::ForceKindOps kind = {ForceKind::center, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
 
 }  // namespace psys::center

@@ -33,4 +33,14 @@ double range_energy(const Scene& scene, const ForceState& s, Index begin, Index 
   return u;
 }
 
+namespace {
+Index count(const Scene& s) { return s.drags.size(); }
+const Index* corners(const Scene& s) { return s.drags.particle.empty() ? nullptr : s.drags.particle.data(); }
+bool acts(const Scene&) { return true; }
+}  // namespace
+
+const detail::ForceKindOps kind = {
+    ForceKind::drag, detail::Shape::element, {},
+    {1, false, true, true, count, corners, acts, element_forces, element_blocks, range_energy}};
+
 }  // namespace psys::drag

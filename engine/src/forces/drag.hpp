@@ -5,7 +5,7 @@
 // The potential is time dependent (the target does work), so total energy is not
 // conserved while a drag spring pulls.
 #pragma once
-#include "psys/forces.hpp"
+#include "forces/table.hpp"
 
 namespace psys::drag {
 
@@ -14,5 +14,6 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
 void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
                     Mat2* D);
 double range_energy(const Scene& scene, const ForceState& s, Index begin, Index end);
+extern const detail::ForceKindOps kind;
 
 }  // namespace psys::drag

@@ -26,7 +26,8 @@ void add_forces(const detail::ParticleRange& r, Vec2* f) {
   for_each_contact(r, [&](Index i, const Vec2& n, double s) { f[i] -= k * s * n; });
 }
 
-void add_blocks(const detail::ParticleRange& r, Mat2* K) {
+void add_blocks(const detail::ParticleRange& r, Mat2* K, Mat2* D) {
+  (void)D;
   const double k = r.scene.params.collision_stiffness;
   for_each_contact(r, [&](Index i, const Vec2& n, double) { K[i] -= k * n * n.transpose(); });
 }
@@ -37,5 +38,7 @@ double range_energy(const detail::ParticleRange& r) {
   for_each_contact(r, [&](Index, const Vec2&, double s) { u += 0.5 * k * s * s; });
   return u;
 }
+
+const detail::ForceKindOps kind = {ForceKind::plane, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
 
 }  // namespace psys::plane

@@ -195,4 +195,7 @@ void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState&
   });
 }
 
+const detail::ForceKindOps kind = {
+    ForceKind::repulsion, detail::Shape::pairs, {}, {}, {add_forces_grid, pair_blocks_grid, energy_grid}};
+
 }  // namespace psys::repulsion

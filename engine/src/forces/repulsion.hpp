@@ -14,7 +14,7 @@
 #include <cmath>
 #include <vector>
 
-#include "psys/forces.hpp"
+#include "forces/table.hpp"
 #include "psys/grid.hpp"
 
 namespace psys::repulsion {
@@ -82,5 +82,7 @@ double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Ind
 // deterministic.
 void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState& s, const UniformGrid& grid,
                       JacobianMode mode, JacobianBlocks& J, detail::PairScratch& scratch);
+
+extern const detail::ForceKindOps kind;
 
 }  // namespace psys::repulsion

@@ -31,4 +31,14 @@ double range_energy(const Scene& scene, const ForceState& s, Index begin, Index 
   return u;
 }
 
+namespace {
+Index count(const Scene& s) { return s.springs.size(); }
+const Index* corners(const Scene& s) { return detail::corners_of(s.springs.ij); }
+bool acts(const Scene&) { return true; }
+}  // namespace
+
+const detail::ForceKindOps kind = {
+    ForceKind::spring, detail::Shape::element, {},
+    {2, true, true, false, count, corners, acts, element_forces, element_blocks, range_energy}};
+
 }  // namespace psys::spring

@@ -7,7 +7,7 @@
 #pragma once
 #include <algorithm>
 
-#include "psys/forces.hpp"
+#include "forces/table.hpp"
 
 namespace psys::spring {
 
@@ -51,5 +51,6 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
 void element_blocks(const Scene& scene, const ForceState& s, Index begin, Index end, JacobianMode mode, Mat2* K,
                     Mat2* D);
 double range_energy(const Scene& scene, const ForceState& s, Index begin, Index end);
+extern const detail::ForceKindOps kind;
 
 }  // namespace psys::spring

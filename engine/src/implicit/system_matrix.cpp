@@ -1,36 +1,78 @@
 #include <algorithm>
 #include <atomic>
 
+#include "forces/table.hpp"
+#include "incidence.hpp"
 #include "parallel.hpp"
 #include "psys/implicit.hpp"
 
 namespace psys {
 
-SystemMatrix::SystemMatrix(const Scene& scene) : scene_(scene) { rebuild_pattern(); }
+struct SystemMatrix::ElementSlots {
+  // [kind] particle -> element incidence (two-body: entries 2 e + side; else
+  // arity e + corner) and, per incidence entry, the slots of row i it writes: the
+  // partner's (two-body) or every corner's (arity per entry). Serial kinds keep
+  // instead the slot of every block, arity^2 per element.
+  std::array<detail::Incidence, kForceKindCount> incidence;
+  std::array<std::vector<Index>, kForceKindCount> slot;
+};
+
+namespace {
+
+using detail::ForceKindOps;
+using detail::Shape;
+
+// The element kinds whose couplings go into the pattern: all with elements that
+// can act, whatever the toggles (so that a toggle does not change the pattern).
+bool in_pattern(const ForceKindOps& k, const Scene& sc) {
+  return k.shape == Shape::element && k.element.count(sc) > 0 && k.element.acts(sc);
+}
+
+}  // namespace
+
+SystemMatrix::SystemMatrix(const Scene& scene) : scene_(scene), slots_(std::make_unique<ElementSlots>()) {
+  rebuild_pattern();
+}
+SystemMatrix::~SystemMatrix() = default;
+SystemMatrix::SystemMatrix(SystemMatrix&&) noexcept = default;
 
 void SystemMatrix::rebuild_pattern() {
   // Unique across matrices, so that a new matrix never looks like an old one.
   static std::atomic<std::uint64_t> versions{0};
   pattern_version_ = ++versions;
   const Index n = scene_.particles.size();
-  const auto& sp = scene_.springs.ij;
-  const auto& tr = scene_.triangles.ijk;
-  springs_.build(n, sp);
-  triangles_.build(n, tr);
+  ElementSlots& w = *slots_;
+  pattern_kinds_ = ForceMask();
+  for (const ForceKindOps* k : detail::force_kinds()) {
+    const int kind = int(k->kind);
+    if (!in_pattern(*k, scene_)) {
+      w.incidence[kind].build(n, nullptr, 0, 1);
+      w.slot[kind].clear();
+      continue;
+    }
+    pattern_kinds_ = pattern_kinds_.with(k->kind);
+    const auto& el = k->element;
+    w.incidence[kind].build(n, el.corners(scene_), el.count(scene_), el.two_body ? 2 : el.arity);
+  }
 
-  // Row i's columns: itself, its spring partners and its triangles' other corners.
+  // Row i's columns: itself and every other particle of the elements it belongs to.
   fixed_.rows = n;
   fixed_.row_start.assign(std::size_t(n) + 1, 0);
   fixed_.col.clear();
   std::vector<Index> cols;
   for (Index i = 0; i < n; ++i) {
     cols.assign(1, i);
-    for (Index k = springs_.start[i]; k < springs_.start[i + 1]; ++k) {
-      const Index e = springs_.entry[k];
-      cols.push_back(sp[e >> 1][1 - (e & 1)]);
+    for (const ForceKindOps* k : detail::force_kinds()) {
+      if (!pattern_kinds_.has(k->kind)) continue;
+      const auto& el = k->element;
+      const detail::Incidence& inc = w.incidence[int(k->kind)];
+      const Index* c = el.corners(scene_);
+      const int a = el.two_body ? 2 : el.arity;
+      for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
+        const Index e = inc.entry[q] / a;
+        for (int b = 0; b < a; ++b) cols.push_back(c[a * e + b]);
+      }
     }
-    for (Index k = triangles_.start[i]; k < triangles_.start[i + 1]; ++k)
-      for (Index c : tr[triangles_.entry[k] / 3]) cols.push_back(c);
     std::sort(cols.begin(), cols.end());
     cols.erase(std::unique(cols.begin(), cols.end()), cols.end());
     fixed_.col.insert(fixed_.col.end(), cols.begin(), cols.end());
@@ -41,23 +83,52 @@ void SystemMatrix::rebuild_pattern() {
   // Precomputed slots, so that a refill never searches.
   diag_slot_.resize(n);
   for (Index i = 0; i < n; ++i) diag_slot_[i] = fixed_.find(i, i);
-  spring_slot_.resize(springs_.entry.size());
-  for (Index i = 0; i < n; ++i)
-    for (Index k = springs_.start[i]; k < springs_.start[i + 1]; ++k) {
-      const Index e = springs_.entry[k];
-      spring_slot_[k] = fixed_.find(i, sp[e >> 1][1 - (e & 1)]);
+  for (const ForceKindOps* k : detail::force_kinds()) {
+    if (!pattern_kinds_.has(k->kind)) continue;
+    const auto& el = k->element;
+    const detail::Incidence& inc = w.incidence[int(k->kind)];
+    const Index* c = el.corners(scene_);
+    auto& slot = w.slot[int(k->kind)];
+    slot.clear();
+    if (el.serial) {
+      const int a = el.arity;
+      for (Index e = 0; e < el.count(scene_); ++e)
+        for (int p = 0; p < a; ++p)
+          for (int q = 0; q < a; ++q) slot.push_back(fixed_.find(c[a * e + p], c[a * e + q]));
+    } else if (el.two_body) {
+      slot.resize(inc.entry.size());
+      for (Index i = 0; i < n; ++i)
+        for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
+          const Index e = inc.entry[q];
+          slot[q] = fixed_.find(i, c[2 * (e >> 1) + 1 - (e & 1)]);
+        }
+    } else {
+      const int a = el.arity;
+      slot.resize(std::size_t(a) * inc.entry.size());
+      for (Index i = 0; i < n; ++i)
+        for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q)
+          for (int b = 0; b < a; ++b) slot[std::size_t(a) * q + b] = fixed_.find(i, c[a * (inc.entry[q] / a) + b]);
     }
-  triangle_slot_.resize(3 * triangles_.entry.size());
-  for (Index i = 0; i < n; ++i)
-    for (Index k = triangles_.start[i]; k < triangles_.start[i + 1]; ++k)
-      for (int b = 0; b < 3; ++b) triangle_slot_[3 * k + b] = fixed_.find(i, tr[triangles_.entry[k] / 3][b]);
+  }
 }
 
 void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double h) {
+  // A new pattern first if an element kind's blocks are not in it (its elements
+  // started to act, e.g. a bending stiffness set from 0) or its elements changed.
+  bool stale = false;
+  for (const ForceKindOps* k : detail::force_kinds()) {
+    if (k->shape != Shape::element) continue;
+    const auto& el = k->element;
+    const bool held = pattern_kinds_.has(k->kind);
+    const std::size_t corners = std::size_t(el.count(scene_)) * std::size_t(el.two_body ? 2 : el.arity);
+    if ((!J.of(k->kind).K.empty() && !held) || (held && slots_->incidence[int(k->kind)].entry.size() != corners))
+      stale = true;
+  }
+  if (stale) rebuild_pattern();
   const auto& P = scene_.particles;
   const Index n = P.size();
   const double h2 = h * h;
-  const bool springs = !J.spring_K.empty(), triangles = !J.triangle_K.empty();
+  const ElementSlots& w = *slots_;
   pairs_.rows = n;
   pairs_.row_start = J.pair_start;
   pairs_.col.resize(J.pair_entry.size());
@@ -66,23 +137,45 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
     fixed_f_.resize(fixed_.val.size());
     pairs_f_.resize(pairs_.val.size());
   }
+  // The element kinds with blocks, in table order.
+  std::array<const ForceKindOps*, kForceKindCount> kinds{};
+  int nk = 0;
+  for (const ForceKindOps* k : detail::force_kinds())
+    if (pattern_kinds_.has(k->kind) && !k->element.serial && !J.of(k->kind).K.empty()) kinds[nk++] = k;
 
   detail::for_ranges(ex, std::size_t(n), [&](std::size_t b, std::size_t e) {
     for (Index i = Index(b); i < Index(e); ++i) {
       for (Index k = fixed_.row_start[i]; k < fixed_.row_start[i + 1]; ++k) fixed_.val[k].setZero();
       Mat2 Aii = P.mass[i] * Mat2::Identity() - h * J.particle_D[i] - h2 * J.particle_K[i];
-      if (springs)
-        for (Index k = springs_.start[i]; k < springs_.start[i + 1]; ++k) {
-          const Index s = springs_.entry[k] >> 1;
-          const Mat2 B = -h2 * J.spring_K[s] - h * J.spring_D[s];  // the spring's (i, i) block of A
-          Aii += B;
-          fixed_.val[spring_slot_[k]] -= B;
+      for (int kk = 0; kk < nk; ++kk) {
+        const ForceKindOps& kind = *kinds[kk];
+        const auto& el = kind.element;
+        const detail::Incidence& inc = w.incidence[int(kind.kind)];
+        const std::vector<Index>& slot = w.slot[int(kind.kind)];
+        const ElementBlocks& B = J.of(kind.kind);
+        const bool damped = !B.D.empty();
+        if (el.two_body) {
+          for (Index k = inc.start[i]; k < inc.start[i + 1]; ++k) {
+            const Index s = inc.entry[k] >> 1;
+            const Mat2 Bii = damped ? Mat2(-h2 * B.K[s] - h * B.D[s]) : Mat2(-h2 * B.K[s]);  // the (i, i) block of A
+            Aii += Bii;
+            fixed_.val[slot[k]] -= Bii;
+          }
+        } else {
+          const int a = el.arity;
+          for (Index k = inc.start[i]; k < inc.start[i + 1]; ++k) {
+            const Index t = inc.entry[k] / a, row = inc.entry[k] % a;
+            const std::size_t first = std::size_t(a * a) * t + std::size_t(a * row);
+            for (int c = 0; c < a; ++c) {
+              Mat2& v = fixed_.val[slot[std::size_t(a) * k + c]];
+              if (damped)
+                v -= h2 * B.K[first + c] + h * B.D[first + c];
+              else
+                v -= h2 * B.K[first + c];
+            }
+          }
         }
-      if (triangles)
-        for (Index k = triangles_.start[i]; k < triangles_.start[i + 1]; ++k) {
-          const Index t = triangles_.entry[k] / 3, a = triangles_.entry[k] % 3;
-          for (int c = 0; c < 3; ++c) fixed_.val[triangle_slot_[3 * k + c]] -= h2 * J.triangle_K[t][3 * a + c];
-        }
+      }
       for (Index k = J.pair_start[i]; k < J.pair_start[i + 1]; ++k) {
         const Index p = J.pair_entry[k];
         const Mat2 B = -h2 * J.pair_K[p];
@@ -93,9 +186,17 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
       fixed_.val[diag_slot_[i]] += Aii;
     }
   });
-  // Drag springs, few by nature, serially in index order.
-  for (std::size_t d = 0; d < J.drag_K.size(); ++d)
-    fixed_.val[diag_slot_[scene_.drags.particle[d]]] -= h2 * J.drag_K[d] + h * J.drag_D[d];
+  // Serial element kinds (drag springs), in index order.
+  for (const ForceKindOps* k : detail::force_kinds()) {
+    if (!pattern_kinds_.has(k->kind) || !k->element.serial) continue;
+    const ElementBlocks& B = J.of(k->kind);
+    const std::vector<Index>& slot = w.slot[int(k->kind)];
+    for (std::size_t q = 0; q < B.K.size(); ++q)
+      if (B.D.empty())
+        fixed_.val[slot[q]] -= h2 * B.K[q];
+      else
+        fixed_.val[slot[q]] -= h2 * B.K[q] + h * B.D[q];
+  }
   if (single_)
     detail::for_ranges(ex, std::size_t(n), [&](std::size_t b, std::size_t e) {
       for (Index k = fixed_.row_start[b]; k < fixed_.row_start[e]; ++k) fixed_f_[k] = fixed_.val[k].cast<float>();

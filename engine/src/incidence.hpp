@@ -15,18 +15,24 @@ struct Incidence {
   // Arity * element + corner, in increasing order.
   std::vector<Index> start, entry;
 
-  // Counting sort of the elements' corners by particle.
-  template <std::size_t Arity>
-  void build(Index particles, const std::vector<std::array<Index, Arity>>& elements) {
+  // Counting sort of the elements' corners by particle: `count` elements of
+  // `arity` particles each, corners[arity e + a].
+  void build(Index particles, const Index* corners, Index count, int arity) {
     start.assign(static_cast<std::size_t>(particles) + 1, 0);
-    for (const auto& e : elements)
-      for (Index p : e) ++start[p + 1];
+    const std::size_t n = std::size_t(count) * std::size_t(arity);
+    for (std::size_t k = 0; k < n; ++k) ++start[corners[k] + 1];
     for (Index p = 0; p < particles; ++p) start[p + 1] += start[p];
     entry.resize(static_cast<std::size_t>(start[particles]));
-    std::vector<Index> fill(start.begin(), start.end() - 1);
-    for (std::size_t e = 0; e < elements.size(); ++e)
-      for (std::size_t a = 0; a < Arity; ++a) entry[fill[elements[e][a]]++] = static_cast<Index>(Arity * e + a);
+    fill_.assign(start.begin(), start.end() - 1);
+    for (std::size_t k = 0; k < n; ++k) entry[fill_[corners[k]]++] = static_cast<Index>(k);
   }
+  template <std::size_t Arity>
+  void build(Index particles, const std::vector<std::array<Index, Arity>>& elements) {
+    build(particles, elements.empty() ? nullptr : elements.front().data(), Index(elements.size()), int(Arity));
+  }
+
+ private:
+  std::vector<Index> fill_;
 };
 
 }  // namespace psys::detail
