@@ -20,6 +20,15 @@ add_executable(psys_tests
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(psys_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# A step allocates nothing (replaced global operator new and malloc: its own
+# binary, and not under sanitizers, which replace malloc themselves).
+if(NOT PSYS_SANITIZE)
+  add_executable(psys_alloc_tests test_allocations.cpp)
+  psys_target_defaults(psys_alloc_tests)
+  target_link_libraries(psys_alloc_tests PRIVATE psys::engine GTest::gtest_main)
+  gtest_discover_tests(psys_alloc_tests DISCOVERY_TIMEOUT 60)
+endif()
+
 # Sanitizer builds run 10-50x slower: the largest runs (20000-particle presets for
 # 1 s, the 65536-particle multigrid size) are left to the release suite there.
 if(PSYS_SANITIZE)

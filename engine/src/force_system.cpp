@@ -77,6 +77,7 @@ struct ForceSystem::Scratch {
 std::int64_t max_candidate_pairs(Index particles) { return 128 * std::int64_t(particles) + (std::int64_t{1} << 24); }
 
 const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
+  if (same_positions_ && grid_current_) return grid_;
   const PhaseScope timed(profiler_, Phase::grid_build);
   grid_.build(exec_, s.x, scene_.params.repulsion_radius);
   const Index n = Index(s.x.size());
@@ -86,6 +87,7 @@ const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
                        std::to_string(max_candidate_pairs(n)) + "); many particles sit within repulsion_radius " +
                        std::to_string(scene_.params.repulsion_radius) + " of one another: spread them out or " +
                        "lower repulsion_radius");
+  grid_current_ = same_positions_;
   return grid_;
 }
 

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cstddef>
 #include <type_traits>
+#include <array>
 #include <vector>
 
 #include "psys/execution.hpp"
@@ -28,6 +29,24 @@ void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
                     [&](const tbb::blocked_range<std::size_t>& r) { fn(r.begin(), r.end()); });
 }
 
+// Per-block partials of a reduction or scan: on the stack up to kInline blocks
+// (2M items of a reduction), so that a step's reductions allocate nothing; on the
+// heap beyond.
+template <class T, std::size_t kInline = 2048>
+class SmallBuffer {
+ public:
+  explicit SmallBuffer(std::size_t n) : data_(n <= kInline ? inline_.data() : (heap_.resize(n), heap_.data())) {}
+  SmallBuffer(const SmallBuffer&) = delete;
+  SmallBuffer& operator=(const SmallBuffer&) = delete;
+  T& operator[](std::size_t i) { return data_[i]; }
+  const T& operator[](std::size_t i) const { return data_[i]; }
+
+ private:
+  std::array<T, kInline> inline_;
+  std::vector<T> heap_;
+  T* data_;
+};
+
 // Sum of term(begin, end) over fixed blocks of kReductionBlock items, added in
 // block order: bit-identical for any thread count and either path. term may
 // return a double or an Eigen array (several sums in one pass).
@@ -37,7 +56,7 @@ auto deterministic_sum(const Execution& ex, std::size_t n, Term&& term) {
   const std::size_t blocks = (n + kReductionBlock - 1) / kReductionBlock;
   auto block_sum = [&](std::size_t b) { return term(b * kReductionBlock, std::min(n, (b + 1) * kReductionBlock)); };
   if (blocks <= 1) return blocks == 1 ? T(block_sum(0)) : T(term(std::size_t{0}, std::size_t{0}));
-  std::vector<T> partial(blocks);
+  SmallBuffer<T> partial(blocks);
   const Execution by_block{std::max<std::size_t>(1, ex.grain / kReductionBlock), ex.serial_below / kReductionBlock};
   for_ranges(by_block, blocks, [&](std::size_t b0, std::size_t b1) {
     for (std::size_t b = b0; b < b1; ++b) partial[b] = block_sum(b);
@@ -53,7 +72,7 @@ auto deterministic_sum(const Execution& ex, std::size_t n, Term&& term) {
 template <class Value>
 double deterministic_max(const Execution& ex, std::size_t n, Value&& value) {
   const std::size_t blocks = (n + kReductionBlock - 1) / kReductionBlock;
-  std::vector<double> partial(blocks, 0.0);
+  SmallBuffer<double> partial(blocks);
   for_ranges(Execution{1, ex.serial_below / kReductionBlock}, blocks, [&](std::size_t b0, std::size_t b1) {
     for (std::size_t b = b0; b < b1; ++b) {
       double m = 0.0;
@@ -63,7 +82,7 @@ double deterministic_max(const Execution& ex, std::size_t n, Value&& value) {
     }
   });
   double m = 0.0;
-  for (double p : partial) m = std::max(m, p);
+  for (std::size_t b = 0; b < blocks; ++b) m = std::max(m, partial[b]);
   return m;
 }
 
@@ -80,7 +99,8 @@ void counts_to_starts(const Execution& ex, std::vector<Int>& v) {
     return;
   }
   const std::size_t blocks = (n + kScanBlock - 1) / kScanBlock;
-  std::vector<Int> offset(blocks + 1, 0);
+  SmallBuffer<Int> offset(blocks + 1);
+  offset[0] = 0;
   const Execution by_block{1, 0};
   for_ranges(by_block, blocks, [&](std::size_t b0, std::size_t b1) {
     for (std::size_t b = b0; b < b1; ++b) {

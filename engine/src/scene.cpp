@@ -100,7 +100,8 @@ namespace psys {
 void permute_particles(Scene& scene, std::span<const Index> new_to_old) {
   auto& p = scene.particles;
   if (new_to_old.size() != p.x.size()) throw std::invalid_argument("permute_particles: wrong permutation size");
-  std::vector<Index> old_to_new(new_to_old.size());
+  static thread_local std::vector<Index> old_to_new;  // kept: a reorder allocates nothing
+  old_to_new.resize(new_to_old.size());
   for (std::size_t k = 0; k < new_to_old.size(); ++k) old_to_new[new_to_old[k]] = Index(k);
   permute(p.x, new_to_old);
   permute(p.v, new_to_old);

@@ -244,12 +244,11 @@ void Simulation::reorder_particles() {
   const auto& p = scene_.particles;
   if (p.size() < 2 || !(scene_.params.repulsion_radius > 0.0)) return;
   const PhaseScope timed(profiler_, Phase::reorder);
-  UniformGrid grid;
-  arena_->execute([&] { grid.build(options_.execution, p.x, scene_.params.repulsion_radius); });
-  const std::vector<Index> new_to_old(grid.order().begin(), grid.order().end());
-  permute_particles(scene_, new_to_old);
+  arena_->execute([&] { reorder_grid_.build(options_.execution, p.x, scene_.params.repulsion_radius); });
+  new_to_old_.assign(reorder_grid_.order().begin(), reorder_grid_.order().end());
+  permute_particles(scene_, new_to_old_);
   forces_->rebuild_topology();
-  integrator_->permute(new_to_old);
+  integrator_->permute(new_to_old_);
   ++reorders_;
 }
 

@@ -174,6 +174,20 @@ class ForceSystem {
   // Kinetic energy and the potential of each active conservative kind.
   EnergyBreakdown energy(const ForceState& s) const;
 
+  // While a SamePositions lives, every evaluation reuses the grid the first one
+  // built: the caller promises that the positions do not change meanwhile (the
+  // implicit step's forces and Jacobians at one state build the grid once).
+  class SamePositions {
+   public:
+    explicit SamePositions(ForceSystem& fs) : fs_(fs) { fs_.same_positions_ = true; }
+    ~SamePositions() { fs_.same_positions_ = fs_.grid_current_ = false; }
+    SamePositions(const SamePositions&) = delete;
+    SamePositions& operator=(const SamePositions&) = delete;
+
+   private:
+    ForceSystem& fs_;
+  };
+
   // The repulsion's grid as last built (at the state of the last evaluation that
   // had the repulsion on).
   const UniformGrid& grid() const { return grid_; }
@@ -194,6 +208,8 @@ class ForceSystem {
   std::unique_ptr<Scratch> scratch_;
   // Rebuilt by every evaluation with the repulsion on (also by energy()).
   mutable UniformGrid grid_;
+  bool same_positions_ = false;          // inside a SamePositions
+  mutable bool grid_current_ = false;    // grid_ was built inside it
   Profiler* profiler_ = nullptr;
 };
 

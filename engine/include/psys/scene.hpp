@@ -174,11 +174,13 @@ void permute_particles(Scene& scene, std::span<const Index> new_to_old);
 
 // v[k] = old v[new_to_old[k]] (per-particle state kept outside the scene).
 // In place: v keeps its buffer, so that views of it (the Python module's sim.x,
-// sim.v) stay valid across a reorder; the old values go through a copy.
+// sim.v) stay valid across a reorder; the old values go through a copy, kept per
+// thread and type so that a reorder allocates nothing once it has run.
 template <class T>
 void permute(std::vector<T>& v, std::span<const Index> new_to_old) {
   if (v.size() != new_to_old.size()) return;
-  const std::vector<T> old(v);
+  static thread_local std::vector<T> old;
+  old.assign(v.begin(), v.end());
   for (std::size_t k = 0; k < new_to_old.size(); ++k) v[k] = old[new_to_old[k]];
 }
 

@@ -15,6 +15,7 @@ struct SystemMatrix::ElementSlots {
   // instead the slot of every block, arity^2 per element.
   std::array<detail::Incidence, kForceKindCount> incidence;
   std::array<std::vector<Index>, kForceKindCount> slot;
+  std::vector<Index> columns;  // rebuild_pattern()'s scratch: one row's columns
 };
 
 namespace {
@@ -59,7 +60,7 @@ void SystemMatrix::rebuild_pattern() {
   fixed_.rows = n;
   fixed_.row_start.assign(std::size_t(n) + 1, 0);
   fixed_.col.clear();
-  std::vector<Index> cols;
+  std::vector<Index>& cols = w.columns;
   for (Index i = 0; i < n; ++i) {
     cols.assign(1, i);
     for (const ForceKindOps* k : detail::force_kinds()) {

@@ -94,8 +94,11 @@ void ImplicitEuler::step(const StepContext& c) {
   const ForceMask active = active_forces(c.scene);
   const bool contacts = active.has(ForceKind::plane);
   const ForceMask smooth = active.without(ForceKind::plane);
-  c.forces.jacobians(s0, J_, smooth, JacobianMode::solver);
-  c.forces.forces(s0, f_, smooth);
+  {
+    const ForceSystem::SamePositions one_grid(c.forces);
+    c.forces.jacobians(s0, J_, smooth, JacobianMode::solver);
+    c.forces.forces(s0, f_, smooth);
+  }
   c.forces.apply(J_, ForceSystem::Part::K, p.v, Kv_);
   if (contacts) {
     predicted_.resize(n);
@@ -133,17 +136,19 @@ void ImplicitEuler::step(const StepContext& c) {
   record(solver_->solve(ex, *matrix_, b_, dv_, tol, max_it, prof));
 
   if (settings_.newton_iterations > 1) {
-    x0_ = p.x;
-    v0_ = p.v;
+    // Newton trial states in their own arrays: the scene keeps x0, v0 until the end.
+    x_trial_ = p.x;
+    v_trial_ = p.v;
     delta_.resize(n);
     const double stop = settings_.newton_tolerance * std::sqrt(b_norm2);
     for (int k = 1; k < settings_.newton_iterations; ++k) {
       // The state the current dv gives, and the residual g = M dv - h f there.
       for_free_particles(c, [&](std::size_t i) {
-        p.v[i] = v0_[i] + dv_[i];
-        p.x[i] = x0_[i] + h * p.v[i];
+        v_trial_[i] = p.v[i] + dv_[i];
+        x_trial_[i] = p.x[i] + h * v_trial_[i];
       });
-      const ForceState sk{c.t + h, p.x, p.v};
+      const ForceState sk{c.t + h, x_trial_, v_trial_};
+      const ForceSystem::SamePositions one_grid(c.forces);
       c.forces.forces(sk, f_);
       const double g_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
         double s = 0.0;
@@ -160,8 +165,6 @@ void ImplicitEuler::step(const StepContext& c) {
       record(solver_->solve(ex, *matrix_, b_, delta_, tol, max_it, prof));
       for (std::size_t i = 0; i < n; ++i) dv_[i] += delta_[i];
     }
-    p.x = x0_;
-    p.v = v0_;
   }
 
   for_free_particles(c, [&](std::size_t i) {

@@ -77,7 +77,7 @@ class ImplicitEuler final : public Integrator {
   const Scene* matrix_scene_ = nullptr;
   std::unique_ptr<LinearSolver> solver_;
   JacobianBlocks J_, contact_J_;
-  std::vector<Vec2> f_, Kv_, b_, dv_, delta_, x0_, v0_;
+  std::vector<Vec2> f_, Kv_, b_, dv_, delta_, x_trial_, v_trial_;
   std::vector<Vec2> dv_before_;  // the dv of the step before the last (extrapolated warm start)
   int dv_history_ = 0;           // how many of dv_, dv_before_ hold solutions for step size dv_h_
   double dv_h_ = 0.0;
