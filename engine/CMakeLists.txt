@@ -24,6 +24,7 @@ add_library(psys_engine
   src/block_csr.cpp
   src/scene.cpp
   src/scene_json.cpp
+  src/scene_validate.cpp
   src/presets.cpp
   src/simulation.cpp
   src/profile.cpp

@@ -15,6 +15,7 @@ add_executable(psys_tests
   test_profile.cpp
   test_stability.cpp
   test_checkpoint.cpp
+  test_scene_fields.cpp
 )
 psys_target_defaults(psys_tests)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
@@ -24,7 +25,8 @@ target_compile_definitions(psys_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_
 if(PSYS_SANITIZE)
   target_compile_definitions(psys_tests PRIVATE PSYS_SANITIZED=1)
 endif()
-target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main)
+# nlohmann_json: test_scene_fields edits scene files as documents.
+target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main nlohmann_json::nlohmann_json)
 gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
 
 # VTK export: the writer compiled in directly; tests/check_vtk.py (python3's

@@ -136,6 +136,17 @@ TEST_F(Cli, SetChangesParameters) {
   EXPECT_NE(read(fs::path(out("a")) / "final.csv"), read(fs::path(out("b")) / "final.csv"));
 }
 
+// --set goes preset -> scene file -> reader: the chain's 8 bends, left at the
+// default bending stiffness, take the new one (the checkpoint holds the scene run).
+TEST_F(Cli, SetReachesTheChainsBends) {
+  ASSERT_EQ(
+      psys("run chain --steps 20 --set bending_stiffness=0.05 --checkpoint-every 10 -q --out " + out("bent")).code, 0);
+  const psys::Checkpoint c = psys::decode_checkpoint(read(fs::path(out("bent")) / "checkpoint.bin"), "checkpoint.bin");
+  ASSERT_EQ(c.scene.bends.size(), 8);
+  for (double k : c.scene.bends.stiffness) EXPECT_EQ(k, 0.05);
+  EXPECT_EQ(c.scene.params.bending_stiffness, 0.05);
+}
+
 TEST_F(Cli, BlowUpStopsWithAMessageAndKeepsTheGoodSteps) {
   const auto r = psys("run octagon --integrator euler --dt 0.02 --steps 100000 --out " + out("o"));
   EXPECT_EQ(r.code, 3) << r.err;
@@ -179,6 +190,9 @@ TEST_F(Cli, BadInputExitsTwoAndWritesNothing) {
   const std::string mass = write("mass.json", R"({"version": 1, "particles": [{"x": [0, 0], "mass": 0}]})");
   const std::string plane = write("plane.json", R"({"version": 1, "particles": [{"x": [0, 0]}],
      "planes": [{"a": 0, "b": 0, "c": 1}]})");
+  const std::string bend =
+      write("bend.json", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [1, 0]}, {"x": [1, 1]}],
+     "bends": [{"i": 0, "j": 1, "k": 2, "rest_angle": 4}]})");
   const std::string broken = write("broken.json", R"({"version": 1, "particles": [{"x": [0, 0]})");
   const std::string huge = write("huge.json", R"({"version": 1, "particles": [{"x": [1e999, 0]}]})");
   const std::string deep =
@@ -204,6 +218,7 @@ TEST_F(Cli, BadInputExitsTwoAndWritesNothing) {
       {"run " + missing, {"missing.json", "springs[1].j", "particle 4 does not exist"}},
       {"run " + mass, {"mass.json", "particles[0].mass", "> 0"}},
       {"run " + plane, {"plane.json", "planes[0]", "a = b = 0"}},
+      {"run " + bend, {"bend.json", "bends[0].rest_angle", "(-pi, pi]"}},
       {"run " + broken, {"broken.json", "malformed JSON", "line"}},
       {"run " + huge, {"huge.json", "not a finite number"}},
       {"run octagon --integrator rk4", {"--integrator", "rk4"}},

@@ -7,9 +7,11 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
+#include <string>
 #include <vector>
 
 #include "psys/scene.hpp"
+#include "psys/scene_fields.hpp"
 #include "psys/scene_io.hpp"
 
 namespace psys::test {
@@ -90,12 +92,27 @@ inline Scene make_grid(int nx, int ny, CollisionMode collisions = CollisionMode:
   return s;
 }
 
-// Every field of two scenes equal; positions, velocities and normals bit for bit
-// (scene files and checkpoints both promise exact round trips).
+// The bytes of a field's values (drag paths: each path's keyframes).
+template <class T>
+std::string field_bytes(const std::vector<T>& v) {
+  return std::string(reinterpret_cast<const char*>(static_cast<const void*>(v.data())), v.size() * sizeof(T));
+}
+inline std::string field_bytes(const std::vector<std::vector<Keyframe>>& v) {
+  std::string b;
+  for (const auto& path : v) {
+    b += std::to_string(path.size()) + ":";
+    for (const Keyframe& kf : path) {  // field by field: Keyframe has padding
+      const double values[] = {kf.t, kf.y.x(), kf.y.y()};
+      b.append(reinterpret_cast<const char*>(values), sizeof values);
+    }
+  }
+  return b;
+}
+
+// Every field of two scenes equal, bit for bit (scene files and checkpoints both
+// promise exact round trips); the element arrays field by field from their
+// declarations (scene_fields.hpp), so that a new field is compared too.
 inline void expect_same_scene(const Scene& a, const Scene& b) {
-  const auto same_bits = [](const std::vector<Vec2>& u, const std::vector<Vec2>& w) {
-    return u.size() == w.size() && std::memcmp(u.data(), w.data(), u.size() * sizeof(Vec2)) == 0;
-  };
   EXPECT_EQ(a.name, b.name);
   EXPECT_EQ(a.recommended_integrator, b.recommended_integrator);
   for (const auto& p : parameter_table()) EXPECT_EQ(a.params.*(p.member), b.params.*(p.member)) << p.name;
@@ -103,34 +120,14 @@ inline void expect_same_scene(const Scene& a, const Scene& b) {
   EXPECT_EQ(a.toggles.collisions, b.toggles.collisions);
   EXPECT_EQ(a.toggles.area, b.toggles.area);
   EXPECT_EQ(a.toggles.repulsion, b.toggles.repulsion);
-  EXPECT_TRUE(same_bits(a.particles.x, b.particles.x));
-  EXPECT_TRUE(same_bits(a.particles.v, b.particles.v));
-  EXPECT_EQ(a.particles.mass, b.particles.mass);
-  EXPECT_EQ(a.particles.inv_mass, b.particles.inv_mass);
-  EXPECT_EQ(a.particles.radius, b.particles.radius);
-  EXPECT_EQ(a.particles.locked, b.particles.locked);
-  EXPECT_EQ(a.particles.id, b.particles.id);
-  EXPECT_EQ(a.springs.ij, b.springs.ij);
-  EXPECT_EQ(a.springs.rest, b.springs.rest);
-  EXPECT_EQ(a.springs.stiffness, b.springs.stiffness);
-  EXPECT_EQ(a.springs.damping, b.springs.damping);
-  EXPECT_EQ(a.triangles.ijk, b.triangles.ijk);
-  EXPECT_EQ(a.triangles.rest_area, b.triangles.rest_area);
-  EXPECT_EQ(a.triangles.stiffness, b.triangles.stiffness);
-  EXPECT_TRUE(same_bits(a.planes.normal, b.planes.normal));
-  EXPECT_EQ(a.planes.offset, b.planes.offset);
-  EXPECT_EQ(a.planes.given, b.planes.given);
-  EXPECT_EQ(a.drags.particle, b.drags.particle);
-  EXPECT_EQ(a.drags.stiffness, b.drags.stiffness);
-  EXPECT_EQ(a.drags.damping, b.drags.damping);
-  ASSERT_EQ(a.drags.path.size(), b.drags.path.size());
-  for (std::size_t d = 0; d < a.drags.path.size(); ++d) {
-    ASSERT_EQ(a.drags.path[d].size(), b.drags.path[d].size());
-    for (std::size_t k = 0; k < a.drags.path[d].size(); ++k) {
-      EXPECT_EQ(a.drags.path[d][k].t, b.drags.path[d][k].t);
-      EXPECT_EQ(a.drags.path[d][k].y, b.drags.path[d][k].y);
-    }
-  }
+  fields::for_each_array([&](const auto& d) {
+    fields::for_each_field(d, [&](const auto& f) {
+      const auto& u = a.*(d.member).*f.member;
+      const auto& w = b.*(d.member).*f.member;
+      EXPECT_EQ(u.size(), w.size()) << d.name << "." << f.name;
+      EXPECT_TRUE(field_bytes(u) == field_bytes(w)) << d.name << "." << f.name << " differs";
+    });
+  });
 }
 
 }  // namespace psys::test

@@ -2,6 +2,7 @@
 
 #include <zlib.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -11,6 +12,7 @@
 #include <stdexcept>
 #include <type_traits>
 
+#include "psys/scene_fields.hpp"
 #include "psys/scene_io.hpp"
 
 namespace psys {
@@ -29,8 +31,7 @@ static_assert(sizeof(ImplicitSettings) == 24, "update the checkpoint's options s
 static_assert(sizeof(SimulationOptions) == 72, "update the checkpoint's options section");
 static_assert(sizeof(SolverSummary) == 48, "update the checkpoint's state section");
 static_assert(sizeof(SimulationState) == 144, "update the checkpoint's state section");
-static_assert(sizeof(Particles) == 7 * sizeof(std::vector<double>), "update the checkpoint's particles section");
-static_assert(sizeof(DragSprings) == 4 * sizeof(std::vector<double>), "update the checkpoint's drag section");
+// The element arrays are written field by field from their declarations (scene_fields.hpp).
 static_assert(sizeof(Scene) == 816, "update the checkpoint's scene section");
 
 // Types written as their bytes: trivially copyable ones, and Eigen's fixed-size
@@ -72,6 +73,8 @@ class Reader {
   Reader(std::string_view in, const std::string& source) : in_(in), source_(source) {}
   [[noreturn]] void fail(const std::string& what) const { throw SceneError(source_, where_, what); }
   void at(std::string where) { where_ = std::move(where); }
+  const std::string& where() const { return where_; }
+  const std::string& source() const { return source_; }
 
   template <class T>
   T pod() {
@@ -146,6 +149,34 @@ E enum_value(Reader& r, int count, const char* what) {
   return E(v);
 }
 
+// A field's array; drag paths (an array per element) each with its own count,
+// the element count being the section's first array's.
+template <class T>
+void write_field(Writer& w, const std::vector<T>& v) {
+  w.array(v);
+}
+void write_field(Writer& w, const std::vector<std::vector<Keyframe>>& v) {
+  for (const auto& path : v) w.array(path);
+}
+// The first field of a section gives the element count n (n < 0: not yet read).
+template <class T>
+void read_field(Reader& r, std::vector<T>& v, std::int64_t n) {
+  v = r.array<T>(n);
+}
+void read_field(Reader& r, std::vector<std::vector<Keyframe>>& v, std::int64_t n) {
+  v.resize(std::size_t(std::max<std::int64_t>(n, 0)));
+  for (auto& path : v) path = r.array<Keyframe>();
+}
+template <class T>
+std::size_t field_bytes(const std::vector<T>& v) {
+  return 8 + v.size() * sizeof(T);
+}
+std::size_t field_bytes(const std::vector<std::vector<Keyframe>>& v) {
+  std::size_t n = 0;
+  for (const auto& path : v) n += 8 + path.size() * sizeof(Keyframe);
+  return n;
+}
+
 void write_scene(Writer& w, const Scene& s) {
   w.section("scene");
   w.str(s.name);
@@ -163,21 +194,11 @@ void write_scene(Writer& w, const Scene& s) {
   w.pod(std::uint8_t(s.toggles.collisions));
   w.pod(std::uint8_t(s.toggles.area));
   w.pod(std::uint8_t(s.toggles.repulsion));
-  const Particles& p = s.particles;
-  w.section("particles");
-  w.array(p.x), w.array(p.v), w.array(p.mass), w.array(p.inv_mass), w.array(p.radius), w.array(p.locked);
-  w.array(p.id);
-  w.section("springs");
-  w.array(s.springs.ij), w.array(s.springs.rest), w.array(s.springs.stiffness), w.array(s.springs.damping);
-  w.section("triangles");
-  w.array(s.triangles.ijk), w.array(s.triangles.rest_area), w.array(s.triangles.stiffness);
-  w.section("bends");
-  w.array(s.bends.ijk), w.array(s.bends.rest_angle), w.array(s.bends.stiffness), w.array(s.bends.damping);
-  w.section("planes");
-  w.array(s.planes.normal), w.array(s.planes.offset), w.array(s.planes.given);
-  w.section("drag_springs");
-  w.array(s.drags.particle), w.array(s.drags.stiffness), w.array(s.drags.damping);
-  for (const auto& path : s.drags.path) w.array(path);
+  fields::for_each_array([&](const auto& d) {
+    w.section(d.name);
+    const auto& a = s.*(d.member);
+    fields::for_each_field(d, [&](const auto& f) { write_field(w, a.*f.member); });
+  });
 }
 
 Scene read_scene(Reader& r) {
@@ -195,9 +216,7 @@ Scene read_scene(Reader& r) {
     const std::string name = r.str();
     r.at("parameters." + name);
     if (name != info.name) r.fail("expected parameter " + std::string(info.name));
-    const auto v = r.pod<double>();
-    check_parameter(info, v, "", "");  // throws a SceneError without the source: re-thrown below with it
-    s.params.*(info.member) = v;
+    s.params.*(info.member) = r.pod<double>();  // checked by validate_scene
   }
   r.section("toggles");
   s.toggles.external = enum_value<ExternalForce>(r, 3, "external force");
@@ -205,105 +224,18 @@ Scene read_scene(Reader& r) {
   s.toggles.area = enum_value<std::uint8_t>(r, 2, "area toggle") != 0;
   s.toggles.repulsion = enum_value<std::uint8_t>(r, 2, "repulsion toggle") != 0;
 
-  Particles& p = s.particles;
-  r.section("particles");
-  p.x = r.array<Vec2>();
-  const auto n = std::int64_t(p.x.size());
-  if (n == 0) r.fail("empty (a scene needs at least one particle)");  // as scene files
-  if (n > std::numeric_limits<Index>::max()) r.fail("more particles than an index can hold");
-  p.v = r.array<Vec2>(n), p.mass = r.array<double>(n), p.inv_mass = r.array<double>(n);
-  p.radius = r.array<double>(n), p.locked = r.array<std::uint8_t>(n), p.id = r.array<Index>(n);
-  check_all(
-      r, "particles.x", p.x, [](const Vec2& v) { return finite(v); }, "not finite");
-  check_all(
-      r, "particles.v", p.v, [](const Vec2& v) { return finite(v); }, "not finite");
-  check_all(
-      r, "particles.mass", p.mass, [](double m) { return finite(m) && m > 0; }, "not a positive mass");
-  check_all(
-      r, "particles.radius", p.radius, [](double v) { return finite(v) && v >= 0; }, "not a radius");
-  check_all(
-      r, "particles.locked", p.locked, [](std::uint8_t v) { return v <= 1; }, "not 0 or 1");
-  for (Index i = 0; i < Index(n); ++i)
-    if (p.inv_mass[i] != (p.locked[i] ? 0.0 : 1.0 / p.mass[i])) {
-      r.at("particles.inv_mass[" + std::to_string(i) + "]");
-      r.fail("does not match the mass and the lock");
-    }
-  const auto particle = [n](Index i) { return i >= 0 && i < n; };
-
-  r.section("springs");
-  s.springs.ij = r.array<std::array<Index, 2>>();
-  const auto m = std::int64_t(s.springs.ij.size());
-  s.springs.rest = r.array<double>(m), s.springs.stiffness = r.array<double>(m);
-  s.springs.damping = r.array<double>(m);
-  const auto non_negative = [](double v) { return finite(v) && v >= 0; };
-  check_all(
-      r, "springs.ij", s.springs.ij,
-      [&](const std::array<Index, 2>& e) { return particle(e[0]) && particle(e[1]) && e[0] != e[1]; },
-      "not two distinct particles");
-  check_all(r, "springs.rest", s.springs.rest, non_negative, "not a length");
-  check_all(r, "springs.stiffness", s.springs.stiffness, non_negative, "not a stiffness");
-  check_all(r, "springs.damping", s.springs.damping, non_negative, "not a damping");
-
-  r.section("triangles");
-  s.triangles.ijk = r.array<std::array<Index, 3>>();
-  const auto t = std::int64_t(s.triangles.ijk.size());
-  s.triangles.rest_area = r.array<double>(t), s.triangles.stiffness = r.array<double>(t);
-  check_all(
-      r, "triangles.ijk", s.triangles.ijk,
-      [&](const std::array<Index, 3>& e) {
-        return particle(e[0]) && particle(e[1]) && particle(e[2]) && e[0] != e[1] && e[1] != e[2] && e[0] != e[2];
-      },
-      "not three distinct particles");
-  check_all(
-      r, "triangles.rest_area", s.triangles.rest_area, [](double v) { return finite(v); }, "not finite");
-  check_all(r, "triangles.stiffness", s.triangles.stiffness, non_negative, "not a stiffness");
-
-  r.section("bends");
-  s.bends.ijk = r.array<std::array<Index, 3>>();
-  const auto nb = std::int64_t(s.bends.ijk.size());
-  s.bends.rest_angle = r.array<double>(nb), s.bends.stiffness = r.array<double>(nb);
-  s.bends.damping = r.array<double>(nb);
-  check_all(
-      r, "bends.ijk", s.bends.ijk,
-      [&](const std::array<Index, 3>& e) {
-        return particle(e[0]) && particle(e[1]) && particle(e[2]) && e[0] != e[1] && e[1] != e[2] && e[0] != e[2];
-      },
-      "not three distinct particles");
-  check_all(
-      r, "bends.rest_angle", s.bends.rest_angle, [](double v) { return finite(v) && v > -std::numbers::pi && v <= std::numbers::pi; },
-      "not an angle in (-pi, pi]");
-  check_all(r, "bends.stiffness", s.bends.stiffness, non_negative, "not a stiffness");
-  check_all(r, "bends.damping", s.bends.damping, non_negative, "not a damping");
-
-  r.section("planes");
-  s.planes.normal = r.array<Vec2>();
-  const auto q = std::int64_t(s.planes.normal.size());
-  s.planes.offset = r.array<double>(q), s.planes.given = r.array<std::array<double, 3>>(q);
-  check_all(
-      r, "planes.normal", s.planes.normal, [](const Vec2& v) { return finite(v) && std::abs(v.norm() - 1.0) < 1e-12; },
-      "not a unit normal");
-  check_all(
-      r, "planes.offset", s.planes.offset, [](double v) { return finite(v); }, "not finite");
-  check_all(
-      r, "planes.given", s.planes.given,
-      [](const std::array<double, 3>& g) { return finite(g[0]) && finite(g[1]) && finite(g[2]); }, "not finite");
-
-  r.section("drag_springs");
-  s.drags.particle = r.array<Index>();
-  const auto d = std::int64_t(s.drags.particle.size());
-  s.drags.stiffness = r.array<double>(d), s.drags.damping = r.array<double>(d);
-  check_all(r, "drag_springs.particle", s.drags.particle, particle, "not a particle");
-  check_all(r, "drag_springs.stiffness", s.drags.stiffness, non_negative, "not a stiffness");
-  check_all(r, "drag_springs.damping", s.drags.damping, non_negative, "not a damping");
-  s.drags.path.resize(std::size_t(d));
-  for (std::int64_t k = 0; k < d; ++k) {
-    r.at("drag_springs.path[" + std::to_string(k) + "]");
-    auto& path = s.drags.path[std::size_t(k)] = r.array<Keyframe>();
-    if (path.empty()) r.fail("no keyframes");
-    for (std::size_t i = 0; i < path.size(); ++i)
-      if (!finite(path[i].t) || !finite(path[i].y) || (i > 0 && path[i].t <= path[i - 1].t))
-        r.fail("keyframe " + std::to_string(i) + " is not finite or its time does not increase strictly (as scene files)");
-  }
+  fields::for_each_array([&](const auto& d) {
+    r.section(std::string(d.name));
+    auto& a = s.*(d.member);
+    std::int64_t n = -1;
+    fields::for_each_field(d, [&](const auto& f) {
+      read_field(r, a.*f.member, n);
+      if (n < 0) n = std::int64_t((a.*f.member).size());
+    });
+  });
+  // As scene files: the same rules, the same messages.
+  r.at("scene");
+  validate_scene(s, r.source());
   return s;
 }
 
@@ -401,14 +333,11 @@ std::string finish_frame(Writer& w) {
 // particles a growing string spends more time copying and faulting in pages
 // than the rest of the encoding.
 std::size_t array_bytes(const Scene& s, const SimulationState& st) {
-  const auto& p = s.particles;
-  std::size_t n = p.x.size() * (2 * sizeof(Vec2) + 3 * sizeof(double) + 1 + sizeof(Index));
-  n += s.springs.ij.size() * (sizeof(std::array<Index, 2>) + 3 * sizeof(double));
-  n += s.triangles.ijk.size() * (sizeof(std::array<Index, 3>) + 2 * sizeof(double));
-  n += s.bends.ijk.size() * (sizeof(std::array<Index, 3>) + 3 * sizeof(double));
-  n += s.planes.normal.size() * (sizeof(Vec2) + 4 * sizeof(double));
-  n += s.drags.particle.size() * (sizeof(Index) + 2 * sizeof(double) + 8);
-  for (const auto& path : s.drags.path) n += path.size() * sizeof(Keyframe);
+  std::size_t n = 0;
+  fields::for_each_array([&](const auto& d) {
+    const auto& a = s.*(d.member);
+    fields::for_each_field(d, [&](const auto& f) { n += field_bytes(a.*f.member); });
+  });
   for (const auto& a : st.integrator.per_particle) n += a.size() * sizeof(Vec2) + 8;
   return n + st.integrator.scalars.size() * sizeof(double);
 }
@@ -478,8 +407,8 @@ Checkpoint decode_checkpoint(std::string_view bytes, const std::string& source) 
     c.state = read_state(r, c.scene.particles.size());
   } catch (const SceneError& e) {
     if (!e.source().empty()) throw;
-    // check_parameter's error, without the source and place: give them.
-    r.fail(e.what_failed());
+    // An error without the source (decoding from ""): the place as it says, else the section.
+    throw SceneError(source, e.where().empty() ? r.where() : e.where(), e.what_failed());
   }
   if (!r.done()) {
     r.at("end");

@@ -1,5 +1,7 @@
 #include "psys/scene.hpp"
 
+#include "psys/scene_fields.hpp"
+
 #include <stdexcept>
 
 #include <algorithm>
@@ -29,18 +31,20 @@ std::string_view to_string(CollisionMode c) {
 void Particles::add(const Vec2& position, const Vec2& velocity, double m, double r, bool is_locked) {
   id.push_back(size());
   x.push_back(position);
-  v.push_back(is_locked ? Vec2::Zero() : velocity);
+  v.push_back(velocity);
   mass.push_back(m);
-  inv_mass.push_back(is_locked ? 0.0 : 1.0 / m);
+  inv_mass.push_back(0.0);
   radius.push_back(r);
   locked.push_back(is_locked ? 1 : 0);
+  const std::size_t k = x.size() - 1;
+  v[k] = fields::still_if_locked(*this, k);
+  inv_mass[k] = fields::inv_mass_of(*this, k);
 }
 
 void Planes::add(double a, double b, double c) {
-  const double len = std::hypot(a, b);
   given.push_back({a, b, c});
-  normal.emplace_back(a / len, b / len);
-  offset.push_back(c / len);
+  normal.push_back(fields::unit_normal_of(*this, given.size() - 1));
+  offset.push_back(fields::offset_of(*this, given.size() - 1));
 }
 
 DragTarget drag_target(const std::vector<Keyframe>& path, double t) {
@@ -62,14 +66,14 @@ double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2) {
 
 void Scene::add_spring(Index i, Index j) {
   springs.ij.push_back({i, j});
-  springs.rest.push_back((particles.x[i] - particles.x[j]).norm());
+  springs.rest.push_back(fields::rest_length_of(*this, springs.size() - 1));
   springs.stiffness.push_back(params.spring_stiffness);
   springs.damping.push_back(params.spring_damping);
 }
 
 void Scene::add_triangle(Index i, Index j, Index k) {
   triangles.ijk.push_back({i, j, k});
-  triangles.rest_area.push_back(signed_area(particles.x[i], particles.x[j], particles.x[k]));
+  triangles.rest_area.push_back(fields::rest_area_of(*this, triangles.size() - 1));
   triangles.stiffness.push_back(params.area_stiffness);
 }
 
@@ -81,7 +85,7 @@ double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk) {
 
 void Scene::add_bend(Index i, Index j, Index k) {
   bends.ijk.push_back({i, j, k});
-  bends.rest_angle.push_back(bend_angle(particles.x[i], particles.x[j], particles.x[k]));
+  bends.rest_angle.push_back(fields::rest_angle_of(*this, bends.size() - 1));
   bends.stiffness.push_back(params.bending_stiffness);
   bends.damping.push_back(params.bending_damping);
 }
@@ -102,20 +106,22 @@ void permute_particles(Scene& scene, std::span<const Index> new_to_old) {
   if (new_to_old.size() != p.x.size()) throw std::invalid_argument("permute_particles: wrong permutation size");
   std::vector<Index> old_to_new(new_to_old.size());
   for (std::size_t k = 0; k < new_to_old.size(); ++k) old_to_new[new_to_old[k]] = Index(k);
-  permute(p.x, new_to_old);
-  permute(p.v, new_to_old);
-  permute(p.mass, new_to_old);
-  permute(p.inv_mass, new_to_old);
-  permute(p.radius, new_to_old);
-  permute(p.locked, new_to_old);
-  permute(p.id, new_to_old);
-  for (auto& e : scene.springs.ij)
-    for (Index& i : e) i = old_to_new[i];
-  for (auto& e : scene.triangles.ijk)
-    for (Index& i : e) i = old_to_new[i];
-  for (auto& e : scene.bends.ijk)
-    for (Index& i : e) i = old_to_new[i];
-  for (Index& i : scene.drags.particle) i = old_to_new[i];
+  // Every per-particle field moves with its particle (ids too: they name it); every
+  // index field of the other arrays is renumbered.
+  fields::for_each_field(fields::kParticleArray, [&](const auto& f) { permute(p.*f.member, new_to_old); });
+  fields::for_each_array([&](const auto& d) {
+    fields::for_each_field(d, [&](const auto& f) {
+      using T = typename std::remove_cvref_t<decltype(f)>::value_type;
+      if constexpr (fields::kIndexType<T>) {
+        if (f.kind != fields::Kind::particles) return;
+        for (T& e : scene.*(d.member).*f.member)
+          for (std::size_t c = 0; c < fields::index_count<T>(); ++c) {
+            Index& i = fields::index_ref(e, c);
+            i = old_to_new[std::size_t(i)];
+          }
+      }
+    });
+  });
 }
 
 }  // namespace psys

@@ -8,13 +8,17 @@
 #include <cstdio>
 #include <fstream>
 #include <initializer_list>
-#include <set>
-#include <vector>
+#include <limits>
 #include <nlohmann/json.hpp>
+#include <set>
+#include <span>
 #include <sstream>
+#include <type_traits>
+#include <vector>
 
 #include "psys/atomic_file.hpp"
 #include "psys/integrator.hpp"
+#include "psys/scene_fields.hpp"
 #include "psys/scene_io.hpp"
 
 namespace psys {
@@ -90,6 +94,11 @@ class Reader {
 
   void keys(const json& obj, const std::string& where, std::initializer_list<std::string_view> allowed,
             std::initializer_list<std::string_view> required = {}) const {
+    keys(obj, where, std::span<const std::string_view>(allowed.begin(), allowed.size()),
+         std::span<const std::string_view>(required.begin(), required.size()));
+  }
+  void keys(const json& obj, const std::string& where, std::span<const std::string_view> allowed,
+            std::span<const std::string_view> required) const {
     if (!obj.is_object()) fail(where, "expected an object, found " + type_name(obj));
     for (const auto& [key, value] : obj.items()) {
       bool known = false;
@@ -139,9 +148,7 @@ class Reader {
   Index particle(const json& j, const std::string& where, Index particles) const {
     if (!j.is_number_integer()) fail(where, "expected a particle index (an integer), found " + type_name(j));
     const auto v = j.get<std::int64_t>();
-    if (v < 0 || v >= particles)
-      fail(where, "particle " + std::to_string(v) + " does not exist (the scene has " + std::to_string(particles) +
-                      " particles)");
+    if (v < 0 || v >= particles) fail(where, no_such_particle(v, particles));
     return static_cast<Index>(v);
   }
 
@@ -203,106 +210,145 @@ void read_parameters(const Reader& r, const json& doc, Parameters& p, const Para
   }
 }
 
-void read_particles(const Reader& r, const json& doc, Scene& s) {
-  if (!doc.contains("particles")) r.fail("particles", "missing (a scene needs at least one particle)");
-  const json& arr = r.array(doc["particles"], "particles");
-  if (arr.empty()) r.fail("particles", "empty (a scene needs at least one particle)");
-  if (arr.size() > static_cast<std::size_t>(std::numeric_limits<Index>::max() / 2))
-    r.fail("particles", "too many particles");
-  for (std::size_t i = 0; i < arr.size(); ++i) {
-    const std::string w = Reader::at("particles", i);
-    const json& e = arr[i];
-    r.keys(e, w, {"x", "v", "mass", "radius", "locked"}, {"x"});
-    const Vec2 x = r.vec2(e["x"], w + ".x");
-    const Vec2 v = e.contains("v") ? r.vec2(e["v"], w + ".v") : Vec2::Zero();
-    const double m = e.contains("mass") ? r.number_in(e["mass"], w + ".mass", R::positive) : s.params.particle_mass;
-    const double rad =
-        e.contains("radius") ? r.number_in(e["radius"], w + ".radius", R::non_negative) : s.params.particle_radius;
-    const bool locked = e.contains("locked") && r.boolean(e["locked"], w + ".locked");
-    s.particles.add(x, v, m, rad, locked);
-  }
-}
+namespace fields = psys::fields;
 
-void read_springs(const Reader& r, const json& doc, Scene& s) {
-  if (!doc.contains("springs")) return;
-  const json& arr = r.array(doc["springs"], "springs");
-  const Index n = s.particles.size();
-  for (std::size_t k = 0; k < arr.size(); ++k) {
-    const std::string w = Reader::at("springs", k);
-    const json& e = arr[k];
-    r.keys(e, w, {"i", "j", "rest", "stiffness", "damping"}, {"i", "j"});
-    const Index i = r.particle(e["i"], w + ".i", n), j = r.particle(e["j"], w + ".j", n);
-    if (i == j) r.fail(w + ".j", "a spring needs two different particles (both are " + std::to_string(i) + ")");
-    s.add_spring(i, j);
-    if (e.contains("rest")) s.springs.rest.back() = r.number_in(e["rest"], w + ".rest", R::non_negative);
-    if (e.contains("stiffness"))
-      s.springs.stiffness.back() = r.number_in(e["stiffness"], w + ".stiffness", R::non_negative);
-    if (e.contains("damping")) s.springs.damping.back() = r.number_in(e["damping"], w + ".damping", R::non_negative);
-  }
-}
-
-void read_triangles(const Reader& r, const json& doc, Scene& s) {
-  if (!doc.contains("triangles")) return;
-  const json& arr = r.array(doc["triangles"], "triangles");
-  const Index n = s.particles.size();
-  for (std::size_t k = 0; k < arr.size(); ++k) {
-    const std::string w = Reader::at("triangles", k);
-    const json& e = arr[k];
-    r.keys(e, w, {"i", "j", "k", "rest_area", "stiffness"}, {"i", "j", "k"});
-    const Index a = r.particle(e["i"], w + ".i", n), b = r.particle(e["j"], w + ".j", n),
-                c = r.particle(e["k"], w + ".k", n);
-    if (a == b || b == c || a == c) r.fail(w, "a triangle needs three different particles");
-    s.add_triangle(a, b, c);
-    if (e.contains("rest_area")) s.triangles.rest_area.back() = r.number(e["rest_area"], w + ".rest_area");
-    if (e.contains("stiffness"))
-      s.triangles.stiffness.back() = r.number_in(e["stiffness"], w + ".stiffness", R::non_negative);
-  }
-}
-
-void read_planes(const Reader& r, const json& doc, Scene& s) {
-  if (!doc.contains("planes")) return;
-  const json& arr = r.array(doc["planes"], "planes");
-  for (std::size_t k = 0; k < arr.size(); ++k) {
-    const std::string w = Reader::at("planes", k);
-    const json& e = arr[k];
-    r.keys(e, w, {"a", "b", "c"}, {"a", "b", "c"});
-    const double a = r.number(e["a"], w + ".a"), b = r.number(e["b"], w + ".b"), c = r.number(e["c"], w + ".c");
-    if (a == 0.0 && b == 0.0) r.fail(w, "a = b = 0 is not a plane (its normal (a, b) must be non-zero)");
-    if (!std::isfinite(std::hypot(a, b))) r.fail(w, "(a, b) is too large to normalise");
-    s.planes.add(a, b, c);
-  }
-}
-
-void read_drags(const Reader& r, const json& doc, Scene& s) {
-  if (!doc.contains("drag_springs")) return;
-  const json& arr = r.array(doc["drag_springs"], "drag_springs");
-  const Index n = s.particles.size();
-  for (std::size_t k = 0; k < arr.size(); ++k) {
-    const std::string w = Reader::at("drag_springs", k);
-    const json& e = arr[k];
-    r.keys(e, w, {"particle", "stiffness", "damping", "path"}, {"particle", "path"});
-    auto& d = s.drags;
-    d.particle.push_back(r.particle(e["particle"], w + ".particle", n));
-    d.stiffness.push_back(e.contains("stiffness") ? r.number_in(e["stiffness"], w + ".stiffness", R::non_negative)
-                                                  : s.params.drag_stiffness);
-    d.damping.push_back(e.contains("damping") ? r.number_in(e["damping"], w + ".damping", R::non_negative)
-                                              : s.params.drag_damping);
-    const json& path = r.array(e["path"], w + ".path");
-    if (path.empty()) r.fail(w + ".path", "empty (a drag spring needs at least one keyframe)");
+template <class T>
+T read_value(const Reader& r, const json& j, const std::string& where) {
+  if constexpr (std::is_same_v<T, double>) {
+    return r.number(j, where);
+  } else if constexpr (std::is_same_v<T, Vec2>) {
+    return r.vec2(j, where);
+  } else if constexpr (std::is_same_v<T, std::uint8_t>) {
+    return r.boolean(j, where) ? 1 : 0;
+  } else if constexpr (std::is_same_v<T, std::vector<Keyframe>>) {
+    const json& path = r.array(j, where);
     std::vector<Keyframe> keys;
+    keys.reserve(path.size());
     for (std::size_t q = 0; q < path.size(); ++q) {
-      const std::string wk = Reader::at(w + ".path", q);
+      const std::string wk = Reader::at(where, q);
       r.keys(path[q], wk, {"t", "y"}, {"t", "y"});
-      Keyframe kf{r.number(path[q]["t"], wk + ".t"), r.vec2(path[q]["y"], wk + ".y")};
-      if (!keys.empty() && !(kf.t > keys.back().t))
-        r.fail(wk + ".t", "keyframe times must increase strictly (" + fmt(kf.t) + " after " + fmt(keys.back().t) + ")");
-      keys.push_back(kf);
+      keys.push_back({r.number(path[q]["t"], wk + ".t"), r.vec2(path[q]["y"], wk + ".y")});
     }
-    d.path.push_back(std::move(keys));
+    return keys;
+  } else {
+    static_assert(sizeof(T) == 0, "scene files: a field type without a reader");
   }
 }
 
-json vec(const Vec2& v) { return json::array({v.x(), v.y()}); }
+template <class T>
+T zero() {
+  if constexpr (std::is_same_v<T, Vec2>)
+    return Vec2::Zero();
+  else
+    return T{};
+}
+
+// Appends the element's value of field f, read from e or defaulted. Only types are
+// checked here; ranges by validate_scene, once the scene is whole (except particle
+// indices, needed in range to compute the defaults that depend on positions).
+template <class A, class F>
+void read_field(const Reader& r, const json& e, const std::string& w, const Scene& s, A& a, const F& f) {
+  using T = typename F::value_type;
+  auto& v = a.*f.member;
+  const auto k = Index(v.size());
+  if (f.kind == fields::Kind::derived) {
+    v.push_back(zero<T>());  // set by f.derive once the element is read
+    return;
+  }
+  if constexpr (fields::kIndexType<T>) {
+    T e_indices{};
+    for (std::size_t c = 0; c < fields::index_count<T>(); ++c) {
+      const std::string key(f.key(c));
+      fields::index_ref(e_indices, c) = r.particle(e[key], w + "." + key, s.particles.size());
+    }
+    v.push_back(e_indices);
+  } else if constexpr (std::is_same_v<T, std::array<double, 3>>) {
+    T g{};
+    for (std::size_t c = 0; c < 3; ++c) g[c] = r.number(e[std::string(f.key(c))], w + "." + std::string(f.key(c)));
+    v.push_back(g);
+  } else {
+    const std::string key(f.name);
+    if (e.contains(key)) {
+      v.push_back(read_value<T>(r, e[key], w + "." + key));
+      return;
+    }
+    if constexpr (std::is_same_v<T, double>) {
+      if (f.fallback == fields::Default::parameter) return v.push_back(s.params.*(f.parameter));
+      if (f.fallback == fields::Default::computed) return v.push_back(f.computed(s, k));
+    }
+    v.push_back(zero<T>());  // Default::zero (a required key was checked by Reader::keys)
+  }
+}
+
+template <class Decl>
+void read_array(const Reader& r, const json& doc, Scene& s, const Decl& d) {
+  const std::string name(d.name);
+  if (!doc.contains(name)) {
+    if (d.required) r.fail(name, "missing (a scene needs at least one " + std::string(d.element) + ")");
+    return;
+  }
+  const json& arr = r.array(doc[name], name);
+  if (arr.size() > static_cast<std::size_t>(std::numeric_limits<Index>::max() / 2)) r.fail(name, "too many " + name);
+  std::vector<std::string_view> allowed, required;
+  fields::for_each_field(d, [&](const auto& f) {
+    for (std::size_t c = 0; c < f.key_count(); ++c) {
+      allowed.push_back(f.key(c));
+      if (f.required_in_files()) required.push_back(f.key(c));
+    }
+  });
+  auto& a = s.*(d.member);
+  for (std::size_t k = 0; k < arr.size(); ++k) {
+    const std::string w = Reader::at(name, k);
+    const json& e = arr[k];
+    r.keys(e, w, allowed, required);
+    fields::for_each_field(d, [&](const auto& f) { read_field(r, e, w, s, a, f); });
+    fields::for_each_field(d, [&](const auto& f) {
+      if (f.derive) (a.*f.member)[k] = f.derive(a, k);
+    });
+  }
+}
+
+template <class A, class F>
+void write_field(json& e, const Scene& s, const A& a, const F& f, std::size_t k) {
+  using T = typename F::value_type;
+  if (f.kind == fields::Kind::derived) return;
+  const T& v = (a.*f.member)[k];
+  if constexpr (fields::kIndexType<T>) {
+    for (std::size_t c = 0; c < fields::index_count<T>(); ++c) e[std::string(f.key(c))] = fields::index_of(v, c);
+  } else if constexpr (std::is_same_v<T, std::array<double, 3>>) {
+    for (std::size_t c = 0; c < 3; ++c) e[std::string(f.key(c))] = v[c];
+  } else {
+    if constexpr (!std::is_same_v<T, std::vector<Keyframe>>)
+      if (f.fallback == fields::Default::zero && v == zero<T>()) return;
+    if constexpr (std::is_same_v<T, double>)
+      if (f.fallback == fields::Default::parameter && v == s.params.*(f.parameter)) return;
+    json& out = e[std::string(f.name)];
+    if constexpr (std::is_same_v<T, Vec2>) {
+      out = json::array({v.x(), v.y()});
+    } else if constexpr (std::is_same_v<T, std::uint8_t>) {
+      out = v != 0;
+    } else if constexpr (std::is_same_v<T, std::vector<Keyframe>>) {
+      out = json::array();
+      for (const auto& kf : v) out.push_back({{"t", kf.t}, {"y", json::array({kf.y.x(), kf.y.y()})}});
+    } else {
+      out = v;
+    }
+  }
+}
+
+template <class Decl>
+void write_array(json& doc, const Scene& s, const Decl& d) {
+  const auto& a = s.*(d.member);
+  const std::size_t n = (a.*(std::get<0>(d.fields).member)).size();
+  if (n == 0 && !d.written_when_empty) return;
+  json out = json::array();
+  for (std::size_t k = 0; k < n; ++k) {
+    json e = json::object();
+    fields::for_each_field(d, [&](const auto& f) { write_field(e, s, a, f, k); });
+    out.push_back(std::move(e));
+  }
+  doc[std::string(d.name)] = std::move(out);
+}
 
 }  // namespace
 
@@ -352,7 +398,7 @@ class TreeBuilder final : public nlohmann::json_sax<json> {
     std::string msg = e.what();
     if (e.id == 406) {  // a number literal beyond double's range, e.g. 1e999
       if (auto p = msg.find("] "); p != std::string::npos) msg = msg.substr(p + 2);
-      throw SceneError(source_, "", "malformed JSON: " + msg + " (not a finite number)");
+      throw SceneError(source_, value_path(), "malformed JSON: " + msg + " (not a finite number)");
     }
     if (auto p = msg.find("parse error"); p != std::string::npos) msg = msg.substr(p);  // names line and column
     throw SceneError(source_, "", "malformed JSON: " + msg);
@@ -401,6 +447,15 @@ class TreeBuilder final : public nlohmann::json_sax<json> {
         p += "[" + std::to_string(f.container->size() - 1) + "]";
     }
     return p;
+  }
+
+  // The path of the value being parsed ("particles[0].x[1]").
+  std::string value_path() const {
+    std::string p = path();
+    if (frames_.empty()) return p;
+    const Frame& f = frames_.back();
+    if (f.object) return p.empty() ? f.key : p + "." + f.key;
+    return p + "[" + std::to_string(f.container->size()) + "]";
   }
 
   json& root_;
@@ -486,10 +541,10 @@ Scene scene_from_json(std::string_view text, const std::string& source, const Pa
   TreeBuilder builder(doc, source);
   json::sax_parse(text.begin(), text.end(), &builder);
   const Reader r(source);
-  r.keys(doc, "",
-         {"format", "version", "name", "integrator", "parameters", "toggles", "particles", "springs", "triangles",
-          "planes", "drag_springs"},
-         {"version"});
+  std::vector<std::string_view> top = {"format", "version", "name", "integrator", "parameters", "toggles"};
+  fields::for_each_array([&](const auto& d) { top.push_back(d.name); });
+  const std::string_view version[] = {"version"};
+  r.keys(doc, "", top, version);
   if (doc.contains("format") && r.string(doc["format"], "format") != "psys-scene")
     r.fail("format", "expected \"psys-scene\"");
   if (!doc["version"].is_number_integer() || doc["version"].get<std::int64_t>() != kSceneFormatVersion)
@@ -514,11 +569,14 @@ Scene scene_from_json(std::string_view text, const std::string& source, const Pa
     if (t.contains("area")) s.toggles.area = r.boolean(t["area"], "toggles.area");
     if (t.contains("repulsion")) s.toggles.repulsion = r.boolean(t["repulsion"], "toggles.repulsion");
   }
-  read_particles(r, doc, s);
-  read_springs(r, doc, s);
-  read_triangles(r, doc, s);
-  read_planes(r, doc, s);
-  read_drags(r, doc, s);
+  fields::for_each_array([&](const auto& d) {
+    read_array(r, doc, s, d);
+    // The particles checked before the elements that index them, so that an empty
+    // scene is refused as such, as checkpoints refuse it.
+    if constexpr (std::is_same_v<typename std::remove_cvref_t<decltype(d)>::array_type, Particles>)
+      validate_scene(s, source);
+  });
+  validate_scene(s, source);
   return s;
 }
 
@@ -546,47 +604,7 @@ std::string scene_to_json(const Scene& s) {
                     {"collisions", to_string(s.toggles.collisions)},
                     {"area", s.toggles.area},
                     {"repulsion", s.toggles.repulsion}};
-  json particles = json::array();
-  const auto& P = s.particles;
-  for (Index i = 0; i < P.size(); ++i) {
-    json e = {{"x", vec(P.x[i])}};
-    if (!P.v[i].isZero(0.0)) e["v"] = vec(P.v[i]);
-    if (P.mass[i] != s.params.particle_mass) e["mass"] = P.mass[i];
-    if (P.radius[i] != s.params.particle_radius) e["radius"] = P.radius[i];
-    if (P.locked[i]) e["locked"] = true;
-    particles.push_back(std::move(e));
-  }
-  doc["particles"] = std::move(particles);
-  json springs = json::array();
-  for (Index k = 0; k < s.springs.size(); ++k) {
-    json e = {{"i", s.springs.ij[k][0]}, {"j", s.springs.ij[k][1]}, {"rest", s.springs.rest[k]}};
-    if (s.springs.stiffness[k] != s.params.spring_stiffness) e["stiffness"] = s.springs.stiffness[k];
-    if (s.springs.damping[k] != s.params.spring_damping) e["damping"] = s.springs.damping[k];
-    springs.push_back(std::move(e));
-  }
-  doc["springs"] = std::move(springs);
-  json triangles = json::array();
-  for (Index k = 0; k < s.triangles.size(); ++k) {
-    const auto& t = s.triangles.ijk[k];
-    json e = {{"i", t[0]}, {"j", t[1]}, {"k", t[2]}, {"rest_area", s.triangles.rest_area[k]}};
-    if (s.triangles.stiffness[k] != s.params.area_stiffness) e["stiffness"] = s.triangles.stiffness[k];
-    triangles.push_back(std::move(e));
-  }
-  doc["triangles"] = std::move(triangles);
-  json planes = json::array();
-  for (const auto& g : s.planes.given) planes.push_back({{"a", g[0]}, {"b", g[1]}, {"c", g[2]}});
-  doc["planes"] = std::move(planes);
-  json drags = json::array();
-  for (Index k = 0; k < s.drags.size(); ++k) {
-    json e = {{"particle", s.drags.particle[k]}};
-    if (s.drags.stiffness[k] != s.params.drag_stiffness) e["stiffness"] = s.drags.stiffness[k];
-    if (s.drags.damping[k] != s.params.drag_damping) e["damping"] = s.drags.damping[k];
-    json path = json::array();
-    for (const auto& kf : s.drags.path[k]) path.push_back({{"t", kf.t}, {"y", vec(kf.y)}});
-    e["path"] = std::move(path);
-    drags.push_back(std::move(e));
-  }
-  doc["drag_springs"] = std::move(drags);
+  fields::for_each_array([&](const auto& d) { write_array(doc, s, d); });
   return doc.dump(1) + "\n";
 }
 

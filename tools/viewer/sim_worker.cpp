@@ -8,6 +8,7 @@
 
 #include "cli/options.hpp"
 #include "psys/presets.hpp"
+#include "psys/scene_fields.hpp"
 
 namespace psys::viewer {
 
@@ -59,14 +60,9 @@ void set_parameter(Scene& s, const EditableParameter& p, double value) {
   double& current = s.params.*p.member;
   const double old = current;
   current = value;
-  auto follow = [&](std::vector<double>& per_element) {
+  fields::for_each_following(p.member, s, [&](std::vector<double>& per_element) {
     for (double& e : per_element) e = old != 0.0 ? e * (value / old) : value;
-  };
-  if (p.member == &Parameters::spring_stiffness) follow(s.springs.stiffness);
-  if (p.member == &Parameters::spring_damping) follow(s.springs.damping);
-  if (p.member == &Parameters::area_stiffness) follow(s.triangles.stiffness);
-  if (p.member == &Parameters::drag_stiffness) follow(s.drags.stiffness);
-  if (p.member == &Parameters::drag_damping) follow(s.drags.damping);
+  });
 }
 
 }  // namespace
@@ -242,12 +238,11 @@ void SimWorker::apply(const Command& c) {
         if (d2 < best_d2) best_d2 = d2, best = i;
       }
       if (best < 0) break;
-      DragSprings& d = sim_->mutable_scene().drags;
-      d.particle.push_back(best);
-      d.stiffness.push_back(sim_->scene().params.drag_stiffness);
-      d.damping.push_back(sim_->scene().params.drag_damping);
-      d.path.push_back({Keyframe{sim_->time(), c.point}});  // one keyframe: held, the target at rest
-      drag_ = int(d.size()) - 1;
+      Scene& scene = sim_->mutable_scene();
+      const std::size_t k = fields::append_element(scene, fields::kDragSpringArray);  // at the scene's defaults
+      scene.drags.particle[k] = best;
+      scene.drags.path[k] = {Keyframe{sim_->time(), c.point}};  // one keyframe: held, the target at rest
+      drag_ = int(k);
       sim_->topology_changed();
       ++stats_.drag_count;
       stats_.drag_particle_id = P.id[best];
@@ -262,12 +257,7 @@ void SimWorker::apply(const Command& c) {
       break;
     case K::drag_end:
       if (drag_ >= 0) {
-        DragSprings& d = sim_->mutable_scene().drags;
-        const auto k = std::size_t(drag_);
-        d.particle.erase(d.particle.begin() + std::ptrdiff_t(k));
-        d.stiffness.erase(d.stiffness.begin() + std::ptrdiff_t(k));
-        d.damping.erase(d.damping.begin() + std::ptrdiff_t(k));
-        d.path.erase(d.path.begin() + std::ptrdiff_t(k));
+        fields::erase_element(sim_->mutable_scene(), fields::kDragSpringArray, std::size_t(drag_));
         drag_ = -1;
         sim_->topology_changed();
       }

@@ -3,6 +3,7 @@
 // element and the field; unknown keys are errors.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <span>
 #include <stdexcept>
@@ -42,6 +43,18 @@ std::span<const ParameterInfo> parameter_table();
 // Throws SceneError("<source>", "parameters.<name>", ...) for an unknown name or a
 // value out of its range.
 void check_parameter(const ParameterInfo& info, double value, const std::string& source, const std::string& where);
+
+// Throws SceneError("<source>", "<array>[<k>].<field>", ...) for the first value no
+// reader may accept: a parameter out of its range, an array with no particle,
+// a particle index out of range or repeated within an element, a non-finite
+// number, a negative stiffness or damping, a bend's rest angle outside (-pi, pi],
+// keyframe times that do not increase strictly, a plane with (a, b) = 0, a derived
+// value (inverse mass, plane normal) that does not match its inputs. The rules are
+// the field declarations' (scene_fields.hpp); scene files and checkpoints are both
+// checked with it, so that they refuse the same things with the same messages.
+void validate_scene(const Scene& scene, const std::string& source);
+// "particle 12 does not exist (the scene has 4 particles)".
+std::string no_such_particle(std::int64_t i, std::int64_t particles);
 
 using ParameterOverrides = std::vector<std::pair<std::string, double>>;
 
