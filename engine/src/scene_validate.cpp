@@ -58,14 +58,14 @@ class ElementCheck {
 
   template <class F, class T>
   void value(const F& f, const T& v) const {
-    const std::string key = "." + std::string(f.name);
+    const auto key = [&f] { return "." + std::string(f.name); };  // built only on failure
     if constexpr (std::is_same_v<T, double>) {
-      if (!in_range(v, f.check)) fail(key, range_message(v, f.check));
+      if (!in_range(v, f.check)) fail(key(), range_message(v, f.check));
     } else if constexpr (std::is_same_v<T, Vec2>) {
       for (int c = 0; c < 2; ++c)
-        if (!std::isfinite(v[c])) fail(key + "[" + std::to_string(c) + "]", "not a finite number");
+        if (!std::isfinite(v[c])) fail(key() + "[" + std::to_string(c) + "]", "not a finite number");
     } else if constexpr (std::is_same_v<T, std::uint8_t>) {
-      if (f.check == Check::flag && v > 1) fail(key, "must be 0 or 1 (false or true), got " + std::to_string(v));
+      if (f.check == Check::flag && v > 1) fail(key(), "must be 0 or 1 (false or true), got " + std::to_string(v));
     } else if constexpr (std::is_same_v<T, std::array<double, 3>>) {
       static_assert(sizeof(T) > 0);  // planes' (a, b, c)
       for (std::size_t c = 0; c < 3; ++c)
@@ -73,14 +73,15 @@ class ElementCheck {
       if (v[0] == 0.0 && v[1] == 0.0) fail("", "a = b = 0 is not a plane (its normal (a, b) must be non-zero)");
       if (!std::isfinite(std::hypot(v[0], v[1]))) fail("", "(a, b) is too large to normalise");
     } else if constexpr (std::is_same_v<T, std::vector<Keyframe>>) {
-      if (v.empty()) fail(key, "empty (a drag spring needs at least one keyframe)");
+      if (v.empty()) fail(key(), "empty (a drag spring needs at least one keyframe)");
       for (std::size_t q = 0; q < v.size(); ++q) {
-        const std::string wk = key + "[" + std::to_string(q) + "]";
-        if (!std::isfinite(v[q].t)) fail(wk + ".t", "not a finite number");
+        const auto wk = [&] { return key() + "[" + std::to_string(q) + "]"; };
+        if (!std::isfinite(v[q].t)) fail(wk() + ".t", "not a finite number");
         for (int c = 0; c < 2; ++c)
-          if (!std::isfinite(v[q].y[c])) fail(wk + ".y[" + std::to_string(c) + "]", "not a finite number");
+          if (!std::isfinite(v[q].y[c])) fail(wk() + ".y[" + std::to_string(c) + "]", "not a finite number");
         if (q > 0 && !(v[q].t > v[q - 1].t))
-          fail(wk + ".t", "keyframe times must increase strictly (" + fmt(v[q].t) + " after " + fmt(v[q - 1].t) + ")");
+          fail(wk() + ".t",
+               "keyframe times must increase strictly (" + fmt(v[q].t) + " after " + fmt(v[q - 1].t) + ")");
       }
     } else {
       static_assert(sizeof(T) == 0, "validate_scene: a field type without a rule");
