@@ -11,10 +11,12 @@ target_link_libraries(psys_bench PRIVATE psys::engine benchmark::benchmark)
 # The implicit step (psys's preconditioners at h = 0.001 .. 0.05) against Eigen
 # baselines (Eigen's parallel SpMV needs OpenMP, so only this target links it) and,
 # if installed, PETSc (KSPCG + PCGAMG; tools/install-deps.sh with PSYS_WITH_PETSC=1).
-# Has its own main (extra --psys_* flags).
+# Has its own main (extra --psys_* flags); uses the engine's internal for_ranges and
+# thread pinning (bench_arena.hpp).
 find_package(OpenMP REQUIRED)
 add_executable(psys_bench_implicit bench_implicit.cpp)
 psys_target_defaults(psys_bench_implicit)
+target_include_directories(psys_bench_implicit PRIVATE ${PROJECT_SOURCE_DIR}/engine/src)
 target_link_libraries(psys_bench_implicit PRIVATE psys::engine benchmark::benchmark OpenMP::OpenMP_CXX)
 option(PSYS_BENCH_PETSC "psys_bench_implicit: the PETSc baseline, if PETSc is found" ON)
 set(psys_petsc_found FALSE)

@@ -102,14 +102,16 @@
 //   --psys_dts=0.001,0.01,0.05        step sizes h
 //   --psys_threads=1,2                thread counts
 //   --psys_triad_mib=64               size of each triad array
-//   --psys_pin                        pin threads to CPUs (TBB slot i and OpenMP
-//                                     thread i on CPU i mod #CPUs)
+//   --psys_pin                        pin threads to CPUs (TBB arena slot i on the
+//                                     i-th allowed CPU, OpenMP thread i on CPU i
+//                                     mod #CPUs)
 // Run: build/release/bench/psys_bench_implicit --benchmark_filter='Step.*/h:0.01/n:50000/'
 #include <benchmark/benchmark.h>
 
 #include <omp.h>
 #include <pthread.h>
 #include <sched.h>
+#include "bench_arena.hpp"
 #include "bench_flags.hpp"
 #ifdef PSYS_HAVE_PETSC
 #include "bench_petsc.hpp"
@@ -119,7 +121,6 @@
 #include <oneapi/tbb/parallel_for.h>
 #include <oneapi/tbb/partitioner.h>
 #include <oneapi/tbb/task_arena.h>
-#include <oneapi/tbb/task_scheduler_observer.h>
 #include <Eigen/IterativeLinearSolvers>
 #include <Eigen/SparseCore>
 #include <algorithm>
@@ -145,11 +146,13 @@
 #include "psys/implicit.hpp"
 #include "psys/presets.hpp"
 #include "psys/profile.hpp"
+#include "parallel.hpp"  // internal engine header (engine/src): for_ranges
 #include "psys/simulation.hpp"
 
 namespace {
 
 using namespace psys;
+using bench::Arena;
 using SpMat = Eigen::SparseMatrix<double, Eigen::RowMajor>;
 using EigenCg = Eigen::ConjugateGradient<SpMat, Eigen::Lower | Eigen::Upper>;  // DiagonalPreconditioner
 using Clock = std::chrono::steady_clock;
@@ -176,58 +179,18 @@ std::string format_h(double h) {
 }
 
 // ---------------------------------------------------------------------------------
-// Thread pinning (--psys_pin). An affinity mask is a property of the OS thread, so
-// once TBB's workers and OpenMP's threads are pinned they stay pinned in every
-// arena and parallel region, including Simulation's own arena.
-
-thread_local bool t_pinned = false;
-
-void pin_current_thread(int cpu) {
-  cpu_set_t set;
-  CPU_ZERO(&set);
-  CPU_SET(cpu, &set);
-  if (pthread_setaffinity_np(pthread_self(), sizeof set, &set) == 0) t_pinned = true;
-}
-
-class PinObserver final : public tbb::task_scheduler_observer {
- public:
-  explicit PinObserver(tbb::task_arena& a) : tbb::task_scheduler_observer(a) { observe(true); }
-  ~PinObserver() override { observe(false); }
-  void on_scheduler_entry(bool) override {
-    if (!t_pinned) pin_current_thread(tbb::this_task_arena::current_thread_index() % g_cpus);
-  }
-};
-
-// A task arena of `threads` threads; with --psys_pin, threads entering it are pinned.
-class Arena {
- public:
-  explicit Arena(int threads) : arena_(threads) {
-    arena_.initialize();
-    if (g_pin) observer_.emplace(arena_);
-  }
-  template <class F>
-  void run(F&& f) {
-    arena_.execute(std::forward<F>(f));
-  }
-
- private:
-  tbb::task_arena arena_;
-  std::optional<PinObserver> observer_;  // destroyed before the arena
-};
-
-// Pins the main thread, every TBB worker and every OpenMP thread once at start-up.
-void pin_all_threads() {
-  static Arena all(g_cpus);  // kept alive: it keeps TBB's workers (and their masks) alive
-  std::atomic<int> arrived{0};
-  all.run([&] {
-    tbb::parallel_for(0, g_cpus, 1, [&](int) {
-      ++arrived;  // wait (at most 1 s) until every thread has taken a task, so each has entered
-      const auto t0 = Clock::now();
-      while (arrived.load() < g_cpus && seconds(t0, Clock::now()) < 1.0) std::this_thread::yield();
-    });
-  });
+// Thread pinning (--psys_pin): TBB's threads by the suite's arenas (bench_arena.hpp:
+// arena slot i on the i-th allowed CPU) and Simulation's own (pin_threads);
+// OpenMP's (Eigen's SpMV) here, once at start-up: an affinity mask is a property
+// of the OS thread, and OpenMP keeps its threads.
+void pin_openmp_threads() {
 #pragma omp parallel num_threads(g_cpus)
-  pin_current_thread(omp_get_thread_num() % g_cpus);
+  {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(omp_get_thread_num() % g_cpus, &set);
+    pthread_setaffinity_np(pthread_self(), sizeof set, &set);
+  }
 }
 
 // Which CPUs and threads ran a parallel loop (bit masks).
@@ -243,18 +206,6 @@ struct Seen {
   }
 };
 
-// The engine's split rule (parallel.hpp, which is internal): serial below
-// Execution::serial_below items, tbb::parallel_for in grains above.
-template <class Fn>
-void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
-  if (n < ex.serial_below) {
-    fn(std::size_t{0}, n);
-    return;
-  }
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, ex.grain),
-                    [&](const tbb::blocked_range<std::size_t>& r) { fn(r.begin(), r.end()); });
-}
-
 // ---------------------------------------------------------------------------------
 // What the steppers below record. Every stepper has step(Phases&): one whole step,
 // its phases' times and its solve's outcome added to the Phases.
@@ -269,70 +220,30 @@ struct Phases {
   double total() const { return jacobians + forces + apply + contacts + rhs + build + copy + precond + cg + update; }
 };
 
-// The linearisation of ImplicitEuler::step, shared by all steps of this file: the
-// smooth forces and their solver blocks at (x0, v0); penalty plane contacts at
-// the predicted position x0 + h v0 (their forces go to the right-hand side, their
-// blocks into particle_K). Right-hand side b = h (f0 + h K v0) + h f_c.
-struct Linearisation {
-  JacobianBlocks J, contact_J;
-  std::vector<Vec2> f, Kv, predicted, contact_f;
-  bool contacts = false;
-
-  void compute(ForceSystem& fs, const Scene& sc, double t, Phases* ph) {
-    const auto& p = sc.particles;
-    const std::size_t n = p.x.size();
-    const double h = sc.params.time_step;
-    const Execution& ex = fs.execution();
-    const ForceMask active = active_forces(sc);
-    const ForceMask smooth = active.without(ForceKind::plane);
-    contacts = active.has(ForceKind::plane);
-    f.resize(n);
-    Kv.resize(n);
-    const ForceState s0{t, p.x, p.v};
-    const auto t0 = Clock::now();
-    fs.jacobians(s0, J, smooth, JacobianMode::solver);
+// The engine's linearisation of the implicit step (ImplicitLinearisation, what
+// ImplicitEuler::step solves), shared by all steps of this file; with `ph`, its
+// four stages timed into ph's jacobians, forces, apply and contacts.
+void linearise(ImplicitLinearisation& lin, ForceSystem& fs, const Scene& sc, double t, Phases* ph) {
+  if (!ph) {
+    lin.compute(fs, sc, t, sc.params.time_step);
+    return;
+  }
+  double* const stages[] = {&ph->jacobians, &ph->forces, &ph->apply, &ph->contacts};
+  int k = 0;
+  auto t0 = Clock::now();
+  lin.compute(fs, sc, t, sc.params.time_step, [&] {
     const auto t1 = Clock::now();
-    fs.forces(s0, f, smooth);
-    const auto t2 = Clock::now();
-    fs.apply(J, ForceSystem::Part::K, p.v, Kv);
-    const auto t3 = Clock::now();
-    if (contacts) {
-      predicted.resize(n);
-      contact_f.resize(n);
-      for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) predicted[i] = p.x[i] + h * p.v[i];
-      });
-      const ForceState sp{t + h, predicted, p.v};
-      fs.forces(sp, contact_f, ForceMask::only(ForceKind::plane));
-      fs.jacobians(sp, contact_J, ForceMask::only(ForceKind::plane), JacobianMode::solver);
-      for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) J.particle_K[i] += contact_J.particle_K[i];
-      });
-    }
-    const auto t4 = Clock::now();
-    if (ph) {
-      ph->jacobians += seconds(t0, t1);
-      ph->forces += seconds(t1, t2);
-      ph->apply += seconds(t2, t3);
-      ph->contacts += seconds(t3, t4);
-    }
-  }
-  // Row i of the right-hand side, with the engine's arithmetic.
-  Vec2 rhs(const Scene& sc, std::size_t i) const {
-    if (sc.particles.locked[i]) return Vec2::Zero();
-    const double h = sc.params.time_step;
-    Vec2 b = Vec2(h * (f[i] + h * Kv[i]));
-    if (contacts) b += h * contact_f[i];
-    return b;
-  }
-};
+    *stages[k++] += seconds(t0, t1);
+    t0 = t1;
+  });
+}
 
 // ---------------------------------------------------------------------------------
 // The psys implicit step through the public API: ImplicitEuler::step with one
 // linear solve through make_linear_solver(pc), warm-started from the previous dv.
 // It prepares the states; BM_Verify checks that it is bit-identical to
-// Simulation::step, which makes Linearisation (and so the baselines' systems) the
-// engine's.
+// Simulation::step. Its linearisation, and so the baselines' systems, is the
+// engine's own (ImplicitLinearisation).
 
 // Any LinearSolver: psys's (make_linear_solver) or PETSc's (bench::PetscSolver).
 class PsysStepper {
@@ -353,10 +264,10 @@ class PsysStepper {
     const std::size_t n = p.x.size();
     const double h = scene_.params.time_step;
     const Execution& ex = fs_.execution();
-    lin_.compute(fs_, scene_, double(steps_) * h, &ph);
+    linearise(lin_, fs_, scene_, double(steps_) * h, &ph);
     const auto t3 = Clock::now();
-    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-      for (std::size_t i = b; i < e; ++i) b_[i] = lin_.rhs(scene_, i);
+    detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) b_[i] = lin_.rhs(scene_, h, i);
     });
     const auto t4 = Clock::now();
     A_.assemble(ex, lin_.J, h);
@@ -375,7 +286,7 @@ class PsysStepper {
       ph.cg -= (petsc->copy_seconds - copy0) + (petsc->setup_seconds - setup0);
     }
 #endif
-    for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
       for (std::size_t i = b; i < e; ++i)
         if (!p.locked[i]) {
           p.v[i] += dv_[i];
@@ -403,7 +314,7 @@ class PsysStepper {
   ForceSystem fs_;
   SystemMatrix A_;
   std::unique_ptr<LinearSolver> solver_;
-  Linearisation lin_;
+  ImplicitLinearisation lin_;
   std::vector<Vec2> b_, dv_;
   std::int64_t steps_ = 0;
 };
@@ -451,7 +362,7 @@ const Prepared& prepared(Index n, double h) {
     scene.params.time_step = h;
     auto stepper = std::make_unique<PsysStepper>(scene, std::vector<Vec2>{}, Preconditioner::automatic);
     Phases ph;
-    Arena(g_cpus).run([&] {  // the result does not depend on the thread count
+    Arena(g_cpus, g_pin).run([&] {  // the result does not depend on the thread count
       for (int s = 0; s < kPrepSteps; ++s) stepper->step(ph);
     });
     p = std::make_unique<Prepared>(Prepared{stepper->scene(), stepper->dv(), seconds(t0, Clock::now()), ph});
@@ -537,7 +448,7 @@ class EigenStepper {
     b_.resize(Eigen::Index(2 * n));
     dv_ = dv.empty() ? Eigen::VectorXd::Zero(Eigen::Index(2 * n)) : Eigen::VectorXd(flat(dv));
     if (mode_ == EigenMode::refill) {  // the pattern, once
-      lin_.compute(fs_, scene_, 0.0, nullptr);
+      linearise(lin_, fs_, scene_, 0.0, nullptr);
       build_triplets(scene_, lin_.J, scene_.params.time_step, triplets_, A_);
       triplets_ = {};
       triplets_.shrink_to_fit();
@@ -548,9 +459,9 @@ class EigenStepper {
     auto& p = scene_.particles;
     const std::size_t n = p.x.size();
     const double h = scene_.params.time_step;
-    lin_.compute(fs_, scene_, double(steps_) * h, &ph);
+    linearise(lin_, fs_, scene_, double(steps_) * h, &ph);
     const auto t3 = Clock::now();
-    for (std::size_t i = 0; i < n; ++i) b_.segment<2>(2 * Eigen::Index(i)) = lin_.rhs(scene_, i);
+    for (std::size_t i = 0; i < n; ++i) b_.segment<2>(2 * Eigen::Index(i)) = lin_.rhs(scene_, h, i);
     const auto t4 = Clock::now();
     if (mode_ == EigenMode::triplets)
       build_triplets(scene_, lin_.J, h, triplets_, A_);
@@ -586,7 +497,7 @@ class EigenStepper {
   Scene scene_;
   ForceSystem fs_;
   EigenMode mode_;
-  Linearisation lin_;
+  ImplicitLinearisation lin_;
   std::vector<Eigen::Triplet<double>> triplets_;
   SpMat A_;
   EigenCg cg_;
@@ -621,16 +532,16 @@ void set_eigen_threads(int threads) {
 // A scene's matrix and blocks at the prepared state, for the component benchmarks.
 struct PsysSystem {
   PsysSystem(Index n, double h) : scene(prepared(n, h).scene), fs(scene), A(scene) {
-    lin.compute(fs, scene, 0.0, nullptr);
+    linearise(lin, fs, scene, 0.0, nullptr);
     b.resize(scene.particles.x.size());
-    for (std::size_t i = 0; i < b.size(); ++i) b[i] = lin.rhs(scene, i);
+    for (std::size_t i = 0; i < b.size(); ++i) b[i] = lin.rhs(scene, scene.params.time_step, i);
     J = lin.J;
     A.assemble(fs.execution(), J, scene.params.time_step);
   }
   Scene scene;
   ForceSystem fs;
   SystemMatrix A;
-  Linearisation lin;
+  ImplicitLinearisation lin;
   JacobianBlocks J;  // the step's blocks (lin.J); BM_PsysJacobiansAssemble overwrites it
   std::vector<Vec2> b;
 };
@@ -655,7 +566,7 @@ void common(benchmark::State& state, Index n, double h) {
 
 void BM_PsysJacobiansAssemble(benchmark::State& state, double h) {
   PsysSystem s(Index(state.range(0)), h);
-  Arena(int(state.range(1))).run([&] {
+  Arena(int(state.range(1)), g_pin).run([&] {
     const ForceState st{0.0, s.scene.particles.x, s.scene.particles.v};
     for (auto _ : state) {
       s.fs.jacobians(st, s.J, JacobianMode::solver);
@@ -668,7 +579,7 @@ void BM_PsysJacobiansAssemble(benchmark::State& state, double h) {
 
 void BM_PsysAssemble(benchmark::State& state, double h) {
   PsysSystem s(Index(state.range(0)), h);
-  Arena(int(state.range(1))).run([&] {
+  Arena(int(state.range(1)), g_pin).run([&] {
     for (auto _ : state) {
       s.A.assemble(s.fs.execution(), s.J, h);
       benchmark::ClobberMemory();
@@ -683,7 +594,7 @@ void BM_PsysSpMV(benchmark::State& state, double h) {
   PsysSystem s(Index(state.range(0)), h);
   std::vector<Vec2> y(s.b.size());
   const std::vector<Vec2>& x = s.scene.particles.v;
-  Arena(int(state.range(1))).run([&] {
+  Arena(int(state.range(1)), g_pin).run([&] {
     for (auto _ : state) {
       s.A.multiply(s.fs.execution(), x, y);
       benchmark::DoNotOptimize(y.data());
@@ -706,7 +617,7 @@ void BM_PsysCgIteration(benchmark::State& state, double h) {
   ConjugateGradient cg;
   std::vector<Vec2> x(s.b.size());
   int iterations = 0;
-  Arena(int(state.range(1))).run([&] {
+  Arena(int(state.range(1)), g_pin).run([&] {
     for (auto _ : state) {
       std::fill(x.begin(), x.end(), Vec2::Zero());
       iterations = cg.solve(s.fs.execution(), s.A, Preconditioner::block_jacobi, s.b, x, 0.0, kCgIterations).iterations;
@@ -823,7 +734,7 @@ auto run_steps_with_restarts(benchmark::State& state, int arena_threads, Make&& 
     }
   };
   if (arena_threads > 0)
-    Arena(arena_threads).run(loop);
+    Arena(arena_threads, g_pin).run(loop);
   else
     loop();
   if (ph.blow_ups + first.blow_ups > 0) state.SkipWithError("blow-up");
@@ -874,6 +785,7 @@ void BM_PsysStep(benchmark::State& state, Preconditioner pc, ImplicitSettings::W
   opts.implicit.warm_start = warm;
   opts.threads = int(state.range(1));
   opts.keep_last_good = false;
+  opts.pin_threads = g_pin;
   Profiler timed, untimed;
   Phases ph, first;
   ph.profiler = &timed;
@@ -942,7 +854,7 @@ void BM_TriadTBB(benchmark::State& state) {
   const std::size_t n = t.a.size();
   const double s = 3.0;
   Seen seen;
-  Arena(int(state.range(0))).run([&] {
+  Arena(int(state.range(0)), g_pin).run([&] {
     for (auto _ : state) {
       tbb::parallel_for(
           tbb::blocked_range<std::size_t>(0, n, 1 << 16),
@@ -1014,7 +926,7 @@ void BM_Verify(benchmark::State& state, double h) {
   bool failed = false;
   for (auto _ : state) {
     try {
-      Arena(g_cpus).run([&] {
+      Arena(g_cpus, g_pin).run([&] {
         PsysSystem s(n, h);
         EigenSystem e(s);
         const Execution& ex = s.fs.execution();
@@ -1305,9 +1217,9 @@ int main(int argc, char** argv) {
     return false;
   });
   if (!flags_ok || !dts_ok) return 1;
-  if (g_pin) pin_all_threads();
+  if (g_pin) pin_openmp_threads();
   register_all();
-  benchmark::AddCustomContext("psys_pinning", g_pin ? "on (TBB slot / OpenMP thread i -> CPU i)" : "off");
+  benchmark::AddCustomContext("psys_pinning", g_pin ? "on (TBB arena slot i -> i-th allowed CPU, OpenMP thread i -> CPU i)" : "off");
   benchmark::AddCustomContext("psys_cpus", std::to_string(g_cpus));
 #ifdef PSYS_HAVE_PETSC
   benchmark::AddCustomContext("psys_petsc", "PETSc " + std::to_string(PETSC_VERSION_MAJOR) + "." +

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <span>
 #include <string_view>
@@ -136,6 +137,30 @@ class LinearSolver {
   // automatic choice), and putting it back.
   virtual std::vector<double> carried_state() const { return {}; }
   virtual void restore_carried_state(std::span<const double> s) { (void)s; }
+};
+
+// The linearisation of one implicit Euler step at the scene's state (x0, v0) at
+// time t with step h, as ImplicitEuler::step makes it: the smooth forces f0 and
+// their solver blocks J at (x0, v0) and K v0; penalty plane contacts linearised at
+// the predicted position x0 + h v0 (their forces contact_f go to the right-hand
+// side, their blocks into J.particle_K). Right-hand side b = h (f0 + h K v0) + h f_c.
+// Public so that the benchmarks' baselines solve the engine's own system.
+struct ImplicitLinearisation {
+  JacobianBlocks J, contact_J;
+  std::vector<Vec2> f, Kv, predicted, contact_f;
+  bool contacts = false;  // plane contacts are active
+
+  // `after_stage`, if set, is called after each of its four stages: the blocks,
+  // the forces, K v0, the contacts (benchmarks time them).
+  void compute(ForceSystem& forces, const Scene& scene, double t, double h,
+               const std::function<void()>& after_stage = {});
+  // Row i of b (0 for a locked particle).
+  Vec2 rhs(const Scene& scene, double h, std::size_t i) const {
+    if (scene.particles.locked[i]) return Vec2::Zero();
+    Vec2 b = Vec2(h * (f[i] + h * Kv[i]));
+    if (contacts) b += h * contact_f[i];
+    return b;
+  }
 };
 
 // Preconditioner::automatic (linear_solver.cpp says how): each solve takes the

@@ -47,6 +47,56 @@ void ImplicitEuler::restore_carried_state(const IntegratorState& s) {
   dv_h_ = s.scalars[1];
 }
 
+}  // namespace psys::detail
+
+namespace psys {
+
+// Linearised step at (x0, v0): A dv = h (f0 + h K v0) for the smooth forces.
+// Penalty contacts are linearised at the predicted position x0 + h v0 instead: a
+// particle that reaches a plane during the step then has the plane's stiffness
+// in the matrix (linearised at x0, where it is not yet touching, it would have
+// none and sink deep into the plane at large steps). Their terms are
+//   h f_c(x0 + h v0) on the right and -h^2 K_c(x0 + h v0) in the matrix.
+void ImplicitLinearisation::compute(ForceSystem& forces, const Scene& scene, double t, double h,
+                                    const std::function<void()>& after_stage) {
+  const auto& p = scene.particles;
+  const std::size_t n = p.x.size();
+  const Execution& ex = forces.execution();
+  auto stage_done = [&] {
+    if (after_stage) after_stage();
+  };
+  const ForceState s0{t, p.x, p.v};
+  const ForceMask active = active_forces(scene);
+  contacts = active.has(ForceKind::plane);
+  const ForceMask smooth = active.without(ForceKind::plane);
+  f.resize(n);
+  Kv.resize(n);
+  forces.jacobians(s0, J, smooth, JacobianMode::solver);
+  stage_done();
+  forces.forces(s0, f, smooth);
+  stage_done();
+  forces.apply(J, ForceSystem::Part::K, p.v, Kv);
+  stage_done();
+  if (contacts) {
+    predicted.resize(n);
+    contact_f.resize(n);
+    detail::for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
+      for (std::size_t i = bgn; i < end; ++i) predicted[i] = p.x[i] + h * p.v[i];  // locked: v = 0
+    });
+    const ForceState sp{t + h, predicted, p.v};
+    forces.forces(sp, contact_f, ForceMask::only(ForceKind::plane));
+    forces.jacobians(sp, contact_J, ForceMask::only(ForceKind::plane), JacobianMode::solver);
+    detail::for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
+      for (std::size_t i = bgn; i < end; ++i) J.particle_K[i] += contact_J.particle_K[i];
+    });
+  }
+  stage_done();
+}
+
+}  // namespace psys
+
+namespace psys::detail {
+
 void ImplicitEuler::step(const StepContext& c) {
   auto& p = c.scene.particles;
   const std::size_t n = p.x.size();
@@ -57,7 +107,7 @@ void ImplicitEuler::step(const StepContext& c) {
   Profiler* const prof = c.forces.profiler();
   auto assemble = [&] {
     const PhaseScope timed(prof, Phase::assembly);
-    matrix_->assemble(ex, J_, h);
+    matrix_->assemble(ex, lin_.J, h);
   };
   if (!matrix_ || matrix_scene_ != &c.scene || matrix_->rows() != Index(n)) {
     const PhaseScope timed(prof, Phase::assembly);  // the pattern
@@ -71,8 +121,6 @@ void ImplicitEuler::step(const StepContext& c) {
   if (dv_.size() != n || settings_.warm_start == ImplicitSettings::WarmStart::none) dv_history_ = 0;
   if (dv_history_ > 0 && h != dv_h_) dv_history_ = 0;  // the old solutions were for another step size
   if (dv_history_ == 0) dv_.assign(n, Vec2::Zero());
-  f_.resize(n);
-  Kv_.resize(n);
   b_.resize(n);
   report_ = SolveReport{};
   auto record = [&](const CgStats& s) {
@@ -84,37 +132,11 @@ void ImplicitEuler::step(const StepContext& c) {
     report_.converged = report_.converged && s.converged;
   };
 
-  // Linearised step at (x0, v0): A dv = h (f0 + h K v0) for the smooth forces.
-  // Penalty contacts are linearised at the predicted position x0 + h v0 instead: a
-  // particle that reaches a plane during the step then has the plane's stiffness
-  // in the matrix (linearised at x0, where it is not yet touching, it would have
-  // none and sink deep into the plane at large steps). Their terms are
-  //   h f_c(x0 + h v0) on the right and -h^2 K_c(x0 + h v0) in the matrix.
-  const ForceState s0{c.t, p.x, p.v};
-  const ForceMask active = active_forces(c.scene);
-  const bool contacts = active.has(ForceKind::plane);
-  const ForceMask smooth = active.without(ForceKind::plane);
-  c.forces.jacobians(s0, J_, smooth, JacobianMode::solver);
-  c.forces.forces(s0, f_, smooth);
-  c.forces.apply(J_, ForceSystem::Part::K, p.v, Kv_);
-  if (contacts) {
-    predicted_.resize(n);
-    contact_f_.resize(n);
-    for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
-      for (std::size_t i = bgn; i < end; ++i) predicted_[i] = p.x[i] + h * p.v[i];  // locked: v = 0
-    });
-    const ForceState sp{c.t + h, predicted_, p.v};
-    c.forces.forces(sp, contact_f_, ForceMask::only(ForceKind::plane));
-    c.forces.jacobians(sp, contact_J_, ForceMask::only(ForceKind::plane), JacobianMode::solver);
-    for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
-      for (std::size_t i = bgn; i < end; ++i) J_.particle_K[i] += contact_J_.particle_K[i];
-    });
-  }
+  lin_.compute(c.forces, c.scene, c.t, h);
   const double b_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
     double s = 0.0;
     for (std::size_t i = bgn; i < end; ++i) {
-      b_[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * (f_[i] + h * Kv_[i]));
-      if (contacts && !p.locked[i]) b_[i] += h * contact_f_[i];
+      b_[i] = lin_.rhs(c.scene, h, i);
       s += b_[i].squaredNorm();
     }
     return s;
@@ -144,17 +166,17 @@ void ImplicitEuler::step(const StepContext& c) {
         p.x[i] = x0_[i] + h * p.v[i];
       });
       const ForceState sk{c.t + h, p.x, p.v};
-      c.forces.forces(sk, f_);
+      c.forces.forces(sk, lin_.f);
       const double g_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
         double s = 0.0;
         for (std::size_t i = bgn; i < end; ++i) {
-          b_[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * f_[i] - p.mass[i] * dv_[i]);  // -g
+          b_[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * lin_.f[i] - p.mass[i] * dv_[i]);  // -g
           s += b_[i].squaredNorm();
         }
         return s;
       });
       if (std::sqrt(g_norm2) <= stop) break;
-      c.forces.jacobians(sk, J_, JacobianMode::solver);
+      c.forces.jacobians(sk, lin_.J, JacobianMode::solver);
       assemble();
       std::fill(delta_.begin(), delta_.end(), Vec2::Zero());
       record(solver_->solve(ex, *matrix_, b_, delta_, tol, max_it, prof));

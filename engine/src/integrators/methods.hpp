@@ -76,12 +76,11 @@ class ImplicitEuler final : public Integrator {
   std::unique_ptr<SystemMatrix> matrix_;  // built on the first step, for that scene
   const Scene* matrix_scene_ = nullptr;
   std::unique_ptr<LinearSolver> solver_;
-  JacobianBlocks J_, contact_J_;
-  std::vector<Vec2> f_, Kv_, b_, dv_, delta_, x0_, v0_;
+  ImplicitLinearisation lin_;  // its f and J also serve the Newton iterations
+  std::vector<Vec2> b_, dv_, delta_, x0_, v0_;
   std::vector<Vec2> dv_before_;  // the dv of the step before the last (extrapolated warm start)
   int dv_history_ = 0;           // how many of dv_, dv_before_ hold solutions for step size dv_h_
   double dv_h_ = 0.0;
-  std::vector<Vec2> predicted_, contact_f_;  // x0 + h v0, and the plane forces there
 };
 
 }  // namespace psys::detail
