@@ -40,7 +40,8 @@ gtest_discover_tests(psys_vtk_tests DISCOVERY_TIMEOUT 60)
 # tests read the PNGs back with cairo and check pixel colours.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-add_executable(psys_render_tests test_render.cpp ${PROJECT_SOURCE_DIR}/tools/cli/render.cpp)
+add_executable(psys_render_tests test_render.cpp ${PROJECT_SOURCE_DIR}/tools/cli/render.cpp
+                                 ${PROJECT_SOURCE_DIR}/tools/cli/render_layers.cpp ${PROJECT_SOURCE_DIR}/tools/cli/video.cpp)
 psys_target_defaults(psys_render_tests)
 target_include_directories(psys_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_link_libraries(psys_render_tests PRIVATE psys::engine PkgConfig::CAIRO GTest::gtest_main)

@@ -1,4 +1,4 @@
-// Rendered frames and video assembly (tools/cli/render.*). Frames are read back
+// Rendered frames and video assembly (tools/cli/render.*, render_layers.*, video.*). Frames are read back
 // with cairo and checked by the colours of a few pixels whose places follow from
 // the scene, not against a golden image.
 #include <cairo.h>
@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "cli/render.hpp"
+#include "cli/video.hpp"
 #include "psys/scene.hpp"
 
 namespace psys::cli {
@@ -76,7 +77,7 @@ class Image {
   cairo_surface_t* surface_;
 };
 
-// The renderer's palette (render.cpp), in 8-bit channels.
+// The renderer's palette (cli/palette.hpp), in 8-bit channels.
 constexpr Colour kBackground{255, 255, 255};
 constexpr Colour kParticle{26, 128, 115};
 constexpr Colour kLocked{77, 77, 87};

@@ -13,6 +13,8 @@ add_library(psys_cli STATIC
   cli/scale_command.cpp
   cli/stability_command.cpp
   cli/render.cpp
+  cli/render_layers.cpp
+  cli/video.cpp
   cli/vtk_output.cpp
 )
 psys_target_defaults(psys_cli)

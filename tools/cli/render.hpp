@@ -1,5 +1,5 @@
-// Rendered frames of a run (PNG, drawn with cairo) and their assembly into a video
-// (MP4 or animated GIF, with ffmpeg when it is installed).
+// Rendered frames of a run (PNG, drawn with cairo); their assembly into a video
+// is in cli/video.hpp.
 //
 // A frame shows, back to front: the planes (a line across the view, the side a
 // particle may not enter shaded and hatched), the triangles coloured by area
@@ -11,7 +11,8 @@
 // World y points up. Discs under half a pixel in radius become single pixels
 // blended with their coverage, springs under half a pixel are left out, and
 // paths are drawn in small batches, so that a million particles take about a
-// tenth of a second (most of it the PNG encoding). The header does not expose cairo.
+// tenth of a second (most of it the PNG encoding). The header does not expose
+// cairo. Each kind of element is one layer (cli/render_layers.hpp).
 #pragma once
 
 #include <array>
@@ -76,18 +77,5 @@ class FrameRenderer {
 
 // Frame file name in a frame directory: frame_%06d.png.
 std::filesystem::path frame_path(const std::filesystem::path& dir, std::int64_t frame);
-
-// ffmpeg's path if it is on PATH.
-std::optional<std::filesystem::path> find_ffmpeg();
-
-// Assembles frames_dir/frame_%06d.png (numbered consecutively from any start)
-// into `out` at `fps` frames per second with ffmpeg: .mp4 as H.264 (libx264, or
-// MPEG-4 part 2 if this ffmpeg lacks libx264), yuv420p, padded to even width and
-// height; .gif with a palette made from the frames (palettegen/paletteuse). The
-// video is written through a temporary file and a rename. Returns false with the
-// reason in `why` if ffmpeg is not on PATH, there are no frames, the numbering has
-// a gap, the extension is neither, or ffmpeg fails (the tail of its stderr).
-bool assemble_video(const std::filesystem::path& frames_dir, const std::filesystem::path& out, int fps,
-                    std::string& why);
 
 }  // namespace psys::cli
