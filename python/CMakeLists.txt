@@ -52,6 +52,8 @@ pybind11_add_module(_psys MODULE NO_EXTRAS
   ${PROJECT_SOURCE_DIR}/tools/cli/scene_source.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/outputs.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/profile_report.cpp
+  ${PROJECT_SOURCE_DIR}/tools/cli/run_loop.cpp
+  ${PROJECT_SOURCE_DIR}/tools/cli/run_summary.cpp
 )
 psys_target_defaults(_psys)
 set_target_properties(_psys PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${psys_python_dir}

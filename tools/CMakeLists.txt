@@ -4,6 +4,10 @@
 add_library(psys_cli STATIC
   cli/app.cpp
   cli/run_command.cpp
+  cli/run_plan.cpp
+  cli/run_outputs.cpp
+  cli/run_loop.cpp
+  cli/run_summary.cpp
   cli/scene_command.cpp
   cli/scene_source.cpp
   cli/outputs.cpp

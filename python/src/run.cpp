@@ -3,10 +3,10 @@
 // Both drive the engine exactly as tools/cli/run_command.cpp and
 // scale_command.cpp do: the same checks in the same order (the command line's
 // own functions, so the same messages), the same scene loading, the same step
-// loop with the energy measured at the same steps as energy.csv, and the same
-// summary fields (summary.json's, built here as there: a change to one wants the
-// other; tests/python/test_run.py compares the two, field names and values, bit
-// for bit). What only concerns files (--out, --every, --vtk, --render,
+// loop (tools/cli/run_loop.hpp: the energy measured at the same steps as
+// energy.csv) and the same summary fields (tools/cli/run_summary.hpp's
+// summary_json; tests/python/test_run.py compares the two, field names and
+// values, bit for bit). What only concerns files (--out, --every, --vtk, --render,
 // --checkpoint-every, --resume, --trace) is not here: psys.Simulation has
 // checkpoint() and psys.resume().
 #include <pybind11/stl.h>
@@ -19,6 +19,8 @@
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
 #include "cli/profile_report.hpp"
+#include "cli/run_loop.hpp"
+#include "cli/run_summary.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/presets.hpp"
 
@@ -92,6 +94,23 @@ void check_signals_every(std::int64_t k) {
   if (PyErr_CheckSignals() != 0) throw py::error_already_set();
 }
 
+// psys.run's StepHooks: energy.csv's rows kept in memory, Ctrl-C checked.
+class EnergyRows final : public cli::StepHooks {
+ public:
+  void add(std::int64_t k, double t, const EnergyBreakdown& e) {
+    rows_.insert(rows_.end(), {double(k), t, e.kinetic, e.potential_total(), e.total()});
+  }
+  void energy_row(std::int64_t k, double t, const EnergyBreakdown& e) override { add(k, t, e); }
+  bool after_step(Simulation& sim, cli::EnergyTrack&) override {
+    check_signals_every(sim.steps_taken());
+    return true;
+  }
+  const std::vector<double>& rows() const { return rows_; }  // step, time, kinetic, potential, total
+
+ private:
+  std::vector<double> rows_;
+};
+
 py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   Options o(py::dict(kw), "run");
   const std::optional<std::string> integrator = o.take<std::string>("integrator");
@@ -153,89 +172,41 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
 
   Simulation sim(std::move(scene), opts);
   const Scene& sc = sim.scene();
-  EnergyBreakdown e0;
+  cli::EnergyTrack energy;
   try {
-    e0 = sim.energy();
+    energy.e0 = sim.energy();
   } catch (const TooManyPairs& e) {
     throw SceneError(source, "", e.what());
   }
+  energy.last = energy.e0;
 
-  // energy.csv's rows: step 0, every energy_every steps, the last step.
-  std::vector<double> rows;  // step, time, kinetic, potential, total
-  auto add_row = [&](std::int64_t k, double t, const EnergyBreakdown& e) {
-    rows.insert(rows.end(), {double(k), t, e.kinetic, e.potential_total(), e.total()});
-  };
-  add_row(0, 0.0, e0);
+  // energy.csv's rows (step 0, every energy_every steps, the last step), from psys
+  // run's step loop.
+  EnergyRows rows;
+  rows.add(0, 0.0, energy.e0);
   std::optional<Profiler> profiler;
   if (profile) profiler.emplace(false);
-  sim.set_profiler(profiler ? &*profiler : nullptr);
-  EnergyBreakdown e_last = e0;
-  std::int64_t last_energy_step = 0, last_energy_row = 0;
-  std::optional<BlowUp> energy_failure;
-  auto measure_energy = [&] {
-    try {
-      e_last = sim.energy();
-      last_energy_step = sim.steps_taken();
-      return true;
-    } catch (const TooManyPairs& e) {
-      energy_failure = BlowUp{sim.steps_taken(), sim.time(), -1, -1, e.what(), std::nullopt, 0.0};
-      return false;
-    }
-  };
-  const auto start = std::chrono::steady_clock::now();
+  const cli::LoopSettings loop{steps, energy_every, true, profiler ? &*profiler : nullptr};
+  double wall = 0.0;
   {
     py::gil_scoped_release release;
-    while (sim.steps_taken() < steps) {
-      if (!sim.step()) break;
-      const std::int64_t k = sim.steps_taken();
-      if ((energy_every > 0 && k % energy_every == 0) || k == steps) {
-        if (!measure_energy()) break;
-        const PhaseScope timed(profiler ? &*profiler : nullptr, Phase::output);
-        add_row(k, sim.time(), e_last);
-        last_energy_row = k;
-      }
-      check_signals_every(k);
-    }
+    wall = cli::run_steps(sim, loop, energy, rows);
   }
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  sim.set_profiler(nullptr);
-  const std::optional<BlowUp> blow = sim.blow_up() ? sim.blow_up() : energy_failure;
-  const bool final_energy = !energy_failure && (last_energy_step == sim.steps_taken() || measure_energy());
-  if (last_energy_row != sim.steps_taken() && final_energy) add_row(sim.steps_taken(), sim.time(), e_last);
+  const std::optional<BlowUp> blow = cli::run_blow_up(sim, energy);
+  cli::close_energy(sim, loop, energy, rows);
 
-  // summary.json's fields (run_command.cpp), less those of outputs this run has not.
-  nlohmann::ordered_json s;
-  s["scene"] = sc.name;
-  s["source"] = source;
-  s["integrator"] = to_string(sim.integrator());
-  s["integrator_source"] = to_string(choice.source);
-  s["dt"] = h;
-  s["steps_requested"] = steps;
-  s["steps"] = sim.steps_taken();
-  s["time"] = sim.time();
-  s["particles"] = sc.particles.size();
-  s["springs"] = sc.springs.size();
-  s["triangles"] = sc.triangles.size();
-  s["planes"] = sc.planes.size();
-  s["drag_springs"] = sc.drags.size();
-  s["toggles"] = cli::toggles_json(sc.toggles);
-  s["threads"] = sim.threads();
-  s["reorders"] = sim.reorders();
-  s["wall_seconds"] = wall;
-  s["seconds_per_step"] = sim.steps_taken() > 0 ? wall / double(sim.steps_taken()) : 0.0;
-  if (profile) s["profile"] = cli::profile_json(*profiler, cli::ProfiledRun{wall, sim.steps_taken()});
-  s["initial_energy"] = cli::energy_json(e0);
-  s["final_energy"] = cli::energy_json(e_last);
-  if (sim.integrator() == IntegratorKind::implicit_euler) {
-    s["solver"] = cli::solver_json(sim);
-  }
-  s["blew_up"] = blow.has_value();
-  if (blow)
-    s["blow_up"] = {{"step", blow->step},
-                    {"time", blow->time},
-                    {"particle", blow->particle_id},
-                    {"reason", blow->reason},
-                    {"last_good_step", sim.steps_taken()}};
+  // summary.json's fields, less those of outputs this run has not.
+  cli::RunSummary r;
+  r.source = source;
+  r.integrator_source = choice.source;
+  r.dt = h;
+  r.steps_requested = steps;
+  r.wall_seconds = wall;
+  r.profile = profiler ? &*profiler : nullptr;
+  r.initial_energy = energy.e0;
+  r.final_energy = energy.last;
+  r.blow_up = blow;
+  const nlohmann::ordered_json s = cli::summary_json(sim, r);
 
   // final.csv's columns: id, x, y, vx, vy.
   const auto np = py::ssize_t(sc.particles.size());
@@ -244,8 +215,9 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   std::memcpy(ids.mutable_data(), sc.particles.id.data(), std::size_t(np) * sizeof(Index));
   std::memcpy(x.mutable_data(), sc.particles.x.data(), std::size_t(np) * sizeof(Vec2));
   std::memcpy(v.mutable_data(), sc.particles.v.data(), std::size_t(np) * sizeof(Vec2));
-  py::array_t<double> energies({py::ssize_t(rows.size() / 5), py::ssize_t(5)});
-  if (!rows.empty()) std::memcpy(energies.mutable_data(), rows.data(), rows.size() * sizeof(double));
+  const std::vector<double>& e = rows.rows();
+  py::array_t<double> energies({py::ssize_t(e.size() / 5), py::ssize_t(5)});
+  if (!e.empty()) std::memcpy(energies.mutable_data(), e.data(), e.size() * sizeof(double));
   return py::make_tuple(to_python(s), energies, ids, x, v);
 }
 

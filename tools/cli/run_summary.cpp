@@ -1,0 +1,104 @@
+// summary.json and psys run's closing line (run_summary.hpp).
+#include "cli/run_summary.hpp"
+
+#include <iostream>
+
+#include "cli/commands.hpp"
+#include "cli/outputs.hpp"
+#include "cli/profile_report.hpp"
+
+namespace psys::cli {
+
+nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r) {
+  const Scene& sc = sim.scene();
+  nlohmann::ordered_json s;
+  s["scene"] = sc.name;
+  s["source"] = r.source;
+  if (!r.resumed_from.is_null()) s["resumed_from"] = r.resumed_from;
+  s["integrator"] = to_string(sim.integrator());
+  s["integrator_source"] = to_string(r.integrator_source);
+  s["dt"] = r.dt;
+  s["steps_requested"] = r.steps_requested;
+  s["steps"] = sim.steps_taken();
+  s["time"] = sim.time();
+  s["particles"] = sc.particles.size();
+  s["springs"] = sc.springs.size();
+  s["triangles"] = sc.triangles.size();
+  s["planes"] = sc.planes.size();
+  s["drag_springs"] = sc.drags.size();
+  s["toggles"] = toggles_json(sc.toggles);
+  s["threads"] = sim.threads();
+  s["reorders"] = sim.reorders();
+  if (!r.frames.is_null()) s["frames"] = r.frames;
+  if (!r.checkpoint.empty()) s["checkpoint"] = r.checkpoint;
+  s["wall_seconds"] = r.wall_seconds;
+  s["seconds_per_step"] = sim.steps_taken() > 0 ? r.wall_seconds / double(sim.steps_taken() - r.first_step) : 0.0;
+  if (r.profile) s["profile"] = profile_json(*r.profile, ProfiledRun{r.wall_seconds, sim.steps_taken()});
+  s["initial_energy"] = energy_json(r.initial_energy);
+  s["final_energy"] = energy_json(r.final_energy);
+  if (sim.integrator() == IntegratorKind::implicit_euler) {
+    s["solver"] = solver_json(sim);
+  }
+  if (!r.output_error.empty()) s["output_error"] = r.output_error;
+  if (r.signal != 0) s["interrupted_by"] = signal_name(r.signal);
+  s["blew_up"] = r.blow_up.has_value();
+  if (r.blow_up)
+    s["blow_up"] = {{"step", r.blow_up->step},
+                    {"time", r.blow_up->time},
+                    {"particle", r.blow_up->particle_id},
+                    {"reason", r.blow_up->reason},
+                    {"last_good_step", sim.steps_taken()}};
+  return s;
+}
+
+void write_profile_reports(const Simulation& sim, const RunSummary& r, const Profiler* profiler,
+                           const std::string& trace, bool table) {
+  if (!profiler) return;
+  const Scene& sc = sim.scene();
+  if (!trace.empty())
+    write_chrome_trace(trace, *profiler,
+                       {{"scene", sc.name},
+                        {"integrator", std::string(to_string(sim.integrator()))},
+                        {"integrator_source", std::string(to_string(r.integrator_source))},
+                        {"particles", sc.particles.size()},
+                        {"threads", sim.threads()},
+                        {"dt", r.dt},
+                        {"steps", sim.steps_taken()}});
+  if (profiler->trace_truncated())
+    std::cerr << "psys: warning: the trace kept only the first " << profiler->trace().size()
+              << " intervals (trace_truncated in its otherData)\n";
+  if (table) print_profile_table(std::cout, *profiler, ProfiledRun{r.wall_seconds, sim.steps_taken()});
+}
+
+const char* signal_name(int signal) { return signal == SIGINT ? "SIGINT" : "SIGTERM"; }
+
+int close_run(const Simulation& sim, const RunSummary& r, const RunEnd& end) {
+  const Scene& sc = sim.scene();
+  const std::string outputs_note = end.out_dir.empty() ? "" : ", the outputs are complete up to it";
+  if (!r.output_error.empty()) {
+    std::cerr << "psys: error: an output could not be written: " << r.output_error << "; stopped at step "
+              << sim.steps_taken() << outputs_note << "\n";
+    return kInternalError;
+  }
+  if (r.signal != 0 && !r.blow_up) {
+    std::cerr << "psys: stopped by " << signal_name(r.signal) << " after step " << sim.steps_taken() << " of "
+              << end.steps << outputs_note
+              << (end.stop_checkpoint.empty() ? "" : "; continue with psys run --resume " + end.stop_checkpoint)
+              << "\n";
+    return kSignalled + r.signal;
+  }
+  if (r.blow_up) {
+    std::cerr << "psys: " << describe(*r.blow_up) << "; stopped, outputs hold steps 0.." << sim.steps_taken()
+              << (end.stop_checkpoint.empty() ? "" : "; the last good state is in " + end.stop_checkpoint) << "\n";
+    return kBlowUp;
+  }
+  if (!end.quiet)
+    std::cerr << sc.name << ": " << sim.steps_taken() << " steps of " << to_string(sim.integrator())
+              << (r.integrator_source == IntegratorSource::scene ? " (the scene's integrator)" : "") << " (h = " << r.dt
+              << ", " << sc.particles.size() << " particles, " << sim.threads() << " threads) in " << r.wall_seconds
+              << " s; energy " << r.initial_energy.total() << " -> " << r.final_energy.total()
+              << (end.out_dir.empty() ? "" : "; wrote " + end.out_dir.string()) << "\n";
+  return kOk;
+}
+
+}  // namespace psys::cli

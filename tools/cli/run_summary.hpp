@@ -1,0 +1,55 @@
+// What a run says at its end: summary.json's fields (psys run writes them,
+// psys.run returns them), and psys run's closing line and exit code.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+
+#include "cli/run_loop.hpp"
+#include "psys/profile.hpp"
+#include "psys/simulation.hpp"
+
+namespace psys::cli {
+
+// A finished run, as summary.json describes it.
+struct RunSummary {
+  std::string source;  // the scene argument (or the resumed run's)
+  IntegratorSource integrator_source = IntegratorSource::default_integrator;
+  double dt = 0.0;
+  std::int64_t steps_requested = 0;
+  std::int64_t first_step = 0;        // the step the run started from (a resume: the checkpoint's)
+  double wall_seconds = 0.0;          // of the step loop
+  const Profiler* profile = nullptr;  // with --profile: its phases go into "profile"
+  EnergyBreakdown initial_energy, final_energy;
+  std::optional<BlowUp> blow_up;
+  // psys run's files (null or empty: left out; psys.run has none of them).
+  nlohmann::ordered_json resumed_from, frames;
+  std::string checkpoint, output_error;
+  int signal = 0;  // the signal that stopped the run (0: none)
+};
+
+// summary.json's fields, in its order.
+nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r);
+
+// After the loop: the --trace file (if `trace` is not empty) and the --profile
+// table (`table`), from `profiler` (null: neither was asked for).
+void write_profile_reports(const Simulation& sim, const RunSummary& r, const Profiler* profiler,
+                           const std::string& trace, bool table);
+
+// SIGINT or SIGTERM.
+const char* signal_name(int signal);
+
+// psys run's closing line on stderr and its exit code: an output error, a
+// signal, a blow-up, or (unless `quiet`) what ran and what it wrote.
+struct RunEnd {
+  std::int64_t steps = 0;         // the run's end
+  std::filesystem::path out_dir;  // empty: no --out
+  std::string stop_checkpoint;    // the checkpoint left by an early stop (empty: none)
+  bool quiet = false;
+};
+int close_run(const Simulation& sim, const RunSummary& r, const RunEnd& end);
+
+}  // namespace psys::cli
