@@ -29,6 +29,26 @@ bool in_pattern(const ForceKindOps& k, const Scene& sc) {
   return k.shape == Shape::element && k.element.count(sc) > 0 && k.element.acts(sc);
 }
 
+// Row i's share of the blocks of a (not two-body) element kind: for every element
+// corner at i, block (corner, c) goes to slot (i, c). A = the arity when known at
+// compile time (no division per entry), else 0 and `arity` at run time.
+template <int A>
+void subtract_element_rows(const detail::Incidence& inc, const std::vector<Index>& slot, const ElementBlocks& B,
+                           bool damped, double h, double h2, Index i, std::vector<Mat2>& val, int arity = A) {
+  const int a = A > 0 ? A : arity;
+  for (Index k = inc.start[i]; k < inc.start[i + 1]; ++k) {
+    const Index t = inc.entry[k] / a, row = inc.entry[k] % a;
+    const std::size_t first = std::size_t(a * a) * t + std::size_t(a * row);
+    for (int c = 0; c < a; ++c) {
+      Mat2& v = val[slot[std::size_t(a) * k + c]];
+      if (damped)
+        v -= h2 * B.K[first + c] + h * B.D[first + c];
+      else
+        v -= h2 * B.K[first + c];
+    }
+  }
+}
+
 }  // namespace
 
 SystemMatrix::SystemMatrix(const Scene& scene) : scene_(scene), slots_(std::make_unique<ElementSlots>()) {
@@ -162,19 +182,10 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
             Aii += Bii;
             fixed_.val[slot[k]] -= Bii;
           }
+        } else if (el.arity == 3) {
+          subtract_element_rows<3>(inc, slot, B, damped, h, h2, i, fixed_.val);
         } else {
-          const int a = el.arity;
-          for (Index k = inc.start[i]; k < inc.start[i + 1]; ++k) {
-            const Index t = inc.entry[k] / a, row = inc.entry[k] % a;
-            const std::size_t first = std::size_t(a * a) * t + std::size_t(a * row);
-            for (int c = 0; c < a; ++c) {
-              Mat2& v = fixed_.val[slot[std::size_t(a) * k + c]];
-              if (damped)
-                v -= h2 * B.K[first + c] + h * B.D[first + c];
-              else
-                v -= h2 * B.K[first + c];
-            }
-          }
+          subtract_element_rows<0>(inc, slot, B, damped, h, h2, i, fixed_.val, el.arity);
         }
       }
       for (Index k = J.pair_start[i]; k < J.pair_start[i + 1]; ++k) {
