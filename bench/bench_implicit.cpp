@@ -143,10 +143,10 @@
 #include <utility>
 #include <vector>
 
+#include "parallel.hpp"  // internal engine header (engine/src): for_ranges
 #include "psys/implicit.hpp"
 #include "psys/presets.hpp"
 #include "psys/profile.hpp"
-#include "parallel.hpp"  // internal engine header (engine/src): for_ranges
 #include "psys/simulation.hpp"
 
 namespace {
@@ -276,8 +276,8 @@ class PsysStepper {
     auto* petsc = dynamic_cast<bench::PetscSolver*>(solver_.get());
     const double copy0 = petsc ? petsc->copy_seconds : 0.0, setup0 = petsc ? petsc->setup_seconds : 0.0;
 #endif
-    const CgStats st = solver_->solve(ex, A_, b_, dv_, scene_.params.cg_tolerance,
-                                      int(scene_.params.cg_max_iterations), nullptr);
+    const CgStats st =
+        solver_->solve(ex, A_, b_, dv_, scene_.params.cg_tolerance, int(scene_.params.cg_max_iterations), nullptr);
     const auto t6 = Clock::now();
 #ifdef PSYS_HAVE_PETSC
     if (petsc) {  // the copy into PETSc's matrix and GAMG's set-up, apart from CG
@@ -1025,8 +1025,8 @@ void BM_Verify(benchmark::State& state, double h) {
           PsysStepper mine(from, {}, Preconditioner::automatic);
           Phases ph;
           mine.step(ph);
-          const bool bitwise =
-              sim.scene().particles.x == mine.scene().particles.x && sim.scene().particles.v == mine.scene().particles.v;
+          const bool bitwise = sim.scene().particles.x == mine.scene().particles.x &&
+                               sim.scene().particles.v == mine.scene().particles.v;
           state.counters["step_bitwise" + suffix] = bitwise ? 1 : 0;
           ok = ok && bitwise;
           const Eigen::VectorXd v0 = flat(from.particles.v);
@@ -1207,8 +1207,8 @@ int main(int argc, char** argv) {
     }
     if (auto d = psys::bench::flag_value(a, "--psys_dts=")) {
       if (!parse_dts(*d, g_dts)) {
-        std::fprintf(stderr, "--psys_dts: expected positive numbers separated by commas, got '%.*s'\n",
-                     int(d->size()), d->data());
+        std::fprintf(stderr, "--psys_dts: expected positive numbers separated by commas, got '%.*s'\n", int(d->size()),
+                     d->data());
         dts_ok = false;
       }
       return true;
@@ -1219,7 +1219,8 @@ int main(int argc, char** argv) {
   if (!flags_ok || !dts_ok) return 1;
   if (g_pin) pin_openmp_threads();
   register_all();
-  benchmark::AddCustomContext("psys_pinning", g_pin ? "on (TBB arena slot i -> i-th allowed CPU, OpenMP thread i -> CPU i)" : "off");
+  benchmark::AddCustomContext("psys_pinning",
+                              g_pin ? "on (TBB arena slot i -> i-th allowed CPU, OpenMP thread i -> CPU i)" : "off");
   benchmark::AddCustomContext("psys_cpus", std::to_string(g_cpus));
 #ifdef PSYS_HAVE_PETSC
   benchmark::AddCustomContext("psys_petsc", "PETSc " + std::to_string(PETSC_VERSION_MAJOR) + "." +

@@ -25,7 +25,8 @@
 namespace psys::bench {
 
 inline void petsc_check(PetscErrorCode e, const char* call) {
-  if (e != 0) throw std::runtime_error(std::string("PETSc: ") + call + " failed (error " + std::to_string(int(e)) + ")");
+  if (e != 0)
+    throw std::runtime_error(std::string("PETSc: ") + call + " failed (error " + std::to_string(int(e)) + ")");
 }
 #define PSYS_PETSC(call) ::psys::bench::petsc_check((call), #call)
 
@@ -180,8 +181,7 @@ class GamgCg {
 
  private:
   bool pattern_changed(const SystemMatrix& A) const {
-    if (!A_ || source_ != &A || version_ != A.pattern_version() || locked_.size() != std::size_t(A.rows()))
-      return true;
+    if (!A_ || source_ != &A || version_ != A.pattern_version() || locked_.size() != std::size_t(A.rows())) return true;
     for (Index i = 0; i < A.rows(); ++i)
       if (locked_[std::size_t(i)] != (A.locked(i) ? 1 : 0)) return true;
     return pair_start_ != A.pairs().row_start || pair_col_ != A.pairs().col;
@@ -262,8 +262,8 @@ class GamgCg {
 class PetscSolver final : public LinearSolver {
  public:
   explicit PetscSolver(bool reuse_preconditioner) : ksp_(reuse_preconditioner) {}
-  CgStats solve(const Execution&, const SystemMatrix& A, std::span<const Vec2> b, std::span<Vec2> x,
-                double tolerance, int max_iterations, Profiler*) override {
+  CgStats solve(const Execution&, const SystemMatrix& A, std::span<const Vec2> b, std::span<Vec2> x, double tolerance,
+                int max_iterations, Profiler*) override {
     using Clock = std::chrono::steady_clock;
     const auto t0 = Clock::now();
     ksp_.set_matrix(A);

@@ -107,11 +107,10 @@ long allocations_in_steps_100_to_200(const Case& c) {
 
 TEST(Allocations, NoStepAllocatesAfterTheFirst) {
   const Case cases[] = {
-      {"gas", 4000, psys::IntegratorKind::explicit_euler},   {"gas", 4000, psys::IntegratorKind::symplectic_euler},
-      {"gas", 4000, psys::IntegratorKind::midpoint},         {"gas", 4000, psys::IntegratorKind::verlet},
-      {"gas", 4000, psys::IntegratorKind::implicit_euler},   {"jelly", 4000, psys::IntegratorKind::implicit_euler},
-      {"bodies", 900, psys::IntegratorKind::verlet},
-      {"chain", 0, psys::IntegratorKind::implicit_euler},
+      {"gas", 4000, psys::IntegratorKind::explicit_euler}, {"gas", 4000, psys::IntegratorKind::symplectic_euler},
+      {"gas", 4000, psys::IntegratorKind::midpoint},       {"gas", 4000, psys::IntegratorKind::verlet},
+      {"gas", 4000, psys::IntegratorKind::implicit_euler}, {"jelly", 4000, psys::IntegratorKind::implicit_euler},
+      {"bodies", 900, psys::IntegratorKind::verlet},       {"chain", 0, psys::IntegratorKind::implicit_euler},
   };
   for (const Case& c : cases) {
     EXPECT_EQ(allocations_in_steps_100_to_200(c), 0)

@@ -281,7 +281,7 @@ SimRun run_sim(const Scene& scene, Preconditioner pc, int steps, int threads = 0
   }
   EXPECT_FALSE(sim.blow_up().has_value()) << (sim.blow_up() ? sim.blow_up()->reason : "");
   return SimRun{sim.scene().particles.x, sim.scene().particles.v, sim.solver_summary(), sim.steps_taken(),
-             sim.last_solve() ? sim.last_solve()->preconditioner : Preconditioner::none};
+                sim.last_solve() ? sim.last_solve()->preconditioner : Preconditioner::none};
 }
 
 TEST(Amg, SimulationsBitIdenticalOnOneAndTwoThreads) {

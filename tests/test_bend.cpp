@@ -83,9 +83,9 @@ TEST(BendKernel, ForcesAreMinusTheEnergyGradient) {
         X3 xp = x, xm = x;
         xp[c / 2][c % 2] += h;
         xm[c / 2][c % 2] -= h;
-        const double dU = (psys::bend::energy(xp[0], xp[1], xp[2], kb, t0) -
-                           psys::bend::energy(xm[0], xm[1], xm[2], kb, t0)) /
-                          (2 * h);
+        const double dU =
+            (psys::bend::energy(xp[0], xp[1], xp[2], kb, t0) - psys::bend::energy(xm[0], xm[1], xm[2], kb, t0)) /
+            (2 * h);
         EXPECT_NEAR(f[c / 2][c % 2], -dU, 1e-6 * (1.0 + std::abs(dU))) << "theta " << theta << ", rest " << t0;
       }
     }
@@ -126,8 +126,8 @@ TEST(BendKernel, SolverBlocksAreSymmetricNegativeSemidefinite) {
     // At rest (delta = 0, v = 0) the solver blocks are the exact ones.
     const X3 zero{Vec2::Zero(), Vec2::Zero(), Vec2::Zero()};
     const double here = psys::bend_angle(x[0], x[1], x[2]);
-    const auto E0 = psys::bend::blocks(x, zero, 3.0, 0.5, here), S0 = psys::bend::blocks(x, zero, 3.0, 0.5, here,
-                                                                                           psys::JacobianMode::solver);
+    const auto E0 = psys::bend::blocks(x, zero, 3.0, 0.5, here),
+               S0 = psys::bend::blocks(x, zero, 3.0, 0.5, here, psys::JacobianMode::solver);
     EXPECT_LT((full(E0.K) - full(S0.K)).cwiseAbs().maxCoeff(), 1e-9 * (1.0 + full(E0.K).cwiseAbs().maxCoeff()));
   }
 }
@@ -198,8 +198,7 @@ psys::Scene bent_rope(int n, double kb, double kd) {
   s.params.viscous_damping = 0.0;
   for (int i = 0; i < n; ++i) {
     const double a = 0.8 * pi * i / (n - 1);
-    s.particles.add(Vec2(0.5 * std::cos(a), 0.5 * std::sin(a)), Vec2(0.01 * std::sin(3.0 * i), 0.0), 0.1, 0.01,
-                    false);
+    s.particles.add(Vec2(0.5 * std::cos(a), 0.5 * std::sin(a)), Vec2(0.01 * std::sin(3.0 * i), 0.0), 0.1, 0.01, false);
   }
   for (Index i = 0; i + 1 < n; ++i) s.add_spring(i, i + 1);
   s.params.bending_stiffness = kb;
@@ -312,8 +311,8 @@ TEST(BendChain, OffByDefaultAndStifferWithStiffness) {
       const auto& b = sim.scene().bends;
       double total = 0.0;
       for (Index e = 0; e < b.size(); ++e)
-        total += std::abs(psys::bend::wrap_angle(psys::bend_angle(x[b.ijk[e][0]], x[b.ijk[e][1]], x[b.ijk[e][2]]) -
-                                                 b.rest_angle[e]));
+        total += std::abs(
+            psys::bend::wrap_angle(psys::bend_angle(x[b.ijk[e][0]], x[b.ijk[e][1]], x[b.ijk[e][2]]) - b.rest_angle[e]));
       largest = std::max(largest, total);
     }
     return largest;

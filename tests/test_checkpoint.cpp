@@ -196,7 +196,9 @@ TEST(CheckpointRefuses, TheHeaderCases) {
   EXPECT_NE(decode_error("{\"format\": 1}").find("not a psys checkpoint"), std::string::npos);
   std::string v = whole;
   v[8] = 9;  // version 9
-  EXPECT_NE(decode_error(v).find("format version 9, this psys reads version " + std::to_string(kCheckpointFormatVersion)), std::string::npos);
+  EXPECT_NE(
+      decode_error(v).find("format version 9, this psys reads version " + std::to_string(kCheckpointFormatVersion)),
+      std::string::npos);
   std::string m = whole;
   std::swap(m[12], m[15]);
   EXPECT_NE(decode_error(m).find("other byte order"), std::string::npos);

@@ -270,7 +270,7 @@ TEST_F(Cli, PreconditionersAndTheAutomaticChoice) {
   };
   const std::vector<Case> cases = {
       {"--n 1024 --dt 0.001 --preconditioner auto", "auto", "block-jacobi"},  // cheap: stays
-      {"--n 4096 --dt 0.01", "auto", "amg"},                                   // the default; hundreds of BJ iterations
+      {"--n 4096 --dt 0.01", "auto", "amg"},                                  // the default; hundreds of BJ iterations
       {"--n 4096 --dt 0.01 --preconditioner amg", "amg", "amg"},
       {"--n 4096 --dt 0.01 --preconditioner block-jacobi", "block-jacobi", "block-jacobi"},
   };
@@ -941,7 +941,8 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
       {"run --resume " + variant("cut4", good.substr(0, good.size() - 4)), {"truncated"}},
       {"run --resume " + variant("flipped", flipped), {"checksum mismatch"}},
       {"run --resume " + variant("trailing", good + "xyz"), {"trailing data"}},
-      {"run --resume " + variant("version", versioned), {"format version 9, this psys reads version " + std::to_string(psys::kCheckpointFormatVersion)}},
+      {"run --resume " + variant("version", versioned),
+       {"format version 9, this psys reads version " + std::to_string(psys::kCheckpointFormatVersion)}},
       {"run --resume " + changed_rows, {"energy.csv", "differ from the ones the checkpoint saw"}},
       {"run --resume " + no_rows, {"energy.csv", "cannot reopen"}},
       {"run octagon --resume " + (o / "checkpoint.bin").string(), {"SCENE", "cannot be changed when resuming"}},
@@ -962,7 +963,6 @@ TEST_F(Cli, BadCheckpointsAreRefused) {
   for (const char* name : {"empty", "half", "flipped", "changed", "version"})
     EXPECT_FALSE(fs::exists(dir_ / name / "final.csv")) << name;
 }
-
 
 // Every file below dir_ (recursively), to check that a refused command wrote nothing.
 std::set<std::string> files_below(const fs::path& d) {
@@ -996,14 +996,23 @@ class CliHostile : public Cli {
 // bad input naming the option, never the option's default.
 TEST_F(CliHostile, EmptyValuesAreRefusedNamingTheOption) {
   std::vector<BadRun> run_cases;
-  for (const char* o : {"--dt", "--steps", "--duration", "--threads", "--integrator", "--set", "--every",
-                        "--energy-every", "--max-memory", "--grain", "--serial-below", "--reorder-every", "--newton",
-                        "--preconditioner", "--external", "--collisions", "--area", "--repulsion", "--render-size",
-                        "--frame-every", "--fps", "--checkpoint-every", "--trace", "--vtk", "--render", "--video"})
-    run_cases.push_back(
-        {std::string("run octagon ") + (o == std::string("--steps") || o == std::string("--duration") ? "" : "--steps 5 ") +
-             o + " ''",
-         {o, "empty value"}});
+  for (const char* o : {"--dt",           "--steps",
+                        "--duration",     "--threads",
+                        "--integrator",   "--set",
+                        "--every",        "--energy-every",
+                        "--max-memory",   "--grain",
+                        "--serial-below", "--reorder-every",
+                        "--newton",       "--preconditioner",
+                        "--external",     "--collisions",
+                        "--area",         "--repulsion",
+                        "--render-size",  "--frame-every",
+                        "--fps",          "--checkpoint-every",
+                        "--trace",        "--vtk",
+                        "--render",       "--video"})
+    run_cases.push_back({std::string("run octagon ") +
+                             (o == std::string("--steps") || o == std::string("--duration") ? "" : "--steps 5 ") + o +
+                             " ''",
+                         {o, "empty value"}});
   run_cases.push_back({"run jelly --steps 5 --n ''", {"--n", "empty value"}});
   // --option= takes the next word as its value (CLI11), or finds none: refused either way.
   run_cases.push_back({"run octagon --dt= --steps 5", {"--dt"}});
@@ -1093,7 +1102,8 @@ TEST_F(CliHostile, UnreadableInputsAreRefusedWithTheReason) {
       {"stability " + adir, {adir, "is a directory"}},
       {"run " + plain + "/scene.json --steps 5", {"scene.json", "no such file"}},
       // Unbounded streams: read up to the limit (here 1/8 of --max-memory) and refused.
-      {"run /dev/zero --steps 10 --max-memory 0.01", {"/dev/zero", "not a regular file", "without ending", "--max-memory"}},
+      {"run /dev/zero --steps 10 --max-memory 0.01",
+       {"/dev/zero", "not a regular file", "without ending", "--max-memory"}},
       {"run --resume /dev/zero --max-memory 0.01", {"/dev/zero", "without ending", "--max-memory"}},
       // A regular file past the limit is refused from its size, before it is read.
       {"run " + write("big.json", std::string(6'000'000, ' ')) + " --steps 5 --max-memory 0.01",
@@ -1289,14 +1299,15 @@ TEST_F(CliProgress, NothingWithQuietOrWhenStderrIsNotATerminal) {
   EXPECT_EQ(quiet.err, "");
   for (const std::string args : {"scale gas --n 100 --steps 30 --threads 1 -q --out " + out("s.csv"),
                                  "stability octagon --integrators verlet --dt-range 1e-3:0.5 --duration 0.2 "
-                                 "--ratio 1.2 -q --out " + out("st")}) {
+                                 "--ratio 1.2 -q --out " +
+                                     out("st")}) {
     const auto q = on_pty(args);
     ASSERT_EQ(q.code, 0) << args << "\n" << q.err;
     EXPECT_EQ(q.err, "") << args;
   }
   // stderr a pipe: the closing line, and nothing of the progress line.
-  const std::string cmd = "PSYS_PROGRESS_INTERVAL=0 " + std::string(PSYS_BINARY) + " run octagon --steps 300000 2>&1 > " +
-                          out("stdout.txt") + " | cat > " + out("piped.txt");
+  const std::string cmd = "PSYS_PROGRESS_INTERVAL=0 " + std::string(PSYS_BINARY) +
+                          " run octagon --steps 300000 2>&1 > " + out("stdout.txt") + " | cat > " + out("piped.txt");
   ASSERT_EQ(std::system(cmd.c_str()), 0);
   const std::string piped = read(out("piped.txt"));
   EXPECT_EQ(piped.rfind("octagon: 300000 steps of", 0), 0u) << piped;
@@ -1318,14 +1329,17 @@ TEST_F(CliProgress, ScaleShowsTheRunAndItsSteps) {
   EXPECT_NE(r.err.find("\r[2/2] gas n=200 threads=1 symplectic-euler: step "), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("/32 ("), std::string::npos) << r.err;
   // Each run's result on a clean line of its own, once it is done.
-  expect_erased_before(r.err, "[1/2] gas n=100 threads=1 symplectic-euler ... ", "[1/2] gas n=100 threads=1 symplectic-euler: step");
+  expect_erased_before(r.err, "[1/2] gas n=100 threads=1 symplectic-euler ... ",
+                       "[1/2] gas n=100 threads=1 symplectic-euler: step");
   expect_erased_before(r.err, "[2/2] gas n=200 threads=1 symplectic-euler ... ", ": step ");
   EXPECT_NE(r.err.find("wrote " + out("s.csv")), std::string::npos) << r.err;
 }
 
 TEST_F(CliProgress, StabilityShowsTheIntegratorAndTheRun) {
-  const auto r = on_pty("stability octagon --integrators euler,verlet --dt-range 1e-3:0.5 --duration 0.2 "
-                        "--ratio 1.2 --out " + out("st"));
+  const auto r = on_pty(
+      "stability octagon --integrators euler,verlet --dt-range 1e-3:0.5 --duration 0.2 "
+      "--ratio 1.2 --out " +
+      out("st"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.err.find("\reuler (1/2), run 1/"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("\rverlet (2/2), run "), std::string::npos) << r.err;
@@ -1353,8 +1367,8 @@ TEST_F(CliProgress, SignalsEraseTheLine) {
     expect_erased_before(text, "psys: stopped by SIGINT after step", "/100000000 (");
   }
   {
-    const Pty p = start("scale gas --n 3000 --steps 1000000000 --threads 1 --out " + out("s.csv"),
-                        "PSYS_PROGRESS_INTERVAL=0.05");
+    const Pty p =
+        start("scale gas --n 3000 --steps 1000000000 --threads 1 --out " + out("s.csv"), "PSYS_PROGRESS_INTERVAL=0.05");
     ASSERT_GE(p.pid, 0);
     std::string text;
     read_pty(p, text, "/1000000002 (");
@@ -1391,25 +1405,25 @@ TEST_F(CliHostile, UnusableOutputPathsAreRefusedUpFront) {
   fs::create_directories(dir_ / "clip.mp4");
   write("afile", "x");
   const std::string adir = out("adir"), afile = out("afile");
-  expect_refused({{"scene octagon -o " + adir, {"--output", "is a directory"}},
-                  {"scene octagon -o " + out("nosuch/x.json"), {"--output", "does not exist"}},
-                  {"scene octagon -o " + afile + "/x.json", {"--output", "is not a directory"}},
-                  {"run octagon --steps 5 --out " + afile, {"--out", "not a directory"}},
-                  {"run octagon --steps 5 --out " + afile + "/sub", {"--out", "is not a directory"}},
-                  {"run octagon --steps 5 --out " + out("final_is_dir"), {"--out", "final.csv", "is a directory"}},
-                  {"run octagon --steps 5 --out " + out("summary_is_dir"), {"--out", "summary.json"}},
-                  {"run octagon --steps 5 --vtk " + afile, {"--vtk", "not a directory"}},
-                  {"run octagon --steps 5 --vtk " + out("vtk_pvd_is_dir"), {"--vtk", "series.pvd"}},
-                  {"run octagon --steps 5 --render " + afile + "/png", {"--render", "is not a directory"}},
-                  {"run octagon --steps 5 --render " + out("png") + " --video " + out("clip.mp4"),
-                   {"--video", "is a directory"}},
-                  {"run octagon --steps 5 --trace " + adir, {"--trace", "is a directory"}},
-                  {"run octagon --steps 5 --trace " + afile + "/t.json", {"--trace", "is not a directory"}},
-                  {"scale jelly --n 100 --steps 1 --out " + adir, {"--out", "is a directory"}},
-                  {"scale jelly --n 100 --steps 1 --out " + afile + "/s.csv", {"--out", "is not a directory"}},
-                  {"stability octagon --out " + out("stab"), {"--out", "stability.csv"}},
-                  {"stability octagon --out " + afile, {"--out", "not a directory"}}},
-                 false);
+  expect_refused(
+      {{"scene octagon -o " + adir, {"--output", "is a directory"}},
+       {"scene octagon -o " + out("nosuch/x.json"), {"--output", "does not exist"}},
+       {"scene octagon -o " + afile + "/x.json", {"--output", "is not a directory"}},
+       {"run octagon --steps 5 --out " + afile, {"--out", "not a directory"}},
+       {"run octagon --steps 5 --out " + afile + "/sub", {"--out", "is not a directory"}},
+       {"run octagon --steps 5 --out " + out("final_is_dir"), {"--out", "final.csv", "is a directory"}},
+       {"run octagon --steps 5 --out " + out("summary_is_dir"), {"--out", "summary.json"}},
+       {"run octagon --steps 5 --vtk " + afile, {"--vtk", "not a directory"}},
+       {"run octagon --steps 5 --vtk " + out("vtk_pvd_is_dir"), {"--vtk", "series.pvd"}},
+       {"run octagon --steps 5 --render " + afile + "/png", {"--render", "is not a directory"}},
+       {"run octagon --steps 5 --render " + out("png") + " --video " + out("clip.mp4"), {"--video", "is a directory"}},
+       {"run octagon --steps 5 --trace " + adir, {"--trace", "is a directory"}},
+       {"run octagon --steps 5 --trace " + afile + "/t.json", {"--trace", "is not a directory"}},
+       {"scale jelly --n 100 --steps 1 --out " + adir, {"--out", "is a directory"}},
+       {"scale jelly --n 100 --steps 1 --out " + afile + "/s.csv", {"--out", "is not a directory"}},
+       {"stability octagon --out " + out("stab"), {"--out", "stability.csv"}},
+       {"stability octagon --out " + afile, {"--out", "not a directory"}}},
+      false);
   // No temporary beside the directory (it was EXISTING_DIR.tmp.PID before).
   for (const auto& f : files_below(dir_)) EXPECT_EQ(f.find(".tmp"), std::string::npos) << f;
 }
@@ -1464,8 +1478,16 @@ TEST_F(CliHostile, ForgedCheckpointPlansAreRefused) {
       {"checkpoint_every", [](nlohmann::json& a) { a["outputs"]["checkpoint_every"] = -3; }, "checkpoint_every"},
       {"frame_every", [](nlohmann::json& a) { a["outputs"]["frame_every"] = 0; }, "outputs.frame_every"},
       {"fps", [](nlohmann::json& a) { a["outputs"]["fps"] = 100000; }, "outputs.fps"},
-      {"size", [](nlohmann::json& a) { a["outputs"]["render_size"] = {0, 0}; }, "render_size"},
-      {"view", [](nlohmann::json& a) { a["outputs"]["view"] = {1.0, 1.0, 0.0, 0.0}; }, "outputs.view"},
+      {"size",
+       [](nlohmann::json& a) {
+         a["outputs"]["render_size"] = {0, 0};
+       },
+       "render_size"},
+      {"view",
+       [](nlohmann::json& a) {
+         a["outputs"]["view"] = {1.0, 1.0, 0.0, 0.0};
+       },
+       "outputs.view"},
       {"steps_neg", [](nlohmann::json& a) { a["steps"] = -5; }, "steps = -5"},
       {"steps_huge", [](nlohmann::json& a) { a["steps"] = std::int64_t(1) << 60; }, "outside [0, 10^12]"},
       {"beyond_end", [](nlohmann::json& a) { a["steps"] = 150; }, "beyond the end"},

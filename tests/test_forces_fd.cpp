@@ -399,8 +399,8 @@ TEST(ForceFdJacobians, ActiveKindsTogetherMatchFiniteDifferences) {
 // (the drag potential depends on t through the target; the gradient is at fixed t).
 TEST(ForceFdEnergy, ConservativeForcesAreMinusEnergyGradient) {
   std::mt19937 g(3003);
-  const std::array<ForceKind, 8> conservative = {ForceKind::gravity, ForceKind::center, ForceKind::plane,
-                                                 ForceKind::spring,  ForceKind::area,   ForceKind::drag,
+  const std::array<ForceKind, 8> conservative = {ForceKind::gravity, ForceKind::center,   ForceKind::plane,
+                                                 ForceKind::spring,  ForceKind::area,     ForceKind::drag,
                                                  ForceKind::bend,    ForceKind::repulsion};
   double worst = 0.0;
   for (int sc = 0; sc < 24; ++sc) {

@@ -39,8 +39,8 @@
 #include <vector>
 
 #include "forces/repulsion.hpp"
-#include "parallel.hpp"
 #include "incidence.hpp"
+#include "parallel.hpp"
 #include "psys/execution.hpp"
 #include "psys/forces.hpp"
 #include "psys/grid.hpp"

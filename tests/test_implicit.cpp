@@ -206,7 +206,8 @@ TEST(ImplicitSolverJacobians, ElementBlocksAreSymmetricNegativeSemiDefinite) {
       expect_symmetric_nsd(two_particle(S.of(psys::ForceKind::spring).D[s]), w + " D");
       const auto [i, j] = sc.springs.ij[s];
       if ((rs.x[std::size_t(i)] - rs.x[std::size_t(j)]).norm() < sc.springs.rest[s]) ++compressed;
-      if (max_eigenvalue_of_symmetric_part(two_particle(E.of(psys::ForceKind::spring).K[s])) > 1e-9 * E.of(psys::ForceKind::spring).K[s].norm())
+      if (max_eigenvalue_of_symmetric_part(two_particle(E.of(psys::ForceKind::spring).K[s])) >
+          1e-9 * E.of(psys::ForceKind::spring).K[s].norm())
         ++exact_spring_violations;
     }
     for (std::size_t t = 0; t < (S.of(psys::ForceKind::area).K.size() / 9); ++t) {
@@ -278,16 +279,21 @@ TEST(ImplicitSolverJacobians, EqualExactBlocksWhereProjectedTermsVanish) {
     fs.jacobians(st, E, JacobianMode::exact);
     for (std::size_t k = 0; k < 2; ++k) {
       const double sc = E.of(psys::ForceKind::spring).K[k].cwiseAbs().maxCoeff();
-      expect_mat_near(S.of(psys::ForceKind::spring).K[k], E.of(psys::ForceKind::spring).K[k], 1e-13 * sc, "spring K " + std::to_string(k));
-      expect_mat_near(S.of(psys::ForceKind::spring).D[k], E.of(psys::ForceKind::spring).D[k], 1e-13 * sc, "spring D " + std::to_string(k));
+      expect_mat_near(S.of(psys::ForceKind::spring).K[k], E.of(psys::ForceKind::spring).K[k], 1e-13 * sc,
+                      "spring K " + std::to_string(k));
+      expect_mat_near(S.of(psys::ForceKind::spring).D[k], E.of(psys::ForceKind::spring).D[k], 1e-13 * sc,
+                      "spring D " + std::to_string(k));
     }
     for (int b = 0; b < 9; ++b) {
       const double sc = E.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))].cwiseAbs().maxCoeff() + 1e-300;
-      expect_mat_near(S.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))], E.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))], 1e-13 * sc,
+      expect_mat_near(S.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))],
+                      E.of(psys::ForceKind::area).K[9 * (0) + (std::size_t(b))], 1e-13 * sc,
                       "triangle at rest block " + std::to_string(b));
     }
-    expect_mat_near(S.of(psys::ForceKind::drag).K[0], E.of(psys::ForceKind::drag).K[0], 1e-13 * E.of(psys::ForceKind::drag).K[0].cwiseAbs().maxCoeff(), "drag K");
-    expect_mat_near(S.of(psys::ForceKind::drag).D[0], E.of(psys::ForceKind::drag).D[0], 1e-13 * E.of(psys::ForceKind::drag).D[0].cwiseAbs().maxCoeff(), "drag D");
+    expect_mat_near(S.of(psys::ForceKind::drag).K[0], E.of(psys::ForceKind::drag).K[0],
+                    1e-13 * E.of(psys::ForceKind::drag).K[0].cwiseAbs().maxCoeff(), "drag K");
+    expect_mat_near(S.of(psys::ForceKind::drag).D[0], E.of(psys::ForceKind::drag).D[0],
+                    1e-13 * E.of(psys::ForceKind::drag).D[0].cwiseAbs().maxCoeff(), "drag D");
 
     // Control: off its rest area the triangle's blocks do differ, by exactly the
     // dropped -k_A (A - A0) H term.
@@ -316,8 +322,8 @@ TEST(ImplicitSolverJacobians, EqualExactBlocksWhereProjectedTermsVanish) {
   const Vec2 u(0.6, 0.8);
   const Mat2 uu = u * u.transpose();
   expect_mat_near(S.of(psys::ForceKind::spring).K[0], -1000.0 * uu, 1e-12, "compressed spring solver K");
-  expect_mat_near(E.of(psys::ForceKind::spring).K[0], -1000.0 * (uu + (1.0 - 1.0 / 0.5) * (Mat2::Identity() - uu)), 1e-12,
-                  "compressed spring exact K");
+  expect_mat_near(E.of(psys::ForceKind::spring).K[0], -1000.0 * (uu + (1.0 - 1.0 / 0.5) * (Mat2::Identity() - uu)),
+                  1e-12, "compressed spring exact K");
 }
 
 // ---------------------------------------------------------------------------------

@@ -145,11 +145,13 @@ INSTANTIATE_TEST_SUITE_P(
                 "duplicate key"},
         BadCase{"duplicate_toggle", doc(R"("toggles": {"area": true, "repulsion": false, "area": false})"),
                 "toggles.area", "duplicate key"},
-        BadCase{"duplicate_spring_j", doc(R"("springs": [{"i": 0, "j": 1}, {"i": 1, "j": 2}, {"i": 0, "j": 1, "j": 2}])"),
-                "springs[2].j", "duplicate key"},
-        BadCase{"duplicate_keyframe_t",
-                doc(R"("drag_springs": [{"particle": 0, "path": [{"t": 0, "y": [0, 0]}, {"t": 1, "t": 2, "y": [0, 0]}]}])"),
-                "drag_springs[0].path[1].t", "duplicate key"},
+        BadCase{"duplicate_spring_j",
+                doc(R"("springs": [{"i": 0, "j": 1}, {"i": 1, "j": 2}, {"i": 0, "j": 1, "j": 2}])"), "springs[2].j",
+                "duplicate key"},
+        BadCase{
+            "duplicate_keyframe_t",
+            doc(R"("drag_springs": [{"particle": 0, "path": [{"t": 0, "y": [0, 0]}, {"t": 1, "t": 2, "y": [0, 0]}]}])"),
+            "drag_springs[0].path[1].t", "duplicate key"},
         BadCase{"duplicate_in_unknown_nested",
                 R"({"version": 1, "particles": [{"x": [0, 0]}], "x": [[0, 1], {"k": 1, "k": 2}]})", "x[1].k",
                 "duplicate key"},
@@ -282,7 +284,6 @@ TEST(FuzzRegressions, SeedsLoadAndSavedInputsAreHandled) {
 
 TEST(SceneJson, MissingFileIsASceneError) { EXPECT_THROW(load_scene_file("/nonexistent/psys/scene.json"), SceneError); }
 
-
 // scene_parse_bytes is a bound the CLI refuses files by (--max-memory): it must be
 // at least what parsing holds (the text and the JSON tree, measured here as the
 // heap the tree takes), for every shape of document, and not wildly above it.
@@ -299,8 +300,8 @@ TEST(SceneParseBytes, BoundsTheTreeOfEveryShape) {
   for (int k = 0; k < 5000; ++k) many_keys += (k ? ",\"key_number_" : "\"key_number_") + std::to_string(k) + "\":1";
   many_keys += "}";
   const std::vector<std::pair<std::string, std::string>> shapes = {
-      {"springs", repeated(R"({"version":1,"particles":[{"x":[0,0]},{"x":[1,0]}],"springs":[)", R"({"i":0,"j":1})",
-                           100000, "]}")},
+      {"springs",
+       repeated(R"({"version":1,"particles":[{"x":[0,0]},{"x":[1,0]}],"springs":[)", R"({"i":0,"j":1})", 100000, "]}")},
       {"particles", repeated(R"({"version":1,"particles":[)", R"({"x":[0.5,0.25],"v":[0,0],"mass":1})", 50000, "]}")},
       {"numbers", repeated(R"({"version":1,"particles":[{"x":[)", "0", 200000, "]}]}")},
       {"long strings", repeated("[", "\"" + std::string(100, 'a') + "\"", 20000, "]")},

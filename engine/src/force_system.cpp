@@ -127,9 +127,8 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
   for_element_kinds(sc, mask, false, [&](const ForceKindOps& k) {
     const PhaseScope timed(profiler_, force_phase(k.kind));
     Vec2* slot = w.slots[int(k.kind)].data();
-    detail::for_ranges(exec_, std::size_t(k.element.count(sc)), [&](std::size_t b, std::size_t e) {
-      k.element.forces(sc, s, Index(b), Index(e), slot);
-    });
+    detail::for_ranges(exec_, std::size_t(k.element.count(sc)),
+                       [&](std::size_t b, std::size_t e) { k.element.forces(sc, s, Index(b), Index(e), slot); });
   });
 
   // Stage 2: per particle, in a fixed order: the per-particle kinds, then the

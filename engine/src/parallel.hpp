@@ -7,9 +7,9 @@
 #include <oneapi/tbb/parallel_for.h>
 
 #include <algorithm>
+#include <array>
 #include <cstddef>
 #include <type_traits>
-#include <array>
 #include <vector>
 
 #include "psys/execution.hpp"

@@ -12,7 +12,7 @@ std::int64_t ns_between(Profiler::Clock::time_point a, Profiler::Clock::time_poi
 
 std::string_view to_string(Phase p) {
   switch (p) {
-#define PSYS_FORCE_PHASE_NAME(name)              \
+#define PSYS_FORCE_PHASE_NAME(name)                \
   case Phase::force_##name: return "force/" #name; \
   case Phase::jacobian_##name: return "jacobian/" #name;
     PSYS_FORCE_KINDS(PSYS_FORCE_PHASE_NAME)

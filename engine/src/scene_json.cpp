@@ -417,7 +417,8 @@ class TreeBuilder final : public nlohmann::json_sax<json> {
     if (frames_.empty()) return &root_;
     Frame& f = frames_.back();
     if (f.object) {
-      auto& members = static_cast<std::vector<std::pair<const std::string, json>>&>(f.container->get_ref<json::object_t&>());
+      auto& members =
+          static_cast<std::vector<std::pair<const std::string, json>>&>(f.container->get_ref<json::object_t&>());
       return &members.emplace_back(f.key, nullptr).second;  // a copy: path() names the key while its value is read
     }
     return &f.container->get_ref<json::array_t&>().emplace_back();
@@ -509,7 +510,7 @@ std::uint64_t scene_parse_bytes(std::string_view text) {
       case '"': {
         const std::size_t start = ++i;
         while (i < text.size() && text[i] != '"') i += text[i] == '\\' ? 2 : 1;
-        const std::uint64_t length = i - start;  // escapes make it at most this long
+        const std::uint64_t length = i - start;                            // escapes make it at most this long
         if (length > 15) tree += chunk(length + 1), copies += 2 * length;  // the scene's copy, and the run's
         // A key is counted as its member; a string value as an item of an array
         // (in an object its key counted it).
@@ -521,7 +522,8 @@ std::uint64_t scene_parse_bytes(std::string_view text) {
       default:
         // A number, true, false or null starts an item in an array (in an object
         // its key counted it); the rest of the token is skipped.
-        if (!open.empty() && !open.back().object && (c == '-' || (c >= '0' && c <= '9') || c == 't' || c == 'f' || c == 'n')) {
+        if (!open.empty() && !open.back().object &&
+            (c == '-' || (c >= '0' && c <= '9') || c == 't' || c == 'f' || c == 'n')) {
           item();
           while (i + 1 < text.size() && text[i + 1] != ',' && text[i + 1] != ']' && text[i + 1] != '}' &&
                  text[i + 1] != ' ' && text[i + 1] != '\n')

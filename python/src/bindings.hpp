@@ -7,9 +7,9 @@
 
 #include <nlohmann/json.hpp>
 #include <optional>
-#include <vector>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "psys/scene_io.hpp"
 #include "psys/simulation.hpp"

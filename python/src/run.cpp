@@ -251,8 +251,8 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
   cli::check_int_option("--warmup", warmup, 0, cli::kMaxSteps);
   const SimulationOptions engine_opts = cli::engine_options(engine);
   if (dt && !(std::isfinite(*dt) && *dt > 0)) cli::bad_option("--dt", "must be a positive finite number");
-  const auto preset = std::find_if(presets().begin(), presets().end(),
-                                   [&](const PresetInfo& p) { return p.name == scene_name; });
+  const auto preset =
+      std::find_if(presets().begin(), presets().end(), [&](const PresetInfo& p) { return p.name == scene_name; });
   if (preset == presets().end() || !preset->sized) {
     std::string sized;
     for (const PresetInfo& p : presets())
@@ -264,8 +264,8 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
   if (dt) overrides.emplace_back("time_step", *dt);
   for (std::int64_t n : sizes)
     if (n < 4 || n > kMaxPresetParticles)
-      cli::bad_option("--n", std::to_string(n) + " is outside the presets' sizes [4, " +
-                                 std::to_string(kMaxPresetParticles) + "]");
+      cli::bad_option(
+          "--n", std::to_string(n) + " is outside the presets' sizes [4, " + std::to_string(kMaxPresetParticles) + "]");
   for (std::int64_t n : sizes) {
     const Scene scene = cli::load_scene_argument(scene_name, overrides, PresetOptions{Index(n)});
     for (const std::optional<IntegratorKind>& k : integrators)

@@ -124,7 +124,8 @@ py::dict parameters_dict(const Parameters& p) {
   return d;
 }
 
-constexpr const char* kSceneDoc = R"(A scene: particles, springs, triangles, planes, drag springs, parameters and toggles.
+constexpr const char* kSceneDoc =
+    R"(A scene: particles, springs, triangles, planes, drag springs, parameters and toggles.
 
 Made by psys.preset(name, n=None, set=None), psys.load_scene(path, set=None) or
 psys.scene_from_json(text). Parameters are read as attributes (scene.time_step,
@@ -141,8 +142,7 @@ Scenes pickle (as their scene-file JSON), so they can be sent to Dask workers.)"
 void bind_scene(py::module_& m) {
   py::class_<Scene> scene(m, "Scene", kSceneDoc);
   scene.attr("__module__") = "psys";  // as users name it (and pickle finds it)
-  scene
-      .def_readwrite("name", &Scene::name)
+  scene.def_readwrite("name", &Scene::name)
       .def_property_readonly("num_particles", [](const Scene& s) { return s.particles.size(); })
       .def_property_readonly("num_springs", [](const Scene& s) { return s.springs.size(); })
       .def_property_readonly("num_triangles", [](const Scene& s) { return s.triangles.size(); })
@@ -154,9 +154,7 @@ void bind_scene(py::module_& m) {
           "Every scene parameter by name (a copy).")
       .def(
           "with_parameters",
-          [](const Scene& s, py::kwargs kw) {
-            return scene_from_json(scene_to_json(s), s.name, parse_overrides(kw));
-          },
+          [](const Scene& s, py::kwargs kw) { return scene_from_json(scene_to_json(s), s.name, parse_overrides(kw)); },
           "A copy with the given parameters changed before the elements are resolved (as `psys run --set`).")
       .def_property_readonly(
           "recommended_integrator",
@@ -174,8 +172,9 @@ void bind_scene(py::module_& m) {
           },
           "The toggles as a dict (a copy).")
       .def("to_json", &scene_to_json, "The scene file's text (format version 1).")
-      .def("save", [](const Scene& s, const std::filesystem::path& path) { save_scene_file(s, path); },
-           py::arg("path"), "Writes the scene file (atomically).")
+      .def(
+          "save", [](const Scene& s, const std::filesystem::path& path) { save_scene_file(s, path); }, py::arg("path"),
+          "Writes the scene file (atomically).")
       .def("copy", [](const Scene& s) { return s; })
       .def("__copy__", [](const Scene& s) { return s; })
       .def("__deepcopy__", [](const Scene& s, py::dict) { return s; })
@@ -200,9 +199,8 @@ void bind_scene(py::module_& m) {
           [](Scene& s, const py::array_t<double>& a) { assign_vec2(s.particles.v, a, "v"); },
           "Velocities [m/s], an (n, 2) float64 view.");
   for (const char* name : {"ids", "mass", "radius", "locked", "springs", "triangles"})
-    scene.def_property_readonly(name, [n = std::string(name)](py::object self) {
-      return scene_array(self.cast<Scene&>(), n, self);
-    });
+    scene.def_property_readonly(
+        name, [n = std::string(name)](py::object self) { return scene_array(self.cast<Scene&>(), n, self); });
   for (const char* name : {"external", "collisions", "area", "repulsion"})
     scene.def_property(
         name, [n = std::string(name)](const Scene& s) { return get_toggle(s.toggles, n); },

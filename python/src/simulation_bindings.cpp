@@ -244,22 +244,25 @@ void bind_simulation(py::module_& m) {
       py::arg("k") = 1,
       "Advances k steps (the GIL released meanwhile). Raises psys.BlowUp if one blows up: the state is then "
       "that of the last good step.");
-  c.def_property_readonly("time", [](const PySimulation& s) { return s.sim.time(); }, "Simulated time [s].");
-  c.def_property_readonly("steps", [](const PySimulation& s) { return s.sim.steps_taken(); }, "Steps taken.");
+  c.def_property_readonly(
+      "time", [](const PySimulation& s) { return s.sim.time(); }, "Simulated time [s].");
+  c.def_property_readonly(
+      "steps", [](const PySimulation& s) { return s.sim.steps_taken(); }, "Steps taken.");
   c.def_property(
       "dt", [](const PySimulation& s) { return s.sim.scene().params.time_step; },
       [](PySimulation& s, double dt) {
         cli::check_dt_option(dt);
         // check_run_size's range of h (without copying the scene to call it).
         if (dt < 1e-9 || dt > 10.0)
-          throw SceneError(s.sim.scene().name, "parameters.time_step",
-                           "time step " + cli::measured(dt) + " s is outside [1e-9, 10] s (a step that size is a typo)");
+          throw SceneError(
+              s.sim.scene().name, "parameters.time_step",
+              "time step " + cli::measured(dt) + " s is outside [1e-9, 10] s (a step that size is a typo)");
         Exclusive one(s);
         s.sim.mutable_scene().params.time_step = dt;
       },
       "The time step h [s]; may be changed between steps (the clock stays exact).");
-  c.def_property_readonly(
-      "integrator", [](const PySimulation& s) { return std::string(to_string(s.sim.integrator())); });
+  c.def_property_readonly("integrator",
+                          [](const PySimulation& s) { return std::string(to_string(s.sim.integrator())); });
   c.def_property_readonly("threads", [](const PySimulation& s) { return s.sim.threads(); });
   c.def_property_readonly("reorders", [](const PySimulation& s) { return s.sim.reorders(); });
   c.def("__len__", [](const PySimulation& s) { return s.sim.scene().particles.size(); });
@@ -319,14 +322,16 @@ void bind_simulation(py::module_& m) {
       },
       py::arg("path"), "Writes the whole state (psys.resume continues from it bit-identically).");
   c.def_property(
-      "x", [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.x, self, true); },
+      "x",
+      [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.x, self, true); },
       [](PySimulation& s, const py::array_t<double>& a) {
         Exclusive one(s);
         assign_vec2(s.sim.mutable_scene().particles.x, a, "x");
       },
       "Positions [m]: an (n, 2) float64 view of the engine's array (writeable).");
   c.def_property(
-      "v", [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.v, self, true); },
+      "v",
+      [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.v, self, true); },
       [](PySimulation& s, const py::array_t<double>& a) {
         Exclusive one(s);
         assign_vec2(s.sim.mutable_scene().particles.v, a, "v");

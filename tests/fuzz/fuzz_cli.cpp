@@ -80,7 +80,8 @@ std::vector<Sub> option_table() {
         s.options.push_back({o->get_name(), true, true, kind_of(o->get_name())});
         continue;
       }
-      for (const std::string& l : o->get_lnames()) s.options.push_back({"--" + l, false, takes_value, kind_of("--" + l)});
+      for (const std::string& l : o->get_lnames())
+        s.options.push_back({"--" + l, false, takes_value, kind_of("--" + l)});
       for (const std::string& n : o->get_snames()) s.options.push_back({"-" + n, false, takes_value, kind_of("-" + n)});
     }
     table.push_back(std::move(s));
@@ -90,34 +91,183 @@ std::vector<Sub> option_table() {
 
 // Values for any option: numbers at and past every range's ends, names the
 // options know and do not, lists, ranges, sizes, unicode.
-const std::vector<std::string> kValues = {
-    "", "0", "1", "-1", "2", "3", "4", "5", "7", "16", "100", "1000", "1e3", "1e5", "1024", "1025", "65537",
-    "2147483647", "2147483648", "-2147483649", "4294967297", "9223372036854775807", "9223372036854775808",
-    "-9223372036854775808", "18446744073709551616", "1000000000000", "1000000000001", "1e300", "-1e300", "1e-300",
-    "4.9e-324", "1e-9", "1e-10", "10", "10.5", "0.001", "0.5", "1.5", "-0", "-0.0", "nan", "-nan", "NaN", "inf",
-    "-inf", "Infinity", "0x10", "1e", "e5", "5x", " 5", "5 ", "+5", "1,2", "1_000", "true", "false", "on", "off",
-    "none", "center", "gravity", "force", "impulse", "euler", "symplectic-euler", "midpoint", "verlet",
-    "implicit-euler", "rk4", "auto", "amg", "jacobi", "block-jacobi", "float", "double", "previous", "extrapolated",
-    "octagon", "jelly", "gas", "bodies", "chain", "single", "circle", "triangle", "origin", "nosuchpreset",
-    "800x800", "16x16", "15x16", "16384x16384", "16385x1", "0x0", "-16x16", "x", "1x", "1e2x1e2", "1e-5:0.1",
-    "0.1:1e-5", "0:1", "1:1", ":", "1:", ":1", "1:2:3", "nan:1", "1e-300:1e300", "100,300", "4,4,4,4", "1,,2",
-    ",", "0,1024", "0,65537", "verlet,euler", "euler,", "verlet,verlet", "time_step=0.001", "time_step=nan",
-    "time_step=1e300", "time_step=", "=1", "=", "spring_stiffness=-1", "restitution=2", "nosuchkey=1",
-    "time_step=1=2", "\xc3\xa9", "\xe6\x97\xa5\xe6\x9c\xac", "\xf0\x9f\x98\x80", "\xff\xfe", "\x01", "--",
-    "-", "--steps", "-q", "a\nb", "x.mp4", "x.gif", "x.avi", "out", "out.csv", "adir", "afile",
-    std::string(300, '9'), std::string(5000, 'a')};
+const std::vector<std::string> kValues = {"",
+                                          "0",
+                                          "1",
+                                          "-1",
+                                          "2",
+                                          "3",
+                                          "4",
+                                          "5",
+                                          "7",
+                                          "16",
+                                          "100",
+                                          "1000",
+                                          "1e3",
+                                          "1e5",
+                                          "1024",
+                                          "1025",
+                                          "65537",
+                                          "2147483647",
+                                          "2147483648",
+                                          "-2147483649",
+                                          "4294967297",
+                                          "9223372036854775807",
+                                          "9223372036854775808",
+                                          "-9223372036854775808",
+                                          "18446744073709551616",
+                                          "1000000000000",
+                                          "1000000000001",
+                                          "1e300",
+                                          "-1e300",
+                                          "1e-300",
+                                          "4.9e-324",
+                                          "1e-9",
+                                          "1e-10",
+                                          "10",
+                                          "10.5",
+                                          "0.001",
+                                          "0.5",
+                                          "1.5",
+                                          "-0",
+                                          "-0.0",
+                                          "nan",
+                                          "-nan",
+                                          "NaN",
+                                          "inf",
+                                          "-inf",
+                                          "Infinity",
+                                          "0x10",
+                                          "1e",
+                                          "e5",
+                                          "5x",
+                                          " 5",
+                                          "5 ",
+                                          "+5",
+                                          "1,2",
+                                          "1_000",
+                                          "true",
+                                          "false",
+                                          "on",
+                                          "off",
+                                          "none",
+                                          "center",
+                                          "gravity",
+                                          "force",
+                                          "impulse",
+                                          "euler",
+                                          "symplectic-euler",
+                                          "midpoint",
+                                          "verlet",
+                                          "implicit-euler",
+                                          "rk4",
+                                          "auto",
+                                          "amg",
+                                          "jacobi",
+                                          "block-jacobi",
+                                          "float",
+                                          "double",
+                                          "previous",
+                                          "extrapolated",
+                                          "octagon",
+                                          "jelly",
+                                          "gas",
+                                          "bodies",
+                                          "chain",
+                                          "single",
+                                          "circle",
+                                          "triangle",
+                                          "origin",
+                                          "nosuchpreset",
+                                          "800x800",
+                                          "16x16",
+                                          "15x16",
+                                          "16384x16384",
+                                          "16385x1",
+                                          "0x0",
+                                          "-16x16",
+                                          "x",
+                                          "1x",
+                                          "1e2x1e2",
+                                          "1e-5:0.1",
+                                          "0.1:1e-5",
+                                          "0:1",
+                                          "1:1",
+                                          ":",
+                                          "1:",
+                                          ":1",
+                                          "1:2:3",
+                                          "nan:1",
+                                          "1e-300:1e300",
+                                          "100,300",
+                                          "4,4,4,4",
+                                          "1,,2",
+                                          ",",
+                                          "0,1024",
+                                          "0,65537",
+                                          "verlet,euler",
+                                          "euler,",
+                                          "verlet,verlet",
+                                          "time_step=0.001",
+                                          "time_step=nan",
+                                          "time_step=1e300",
+                                          "time_step=",
+                                          "=1",
+                                          "=",
+                                          "spring_stiffness=-1",
+                                          "restitution=2",
+                                          "nosuchkey=1",
+                                          "time_step=1=2",
+                                          "\xc3\xa9",
+                                          "\xe6\x97\xa5\xe6\x9c\xac",
+                                          "\xf0\x9f\x98\x80",
+                                          "\xff\xfe",
+                                          "\x01",
+                                          "--",
+                                          "-",
+                                          "--steps",
+                                          "-q",
+                                          "a\nb",
+                                          "x.mp4",
+                                          "x.gif",
+                                          "x.avi",
+                                          "out",
+                                          "out.csv",
+                                          "adir",
+                                          "afile",
+                                          std::string(300, '9'),
+                                          std::string(5000, 'a')};
 
 // Files to read (SCENE, --resume, NAME): made in the directory at start, plus
 // paths that are not files. Read only: these are never given to an output.
-const std::vector<std::string> kInputs = {
-    "scene.json", "bad.json", "dup.json", "empty.json", "ck/checkpoint.bin", "truncated.bin", "adir", "adir/",
-    "afile", "nosuch.json", "nosuch/scene.json", "afile/scene.json", ".", "..", "/", "/dev/null",
-    "/nonexistent/psys/scene.json", "octagon", "jelly", "gas", "triangle", "\xc3\xa9.json"};
+const std::vector<std::string> kInputs = {"scene.json",
+                                          "bad.json",
+                                          "dup.json",
+                                          "empty.json",
+                                          "ck/checkpoint.bin",
+                                          "truncated.bin",
+                                          "adir",
+                                          "adir/",
+                                          "afile",
+                                          "nosuch.json",
+                                          "nosuch/scene.json",
+                                          "afile/scene.json",
+                                          ".",
+                                          "..",
+                                          "/",
+                                          "/dev/null",
+                                          "/nonexistent/psys/scene.json",
+                                          "octagon",
+                                          "jelly",
+                                          "gas",
+                                          "triangle",
+                                          "\xc3\xa9.json"};
 
 // Where outputs go: relative, inside the directory.
 const std::vector<std::string> kOutputs = {
-    "out", "out/", "o2", "adir", "afile", "afile/sub", "nosuch/deeper/out", "ck", "x.json", "x.csv", "x.mp4",
-    "x.gif", "adir/x.json", "trace.json", ".", "..", "\xc3\xa9", "sp ace"};
+    "out", "out/",   "o2",       "adir",  "afile", "afile/sub",   "nosuch/deeper/out",
+    "ck",  "x.json", "x.csv",    "x.mp4", "x.gif", "adir/x.json", "trace.json",
+    ".",   "..",     "\xc3\xa9", "sp ace"};
 
 const std::vector<std::string> kTokens = {"--",  "-",         "---",  "--unknown", "-x",        "--help", "-h",
                                           "=",   "--=",       "-qq",  "--n",       "run",       "scene",  "scale",
@@ -179,10 +329,10 @@ std::vector<std::string> argument_vector(const std::vector<Sub>& table, Bytes& i
         if (c % 8 == 4) written = {o.name + "=" + pick(kValues, in.next())};  // a flag given a value
       } else {
         switch (in.next() % 6) {
-          case 0: written = {o.name}; break;                                   // no value
-          case 1: written = {o.name + "=" + value_for(o, in)}; break;          // --opt=V
+          case 0: written = {o.name}; break;                                      // no value
+          case 1: written = {o.name + "=" + value_for(o, in)}; break;             // --opt=V
           case 2: written = {o.name, value_for(o, in), value_for(o, in)}; break;  // two values
-          default: written = {o.name, value_for(o, in)};                        // --opt V
+          default: written = {o.name, value_for(o, in)};                          // --opt V
         }
       }
       args.insert(args.end(), written.begin(), written.end());
@@ -344,8 +494,9 @@ std::string encode(const std::vector<std::string>& args) {
       b += v;
       return;
     }
-    const std::vector<std::string>& pool =
-        o.kind == Kind::input ? kInputs : o.kind == Kind::output ? kOutputs : kValues;
+    const std::vector<std::string>& pool = o.kind == Kind::input    ? kInputs
+                                           : o.kind == Kind::output ? kOutputs
+                                                                    : kValues;
     const auto at = std::find(pool.begin(), pool.end(), v);
     if (at == pool.end()) throw std::invalid_argument("not in the pool: " + v);
     b += char(48);
@@ -386,8 +537,8 @@ extern "C" int psys_fuzz_write_seeds(const char* dir) {
        "--matrix-precision", "float", "--warm-start", "previous", "--require-convergence"},
       {"run", "gas", "--n", "200", "--repulsion", "on", "--threads", "2", "--grain", "8", "--serial-below", "0",
        "--reorder-every", "10", "--pin-threads"},
-      {"run", "scene.json", "--dt", "0.001", "--set", "time_step=0.002", "--duration", "0.5", "--external",
-       "gravity", "--collisions", "impulse", "--area", "off"},
+      {"run", "scene.json", "--dt", "0.001", "--set", "time_step=0.002", "--duration", "0.5", "--external", "gravity",
+       "--collisions", "impulse", "--area", "off"},
       {"run", "octagon", "--render", "out", "--render-size", "64x64", "--video", "x.mp4", "--fps", "10",
        "--show-forces"},
       {"run", "octagon", "--vtk", "o2", "--frame-every", "3", "--trace", "trace.json", "--profile"},
@@ -407,8 +558,8 @@ extern "C" int psys_fuzz_write_seeds(const char* dir) {
        "0.001", "-q"},
       {"stability", "octagon", "--integrators", "euler,verlet", "--dt-range", "1e-3:0.1", "--duration", "0.5",
        "--ratio", "1.1", "--out", "st"},
-      {"stability", "scene.json", "--max-growth", "1", "--end-growth", "0.1", "--plot-dt", "0.001", "--threads",
-       "1", "--set", "damping=0.1"},
+      {"stability", "scene.json", "--max-growth", "1", "--end-growth", "0.1", "--plot-dt", "0.001", "--threads", "1",
+       "--set", "damping=0.1"},
       {"stability", "jelly", "--n", "64", "--integrators", "implicit-euler"},
       {"view", "octagon"},
   };

@@ -63,13 +63,14 @@ void check_int_option(const std::string& option, std::int64_t value, std::int64_
                       const std::string& meaning) {
   if (value < min || value > max) {
     auto text = [](std::int64_t v) { return v == kMaxSteps ? std::string("10^12") : std::to_string(v); };
-    bad_option(option, "must be in [" + text(min) + ", " + text(max) + "]" + (meaning.empty() ? "" : " (" + meaning + ")") +
-                           ", got " + std::to_string(value));
+    bad_option(option, "must be in [" + text(min) + ", " + text(max) + "]" +
+                           (meaning.empty() ? "" : " (" + meaning + ")") + ", got " + std::to_string(value));
   }
 }
 
 std::int64_t duration_steps(const std::string& option, double duration, double h) {
-  if (!(std::isfinite(duration) && duration >= 0)) bad_option(option, "must be a non-negative finite number of seconds");
+  if (!(std::isfinite(duration) && duration >= 0))
+    bad_option(option, "must be a non-negative finite number of seconds");
   const double steps = std::round(duration / h);  // in double first: llround of a huge value wraps
   if (!(steps <= double(kMaxSteps)))
     bad_option(option, measured(duration) + " s at h = " + measured(h) + " s is more than 10^12 steps");
@@ -113,7 +114,8 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
                  "With the repulsion on, sort the particle arrays by grid cell every K steps (0: never); "
                  "outputs keep the ids")
       ->capture_default_str();
-  sub.add_option("--preconditioner", a.preconditioner, "Implicit step: none|jacobi|block-jacobi|amg|auto (auto: block-Jacobi while it needs few "
+  sub.add_option("--preconditioner", a.preconditioner,
+                 "Implicit step: none|jacobi|block-jacobi|amg|auto (auto: block-Jacobi while it needs few "
                  "iterations, algebraic multigrid from the first solve that block-Jacobi does not finish in 40)")
       ->capture_default_str();
   sub.add_option("--newton", a.newton, "Implicit step: linear solves per step (1: linearised; more: Newton)")
@@ -209,7 +211,8 @@ std::string read_input_file(const std::string& path, const std::string& what, do
   const std::uint64_t have = memory_limit_bytes(max_memory_gib);
   const std::string of = max_memory_gib > 0 ? " GiB of --max-memory" : " GiB available";
   struct stat st {};
-  if (::stat(path.c_str(), &st) != 0) throw SceneError(path, "", "cannot read the " + what + ": " + errno_reason(errno));
+  if (::stat(path.c_str(), &st) != 0)
+    throw SceneError(path, "", "cannot read the " + what + ": " + errno_reason(errno));
   if (S_ISDIR(st.st_mode)) throw SceneError(path, "", "is a directory, not a " + what);
   // A pipe, a terminal or a character device (/dev/zero) has no size to check
   // first: it is read up to the limit and refused past it.
@@ -218,9 +221,8 @@ std::string read_input_file(const std::string& path, const std::string& what, do
     throw SceneError(path, "", "not a regular file (nor a pipe): cannot be read as a " + what);
   if (regular && double(st.st_size) * peak_factor > double(have))
     throw SceneError(path, "",
-                     "a " + gib(double(st.st_size), 4) + " GiB " + what + " needs about " +
-                         measured(peak_factor, 2) + " times that to read, more than the " +
-                         gib(double(have), 3) + of);
+                     "a " + gib(double(st.st_size), 4) + " GiB " + what + " needs about " + measured(peak_factor, 2) +
+                         " times that to read, more than the " + gib(double(have), 3) + of);
   const std::uint64_t limit = std::uint64_t(double(have) / peak_factor);
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw SceneError(path, "", "cannot open the " + what + ": " + errno_reason(errno));
@@ -241,8 +243,7 @@ std::string read_input_file(const std::string& path, const std::string& what, do
       throw SceneError(path, "",
                        std::string(regular ? "grew" : "is not a regular file and gave") + " more than " +
                            gib(double(limit), 3) + " GiB without ending; reading it needs about " +
-                           measured(peak_factor, 2) + " times that, more than the " +
-                           gib(double(have), 3) + of);
+                           measured(peak_factor, 2) + " times that, more than the " + gib(double(have), 3) + of);
     }
     text.append(chunk.data(), std::size_t(got));
   }

@@ -291,8 +291,7 @@ void check_ancestors(const std::string& option, const std::filesystem::path& pat
 void check_output_file(const std::string& option, const std::filesystem::path& path, bool parent_must_exist) {
   check_ancestors(option, path, parent_must_exist);
   std::error_code ec;
-  if (std::filesystem::is_directory(path, ec))
-    bad_option(option, path.string() + " is a directory (give a file name)");
+  if (std::filesystem::is_directory(path, ec)) bad_option(option, path.string() + " is a directory (give a file name)");
 }
 
 void check_output_dir(const std::string& option, const std::filesystem::path& dir,

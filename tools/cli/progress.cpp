@@ -17,7 +17,8 @@ namespace {
 // Whether a line is on the terminal now, for the signal handler (one Progress
 // at a time is shown).
 volatile std::sig_atomic_t g_shown = 0;
-struct sigaction g_old_int {}, g_old_term{};
+struct sigaction g_old_int {
+}, g_old_term{};
 
 void write_all(const char* p, std::size_t n) {
   while (n > 0) {

@@ -152,7 +152,7 @@ int scale(const ScaleArgs& a) {
         SimulationOptions opts = engine;
         opts.integrator = integrator;
         opts.threads = t;
-        opts.keep_last_good = false;                             // the state after a blow-up is not used
+        opts.keep_last_good = false;  // the state after a blow-up is not used
         progress.start(a.warmup + a.steps);
         // A mid-run TooManyPairs is a blow-up.
         const TimedRun r = time_steps(std::move(scene), opts, a.warmup, a.steps,

@@ -14,8 +14,8 @@ namespace psys::cli {
 // SceneError naming the argument when it is neither.
 // `preset` sizes a sized preset (--n); it is an error for a file. A file is read
 // by read_input_file, limited by `max_memory_gib` (--max-memory; 0: available).
-Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides,
-                          const PresetOptions& preset = {}, double max_memory_gib = 0.0);
+Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides, const PresetOptions& preset = {},
+                          double max_memory_gib = 0.0);
 
 // "name=value" -> (name, value); throws SceneError("--set", ...) on malformed input.
 std::pair<std::string, double> parse_override(const std::string& text);

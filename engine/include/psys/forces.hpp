@@ -145,7 +145,6 @@ class TooManyPairs : public std::runtime_error {
 // plus 2^24, so that small scenes may cluster freely.
 std::int64_t max_candidate_pairs(Index particles);
 
-
 class ForceSystem {
  public:
   // Holds a reference to the scene; call rebuild_topology() after changing its
@@ -208,8 +207,8 @@ class ForceSystem {
   std::unique_ptr<Scratch> scratch_;
   // Rebuilt by every evaluation with the repulsion on (also by energy()).
   mutable UniformGrid grid_;
-  bool same_positions_ = false;          // inside a SamePositions
-  mutable bool grid_current_ = false;    // grid_ was built inside it
+  bool same_positions_ = false;        // inside a SamePositions
+  mutable bool grid_current_ = false;  // grid_ was built inside it
   Profiler* profiler_ = nullptr;
 };
 

@@ -55,10 +55,10 @@ std::string_view to_string(ImplicitSettings::WarmStart w);  // none, previous, e
 
 // What the last step's linear solves did.
 struct SolveReport {
-  int cg_iterations = 0;         // summed over Newton iterations
-  int newton_iterations = 0;     // linear solves this step
-  double relative_residual = 0;  // the worst final CG residual of the step
-  bool converged = true;         // every solve reached its tolerance
+  int cg_iterations = 0;                                         // summed over Newton iterations
+  int newton_iterations = 0;                                     // linear solves this step
+  double relative_residual = 0;                                  // the worst final CG residual of the step
+  bool converged = true;                                         // every solve reached its tolerance
   Preconditioner preconditioner = Preconditioner::block_jacobi;  // the last solve's (automatic: its choice)
 };
 

@@ -25,28 +25,28 @@
 namespace psys {
 
 enum class Phase : int {
-  // Force evaluation of each kind, then its Jacobian blocks (order of ForceKind):
-  // force_gravity, ..., force_repulsion, jacobian_gravity, ..., jacobian_repulsion.
+// Force evaluation of each kind, then its Jacobian blocks (order of ForceKind):
+// force_gravity, ..., force_repulsion, jacobian_gravity, ..., jacobian_repulsion.
 #define PSYS_FORCE_PHASE(name) force_##name,
   PSYS_FORCE_KINDS(PSYS_FORCE_PHASE)
 #undef PSYS_FORCE_PHASE
 #define PSYS_JACOBIAN_PHASE(name) jacobian_##name,
-  PSYS_FORCE_KINDS(PSYS_JACOBIAN_PHASE)
+      PSYS_FORCE_KINDS(PSYS_JACOBIAN_PHASE)
 #undef PSYS_JACOBIAN_PHASE
-  grid_build,        // the repulsion's uniform grid (counting sort by cell)
-  jacobian_product,  // K v from the blocks, without a matrix (implicit right-hand side)
-  assembly,          // the implicit step's system matrix values
-  preconditioner,    // CG's diagonal preconditioners (inverse diagonal blocks)
-  amg_setup,         // AMG: aggregates and the hierarchy's patterns (after a pattern change)
-  amg_refresh,       // AMG: prolongators, coarse operators, smoother bounds, coarse factor (each solve's matrix)
-  amg_vcycle,        // AMG: the V-cycles applied inside CG
-  cg,                // CG iterations (without the V-cycles)
-  integration,       // the integrator's own work: state updates, right-hand sides, copies
-  collisions,        // impulse collisions
-  check,             // the blow-up check and the copy of the last good state
-  reorder,           // sorting the particle arrays by grid cell
-  energy,            // energy evaluations (for outputs)
-  output,            // writing output files
+          grid_build,  // the repulsion's uniform grid (counting sort by cell)
+  jacobian_product,    // K v from the blocks, without a matrix (implicit right-hand side)
+  assembly,            // the implicit step's system matrix values
+  preconditioner,      // CG's diagonal preconditioners (inverse diagonal blocks)
+  amg_setup,           // AMG: aggregates and the hierarchy's patterns (after a pattern change)
+  amg_refresh,         // AMG: prolongators, coarse operators, smoother bounds, coarse factor (each solve's matrix)
+  amg_vcycle,          // AMG: the V-cycles applied inside CG
+  cg,                  // CG iterations (without the V-cycles)
+  integration,         // the integrator's own work: state updates, right-hand sides, copies
+  collisions,          // impulse collisions
+  check,               // the blow-up check and the copy of the last good state
+  reorder,             // sorting the particle arrays by grid cell
+  energy,              // energy evaluations (for outputs)
+  output,              // writing output files
 };
 inline constexpr int kPhaseCount = int(Phase::output) + 1;
 

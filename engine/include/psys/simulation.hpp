@@ -169,8 +169,8 @@ class Simulation {
   SolverSummary solver_;
   std::vector<Vec2> last_x_, last_v_;
   std::int64_t reorders_ = 0;
-  UniformGrid reorder_grid_;        // scratch of reorder_particles(), kept so that a reorder allocates nothing
-  std::vector<Index> new_to_old_;   // likewise
+  UniformGrid reorder_grid_;       // scratch of reorder_particles(), kept so that a reorder allocates nothing
+  std::vector<Index> new_to_old_;  // likewise
   Profiler* profiler_ = nullptr;
 };
 

@@ -41,7 +41,9 @@ bool acts(const Scene&) { return true; }
 }  // namespace
 
 const detail::ForceKindOps kind = {
-    ForceKind::area, detail::Shape::element, {},
+    ForceKind::area,
+    detail::Shape::element,
+    {},
     {3, false, false, false, count, corners, acts, element_forces, element_blocks, range_energy}};
 
 }  // namespace psys::area

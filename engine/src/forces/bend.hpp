@@ -33,9 +33,9 @@ inline double wrap_angle(double x) {
 
 struct Geometry {
   bool valid = false;
-  double delta = 0.0;       // theta - theta0, wrapped
+  double delta = 0.0;                                                  // theta - theta0, wrapped
   std::array<Vec2, 3> g = {Vec2::Zero(), Vec2::Zero(), Vec2::Zero()};  // dtheta/dx_p, p = i, j, k
-  Mat2 ha = Mat2::Zero(), hb = Mat2::Zero();                            // h(a), h(b)
+  Mat2 ha = Mat2::Zero(), hb = Mat2::Zero();                           // h(a), h(b)
 };
 
 inline Mat2 angle_hessian(const Vec2& a, double a2) {

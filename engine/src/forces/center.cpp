@@ -26,6 +26,7 @@ double range_energy(const detail::ParticleRange& r) {
   return u;
 }
 
-const detail::ForceKindOps kind = {ForceKind::center, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
+const detail::ForceKindOps kind = {
+    ForceKind::center, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
 
 }  // namespace psys::center

@@ -40,7 +40,9 @@ bool acts(const Scene&) { return true; }
 }  // namespace
 
 const detail::ForceKindOps kind = {
-    ForceKind::drag, detail::Shape::element, {},
+    ForceKind::drag,
+    detail::Shape::element,
+    {},
     {1, false, true, true, count, corners, acts, element_forces, element_blocks, range_energy}};
 
 }  // namespace psys::drag

@@ -18,6 +18,7 @@ double range_energy(const detail::ParticleRange& r) {
   return u;
 }
 
-const detail::ForceKindOps kind = {ForceKind::gravity, detail::Shape::per_particle, {add_forces, nullptr, range_energy}};
+const detail::ForceKindOps kind = {
+    ForceKind::gravity, detail::Shape::per_particle, {add_forces, nullptr, range_energy}};
 
 }  // namespace psys::gravity

@@ -39,6 +39,7 @@ double range_energy(const detail::ParticleRange& r) {
   return u;
 }
 
-const detail::ForceKindOps kind = {ForceKind::plane, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
+const detail::ForceKindOps kind = {
+    ForceKind::plane, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
 
 }  // namespace psys::plane

@@ -38,7 +38,9 @@ bool acts(const Scene&) { return true; }
 }  // namespace
 
 const detail::ForceKindOps kind = {
-    ForceKind::spring, detail::Shape::element, {},
+    ForceKind::spring,
+    detail::Shape::element,
+    {},
     {2, true, true, false, count, corners, acts, element_forces, element_blocks, range_energy}};
 
 }  // namespace psys::spring

@@ -42,10 +42,10 @@ struct ParticleOps {
 };
 
 struct ElementOps {
-  int arity;             // particles per element
-  bool two_body;         // one slot and one block per element: f_j = -f_i, K_jj = K_ii, K_ij = K_ji = -K_ii
-  bool damping_blocks;   // the elements have D blocks
-  bool serial;           // evaluated and gathered serially after the pairs, in index order
+  int arity;            // particles per element
+  bool two_body;        // one slot and one block per element: f_j = -f_i, K_jj = K_ii, K_ij = K_ji = -K_ii
+  bool damping_blocks;  // the elements have D blocks
+  bool serial;          // evaluated and gathered serially after the pairs, in index order
   Index (*count)(const Scene&);
   // arity particle indices per element, contiguous.
   const Index* (*corners)(const Scene&);
@@ -65,8 +65,8 @@ struct ElementOps {
 
 struct PairOps {
   void (*add_forces)(const Execution&, const Scene&, const UniformGrid&, std::vector<Vec2>& sorted_f, Vec2* f);
-  void (*blocks)(const Execution&, const Scene&, const ForceState&, const UniformGrid&, JacobianMode,
-                 JacobianBlocks&, PairScratch&);
+  void (*blocks)(const Execution&, const Scene&, const ForceState&, const UniformGrid&, JacobianMode, JacobianBlocks&,
+                 PairScratch&);
   double (*energy)(const Scene&, const UniformGrid&, Index begin, Index end);
 };
 

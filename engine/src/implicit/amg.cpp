@@ -250,7 +250,8 @@ void Amg::setup(const SystemMatrix& A) {
     for (Index a = 0; a < na; ++a) C.diag_slot[a] = C.A.slot(a, a);
     F.ac_mirror.assign(C.A.col.size(), -1);
     for (Index a = 0; a < na; ++a)
-      for (Index k = C.A.start[a]; k < C.A.start[a + 1] && C.A.col[k] < a; ++k) F.ac_mirror[k] = C.A.slot(C.A.col[k], a);
+      for (Index k = C.A.start[a]; k < C.A.start[a + 1] && C.A.col[k] < a; ++k)
+        F.ac_mirror[k] = C.A.slot(C.A.col[k], a);
   }
   for (Level& L : levels_) {
     const std::size_t n = std::size_t(L.n);
@@ -333,7 +334,8 @@ void Amg::refresh(const Execution& ex) {
     // halves the work, and makes it exactly symmetric).
     for_ranges(ex, std::size_t(Ac.rows), [&](std::size_t b, std::size_t e) {
       for (Index a = Index(b); a < Index(e); ++a)
-        for (Index k = Ac.start[a]; k < Ac.start[a + 1] && Ac.col[k] < a; ++k) Ac.val[k] = Ac.val[L.ac_mirror[k]].transpose();
+        for (Index k = Ac.start[a]; k < Ac.start[a + 1] && Ac.col[k] < a; ++k)
+          Ac.val[k] = Ac.val[L.ac_mirror[k]].transpose();
     });
   }
 
@@ -460,7 +462,8 @@ double Amg::estimate_lambda(const Execution& ex, std::size_t l) {
   for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) {  // a fixed, rough vector: every mode present
       const std::uint32_t hx = std::uint32_t(i) * 2654435761u, hy = (std::uint32_t(i) ^ 0x5bd1e995u) * 2246822519u;
-      (*v)[i] = locked(l, Index(i)) ? Vec2::Zero() : Vec2(double(hx >> 8) * 0x1p-23 - 1.0, double(hy >> 8) * 0x1p-23 - 1.0);
+      (*v)[i] =
+          locked(l, Index(i)) ? Vec2::Zero() : Vec2(double(hx >> 8) * 0x1p-23 - 1.0, double(hy >> 8) * 0x1p-23 - 1.0);
     }
   });
   double lambda = 0.0;

@@ -100,7 +100,7 @@ class Amg {
  private:
   struct Level {
     Index n = 0;
-    BlockRows A;                  // levels >= 1; level 0 is the SystemMatrix
+    BlockRows A;                   // levels >= 1; level 0 is the SystemMatrix
     std::vector<Index> diag_slot;  // levels >= 1: slot of (i, i) in A
     std::vector<Mat2> inv_diag;    // D^-1 (0 at locked particles)
     double lambda = 1.0;           // the smoother's: a certain bound of the spectrum of D^-1 A

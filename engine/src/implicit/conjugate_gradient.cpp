@@ -32,9 +32,8 @@ std::string_view to_string(Preconditioner p) {
 ConjugateGradient::ConjugateGradient() = default;
 ConjugateGradient::~ConjugateGradient() = default;
 
-CgStats ConjugateGradient::solve(const Execution& ex, const SystemMatrix& A, Preconditioner pc,
-                                 std::span<const Vec2> b, std::span<Vec2> x, double tolerance, int max_iterations,
-                                 Profiler* profiler) {
+CgStats ConjugateGradient::solve(const Execution& ex, const SystemMatrix& A, Preconditioner pc, std::span<const Vec2> b,
+                                 std::span<Vec2> x, double tolerance, int max_iterations, Profiler* profiler) {
   const std::size_t n = std::size_t(A.rows());
   inv_diag_.resize(n);
   {
@@ -60,9 +59,8 @@ CgStats ConjugateGradient::solve(const Execution& ex, const SystemMatrix& A, Pre
   return st;
 }
 
-CgStats ConjugateGradient::solve(const Execution& ex, const SystemMatrix& A, detail::Amg& amg,
-                                 std::span<const Vec2> b, std::span<Vec2> x, double tolerance, int max_iterations,
-                                 Profiler* profiler) {
+CgStats ConjugateGradient::solve(const Execution& ex, const SystemMatrix& A, detail::Amg& amg, std::span<const Vec2> b,
+                                 std::span<Vec2> x, double tolerance, int max_iterations, Profiler* profiler) {
   CgStats st = iterate(ex, A, b, x, tolerance, max_iterations, profiler, [&](const Execution& cx) {
     const PhaseScope timed(profiler, Phase::amg_vcycle);
     amg.apply(cx, r_, z_);
