@@ -1,3 +1,4 @@
+#include "assert.hpp"
 #include "forces/table.hpp"
 #include "incidence.hpp"
 #include "parallel.hpp"
@@ -120,12 +121,16 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f) { forces(s, f, 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
   const Scene& sc = scene_;
   Scratch& w = *scratch_;
+  const std::size_t n = sc.particles.x.size();
+  PSYS_ASSERT(s.x.size() == n && s.v.size() == n && f.size() == n, "forces(): x, v and f hold one entry per particle");
   const ForceKindOps* pairs = pair_kind(sc, mask);
   if (pairs) build_grid(s);
 
   // Stage 1: element forces into their own slots.
   for_element_kinds(sc, mask, false, [&](const ForceKindOps& k) {
     const PhaseScope timed(profiler_, force_phase(k.kind));
+    PSYS_ASSERT(w.slots[int(k.kind)].size() == std::size_t(k.element.count(sc)) * k.element.slots_per_element(),
+                "forces(): an element array changed without rebuild_topology()");
     Vec2* slot = w.slots[int(k.kind)].data();
     detail::for_ranges(exec_, std::size_t(k.element.count(sc)),
                        [&](std::size_t b, std::size_t e) { k.element.forces(sc, s, Index(b), Index(e), slot); });
@@ -187,6 +192,7 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, JacobianMo
 void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask, JacobianMode mode) {
   const Scene& sc = scene_;
   const std::size_t n = sc.particles.x.size();
+  PSYS_ASSERT(s.x.size() == n && s.v.size() == n, "jacobians(): x and v hold one entry per particle");
   out.particle_K.resize(n);
   out.particle_D.resize(n);
   {
@@ -240,6 +246,8 @@ void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2
   Scratch& w = *scratch_;
   const bool K = part == Part::K;
   const auto& pd = K ? J.particle_K : J.particle_D;
+  PSYS_ASSERT(pd.size() == sc.particles.x.size() && v.size() == pd.size() && y.size() == pd.size(),
+              "apply(): blocks, v and y are for this scene's particles");
   const auto blocks_of = [&](const ForceKindOps& k) -> const std::vector<Mat2>& {
     return K ? J.of(k.kind).K : J.of(k.kind).D;
   };

@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <atomic>
 
+#include "assert.hpp"
 #include "forces/table.hpp"
 #include "incidence.hpp"
 #include "parallel.hpp"
@@ -148,6 +149,9 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
   if (stale) rebuild_pattern();
   const auto& P = scene_.particles;
   const Index n = P.size();
+  PSYS_ASSERT(J.particle_K.size() == std::size_t(n) && J.particle_D.size() == std::size_t(n) &&
+                  J.pair_start.size() == std::size_t(n) + 1,
+              "assemble(): the Jacobian blocks are for this scene's particles");
   const double h2 = h * h;
   const ElementSlots& w = *slots_;
   pairs_.rows = n;
