@@ -333,6 +333,7 @@ TEST(ForceKinds, TheTableIsInKindOrder) {
     if (kinds[std::size_t(k)]->shape == psys::detail::Shape::element) {
       const auto& el = kinds[std::size_t(k)]->element;
       EXPECT_TRUE(el.count && el.corners && el.acts && el.forces && el.blocks);
+      EXPECT_TRUE(!el.two_body || el.arity == 2) << "a two-body kind has two particles";
     }
   }
 }

@@ -106,12 +106,8 @@ void ForceSystem::rebuild_topology() {
     const auto& el = k->element;
     const Index count = el.count(scene_);
     const int kind = int(k->kind);
-    if (el.two_body) {
-      // Two-body incidence entries are 2 e + side; slot e serves both sides.
-      scratch_->incidence[kind].build(n, el.corners(scene_), count, 2);
-    } else {
-      scratch_->incidence[kind].build(n, el.corners(scene_), count, el.arity);
-    }
+    // Entries are arity e + corner (two-body: 2 e + side, slot e serving both sides).
+    scratch_->incidence[kind].build(n, el.corners(scene_), count, el.arity);
     scratch_->slots[kind].resize(std::size_t(count) * std::size_t(el.slots_per_element()));
   }
 }

@@ -49,7 +49,7 @@ inline Geometry geometry(const Vec2& xi, const Vec2& xj, const Vec2& xk, double 
   const double a2 = a.squaredNorm(), b2 = b.squaredNorm();
   if (a2 < kMinArm2 || b2 < kMinArm2) return G;
   G.valid = true;
-  G.delta = wrap_angle(std::atan2(a.x() * b.y() - a.y() * b.x(), a.dot(b)) - theta0);
+  G.delta = wrap_angle(bend_angle(xi, xj, xk) - theta0);
   G.g[0] = -Vec2(-a.y(), a.x()) / a2;
   G.g[2] = Vec2(-b.y(), b.x()) / b2;
   G.g[1] = -(G.g[0] + G.g[2]);

@@ -43,7 +43,7 @@ struct ParticleOps {
 
 struct ElementOps {
   int arity;            // particles per element
-  bool two_body;        // one slot and one block per element: f_j = -f_i, K_jj = K_ii, K_ij = K_ji = -K_ii
+  bool two_body;        // arity 2, one slot and one block per element: f_j = -f_i, K_jj = K_ii, K_ij = K_ji = -K_ii
   bool damping_blocks;  // the elements have D blocks
   bool serial;          // evaluated and gathered serially after the pairs, in index order
   Index (*count)(const Scene&);

@@ -74,7 +74,7 @@ void SystemMatrix::rebuild_pattern() {
     }
     pattern_kinds_ = pattern_kinds_.with(k->kind);
     const auto& el = k->element;
-    w.incidence[kind].build(n, el.corners(scene_), el.count(scene_), el.two_body ? 2 : el.arity);
+    w.incidence[kind].build(n, el.corners(scene_), el.count(scene_), el.arity);
   }
 
   // Row i's columns: itself and every other particle of the elements it belongs to.
@@ -89,7 +89,7 @@ void SystemMatrix::rebuild_pattern() {
       const auto& el = k->element;
       const detail::Incidence& inc = w.incidence[int(k->kind)];
       const Index* c = el.corners(scene_);
-      const int a = el.two_body ? 2 : el.arity;
+      const int a = el.arity;
       for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
         const Index e = inc.entry[q] / a;
         for (int b = 0; b < a; ++b) cols.push_back(c[a * e + b]);
@@ -142,7 +142,7 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
     if (k->shape != Shape::element) continue;
     const auto& el = k->element;
     const bool held = pattern_kinds_.has(k->kind);
-    const std::size_t corners = std::size_t(el.count(scene_)) * std::size_t(el.two_body ? 2 : el.arity);
+    const std::size_t corners = std::size_t(el.count(scene_)) * std::size_t(el.arity);
     if ((!J.of(k->kind).K.empty() && !held) || (held && slots_->incidence[int(k->kind)].entry.size() != corners))
       stale = true;
   }
