@@ -77,6 +77,11 @@ void Scene::add_triangle(Index i, Index j, Index k) {
   triangles.stiffness.push_back(params.area_stiffness);
 }
 
+double wrap_angle(double x) {
+  x = std::remainder(x, 2.0 * std::numbers::pi);  // [-pi, pi]
+  return x == -std::numbers::pi ? std::numbers::pi : x;
+}
+
 double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk) {
   const Vec2 a = xi - xj, b = xk - xj;
   const double theta = std::atan2(a.x() * b.y() - a.y() * b.x(), a.dot(b));

@@ -223,7 +223,7 @@ void bends(const Canvas& cv, Frame& f) {
     if (B.stiffness[e] == 0.0 && B.damping[e] == 0.0) continue;
     const auto& c = B.ijk[e];
     const Vec2 xi = P.x[c[0]], xj = P.x[c[1]], xk = P.x[c[2]];
-    const double delta = std::remainder(bend_angle(xi, xj, xk) - B.rest_angle[e], 2.0 * std::numbers::pi);
+    const double delta = wrap_angle(bend_angle(xi, xj, xk) - B.rest_angle[e]);
     const Px a = cv.px(0.5 * (xi + xj)), b = cv.px(0.5 * (xk + xj));
     if (!std::isfinite(a.x + a.y + b.x + b.y + delta)) continue;
     set_colour(cr, mix(kBackground, kStretched, std::min(1.0, 0.25 + std::abs(delta) / kFull)));

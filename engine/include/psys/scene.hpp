@@ -166,6 +166,8 @@ struct Scene {
 double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2);
 // The signed angle from x_i - x_j to x_k - x_j, in (-pi, pi] (0 if either is zero).
 double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk);
+// x wrapped into (-pi, pi]: a bend's angle from its rest angle.
+double wrap_angle(double x);
 
 // Reorders the particle arrays so that new index k holds old particle
 // new_to_old[k] (a permutation), and renumbers everything that refers to particles

@@ -24,12 +24,7 @@ namespace psys::bend {
 // force (only reachable when a particle sits exactly on the hinge).
 inline constexpr double kMinArm2 = 1e-300;
 
-// x wrapped into (-pi, pi].
-inline double wrap_angle(double x) {
-  constexpr double pi = std::numbers::pi, two_pi = 2.0 * std::numbers::pi;
-  x = std::remainder(x, two_pi);  // [-pi, pi]
-  return x == -pi ? pi : x;
-}
+using psys::wrap_angle;
 
 struct Geometry {
   bool valid = false;
