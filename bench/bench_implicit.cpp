@@ -251,7 +251,7 @@ class PsysStepper {
   PsysStepper(const Scene& s, const std::vector<Vec2>& dv, std::unique_ptr<LinearSolver> solver)
       : scene_(s),
         fs_(scene_),
-        A_(scene_),
+        A_(fs_),
         solver_(std::move(solver)),
         dv_(dv.empty() ? std::vector<Vec2>(s.particles.x.size(), Vec2::Zero()) : dv) {
     b_.resize(scene_.particles.x.size());
@@ -531,7 +531,7 @@ void set_eigen_threads(int threads) {
 
 // A scene's matrix and blocks at the prepared state, for the component benchmarks.
 struct PsysSystem {
-  PsysSystem(Index n, double h) : scene(prepared(n, h).scene), fs(scene), A(scene) {
+  PsysSystem(Index n, double h) : scene(prepared(n, h).scene), fs(scene), A(fs) {
     linearise(lin, fs, scene, 0.0, nullptr);
     b.resize(scene.particles.x.size());
     for (std::size_t i = 0; i < b.size(); ++i) b[i] = lin.rhs(scene, scene.params.time_step, i);

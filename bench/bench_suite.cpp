@@ -14,7 +14,8 @@
 //
 // items_per_second counts particles (particle-steps for the steps). Counters:
 // bytes_per_second (per-particle kinds: an estimate of the bytes streamed, to set
-// against the triad's), springs_per_second, triangles_per_second, pairs (repulsion
+// against the triad's), elements and elements_per_second (element kinds: springs,
+// triangles, bends; drag springs: the count only), pairs (repulsion
 // pairs closer than R) and pairs_per_second, contacts (fraction of the particles
 // touching a plane), restarts (blow-ups started over), cg_iterations (per implicit
 // step), cpu_util (process CPU seconds per wall second in the timed loop: ~2 when
@@ -39,19 +40,23 @@
 #include <oneapi/tbb/parallel_for.h>
 #include <oneapi/tbb/partitioner.h>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <map>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 #include <thread>
 #include <utility>
 #include <vector>
 
+#include "forces/table.hpp"
 #include "psys/forces.hpp"
 #include "psys/presets.hpp"
+#include "psys/scene_fields.hpp"
 #include "psys/simulation.hpp"
 
 namespace {
@@ -117,7 +122,7 @@ double jitter(std::uint64_t k) {
   return 2.0 * double(z >> 11) * 0x1.0p-53 - 1.0;
 }
 
-enum class Variant { initial, landed, center, drag };
+enum class Variant { initial, landed, center, drag, bends };
 
 // initial: make_jelly(n) as the preset builds it (the steps start from it).
 // landed: the force benchmarks' jelly, resting on the floor: moved down so that its
@@ -129,10 +134,28 @@ enum class Variant { initial, landed, center, drag };
 // center: landed with toggles.external = center.
 // drag: landed with one drag spring per 1000 particles (at least 1), evenly spread,
 //   each pulled along a straight path (the target moves 0.1 m in x and y over 1 s).
+// bends: landed with a bending spring at every particle that has two springs, over
+//   its first two (at rest before the jitter, so off it after), k_b 0.05, k_d 0.001.
 Scene build_jelly(Variant variant, Index n) {
   Scene s = make_jelly(n);
   if (variant == Variant::initial) return s;
   auto& p = s.particles;
+  if (variant == Variant::bends) {
+    s.params.bending_stiffness = 0.05;
+    s.params.bending_damping = 0.001;
+    std::vector<std::array<Index, 2>> first(std::size_t(p.size()), {-1, -1});  // a particle's first two partners
+    const auto partner = [&](Index a, Index b) {
+      auto& f = first[std::size_t(a)];
+      if (f[0] < 0)
+        f[0] = b;
+      else if (f[1] < 0)
+        f[1] = b;
+    };
+    for (const auto& [i, j] : s.springs.ij) partner(i, j), partner(j, i);
+    for (Index j = 0; j < p.size(); ++j)
+      if (first[std::size_t(j)][1] >= 0)
+        fields::add_element(s, fields::array<Bends>(), first[std::size_t(j)][0], j, first[std::size_t(j)][1]);
+  }
   const double r = p.radius[0], a = 2.0 * r;  // the preset's radius is half the spacing
   const double lowest = std::min_element(p.x.begin(), p.x.end(), [](auto& u, auto& w) { return u.y() < w.y(); })->y();
   const double down = (-1.0 + 0.5 * r) - lowest;  // the floor is y = -1
@@ -171,14 +194,18 @@ const Scene& gas(Index n) {
 
 ForceState state_of(const Scene& s) { return ForceState{kEvalTime, s.particles.x, s.particles.v}; }
 
-// The scene each force kind is benchmarked on.
+// The scene each force kind is benchmarked on: the first of these in which it acts
+// (active_forces) and, for an element kind, has elements, so that a new kind needs
+// no line here, only a scene that has it.
+bool exercises(const Scene& s, ForceKind kind) {
+  const detail::ForceKindOps& k = detail::ops(kind);
+  return active_forces(s).has(kind) && (k.shape != detail::Shape::element || k.element.count(s) > 0);
+}
 const Scene& force_scene(ForceKind kind, Index n) {
-  switch (kind) {
-    case ForceKind::center: return jelly(Variant::center, n);
-    case ForceKind::drag: return jelly(Variant::drag, n);
-    case ForceKind::repulsion: return gas(n);
-    default: return jelly(Variant::landed, n);
-  }
+  for (const Variant v : {Variant::landed, Variant::center, Variant::drag, Variant::bends})
+    if (exercises(jelly(v, n), kind)) return jelly(v, n);
+  if (exercises(gas(n), kind)) return gas(n);
+  throw std::logic_error("bench: no scene in which " + std::string(to_string(kind)) + " acts");
 }
 
 // Repulsion pairs closer than R in gas(n), from the pair list of one Jacobian
@@ -211,44 +238,46 @@ double contact_fraction(const Scene& s) {
 
 // Bytes of particle arrays one evaluation streams per particle, each array counted
 // once per pass and without write-allocate (as the triad's 24 B per element).
-// forces(): the gather pass writes f (16) and, for a per-particle kind, reads
-// locked (1) and: gravity mass (8); center x (16); damping v (16); plane x (16) and
-// radius (8) (the box's four planes stay in L1). drag: f only: its few springs are
-// noise beside the per-particle pass. jacobians() adds a pass writing the diagonal
-// blocks particle_K and particle_D (64), reading locked (1) for the kinds that have
-// blocks, plus x and radius (24) for planes. Below the last-level cache these are
-// cache bytes, and a fraction of the (DRAM) triad above 1 is no surprise.
+// forces(): the gather pass writes f (16) and, for a per-particle kind, reads locked
+// (1) and what its row says it reads (ParticleOps::bytes_read: gravity the mass,
+// center x, damping v, planes x and radius; the box's four planes stay in L1).
+// jacobians() adds a pass writing the diagonal blocks particle_K and particle_D (64),
+// reading locked (1) and ParticleOps::block_bytes_read. A serial element kind (drag
+// springs): f only, its few elements are noise beside the per-particle pass. Below
+// the last-level cache these are cache bytes, and a fraction of the (DRAM) triad
+// above 1 is no surprise. 0: other element kinds and pairs, counted per element.
 int bytes_per_particle(ForceKind kind, bool jacobians) {
+  const detail::ForceKindOps& k = detail::ops(kind);
   int forces = 16, blocks = 64;
-  switch (kind) {
-    case ForceKind::gravity: forces += 1 + 8; break;
-    case ForceKind::center: forces += 1 + 16, blocks += 1; break;
-    case ForceKind::damping: forces += 1 + 16, blocks += 1; break;
-    case ForceKind::plane: forces += 1 + 16 + 8, blocks += 1 + 16 + 8; break;
-    case ForceKind::drag: break;
-    default: return 0;  // element kinds: counted per element instead
+  if (k.shape == detail::Shape::per_particle) {
+    forces += 1 + k.particle.bytes_read;
+    if (k.particle.add_blocks) blocks += 1 + k.particle.block_bytes_read;
+  } else if (k.shape != detail::Shape::element || !k.element.serial) {
+    return 0;
   }
   return jacobians ? forces + blocks : forces;
 }
 
+// Counters by the kind's shape: elements (count, and per second unless serial) for
+// element kinds, pairs closer than R for pairs, and for a per-particle kind the
+// fraction of particles touching a plane, in a scene with planes.
 void force_counters(benchmark::State& state, ForceKind kind, const Scene& s, bool jacobians) {
   const Index n = s.particles.size();
   state.SetItemsProcessed(std::int64_t(state.iterations()) * n);
   if (const int b = bytes_per_particle(kind, jacobians))
     state.SetBytesProcessed(std::int64_t(state.iterations()) * std::int64_t(b) * n);
   const auto rate = benchmark::Counter::kIsIterationInvariantRate;
-  switch (kind) {
-    case ForceKind::plane: state.counters["contacts"] = contact_fraction(s); break;
-    case ForceKind::spring: state.counters["springs_per_second"] = benchmark::Counter(s.springs.size(), rate); break;
-    case ForceKind::area: state.counters["triangles_per_second"] = benchmark::Counter(s.triangles.size(), rate); break;
-    case ForceKind::drag: state.counters["drag_springs"] = double(s.drags.size()); break;
-    case ForceKind::repulsion: {
-      const double pairs = double(gas_pairs(n));
-      state.counters["pairs"] = pairs;
-      state.counters["pairs_per_second"] = benchmark::Counter(pairs, rate);
-      break;
-    }
-    default: break;
+  const detail::ForceKindOps& k = detail::ops(kind);
+  if (k.shape == detail::Shape::per_particle && s.planes.size() > 0) state.counters["contacts"] = contact_fraction(s);
+  if (k.shape == detail::Shape::element) {
+    const double elements = double(k.element.count(s));
+    state.counters["elements"] = elements;
+    if (!k.element.serial) state.counters["elements_per_second"] = benchmark::Counter(elements, rate);
+  }
+  if (k.shape == detail::Shape::pairs) {
+    const double pairs = double(gas_pairs(n));
+    state.counters["pairs"] = pairs;
+    state.counters["pairs_per_second"] = benchmark::Counter(pairs, rate);
   }
 }
 
@@ -280,8 +309,8 @@ void BM_Force(benchmark::State& state, ForceKind kind, Index n, int threads) {
   state.counters["cpu_util"] = cpu.utilisation();
 }
 
-// Gravity is not benchmarked here: it has no Jacobian, so jacobians() would only
-// zero the diagonal blocks.
+// A kind without a Jacobian (gravity) is not benchmarked here: jacobians() would
+// only zero the diagonal blocks.
 void BM_ForceJacobian(benchmark::State& state, ForceKind kind, Index n, int threads) {
   const Scene& s = force_scene(kind, n);
   ForceSystem fs(s);
@@ -526,7 +555,8 @@ void register_all() {
         "BM_Force/" + std::string(to_string(k)), [k](benchmark::State& s, Index n, int t) { BM_Force(s, k, n, t); },
         kAny);
   for (const ForceKind k : kAllForceKinds) {
-    if (k == ForceKind::gravity) continue;  // no Jacobian
+    const detail::ForceKindOps& row = detail::ops(k);
+    if (row.shape == detail::Shape::per_particle && !row.particle.add_blocks) continue;  // no Jacobian (gravity)
     sized(
         "BM_ForceJacobian/" + std::string(to_string(k)),
         [k](benchmark::State& s, Index n, int t) { BM_ForceJacobian(s, k, n, t); }, kAny);

@@ -1,14 +1,7 @@
+# One file per force kind (forces/table.hpp): a new kind's file is picked up here.
+file(GLOB psys_force_kind_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/forces/*.cpp)
 add_library(psys_engine
-  src/forces/gravity.cpp
-  src/forces/center.cpp
-  src/forces/damping.cpp
-  src/forces/plane.cpp
-  src/forces/spring.cpp
-  src/forces/drag.cpp
-  src/forces/area.cpp
-  src/forces/bend.cpp
-  src/forces/table.cpp
-  src/forces/repulsion.cpp
+  ${psys_force_kind_sources}
   src/grid.cpp
   src/force_system.cpp
   src/jacobian.cpp

@@ -49,7 +49,7 @@ std::unique_ptr<System> assemble(std::string name, Scene scene, double h, const 
   s->fs->apply(s->J, ForceSystem::Part::K, p.v, Kv);
   s->b.resize(p.x.size());
   for (std::size_t i = 0; i < f.size(); ++i) s->b[i] = p.locked[i] ? Vec2::Zero() : Vec2(h * (f[i] + h * Kv[i]));
-  s->A = std::make_unique<SystemMatrix>(s->scene);
+  s->A = std::make_unique<SystemMatrix>(*s->fs);
   s->A->assemble(ex, s->J, h);
   return s;
 }

@@ -19,6 +19,7 @@
 #include "psys/integrator.hpp"
 #include "psys/presets.hpp"
 #include "psys/scene.hpp"
+#include "psys/scene_fields.hpp"
 #include "psys/simulation.hpp"
 
 namespace {
@@ -204,7 +205,7 @@ psys::Scene bent_rope(int n, double kb, double kd) {
   s.params.bending_stiffness = kb;
   s.params.bending_damping = kd;
   for (Index i = 0; i + 2 < n; ++i) {
-    s.add_bend(i, i + 1, i + 2);
+    psys::fields::add_element(s, psys::fields::array<psys::Bends>(), i, i + 1, i + 2);
     s.bends.rest_angle.back() = pi;  // straight at rest
   }
   return s;
@@ -235,7 +236,7 @@ TEST(BendForceSystem, ParallelEqualsSerialBitForBit) {
 TEST(BendForceSystem, MatrixAndProductsMatchTheDenseBlocks) {
   psys::Scene s = bent_rope(12, 0.0, 0.0);
   psys::ForceSystem fs(s);
-  psys::SystemMatrix A(s);
+  psys::SystemMatrix A(fs);
   const auto version_without = A.pattern_version();
   EXPECT_FALSE(psys::active_forces(s).has(psys::ForceKind::bend));  // all at zero: off
   for (Index b = 0; b < s.bends.size(); ++b) {

@@ -36,6 +36,7 @@
 #include "forces/repulsion.hpp"
 #include "psys/forces.hpp"
 #include "psys/scene.hpp"
+#include "psys/scene_fields.hpp"
 
 namespace {
 
@@ -157,7 +158,7 @@ Scene random_scene(std::mt19937& g, int drags, Coverage* cov = nullptr) {
     if (i == j || j == l || i == l) continue;
     const auto& x = s.particles.x;
     if ((x[i] - x[j]).norm() < 0.05 || (x[l] - x[j]).norm() < 0.05) continue;
-    s.add_bend(i, j, l);
+    psys::fields::add_element(s, psys::fields::array<psys::Bends>(), i, j, l);
     s.bends.rest_angle.back() = psys::bend::wrap_angle(s.bends.rest_angle.back() + uni(g, -2.5, 2.5));
     s.bends.stiffness.back() = log_uni(g, 0.05, 20.0);
     s.bends.damping.back() = log_uni(g, 0.01, 1.0);

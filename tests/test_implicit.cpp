@@ -375,7 +375,7 @@ TEST(ImplicitSystemMatrix, AssembledMatrixEqualsDenseReference) {
       JacobianBlocks J;
       fs.jacobians(ForceState{rs.t, rs.x, rs.v}, J, JacobianMode::solver);
       ASSERT_FALSE(J.pair_ij.empty());
-      SystemMatrix A(sc);
+      SystemMatrix A(fs);
       A.assemble(Execution{}, J, h);
       const Eigen::MatrixXd ref = reference_system(sc, J, h);
       const Eigen::MatrixXd got = A.to_dense();
@@ -390,7 +390,7 @@ TEST(ImplicitSystemMatrix, AssembledMatrixEqualsDenseReference) {
       EXPECT_GT(es.eigenvalues().minCoeff(), 0.0);
 
       // The same with the parallel row gather.
-      SystemMatrix B(sc);
+      SystemMatrix B(fs);
       B.assemble(Execution::always_parallel(), J, h);
       EXPECT_EQ(B.to_dense(), got);
 
@@ -420,7 +420,7 @@ TEST(ImplicitSystemMatrix, FixedPatternStaysWhilePairsChange) {
   const RandomScene rs = random_scene(300, false);
   const Scene& sc = rs.scene;
   ForceSystem fs(sc);
-  SystemMatrix A(sc);
+  SystemMatrix A(fs);
   const std::vector<Index> row_start0 = A.fixed().row_start, col0 = A.fixed().col;
   JacobianBlocks J1, J2;
   fs.jacobians(ForceState{rs.t, rs.x, rs.v}, J1, JacobianMode::solver);
@@ -479,7 +479,7 @@ Assembled assemble_system(const LinearSystem& ls) {
   r.b.resize(ls.x.size());
   for (std::size_t i = 0; i < f.size(); ++i)
     r.b[i] = ls.scene.particles.locked[i] ? Vec2::Zero() : Vec2(ls.h * (f[i] + ls.h * Kv[i]));
-  r.A = std::make_unique<SystemMatrix>(ls.scene);
+  r.A = std::make_unique<SystemMatrix>(*r.fs);
   r.A->assemble(Execution{}, r.J, ls.h);
   return r;
 }

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "psys/checkpoint.hpp"
+#include "psys/forces.hpp"
 #include "psys/presets.hpp"
 #include "psys/scene_fields.hpp"
 #include "psys/scene_io.hpp"
@@ -41,7 +42,8 @@ Scene full_scene() {
   s.springs.rest[1] = 0.123, s.springs.stiffness[2] = 77.0, s.springs.damping[0] = 0.5;
   s.add_triangle(0, 1, 2), s.add_triangle(2, 3, 0);
   s.triangles.rest_area[0] = 0.011, s.triangles.stiffness[1] = 4321.0;
-  s.add_bend(0, 1, 2), s.add_bend(1, 2, 3), s.add_bend(3, 0, 4);
+  for (const auto [i, j, k] : {std::array<Index, 3>{0, 1, 2}, {1, 2, 3}, {3, 0, 4}})
+    fields::add_element(s, fields::array<Bends>(), i, j, k);
   s.bends.rest_angle[1] = 1.25, s.bends.stiffness[0] = 0.5, s.bends.damping[2] = 0.25;
   s.planes.add(0, 1, 1), s.planes.add(-2, 1, 3);
   s.drags.particle = {1, 3};
@@ -90,6 +92,64 @@ TEST(SceneFields, EveryMemberIsDeclaredOnceWithDistinctKeys) {
     });
   });
   EXPECT_EQ(arrays, 6);
+}
+
+// Every parameter (PSYS_PARAMETERS) names its group, a force kind or one of the
+// few others, unique names; an editable one's slider holds its default and only
+// valid values; every per-element default parameter belongs to its array's kind.
+TEST(SceneFields, EveryParameterIsDeclaredWithAGroupAndAValidSlider) {
+  std::set<std::string_view> groups = {"step", "scene", "collisions", "implicit"};
+  for (const ForceKind k : kAllForceKinds) groups.insert(to_string(k));
+  std::set<std::string_view> names;
+  const Parameters defaults;
+  int editable = 0;
+  for (const ParameterInfo& p : parameter_table()) {
+    EXPECT_TRUE(names.insert(p.name).second) << p.name;
+    EXPECT_TRUE(groups.count(p.group)) << p.name << ": group " << p.group;
+    EXPECT_FALSE(p.unit.empty()) << p.name;
+    EXPECT_FALSE(p.meaning.empty()) << p.name;
+    if (p.slider_max == 0.0) continue;
+    ++editable;
+    EXPECT_LT(p.slider_min, p.slider_max) << p.name;
+    EXPECT_NO_THROW(check_parameter(p, p.slider_min, "t", std::string(p.name))) << p.name;
+    EXPECT_NO_THROW(check_parameter(p, p.slider_max, "t", std::string(p.name))) << p.name;
+    const double d = defaults.*(p.member);
+    EXPECT_TRUE(d >= p.slider_min && d <= p.slider_max) << p.name << " default " << d;
+  }
+  EXPECT_GE(editable, 15);  // everything the viewer's panel had, and the bends'
+  // A per-element field that defaults to a parameter: that parameter's group is a
+  // force kind (springs' stiffness is the spring kind's), except the particles'.
+  fields::for_each_array([&](const auto& d) {
+    fields::for_each_field(d, [&](const auto& f) {
+      if (f.fallback != fields::Default::parameter) return;
+      for (const ParameterInfo& p : parameter_table())
+        if (p.member == f.parameter)
+          EXPECT_TRUE(d.name == "particles" ? p.group == "scene" : p.group != "scene")
+              << d.name << "." << f.name << ": " << p.name << " in " << p.group;
+    });
+  });
+}
+
+// add_element builds what a file leaving every optional field out means: a scene
+// whose bends and springs are added in code equals the same scene read back from a
+// file that gives only their particles.
+TEST(SceneFields, AddElementEqualsAFileThatGivesOnlyTheParticles) {
+  Scene s = full_scene();
+  const std::size_t k = fields::add_element(s, fields::array<Bends>(), 4, 0, 1);
+  EXPECT_EQ(s.bends.ijk[k], (std::array<Index, 3>{4, 0, 1}));
+  EXPECT_EQ(s.bends.stiffness[k], s.params.bending_stiffness);
+  EXPECT_EQ(s.bends.damping[k], s.params.bending_damping);
+  EXPECT_EQ(s.bends.rest_angle[k], bend_angle(s.particles.x[4], s.particles.x[0], s.particles.x[1]));
+  const std::size_t q = fields::add_element(s, fields::array<Springs>(), 4, 2);
+  EXPECT_EQ(s.springs.rest[q], (s.particles.x[4] - s.particles.x[2]).norm());
+  EXPECT_EQ(s.springs.stiffness[q], s.params.spring_stiffness);
+  json j = json::parse(scene_to_json(s));
+  for (const char* a : {"bends", "springs"}) {
+    json& e = j[a].back();
+    for (auto it = e.begin(); it != e.end();)
+      it = (it.key() == "i" || it.key() == "j" || it.key() == "k") ? std::next(it) : e.erase(it);
+  }
+  test::expect_same_scene(scene_from_json(j.dump(), "t"), s);
 }
 
 // Otherwise the round trips below would not show a field the writer leaves out.

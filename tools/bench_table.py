@@ -129,14 +129,15 @@ def counters_text(b):
     parts = []
     if "pairs" in b:
         parts.append(f"{fmt_count(b['pairs'])} pairs")
-    for key, what in (("pairs_per_second", " pairs"), ("springs_per_second", " springs"),
-                      ("triangles_per_second", " triangles")):
+    if "elements" in b:
+        parts.append(f"{fmt_count(b['elements'])} elements")
+    # springs_ and triangles_per_second: results written before elements_per_second.
+    for key, what in (("pairs_per_second", " pairs"), ("elements_per_second", " elements"),
+                      ("springs_per_second", " springs"), ("triangles_per_second", " triangles")):
         if key in b:
             parts.append(fmt_rate(b[key], what))
     if "contacts" in b:
         parts.append(f"contacts {sig(100 * b['contacts'], 2)}%")
-    if "drag_springs" in b:
-        parts.append(f"{fmt_count(b['drag_springs'])} drag springs")
     if "cg_iterations" in b:
         parts.append(f"CG {sig(b['cg_iterations'])}/step")
     if b.get("restarts"):

@@ -1,6 +1,8 @@
 #include "assert.hpp"
 #include "forces/table.hpp"
 #include "incidence.hpp"
+
+#include <atomic>
 #include "parallel.hpp"
 #include "psys/forces.hpp"
 #include "psys/profile.hpp"
@@ -100,6 +102,9 @@ ForceSystem::ForceSystem(const Scene& scene, Execution execution)
 ForceSystem::~ForceSystem() = default;
 
 void ForceSystem::rebuild_topology() {
+  // Unique across force systems, so that a new one never looks like an old one.
+  static std::atomic<std::uint64_t> versions{0};
+  topology_version_ = ++versions;
   const Index n = scene_.particles.size();
   for (const ForceKindOps* k : detail::force_kinds()) {
     if (k->shape != Shape::element) continue;
@@ -111,6 +116,8 @@ void ForceSystem::rebuild_topology() {
     scratch_->slots[kind].resize(std::size_t(count) * std::size_t(el.slots_per_element()));
   }
 }
+
+const detail::Incidence& ForceSystem::incidence(ForceKind k) const { return scratch_->incidence[int(k)]; }
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f) { forces(s, f, active_forces(scene_)); }
 

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "psys/integrator.hpp"
+#include "psys/scene_fields.hpp"
 
 namespace psys {
 
@@ -193,7 +194,7 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
     for (int i = 0; i < 10; ++i) add(s, {0.1 * i, 0.8}, Vec2::Zero(), i == 0);
     for (Index i = 0; i + 1 < 10; ++i) s.add_spring(i, i + 1);
     // Bending springs along the links, off at the default bending_stiffness 0.
-    for (Index i = 0; i + 2 < 10; ++i) s.add_bend(i, i + 1, i + 2);
+    for (Index i = 0; i + 2 < 10; ++i) fields::add_element(s, fields::array<Bends>(), i, i + 1, i + 2);
   } else if (name == "triangle") {
     s.toggles.area = true;
     add(s, {-0.1, 0.7});

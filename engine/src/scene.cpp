@@ -64,36 +64,9 @@ double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2) {
   return 0.5 * ((x1.x() - x0.x()) * (x2.y() - x0.y()) - (x2.x() - x0.x()) * (x1.y() - x0.y()));
 }
 
-void Scene::add_spring(Index i, Index j) {
-  springs.ij.push_back({i, j});
-  springs.rest.push_back(fields::rest_length_of(*this, springs.size() - 1));
-  springs.stiffness.push_back(params.spring_stiffness);
-  springs.damping.push_back(params.spring_damping);
-}
+void Scene::add_spring(Index i, Index j) { fields::add_element(*this, fields::array<Springs>(), i, j); }
 
-void Scene::add_triangle(Index i, Index j, Index k) {
-  triangles.ijk.push_back({i, j, k});
-  triangles.rest_area.push_back(fields::rest_area_of(*this, triangles.size() - 1));
-  triangles.stiffness.push_back(params.area_stiffness);
-}
-
-double wrap_angle(double x) {
-  x = std::remainder(x, 2.0 * std::numbers::pi);  // [-pi, pi]
-  return x == -std::numbers::pi ? std::numbers::pi : x;
-}
-
-double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk) {
-  const Vec2 a = xi - xj, b = xk - xj;
-  const double theta = std::atan2(a.x() * b.y() - a.y() * b.x(), a.dot(b));
-  return theta == -std::numbers::pi ? std::numbers::pi : theta;  // a straight line is +pi
-}
-
-void Scene::add_bend(Index i, Index j, Index k) {
-  bends.ijk.push_back({i, j, k});
-  bends.rest_angle.push_back(fields::rest_angle_of(*this, bends.size() - 1));
-  bends.stiffness.push_back(params.bending_stiffness);
-  bends.damping.push_back(params.bending_damping);
-}
+void Scene::add_triangle(Index i, Index j, Index k) { fields::add_element(*this, fields::array<Triangles>(), i, j, k); }
 
 void Scene::add_box_walls() {
   planes.add(0, 1, 1);   // floor y = -1

@@ -34,31 +34,10 @@ SceneError::SceneError(std::string source, std::string where, std::string what)
 namespace {
 
 using R = ParameterInfo::Range;
-#define PSYS_PARAM(name, unit, meaning, range) \
-  ParameterInfo { #name, unit, meaning, &Parameters::name, range }
-const ParameterInfo kParameters[] = {
-    PSYS_PARAM(time_step, "s", "integration step h", R::positive),
-    PSYS_PARAM(gravity, "m/s^2", "gravitational acceleration |g|, pointing along -y", R::any),
-    PSYS_PARAM(particle_mass, "kg", "default particle mass", R::positive),
-    PSYS_PARAM(particle_radius, "m", "default particle radius (collisions)", R::non_negative),
-    PSYS_PARAM(viscous_damping, "kg/s", "d of the viscous damping f = -d v", R::non_negative),
-    PSYS_PARAM(collision_stiffness, "N/m", "k_col of force-based plane collisions", R::non_negative),
-    PSYS_PARAM(spring_stiffness, "N/m", "default spring stiffness k_s", R::non_negative),
-    PSYS_PARAM(spring_damping, "kg/s", "default spring damping k_d", R::non_negative),
-    PSYS_PARAM(area_stiffness, "N/m^3", "default triangle area stiffness k_A", R::non_negative),
-    PSYS_PARAM(center_strength, "N/m", "C of the center force f = -C x", R::non_negative),
-    PSYS_PARAM(restitution, "1", "e of impulse-based collisions", R::unit_interval),
-    PSYS_PARAM(repulsion_strength, "N", "C of the radius-limited repulsion", R::non_negative),
-    PSYS_PARAM(repulsion_radius, "m", "cut-off radius R of the repulsion", R::positive),
-    PSYS_PARAM(drag_stiffness, "N/m", "default drag spring stiffness", R::non_negative),
-    PSYS_PARAM(drag_damping, "kg/s", "default drag spring damping", R::non_negative),
-    PSYS_PARAM(bending_stiffness, "N m/rad^2", "default bending spring stiffness k_b", R::non_negative),
-    PSYS_PARAM(bending_damping, "N m s/rad^2", "default bending spring damping k_d", R::non_negative),
-    PSYS_PARAM(escape_radius, "m", "a particle farther than this from the origin has escaped (blow-up)", R::positive),
-    PSYS_PARAM(cg_tolerance, "1", "implicit step: CG stops when |r| <= cg_tolerance |b|", R::positive),
-    PSYS_PARAM(cg_max_iterations, "1", "implicit step: CG iteration cap", R::positive_integer),
-};
-#undef PSYS_PARAM
+#define PSYS_PARAMETER_INFO(name, value, unit, meaning, range, group, slider_min, slider_max) \
+  ParameterInfo{#name, unit, meaning, &Parameters::name, ParameterInfo::Range::range, group, slider_min, slider_max},
+const ParameterInfo kParameters[] = {PSYS_PARAMETERS(PSYS_PARAMETER_INFO)};
+#undef PSYS_PARAMETER_INFO
 
 const ParameterInfo* find_parameter(std::string_view name) {
   for (const auto& p : kParameters)

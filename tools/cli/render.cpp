@@ -92,7 +92,7 @@ void FrameRenderer::render_png(const Scene& scene, std::span<const Vec2> forces,
 
   const layers::Canvas canvas{cr, surface.get(), W, H, scale_, x0_, y0_};
   layers::Frame frame{scene, forces, info, opt_.show_forces, {}};
-  for (const layers::Layer draw : layers::kLayers) draw(canvas, frame);
+  for (const layers::Layer draw : layers::back_to_front()) draw(canvas, frame);
 
   cairo_surface_flush(surface.get());
   if (cairo_status(cr) != CAIRO_STATUS_SUCCESS)

@@ -86,13 +86,14 @@ constexpr double kMinDotAlpha = 0.25;  // a sub-pixel particle is at least this 
 
 }  // namespace
 
+// The background: white.
 void background(const Canvas& cv, Frame&) {
   set_colour(cv.cr, kBackground);
   cairo_paint(cv.cr);
 }
 
-// Planes: shade the forbidden side, hatch it along the line, then the line. All
-// fills first so that one plane's fill does not cover another's hatching.
+// Planes: a line across the view, the side a particle may not enter shaded and
+// hatched. All fills first so that one plane's fill does not cover another's hatching.
 void planes(const Canvas& cv, Frame& f) {
   cairo_t* cr = cv.cr;
   const int W = cv.W, H = cv.H;
@@ -147,7 +148,8 @@ void planes(const Canvas& cv, Frame& f) {
   cairo_stroke(cr);
 }
 
-// Sorted by colour level so that a batch is one colour.
+// Triangles coloured by area strain A/A0 - 1 (blue compressed, white at rest, red
+// stretched), sorted by colour level so that a batch is one colour.
 void triangles(const Canvas& cv, Frame& f) {
   const Particles& P = f.scene.particles;
   cairo_t* cr = cv.cr;
@@ -212,6 +214,8 @@ void springs(const Canvas& cv, Frame& f) {
   batch.done();
 }
 
+// Bending springs that act: a brace between the midpoints of the hinge's two arms,
+// white at the rest angle towards red at 0.5 rad from it.
 void bends(const Canvas& cv, Frame& f) {
   const Bends& B = f.scene.bends;
   if (B.size() == 0 || !active_forces(f.scene).has(ForceKind::bend)) return;
@@ -233,8 +237,8 @@ void bends(const Canvas& cv, Frame& f) {
   }
 }
 
-// Particles: discs of their radius, outlined once they are a few pixels wide
-// (overlapping discs stay apart).
+// Particles: discs of their radius (sub-pixel ones as blended pixels), outlined once
+// they are a few pixels wide (overlapping discs stay apart); locked ones dark.
 void particles(const Canvas& cv, Frame& f) {
   const Particles& P = f.scene.particles;
   const Index n = P.size();
@@ -320,8 +324,8 @@ void particles(const Canvas& cv, Frame& f) {
   locked.done();
 }
 
-// Drag springs: a dashed line to the target (the engine's own target at this
-// time), the target a cross.
+// Drag springs: a dashed line from the particle to its target (the engine's own
+// target at this time), the target a cross.
 void drag_springs(const Canvas& cv, Frame& f) {
   const Particles& P = f.scene.particles;
   cairo_t* cr = cv.cr;
@@ -348,9 +352,10 @@ void drag_springs(const Canvas& cv, Frame& f) {
   }
 }
 
-// Scaled so that the largest is a tenth of the image's smaller side. Beyond
-// max_arrows particles only every arrow_stride-th gets one (the caption says so):
-// a million arrows would be a purple blur taking a minute.
+// Force arrows (with show_forces and forces given), scaled so that the largest is a
+// tenth of the image's smaller side. Beyond max_arrows particles only every
+// arrow_stride-th gets one (the caption says so): a million arrows would be a
+// purple blur taking a minute.
 void force_arrows(const Canvas& cv, Frame& f) {
   const Particles& P = f.scene.particles;
   const Index n = P.size();
@@ -402,7 +407,8 @@ void force_arrows(const Canvas& cv, Frame& f) {
   }
 }
 
-// On a translucent panel so that it stays readable over the scene.
+// The caption: scene, integrator, dt, step, t, energy and the notes, top left, on a
+// translucent panel so that it stays readable over the scene.
 void caption(const Canvas& cv, Frame& f) {
   cairo_t* cr = cv.cr;
   const int W = cv.W, H = cv.H;
@@ -435,5 +441,12 @@ void caption(const Canvas& cv, Frame& f) {
     cairo_show_text(cr, text[k]);
   }
 }
+
+// Back to front. A new kind of element is a new function above, put here where it
+// belongs in the stacking order.
+constexpr Layer kLayers[] = {background, planes,       triangles,    springs, bends,
+                             particles,  drag_springs, force_arrows, caption};
+
+std::span<const Layer> back_to_front() { return kLayers; }
 
 }  // namespace psys::cli::layers

@@ -1,7 +1,7 @@
 // The layers of a rendered frame (cli/render.hpp), back to front: each draws one
 // kind of element with cairo in device space (pixels, y down). A new kind of
-// element is a new function of the Layer signature, put into kLayers where it
-// belongs in the stacking order. Internal to cli/render.cpp.
+// element is a new function of the Layer signature in render_layers.cpp, put into
+// its kLayers where it belongs in the stacking order. Internal to cli/render.cpp.
 #pragma once
 
 #include <cairo.h>
@@ -47,28 +47,7 @@ struct Frame {
 
 using Layer = void (*)(const Canvas& cv, Frame& f);
 
-// The background: white.
-void background(const Canvas& cv, Frame& f);
-// Planes: a line across the view, the side a particle may not enter shaded and hatched.
-void planes(const Canvas& cv, Frame& f);
-// Triangles coloured by area strain A/A0 - 1 (blue compressed, white at rest, red stretched).
-void triangles(const Canvas& cv, Frame& f);
-// Springs: thin grey lines.
-void springs(const Canvas& cv, Frame& f);
-// Bending springs that act: a brace between the midpoints of the hinge's two arms,
-// white at the rest angle towards red at 0.5 rad from it.
-void bends(const Canvas& cv, Frame& f);
-// Particles: discs of their radius (sub-pixel ones as blended pixels); locked ones dark and outlined.
-void particles(const Canvas& cv, Frame& f);
-// Drag springs: a dashed line from the particle to its target, the target a cross.
-void drag_springs(const Canvas& cv, Frame& f);
-// Force arrows (with show_forces and forces given).
-void force_arrows(const Canvas& cv, Frame& f);
-// The caption: scene, integrator, dt, step, t, energy and the notes, top left.
-void caption(const Canvas& cv, Frame& f);
-
-// Back to front.
-inline constexpr Layer kLayers[] = {background, planes,       triangles,    springs, bends,
-                                    particles,  drag_springs, force_arrows, caption};
+// The layers, back to front (render_layers.cpp).
+std::span<const Layer> back_to_front();
 
 }  // namespace psys::cli::layers

@@ -7,8 +7,10 @@
 #include <stdexcept>
 
 #include "cli/options.hpp"
+#include "psys/forces.hpp"
 #include "psys/presets.hpp"
 #include "psys/scene_fields.hpp"
+#include "psys/scene_io.hpp"
 
 namespace psys::viewer {
 
@@ -39,21 +41,19 @@ constexpr double kEnergyEverySeconds = 0.05;  // energy samples for the plot, at
 // spaced so that each takes at most this share of the worker's time.
 constexpr double kViewerShare = 0.1;
 
-constexpr EditableParameter kEditable[] = {
-    {"time step h [s]", &Parameters::time_step, 1e-6, 0.05},
-    {"spring k_s [N/m]", &Parameters::spring_stiffness, 1.0, 1e7},
-    {"spring k_d [kg/s]", &Parameters::spring_damping, 0.0, 1e4},
-    {"area k_A [N/m^3]", &Parameters::area_stiffness, 1.0, 1e10},
-    {"collision k [N/m]", &Parameters::collision_stiffness, 1.0, 1e7},
-    {"drag k_s [N/m]", &Parameters::drag_stiffness, 1.0, 1e7},
-    {"drag k_d [kg/s]", &Parameters::drag_damping, 0.0, 1e4},
-    {"viscous damping [kg/s]", &Parameters::viscous_damping, 0.0, 100.0},
-    {"gravity [m/s^2]", &Parameters::gravity, 0.0, 100.0},
-    {"center C [N/m]", &Parameters::center_strength, 0.0, 1e4},
-    {"restitution", &Parameters::restitution, 0.0, 1.0},
-    {"repulsion C [N]", &Parameters::repulsion_strength, 0.0, 1e4},
-    {"repulsion R [m]", &Parameters::repulsion_radius, 1e-4, 1.0},
-};
+// The panel's parameters in its order (EditableParameter), from parameter_table().
+std::vector<EditableParameter> make_editable() {
+  std::vector<std::string_view> groups = {"step"};
+  for (const ForceKind k : kAllForceKinds) groups.push_back(to_string(k));
+  groups.push_back("collisions");
+  std::vector<EditableParameter> out;
+  for (const std::string_view g : groups)
+    for (const ParameterInfo& p : parameter_table())
+      if (p.group == g && p.slider_max > 0.0)
+        out.push_back({std::string(p.name) + " [" + std::string(p.unit) + "]", p.group, p.member, p.slider_min,
+                       p.slider_max, p.range != ParameterInfo::Range::unit_interval});
+  return out;
+}
 
 // Sets a parameter; per-element copies of it are scaled by new / old (set, if old was 0).
 void set_parameter(Scene& s, const EditableParameter& p, double value) {
@@ -67,7 +67,10 @@ void set_parameter(Scene& s, const EditableParameter& p, double value) {
 
 }  // namespace
 
-std::span<const EditableParameter> editable_parameters() { return kEditable; }
+std::span<const EditableParameter> editable_parameters() {
+  static const std::vector<EditableParameter> editable = make_editable();
+  return editable;
+}
 
 SimWorker::SimWorker(Scene scene, WorkerOptions options)
     : opt_(options), initial_(std::move(scene)), back_(std::make_unique<Frame>()), ready_(std::make_unique<Frame>()) {
@@ -179,7 +182,8 @@ void SimWorker::apply(const Command& c) {
         sim_->topology_changed();  // the implicit step's matrix pattern depends on the forces in play
       break;
     case K::parameter: {
-      const auto& p = kEditable[std::clamp(c.index, 0, int(std::size(kEditable)) - 1)];
+      const auto editable = editable_parameters();
+      const auto& p = editable[std::size_t(std::clamp(c.index, 0, int(editable.size()) - 1))];
       const bool h = p.member == &Parameters::time_step;
       if (!(std::isfinite(c.value) && c.value >= 0.0) || (h && c.value <= 0.0)) break;
       const double value = h ? std::clamp(c.value, kMinTimeStep, kMaxTimeStep) : c.value;  // the CLI's range
@@ -213,7 +217,7 @@ void SimWorker::apply(const Command& c) {
           // The scene as loaded, with the settings now in force.
           s = initial_;
           s.toggles = sim_->scene().toggles;
-          for (const auto& p : kEditable) set_parameter(s, p, sim_->scene().params.*p.member);
+          for (const auto& p : editable_parameters()) set_parameter(s, p, sim_->scene().params.*p.member);
         }
         next = make_simulation(std::move(s), integrator);
       } catch (const std::exception& e) {  // a size out of range, too little memory
@@ -239,8 +243,7 @@ void SimWorker::apply(const Command& c) {
       }
       if (best < 0) break;
       Scene& scene = sim_->mutable_scene();
-      const std::size_t k = fields::append_element(scene, fields::kDragSpringArray);  // at the scene's defaults
-      scene.drags.particle[k] = best;
+      const std::size_t k = fields::add_element(scene, fields::array<DragSprings>(), best);  // at the scene's defaults
       scene.drags.path[k] = {Keyframe{sim_->time(), c.point}};  // one keyframe: held, the target at rest
       drag_ = int(k);
       sim_->topology_changed();
@@ -257,7 +260,7 @@ void SimWorker::apply(const Command& c) {
       break;
     case K::drag_end:
       if (drag_ >= 0) {
-        fields::erase_element(sim_->mutable_scene(), fields::kDragSpringArray, std::size_t(drag_));
+        fields::erase_element(sim_->mutable_scene(), fields::array<DragSprings>(), std::size_t(drag_));
         drag_ = -1;
         sim_->topology_changed();
       }

@@ -33,13 +33,17 @@
 
 namespace psys::viewer {
 
-// The parameters the panel edits. Per-element values (spring, area, drag
-// stiffness and damping) are scaled by new / old, so that a scene whose elements
-// differ keeps their ratios.
+// The parameters the panel edits: those of parameter_table() with a slider
+// range, grouped by the force kind they belong to (in force-kind order), after the
+// time step and before the collisions'. Per-element values (spring, area, drag,
+// bend stiffness and damping) are scaled by new / old, so that a scene whose
+// elements differ keeps their ratios.
 struct EditableParameter {
-  const char* name;
+  std::string label;  // "name [unit]"
+  std::string_view group;
   double Parameters::*member;
-  double min, max;  // slider range (logarithmic)
+  double min, max;  // slider range
+  bool logarithmic;
 };
 std::span<const EditableParameter> editable_parameters();
 // The time steps the command line accepts (cli::check_run_size).

@@ -404,11 +404,14 @@ void App::panel() {
   if (ImGui::CollapsingHeader("Parameters")) {
     const auto params = editable_parameters();
     for (std::size_t k = 0; k < params.size(); ++k) {
+      if (k == 0 || params[k].group != params[k - 1].group) {  // a heading per group (ImGui 1.86: no SeparatorText)
+        if (k > 0) ImGui::Separator();
+        ImGui::TextDisabled("%s", std::string(params[k].group).c_str());
+      }
       double value = ui.params.*params[k].member;
-      const bool linear = params[k].member == &Parameters::restitution;
       ImGui::SetNextItemWidth(180);
-      if (ImGui::SliderScalar(params[k].name, ImGuiDataType_Double, &value, &params[k].min, &params[k].max, "%.4g",
-                              linear ? 0 : ImGuiSliderFlags_Logarithmic))
+      if (ImGui::SliderScalar(params[k].label.c_str(), ImGuiDataType_Double, &value, &params[k].min, &params[k].max,
+                              "%.4g", params[k].logarithmic ? ImGuiSliderFlags_Logarithmic : 0))
         set_parameter(int(k), value);
     }
   }

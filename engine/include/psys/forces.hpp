@@ -30,6 +30,9 @@
 namespace psys {
 
 class Profiler;
+namespace detail {
+struct Incidence;  // engine/src/incidence.hpp
+}
 
 // The force kinds, in the order of evaluation within each stage. Each kind is one
 // file in engine/src/forces/ and one row of the table in forces/table.cpp; the
@@ -155,6 +158,12 @@ class ForceSystem {
   ForceSystem& operator=(const ForceSystem&) = delete;
 
   void rebuild_topology();
+  // Changes with every rebuild_topology(): what is built over the incidences (the
+  // system matrix's pattern) knows when to rebuild.
+  std::uint64_t topology_version() const { return topology_version_; }
+  // Element kind k's particle -> element incidence (entries arity e + corner), as
+  // of the last rebuild_topology(): the force gather's and the system matrix's.
+  const detail::Incidence& incidence(ForceKind k) const;
   const Scene& scene() const { return scene_; }
   const Execution& execution() const { return exec_; }
 
@@ -210,6 +219,7 @@ class ForceSystem {
   bool same_positions_ = false;        // inside a SamePositions
   mutable bool grid_current_ = false;  // grid_ was built inside it
   Profiler* profiler_ = nullptr;
+  std::uint64_t topology_version_ = 0;
 };
 
 }  // namespace psys

@@ -43,10 +43,14 @@ std::string_view to_string(Preconditioner p);  // none, jacobi, block-jacobi, am
 // result does not depend on the thread count.
 class SystemMatrix {
  public:
-  explicit SystemMatrix(const Scene& scene);
+  // Over the force system's scene and element incidences (ForceSystem::incidence),
+  // which it must outlive.
+  explicit SystemMatrix(const ForceSystem& forces);
   ~SystemMatrix();
   SystemMatrix(SystemMatrix&&) noexcept;
-  // After a change of springs, triangles or particles.
+  // assemble() calls it when the force system's topology changed (its
+  // rebuild_topology() after a change of elements or particles) or a kind's
+  // elements started to act.
   void rebuild_pattern();
   // Changes whenever rebuild_pattern() runs (the pairs' pattern is new every assemble).
   std::uint64_t pattern_version() const { return pattern_version_; }
@@ -75,14 +79,16 @@ class SystemMatrix {
   Eigen::MatrixXd to_dense() const;
 
  private:
+  const ForceSystem& forces_;
   const Scene& scene_;
   std::uint64_t pattern_version_ = 0;
+  std::uint64_t topology_version_ = 0;  // forces_'s, when the pattern was built
   BlockCsr fixed_, pairs_;
   bool single_ = false;
   std::vector<Eigen::Matrix2f> fixed_f_, pairs_f_;  // float copies of the values (single precision)
   std::vector<Index> diag_slot_;                    // [particles] slot of block (i, i)
-  // Per element kind: its particle incidence and the slot of every block it adds
-  // (system_matrix.cpp), for the kinds in the pattern.
+  // Per element kind in the pattern: the slot of every block it adds
+  // (system_matrix.cpp).
   struct ElementSlots;
   std::unique_ptr<ElementSlots> slots_;
   ForceMask pattern_kinds_;  // the element kinds whose couplings the pattern holds

@@ -27,28 +27,45 @@ enum class CollisionMode { none, force, impulse };
 std::string_view to_string(ExternalForce e);
 std::string_view to_string(CollisionMode c);
 
-// Scene-wide parameters. Defaults are the course framework's (PHYSICS.md).
+// Every scene-wide parameter, declared once. This list generates the Parameters
+// struct, the table scene files, checkpoints, --set and Python address
+// parameters through (parameter_table(), scene_io.hpp), and the viewer's
+// parameter panel. Defaults are the course framework's. Columns:
+//   name, default, unit, meaning, range of valid values,
+//   group: the force kind it belongs to (its name, forces.hpp) or "step", "scene",
+//          "collisions", "implicit",
+//   viewer slider min and max (logarithmic except for unit-interval ranges);
+//   max 0: not editable in the viewer.
+// A per-element default (spring_stiffness...) is copied into each element when the
+// scene is built (scene_fields.hpp says which).
+#define PSYS_PARAMETERS(X)                                                                                        \
+  X(time_step, 0.001, "s", "integration step h", positive, "step", 1e-6, 0.05)                                    \
+  X(gravity, 9.81, "m/s^2", "gravitational acceleration |g|, pointing along -y", any, "gravity", 0.0, 100.0)      \
+  X(particle_mass, 0.1, "kg", "default particle mass", positive, "scene", 0, 0)                                   \
+  X(particle_radius, 0.03, "m", "default particle radius (collisions)", non_negative, "scene", 0, 0)              \
+  X(viscous_damping, 0.1, "kg/s", "d of the viscous damping f = -d v", non_negative, "damping", 0.0, 100.0)       \
+  X(collision_stiffness, 1000.0, "N/m", "k_col of force-based plane collisions", non_negative, "plane", 1.0, 1e7) \
+  X(spring_stiffness, 1000.0, "N/m", "default spring stiffness k_s", non_negative, "spring", 1.0, 1e7)            \
+  X(spring_damping, 1.0, "kg/s", "default spring damping k_d", non_negative, "spring", 0.0, 1e4)                  \
+  X(area_stiffness, 100000.0, "N/m^3", "default triangle area stiffness k_A", non_negative, "area", 1.0, 1e10)    \
+  X(center_strength, 20.0, "N/m", "C of the center force f = -C x", non_negative, "center", 0.0, 1e4)             \
+  X(restitution, 1.0, "1", "e of impulse-based collisions", unit_interval, "collisions", 0.0, 1.0)                \
+  X(repulsion_strength, 1.0, "N", "C of the radius-limited repulsion", non_negative, "repulsion", 0.0, 1e4)       \
+  X(repulsion_radius, 0.2, "m", "cut-off radius R of the repulsion", positive, "repulsion", 1e-4, 1.0)            \
+  X(drag_stiffness, 1000.0, "N/m", "default drag spring stiffness", non_negative, "drag", 1.0, 1e7)               \
+  X(drag_damping, 1.0, "kg/s", "default drag spring damping", non_negative, "drag", 0.0, 1e4)                     \
+  X(bending_stiffness, 0.0, "N m/rad^2", "default bending spring stiffness k_b", non_negative, "bend", 0.0, 1e3)  \
+  X(bending_damping, 0.0, "N m s/rad^2", "default bending spring damping k_d", non_negative, "bend", 0.0, 10.0)   \
+  X(escape_radius, 100.0, "m", "a particle farther than this from the origin has escaped (blow-up)", positive,    \
+    "scene", 0, 0)                                                                                                \
+  X(cg_tolerance, 1e-6, "1", "implicit step: CG stops when |r| <= cg_tolerance |b|", positive, "implicit", 0, 0)  \
+  X(cg_max_iterations, 1000, "1", "implicit step: CG iteration cap", positive_integer, "implicit", 0, 0)
+
+// Scene-wide parameters (PSYS_PARAMETERS).
 struct Parameters {
-  double time_step = 0.001;             // h [s]
-  double gravity = 9.81;                // |g| [m/s^2], pointing along -y
-  double particle_mass = 0.1;           // default mass [kg]
-  double particle_radius = 0.03;        // default radius [m]
-  double viscous_damping = 0.1;         // d in f = -d v [kg/s]
-  double collision_stiffness = 1000.0;  // k_col of force-based planes [N/m]
-  double spring_stiffness = 1000.0;     // default k_s [N/m]
-  double spring_damping = 1.0;          // default k_d [kg/s]
-  double area_stiffness = 100000.0;     // default k_A [N/m^3]
-  double center_strength = 20.0;        // C of the center force [N/m]
-  double restitution = 1.0;             // e of impulse-based planes, in [0, 1]
-  double repulsion_strength = 1.0;      // C of the radius-limited repulsion [N]
-  double repulsion_radius = 0.2;        // cut-off R of the repulsion [m]
-  double drag_stiffness = 1000.0;       // default k_s of drag springs [N/m]
-  double drag_damping = 1.0;            // default k_d of drag springs [kg/s]
-  double bending_stiffness = 0.0;       // default k_b of bending springs [N m/rad^2]
-  double bending_damping = 0.0;         // default k_d of bending springs [N m s/rad^2]
-  double escape_radius = 100.0;         // a particle with |x| beyond this has escaped [m]
-  double cg_tolerance = 1e-6;           // implicit step: CG stops at |r| <= this |b|
-  double cg_max_iterations = 1000;      // implicit step: CG iteration cap (a whole number)
+#define PSYS_PARAMETER_MEMBER(name, value, ...) double name = value;
+  PSYS_PARAMETERS(PSYS_PARAMETER_MEMBER)
+#undef PSYS_PARAMETER_MEMBER
 };
 
 // Which forces are on.
@@ -157,14 +174,14 @@ struct Scene {
   void add_spring(Index i, Index j);
   // Adds a triangle whose rest area is the current signed area.
   void add_triangle(Index i, Index j, Index k);
-  // Adds a bending spring at hinge j whose rest angle is the current angle.
-  void add_bend(Index i, Index j, Index k);
+  // Other element kinds: fields::add_element (scene_fields.hpp), which these call.
   // The four walls of the course framework's box [-1, 1]^2.
   void add_box_walls();
 };
 
 double signed_area(const Vec2& x0, const Vec2& x1, const Vec2& x2);
 // The signed angle from x_i - x_j to x_k - x_j, in (-pi, pi] (0 if either is zero).
+// Defined with the bending force (forces/bend.cpp).
 double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk);
 // x wrapped into (-pi, pi]: a bend's angle from its rest angle.
 double wrap_angle(double x);

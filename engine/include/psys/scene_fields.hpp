@@ -213,9 +213,6 @@ inline constexpr std::tuple kArrays{
 // The particles' declaration: what moves with a particle when they are reordered.
 inline constexpr const auto& kParticleArray = std::get<0>(kArrays);
 
-// The drag springs' declaration (the viewer adds and removes them).
-inline constexpr const auto& kDragSpringArray = std::get<5>(kArrays);
-
 // f(array declaration) for each element array, in order.
 template <class F>
 constexpr void for_each_array(F&& f) {
@@ -255,16 +252,30 @@ constexpr Index index_of(const T& e, std::size_t c) {
     return e[c];
 }
 
-// Appends an element to d's array with each field at its scene-wide default (Default::parameter), zero
-// otherwise: the caller sets the rest (indices, paths, values computed from positions). Returns its index.
-template <class Decl>
-std::size_t append_element(Scene& s, const Decl& d) {
+// Appends an element to d's array: its particles are `corners` (the index field),
+// every other field what a file that leaves it out means (the scene-wide parameter,
+// zero, or computed from the positions: a rest length, area or angle), derived fields
+// derived. A field files require (a drag spring's path) starts empty: the caller sets
+// it. Returns the element's index. Scene::add_spring and the like, the presets and
+// the viewer's drag springs build elements through this, so that an element built in
+// code holds the same bits as one read from a file.
+template <class Decl, class... I>
+std::size_t add_element(Scene& s, const Decl& d, I... corners) {
   auto& a = s.*(d.member);
   std::size_t k = 0;
   for_each_field(d, [&](const auto& f) {
     using T = typename std::remove_cvref_t<decltype(f)>::value_type;
     auto& v = a.*f.member;
     k = v.size();
+    if constexpr (kIndexType<T>) {
+      static_assert(index_count<T>() == sizeof...(I), "one particle index per corner");
+      if (f.kind == Kind::particles) {
+        T e{};
+        std::size_t c = 0;
+        ((index_ref(e, c++) = Index(corners)), ...);
+        return v.push_back(e);
+      }
+    }
     if constexpr (std::is_same_v<T, double>) {
       if (f.fallback == Default::parameter) return v.push_back(s.params.*(f.parameter));
     }
@@ -273,7 +284,24 @@ std::size_t append_element(Scene& s, const Decl& d) {
     else
       v.push_back(T{});
   });
+  // Now that the particles are in place: what is computed from them, then what is derived.
+  for_each_field(d, [&](const auto& f) {
+    if constexpr (std::is_same_v<typename std::remove_cvref_t<decltype(f)>::value_type, double>)
+      if (f.fallback == Default::computed) (a.*f.member)[k] = f.computed(s, Index(k));
+  });
+  for_each_field(d, [&](const auto& f) {
+    if (f.kind == Kind::derived && f.derive) (a.*f.member)[k] = f.derive(a, k);
+  });
   return k;
+}
+
+// The declaration of the element array of type A (fields::add_element(s, array<Bends>(), i, j, k)).
+template <class A, std::size_t I = 0>
+constexpr const auto& array() {
+  if constexpr (std::is_same_v<typename std::remove_cvref_t<decltype(std::get<I>(kArrays))>::array_type, A>)
+    return std::get<I>(kArrays);
+  else
+    return array<A, I + 1>();
 }
 
 // Removes element k from every field of d's array.

@@ -30,13 +30,16 @@ class SceneError : public std::runtime_error {
   std::string source_, where_, what_;
 };
 
-// One scene-wide parameter, addressable by name (scene files and --set).
+// One scene-wide parameter (PSYS_PARAMETERS in scene.hpp), addressable by name
+// (scene files and --set).
 struct ParameterInfo {
   std::string_view name;
   std::string_view unit;
   std::string_view meaning;
   double Parameters::*member;
   enum class Range { any, positive, non_negative, unit_interval, positive_integer } range;
+  std::string_view group;         // the force kind's name, or "step", "scene", "collisions", "implicit"
+  double slider_min, slider_max;  // the viewer's slider; slider_max 0: not editable there
 };
 std::span<const ParameterInfo> parameter_table();
 

@@ -1,5 +1,23 @@
 #include "forces/bend.hpp"
 
+#include <cmath>
+#include <numbers>
+
+namespace psys {
+
+double wrap_angle(double x) {
+  x = std::remainder(x, 2.0 * std::numbers::pi);  // [-pi, pi]
+  return x == -std::numbers::pi ? std::numbers::pi : x;
+}
+
+double bend_angle(const Vec2& xi, const Vec2& xj, const Vec2& xk) {
+  const Vec2 a = xi - xj, b = xk - xj;
+  const double theta = std::atan2(a.x() * b.y() - a.y() * b.x(), a.dot(b));
+  return theta == -std::numbers::pi ? std::numbers::pi : theta;  // a straight line is +pi
+}
+
+}  // namespace psys
+
 namespace psys::bend {
 
 namespace {

@@ -27,6 +27,6 @@ double range_energy(const detail::ParticleRange& r) {
 }
 
 const detail::ForceKindOps kind = {
-    ForceKind::center, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
+    ForceKind::center, detail::Shape::per_particle, {add_forces, add_blocks, range_energy, /*x*/ 16, 0}};
 
 }  // namespace psys::center

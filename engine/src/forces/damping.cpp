@@ -17,6 +17,7 @@ void add_blocks(const detail::ParticleRange& r, Mat2* K, Mat2* D) {
     if (!p.locked[i]) D[i].diagonal().array() -= d;
 }
 
-const detail::ForceKindOps kind = {ForceKind::damping, detail::Shape::per_particle, {add_forces, add_blocks, nullptr}};
+const detail::ForceKindOps kind = {
+    ForceKind::damping, detail::Shape::per_particle, {add_forces, add_blocks, nullptr, /*v*/ 16, 0}};
 
 }  // namespace psys::damping

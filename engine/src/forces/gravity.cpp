@@ -19,6 +19,6 @@ double range_energy(const detail::ParticleRange& r) {
 }
 
 const detail::ForceKindOps kind = {
-    ForceKind::gravity, detail::Shape::per_particle, {add_forces, nullptr, range_energy}};
+    ForceKind::gravity, detail::Shape::per_particle, {add_forces, nullptr, range_energy, /*mass*/ 8}};
 
 }  // namespace psys::gravity

@@ -40,6 +40,6 @@ double range_energy(const detail::ParticleRange& r) {
 }
 
 const detail::ForceKindOps kind = {
-    ForceKind::plane, detail::Shape::per_particle, {add_forces, add_blocks, range_energy}};
+    ForceKind::plane, detail::Shape::per_particle, {add_forces, add_blocks, range_energy, /*x, radius*/ 24, 24}};
 
 }  // namespace psys::plane

@@ -2,27 +2,27 @@
 
 #include <array>
 
-#include "forces/area.hpp"
-#include "forces/bend.hpp"
-#include "forces/center.hpp"
-#include "forces/damping.hpp"
-#include "forces/drag.hpp"
-#include "forces/gravity.hpp"
-#include "forces/plane.hpp"
-#include "forces/repulsion.hpp"
-#include "forces/spring.hpp"
+namespace psys {
 
-namespace psys::detail {
+// Each kind's file defines its row as `const detail::ForceKindOps NAME::kind`.
+#define PSYS_DECLARE_KIND_ROW(name)       \
+  namespace name {                        \
+  extern const detail::ForceKindOps kind; \
+  }
+PSYS_FORCE_KINDS(PSYS_DECLARE_KIND_ROW)
+#undef PSYS_DECLARE_KIND_ROW
 
+namespace detail {
 namespace {
+
 // In ForceKind order (test ForceKinds.TheTableIsInKindOrder).
-const std::array<const ForceKindOps*, kForceKindCount> kTable = {
-    &gravity::kind, &center::kind, &damping::kind, &plane::kind,     &spring::kind,
-    &drag::kind,    &area::kind,   &bend::kind,    &repulsion::kind,
-};
+#define PSYS_KIND_ROW(name) &::psys::name::kind,
+const std::array<const ForceKindOps*, kForceKindCount> kTable = {PSYS_FORCE_KINDS(PSYS_KIND_ROW)};
+#undef PSYS_KIND_ROW
 
 }  // namespace
 
 std::span<const ForceKindOps* const> force_kinds() { return kTable; }
 
-}  // namespace psys::detail
+}  // namespace detail
+}  // namespace psys

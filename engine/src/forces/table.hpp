@@ -39,6 +39,10 @@ struct ParticleOps {
   // K[i] += df_i/dx_i, D[i] += df_i/dv_i; nullptr: no Jacobian (a constant force).
   void (*add_blocks)(const ParticleRange&, Mat2* K, Mat2* D);
   double (*energy)(const ParticleRange&);  // nullptr: dissipative
+  // Bytes of particle arrays a pass reads per particle besides f and locked: the
+  // benchmark suite's bytes_per_second (bench/bench_suite.cpp).
+  int bytes_read = 0;        // add_forces
+  int block_bytes_read = 0;  // add_blocks
 };
 
 struct ElementOps {

@@ -10,11 +10,10 @@
 namespace psys {
 
 struct SystemMatrix::ElementSlots {
-  // [kind] particle -> element incidence (two-body: entries 2 e + side; else
-  // arity e + corner) and, per incidence entry, the slots of row i it writes: the
-  // partner's (two-body) or every corner's (arity per entry). Serial kinds keep
-  // instead the slot of every block, arity^2 per element.
-  std::array<detail::Incidence, kForceKindCount> incidence;
+  // [kind] per entry of the force system's incidence (entries arity e + corner),
+  // the slots of row i it writes: the partner's (two-body) or every corner's
+  // (arity per entry). Serial kinds keep instead the slot of every block, arity^2
+  // per element.
   std::array<std::vector<Index>, kForceKindCount> slot;
   std::vector<Index> columns;  // rebuild_pattern()'s scratch: one row's columns
 };
@@ -52,7 +51,8 @@ void subtract_element_rows(const detail::Incidence& inc, const std::vector<Index
 
 }  // namespace
 
-SystemMatrix::SystemMatrix(const Scene& scene) : scene_(scene), slots_(std::make_unique<ElementSlots>()) {
+SystemMatrix::SystemMatrix(const ForceSystem& forces)
+    : forces_(forces), scene_(forces.scene()), slots_(std::make_unique<ElementSlots>()) {
   rebuild_pattern();
 }
 SystemMatrix::~SystemMatrix() = default;
@@ -62,19 +62,15 @@ void SystemMatrix::rebuild_pattern() {
   // Unique across matrices, so that a new matrix never looks like an old one.
   static std::atomic<std::uint64_t> versions{0};
   pattern_version_ = ++versions;
+  topology_version_ = forces_.topology_version();
   const Index n = scene_.particles.size();
   ElementSlots& w = *slots_;
   pattern_kinds_ = ForceMask();
   for (const ForceKindOps* k : detail::force_kinds()) {
-    const int kind = int(k->kind);
-    if (!in_pattern(*k, scene_)) {
-      w.incidence[kind].build(n, nullptr, 0, 1);
-      w.slot[kind].clear();
-      continue;
-    }
-    pattern_kinds_ = pattern_kinds_.with(k->kind);
-    const auto& el = k->element;
-    w.incidence[kind].build(n, el.corners(scene_), el.count(scene_), el.arity);
+    if (in_pattern(*k, scene_))
+      pattern_kinds_ = pattern_kinds_.with(k->kind);
+    else
+      w.slot[int(k->kind)].clear();
   }
 
   // Row i's columns: itself and every other particle of the elements it belongs to.
@@ -87,7 +83,7 @@ void SystemMatrix::rebuild_pattern() {
     for (const ForceKindOps* k : detail::force_kinds()) {
       if (!pattern_kinds_.has(k->kind)) continue;
       const auto& el = k->element;
-      const detail::Incidence& inc = w.incidence[int(k->kind)];
+      const detail::Incidence& inc = forces_.incidence(k->kind);
       const Index* c = el.corners(scene_);
       const int a = el.arity;
       for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
@@ -108,7 +104,7 @@ void SystemMatrix::rebuild_pattern() {
   for (const ForceKindOps* k : detail::force_kinds()) {
     if (!pattern_kinds_.has(k->kind)) continue;
     const auto& el = k->element;
-    const detail::Incidence& inc = w.incidence[int(k->kind)];
+    const detail::Incidence& inc = forces_.incidence(k->kind);
     const Index* c = el.corners(scene_);
     auto& slot = w.slot[int(k->kind)];
     slot.clear();
@@ -135,17 +131,12 @@ void SystemMatrix::rebuild_pattern() {
 }
 
 void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double h) {
-  // A new pattern first if an element kind's blocks are not in it (its elements
-  // started to act, e.g. a bending stiffness set from 0) or its elements changed.
-  bool stale = false;
-  for (const ForceKindOps* k : detail::force_kinds()) {
-    if (k->shape != Shape::element) continue;
-    const auto& el = k->element;
-    const bool held = pattern_kinds_.has(k->kind);
-    const std::size_t corners = std::size_t(el.count(scene_)) * std::size_t(el.arity);
-    if ((!J.of(k->kind).K.empty() && !held) || (held && slots_->incidence[int(k->kind)].entry.size() != corners))
-      stale = true;
-  }
+  // A new pattern first if the elements changed (the force system's topology) or
+  // an element kind's blocks are not in it (its elements started to act, e.g. a
+  // bending stiffness set from 0).
+  bool stale = topology_version_ != forces_.topology_version();
+  for (const ForceKindOps* k : detail::force_kinds())
+    if (k->shape == Shape::element && !J.of(k->kind).K.empty() && !pattern_kinds_.has(k->kind)) stale = true;
   if (stale) rebuild_pattern();
   const auto& P = scene_.particles;
   const Index n = P.size();
@@ -175,7 +166,7 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
       for (int kk = 0; kk < nk; ++kk) {
         const ForceKindOps& kind = *kinds[kk];
         const auto& el = kind.element;
-        const detail::Incidence& inc = w.incidence[int(kind.kind)];
+        const detail::Incidence& inc = forces_.incidence(kind.kind);
         const std::vector<Index>& slot = w.slot[int(kind.kind)];
         const ElementBlocks& B = J.of(kind.kind);
         const bool damped = !B.D.empty();

@@ -10,7 +10,7 @@ namespace psys::detail {
 
 void ImplicitEuler::reset() {
   matrix_.reset();
-  matrix_scene_ = nullptr;
+  matrix_forces_ = nullptr;
   dv_history_ = 0;
   solver_->reset();
 }
@@ -112,14 +112,14 @@ void ImplicitEuler::step(const StepContext& c) {
     const PhaseScope timed(prof, Phase::assembly);
     matrix_->assemble(ex, lin_.J, h);
   };
-  if (!matrix_ || matrix_scene_ != &c.scene || matrix_->rows() != Index(n)) {
+  if (!matrix_ || matrix_forces_ != &c.forces || matrix_->rows() != Index(n)) {
     const PhaseScope timed(prof, Phase::assembly);  // the pattern
     // A warm start is kept for the scene it was made on (a resumed run restores
     // one before its first step, when there is no matrix yet).
-    if (matrix_scene_ != nullptr && matrix_scene_ != &c.scene) dv_history_ = 0;
-    matrix_ = std::make_unique<SystemMatrix>(c.scene);
+    if (matrix_forces_ != nullptr && matrix_forces_ != &c.forces) dv_history_ = 0;
+    matrix_ = std::make_unique<SystemMatrix>(c.forces);
     matrix_->set_single_precision(settings_.single_precision_matrix);
-    matrix_scene_ = &c.scene;
+    matrix_forces_ = &c.forces;
   }
   if (dv_.size() != n || settings_.warm_start == ImplicitSettings::WarmStart::none) dv_history_ = 0;
   if (dv_history_ > 0 && h != dv_h_) dv_history_ = 0;  // the old solutions were for another step size

@@ -73,8 +73,8 @@ class ImplicitEuler final : public Integrator {
  private:
   ImplicitSettings settings_;
   SolveReport report_;
-  std::unique_ptr<SystemMatrix> matrix_;  // built on the first step, for that scene
-  const Scene* matrix_scene_ = nullptr;
+  std::unique_ptr<SystemMatrix> matrix_;  // built on the first step, over that force system
+  const ForceSystem* matrix_forces_ = nullptr;
   std::unique_ptr<LinearSolver> solver_;
   ImplicitLinearisation lin_;  // its f and J also serve the Newton iterations
   std::vector<Vec2> b_, dv_, delta_, x_trial_, v_trial_;
