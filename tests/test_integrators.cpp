@@ -460,3 +460,142 @@ TEST(IntegratorBlowUp, StableStepIsNotFlagged) {
 }
 
 }  // namespace
+
+// ---------------------------------------------------------------------------------
+// Velocity Verlet evaluates the position forces once per step (ForcePart).
+
+namespace verlet_split {
+
+using namespace psys;
+
+// A chain with damped springs, damped bends and a drag spring, with gravity and
+// the center force off: every mixed kind is in play.
+Scene mixed_scene() {
+  Scene s = *make_preset("chain");
+  s.params.bending_stiffness = 0.05;
+  s.params.bending_damping = 0.002;
+  for (Index b = 0; b < s.bends.size(); ++b) s.bends.stiffness[b] = 0.05, s.bends.damping[b] = 0.002;
+  s.drags.particle.push_back(s.particles.size() - 1);
+  s.drags.stiffness.push_back(50.0);
+  s.drags.damping.push_back(0.5);
+  s.drags.path.push_back({{0.0, s.particles.x.back()}, {1.0, s.particles.x.back() + Vec2(0.3, 0.2)}});
+  return s;
+}
+
+// The method as PHYSICS.md states it, with whole force evaluations:
+// x' = x + h v + h^2/2 a(t, x, v), v' = v + h/2 [a(t, x, v) + a(t + h, x', v)].
+void reference_verlet(Scene& s, int steps) {
+  ForceSystem fs(s, Execution{});
+  auto& p = s.particles;
+  const double h = s.params.time_step;
+  std::vector<Vec2> f0(p.x.size()), f1(p.x.size());
+  for (int k = 0; k < steps; ++k) {
+    const double t = k * h, t1 = (k + 1) * h;
+    fs.forces(ForceState{t, p.x, p.v}, f0);
+    for (Index i = 0; i < p.size(); ++i)
+      if (!p.locked[i]) p.x[i] += h * p.v[i] + (0.5 * h * h * p.inv_mass[i]) * f0[i];
+    fs.forces(ForceState{t1, p.x, p.v}, f1);
+    for (Index i = 0; i < p.size(); ++i)
+      if (!p.locked[i]) p.v[i] += (0.5 * h * p.inv_mass[i]) * (f0[i] + f1[i]);
+  }
+}
+
+double max_difference(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
+  double d = 0.0;
+  for (std::size_t i = 0; i < a.size(); ++i) d = std::max(d, (a[i] - b[i]).cwiseAbs().maxCoeff());
+  return d;
+}
+
+SimulationOptions verlet_options() {
+  SimulationOptions o;
+  o.integrator = IntegratorKind::verlet;
+  o.threads = 1;
+  o.reorder_every = 0;
+  return o;
+}
+
+}  // namespace verlet_split
+
+// The position part plus the velocity part is the whole force (to round-off), for
+// every kind in play; the position part does not read v; the velocity part has no
+// repulsion, gravity, planes or triangles.
+TEST(VerletSplit, PositionPlusVelocityPartIsTheWholeForce) {
+  using namespace psys;
+  for (Scene s : {verlet_split::mixed_scene(), make_gas(500), make_jelly(400)}) {
+    SCOPED_TRACE(s.name);
+    auto& p = s.particles;
+    for (Index i = 0; i < p.size(); ++i) p.v[i] += Vec2(0.01 * std::sin(i), 0.02 * std::cos(3.0 * i));
+    ForceSystem fs(s, Execution{});
+    std::vector<Vec2> all(p.x.size()), pos(p.x.size()), vel(p.x.size()), pos2(p.x.size());
+    fs.forces(ForceState{0.3, p.x, p.v}, all);
+    fs.forces(ForceState{0.3, p.x, p.v, ForcePart::position}, pos);
+    fs.forces(ForceState{0.3, p.x, p.v, ForcePart::velocity}, vel);
+    double scale = 0.0, diff = 0.0, vel_size = 0.0;
+    for (std::size_t i = 0; i < all.size(); ++i) {
+      scale = std::max(scale, all[i].cwiseAbs().maxCoeff());
+      diff = std::max(diff, (all[i] - (pos[i] + vel[i])).cwiseAbs().maxCoeff());
+      vel_size = std::max(vel_size, vel[i].cwiseAbs().maxCoeff());
+    }
+    EXPECT_GT(vel_size, 0.0);  // damping is in play
+    EXPECT_LE(diff, 1e-13 * scale);
+    const std::vector<Vec2> v2(p.x.size(), Vec2(5.0, -7.0));
+    fs.forces(ForceState{0.3, p.x, v2, ForcePart::position}, pos2);
+    EXPECT_EQ(pos, pos2);  // bit for bit: the position part never reads v
+  }
+}
+
+// Simulation's Verlet equals the textbook method with whole evaluations to
+// round-off, step by step, on a scene with every mixed kind and on gas.
+TEST(VerletSplit, EqualsVerletWithWholeEvaluations) {
+  using namespace psys;
+  for (Scene s : {verlet_split::mixed_scene(), make_gas(800)}) {
+    SCOPED_TRACE(s.name);
+    Scene ref = s;
+    Simulation sim(s, verlet_split::verlet_options());
+    const int steps = 40;
+    for (int k = 0; k < steps; ++k) ASSERT_TRUE(sim.step());
+    verlet_split::reference_verlet(ref, steps);
+    double scale = 0.0;
+    for (const Vec2& x : ref.particles.x) scale = std::max(scale, x.cwiseAbs().maxCoeff());
+    EXPECT_LE(verlet_split::max_difference(sim.scene().particles.x, ref.particles.x), 1e-11 * scale);
+    EXPECT_LE(verlet_split::max_difference(sim.scene().particles.v, ref.particles.v), 1e-9);
+    EXPECT_NE(sim.scene().particles.x, s.particles.x);  // it moved
+  }
+}
+
+// One evaluation of the repulsion (a position force) per step, after the first,
+// and the damping (a velocity force) twice per step.
+TEST(VerletSplit, EvaluatesThePositionForcesOncePerStep) {
+  using namespace psys;
+  Simulation sim(make_gas(600), verlet_split::verlet_options());
+  Profiler prof;
+  sim.set_profiler(&prof);
+  const int steps = 25;
+  for (int k = 0; k < steps; ++k) ASSERT_TRUE(sim.step());
+  EXPECT_EQ(prof.calls(Phase::force_repulsion), steps + 1);
+  EXPECT_EQ(prof.calls(Phase::grid_build), steps + 1);
+}
+
+// The cache serves only the state it was computed at: positions written between
+// steps (as Python's sim.x allows, bypassing mutable_scene) and parameters edited
+// through mutable_scene give the step a fresh simulation from that state takes.
+TEST(VerletSplit, EditsBetweenStepsAreNotServedFromTheCache) {
+  using namespace psys;
+  Scene start = make_gas(400);
+  // Nothing in gas depends on t, so the two runs differ only in what was cached.
+  for (int edit = 0; edit < 2; ++edit) {
+    SCOPED_TRACE(edit == 0 ? "positions written directly" : "a parameter through mutable_scene");
+    Simulation sim(start, verlet_split::verlet_options());
+    for (int k = 0; k < 10; ++k) ASSERT_TRUE(sim.step());
+    if (edit == 0)
+      const_cast<Scene&>(sim.scene()).particles.x[7] += Vec2(0.01, -0.02);
+    else
+      sim.mutable_scene().params.repulsion_strength *= 1.5;
+    Scene now = sim.scene();
+    ASSERT_TRUE(sim.step());
+    Simulation fresh(now, verlet_split::verlet_options());
+    ASSERT_TRUE(fresh.step());
+    EXPECT_EQ(sim.scene().particles.x, fresh.scene().particles.x);
+    EXPECT_EQ(sim.scene().particles.v, fresh.scene().particles.v);
+  }
+}

@@ -122,6 +122,8 @@ const detail::Incidence& ForceSystem::incidence(ForceKind k) const { return scra
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f) { forces(s, f, active_forces(scene_)); }
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
+  for (const ForceKindOps* k : detail::force_kinds())
+    if (!k->in_part(s.part)) mask = mask.without(k->kind);
   const Scene& sc = scene_;
   Scratch& w = *scratch_;
   const std::size_t n = sc.particles.x.size();

@@ -30,9 +30,15 @@ Simulation::~Simulation() = default;
 
 int Simulation::threads() const { return arena_->max_concurrency(); }
 
+Scene& Simulation::mutable_scene() {
+  integrator_->scene_edited();
+  return scene_;
+}
+
 void Simulation::topology_changed() {
   forces_->rebuild_topology();
   integrator_->reset();
+  integrator_->scene_edited();
 }
 
 void Simulation::set_profiler(Profiler* p) {
@@ -59,13 +65,20 @@ bool Simulation::step() {
     last_v_ = p.v;
   }
   const double h = scene_.params.time_step;
+  // The clock: t = clock_base + (steps - clock_base_step) h, rebased when h changes.
+  if (h != clock_h_) {
+    clock_base_ = time_;
+    clock_base_step_ = steps_;
+    clock_h_ = h;
+  }
+  const double t_end = clock_base_ + double(steps_ + 1 - clock_base_step_) * clock_h_;
   std::optional<std::string> too_dense;
   {
     // Entering the arena is part of integration (the first step starts TBB's threads).
     const PhaseScope integrating(profiler_, Phase::integration);
     arena_->execute([&] {
       try {
-        integrator_->step(StepContext{scene_, *forces_, time_, h});
+        integrator_->step(StepContext{scene_, *forces_, time_, h, t_end});
       } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
         too_dense = e.what();
         return;
@@ -76,14 +89,9 @@ bool Simulation::step() {
       }
     });
   }
-  if (h != clock_h_) {
-    clock_base_ = time_;
-    clock_base_step_ = steps_;
-    clock_h_ = h;
-  }
   const double t_before = time_;
   ++steps_;
-  time_ = clock_base_ + double(steps_ - clock_base_step_) * clock_h_;
+  time_ = t_end;
   // A step cut short by TooManyPairs stops for that reason, whatever it left in x
   // and v, and its partial solves are not counted.
   {
@@ -192,6 +200,7 @@ void Simulation::restore(const SimulationState& s) {
   if (s.steps < 0 || s.clock_base_step < 0 || s.clock_base_step > s.steps || s.reorders < 0)
     throw std::invalid_argument("step counters out of order");
   integrator_->restore_carried_state(s.integrator);
+  integrator_->scene_edited();
   time_ = s.time;
   clock_base_ = s.clock_base;
   clock_h_ = s.clock_h;

@@ -81,10 +81,20 @@ ForceMask active_forces(const Scene& scene);
 
 // Where and when forces are evaluated: the integrators evaluate at intermediate
 // states, so positions and velocities are passed in rather than read from the scene.
+// A force splits into a part that depends on positions (and time) only and one
+// that depends on velocities: elastic and viscous. Velocity Verlet evaluates the
+// position part once per step (integrators/verlet.cpp). all == position + velocity
+// up to round-off (a sum order differs).
+enum class ForcePart {
+  all,
+  position,  // gravity, center, planes, triangles, repulsion; the elastic part of springs, drags, bends
+  velocity,  // viscous damping; the damping part of springs, drags, bends
+};
 struct ForceState {
   double t = 0.0;
   std::span<const Vec2> x;
   std::span<const Vec2> v;
+  ForcePart part = ForcePart::all;  // forces() only; the Jacobians and energies are always whole
 };
 
 struct EnergyBreakdown {

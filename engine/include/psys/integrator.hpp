@@ -31,6 +31,7 @@ struct StepContext {
   ForceSystem& forces;  // evaluates the scene's active forces
   double t;             // time at the start of the step
   double h;             // step size
+  double t_end;         // time at the end: t + h up to round-off, and exactly the next step's t
 };
 
 // Options of the implicit step (the CG tolerance and iteration cap are scene
@@ -79,6 +80,10 @@ class Integrator {
   // Forgets whatever a method carries from step to step (none of the explicit ones
   // carry anything; warm starts of the implicit step will).
   virtual void reset() {}
+  // The scene may have been edited between steps (parameters, toggles, elements,
+  // positions): forces a method cached from it are stale. Simulation calls this from
+  // mutable_scene(), topology_changed() and restore().
+  virtual void scene_edited() {}
   // The particles were reordered (permute_particles): per-particle state carried
   // between steps must follow them. Scratch needs nothing.
   virtual void permute(std::span<const Index> new_to_old) { (void)new_to_old; }

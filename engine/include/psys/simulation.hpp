@@ -112,7 +112,7 @@ class Simulation {
   const Scene& scene() const { return scene_; }
   // For changes between steps (toggles, parameters). Call topology_changed() after
   // changing springs, triangles or particles.
-  Scene& mutable_scene() { return scene_; }
+  Scene& mutable_scene();
   void topology_changed();
 
   double time() const { return time_; }

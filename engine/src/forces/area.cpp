@@ -44,6 +44,8 @@ const detail::ForceKindOps kind = {
     ForceKind::area,
     detail::Shape::element,
     {},
-    {3, false, false, false, count, corners, acts, element_forces, element_blocks, range_energy}};
+    {3, false, false, false, count, corners, acts, element_forces, element_blocks, range_energy},
+    {},
+    detail::Dependence::position};
 
 }  // namespace psys::area

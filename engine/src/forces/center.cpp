@@ -26,7 +26,11 @@ double range_energy(const detail::ParticleRange& r) {
   return u;
 }
 
-const detail::ForceKindOps kind = {
-    ForceKind::center, detail::Shape::per_particle, {add_forces, add_blocks, range_energy, /*x*/ 16, 0}};
+const detail::ForceKindOps kind = {ForceKind::center,
+                                   detail::Shape::per_particle,
+                                   {add_forces, add_blocks, range_energy, /*x*/ 16, 0},
+                                   {},
+                                   {},
+                                   detail::Dependence::position};
 
 }  // namespace psys::center

@@ -18,6 +18,7 @@ void add_blocks(const detail::ParticleRange& r, Mat2* K, Mat2* D) {
 }
 
 const detail::ForceKindOps kind = {
-    ForceKind::damping, detail::Shape::per_particle, {add_forces, add_blocks, nullptr, /*v*/ 16, 0}};
+    ForceKind::damping,          detail::Shape::per_particle, {add_forces, add_blocks, nullptr, /*v*/ 16, 0}, {}, {},
+    detail::Dependence::velocity};
 
 }  // namespace psys::damping

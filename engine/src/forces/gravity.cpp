@@ -19,6 +19,7 @@ double range_energy(const detail::ParticleRange& r) {
 }
 
 const detail::ForceKindOps kind = {
-    ForceKind::gravity, detail::Shape::per_particle, {add_forces, nullptr, range_energy, /*mass*/ 8}};
+    ForceKind::gravity,          detail::Shape::per_particle, {add_forces, nullptr, range_energy, /*mass*/ 8}, {}, {},
+    detail::Dependence::position};
 
 }  // namespace psys::gravity

@@ -39,7 +39,11 @@ double range_energy(const detail::ParticleRange& r) {
   return u;
 }
 
-const detail::ForceKindOps kind = {
-    ForceKind::plane, detail::Shape::per_particle, {add_forces, add_blocks, range_energy, /*x, radius*/ 24, 24}};
+const detail::ForceKindOps kind = {ForceKind::plane,
+                                   detail::Shape::per_particle,
+                                   {add_forces, add_blocks, range_energy, /*x, radius*/ 24, 24},
+                                   {},
+                                   {},
+                                   detail::Dependence::position};
 
 }  // namespace psys::plane

@@ -196,6 +196,7 @@ void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState&
 }
 
 const detail::ForceKindOps kind = {
-    ForceKind::repulsion, detail::Shape::pairs, {}, {}, {add_forces_grid, pair_blocks_grid, energy_grid}};
+    ForceKind::repulsion,        detail::Shape::pairs, {}, {}, {add_forces_grid, pair_blocks_grid, energy_grid},
+    detail::Dependence::position};
 
 }  // namespace psys::repulsion

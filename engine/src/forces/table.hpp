@@ -34,6 +34,15 @@ struct PairScratch {
 
 enum class Shape { per_particle, element, pairs };
 
+// What a kind's force depends on (ForcePart): a kind of both has elastic and
+// viscous coefficients, of which its forces use elastic() and viscous().
+enum class Dependence { position, velocity, both };
+inline double elastic(const ForceState& s, double k) { return s.part == ForcePart::velocity ? 0.0 : k; }
+inline double viscous(const ForceState& s, double k) { return s.part == ForcePart::position ? 0.0 : k; }
+// A velocity the viscous coefficient multiplies: zero in the position part, so that
+// the position part never reads v (its bits do not depend on the velocities).
+inline Vec2 moving(const ForceState& s, const Vec2& w) { return s.part == ForcePart::position ? Vec2::Zero() : w; }
+
 struct ParticleOps {
   void (*add_forces)(const ParticleRange&, Vec2* f);
   // K[i] += df_i/dx_i, D[i] += df_i/dv_i; nullptr: no Jacobian (a constant force).
@@ -80,6 +89,13 @@ struct ForceKindOps {
   ParticleOps particle{};  // shape per_particle
   ElementOps element{};    // shape element
   PairOps pair{};          // shape pairs
+  Dependence depends_on = Dependence::both;
+
+  // Whether forces() of this part evaluates the kind at all.
+  bool in_part(ForcePart p) const {
+    return p == ForcePart::all || depends_on == Dependence::both ||
+           (depends_on == Dependence::position) == (p == ForcePart::position);
+  }
 };
 
 // Every kind, in ForceKind order (the order of evaluation within each stage).

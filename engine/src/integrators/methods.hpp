@@ -41,13 +41,22 @@ class Midpoint final : public Integrator {
 // Velocity Verlet: x' = x + h v + h^2/2 a(x, v); v' = v + h/2 (a + a(x', v)).
 // a' uses the old velocity, as the course framework does. Order 2, symplectic for
 // conservative forces.
+// Velocity Verlet with one evaluation of the position forces per step: the
+// position part at (t + h, x') serves both a' and the next step's a (verlet.cpp).
 class Verlet final : public Integrator {
  public:
   IntegratorKind kind() const override { return IntegratorKind::verlet; }
   void step(const StepContext& c) override;
+  void reset() override { cached_ = false; }
+  void scene_edited() override { cached_ = false; }
+  void permute(std::span<const Index>) override { cached_ = false; }
 
  private:
-  std::vector<Vec2> f0_, f1_;
+  std::vector<Vec2> f0_, f_position_, f_velocity_;
+  // f_position_ holds the position part at (cached_t_, cached_x_) when cached_.
+  bool cached_ = false;
+  double cached_t_ = 0.0;
+  std::vector<Vec2> cached_x_;
 };
 
 // Linearised backward Euler (Baraff & Witkin 1998), with optional Newton iterations:

@@ -1,15 +1,53 @@
+// Velocity Verlet:
+//   x' = x + h v + h^2/2 a(t, x, v)
+//   v' = v + h/2 [a(t, x, v) + a(t + h, x', v)]
+// Every force is the sum of a position part and a velocity part (ForcePart). The
+// position part of a(t + h, x', v) is also that of the next step's a(t + h, x', v'),
+// so it is evaluated once and kept: a step costs one evaluation of the position
+// forces (the repulsion, springs' elasticity, ...) and two of the velocity forces
+// (damping). Both accelerations are always summed from the two parts, cached or
+// not, so a step's bits do not depend on whether the cache was used (a resumed run
+// equals an uninterrupted one). The cache is used only at the very (t, x) it was
+// computed at, and dropped on any edit of the scene (Integrator::scene_edited).
+#include <algorithm>
+
 #include "integrators/common.hpp"
 #include "integrators/methods.hpp"
 
 namespace psys::detail {
 
+namespace {
+void evaluate_part(const StepContext& c, double t, std::span<const Vec2> x, std::span<const Vec2> v, ForcePart part,
+                   std::vector<Vec2>& f) {
+  f.resize(x.size());
+  c.forces.forces(ForceState{t, x, v, part}, f);
+}
+}  // namespace
+
 void Verlet::step(const StepContext& c) {
   auto& p = c.scene.particles;
-  const double hh2 = 0.5 * c.h * c.h;
-  evaluate(c, c.t, p.x, p.v, f0_);
-  for_free_particles(c, [&](std::size_t i) { p.x[i] += c.h * p.v[i] + (hh2 * p.inv_mass[i]) * f0_[i]; });
-  evaluate(c, c.t + c.h, p.x, p.v, f1_);
-  for_free_particles(c, [&](std::size_t i) { p.v[i] += (0.5 * c.h * p.inv_mass[i]) * (f0_[i] + f1_[i]); });
+  const double h = c.h, hh2 = 0.5 * h * h;
+  const bool reuse = cached_ && cached_t_ == c.t && cached_x_.size() == p.x.size() &&
+                     std::equal(p.x.begin(), p.x.end(), cached_x_.begin(),
+                                [](const Vec2& a, const Vec2& b) { return a.x() == b.x() && a.y() == b.y(); });
+  if (!reuse) evaluate_part(c, c.t, p.x, p.v, ForcePart::position, f_position_);
+  evaluate_part(c, c.t, p.x, p.v, ForcePart::velocity, f_velocity_);
+  f0_.resize(p.x.size());
+  for_ranges(c.forces.execution(), p.x.size(), [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      f0_[i] = f_position_[i] + f_velocity_[i];
+      if (!p.locked[i]) p.x[i] += h * p.v[i] + (hh2 * p.inv_mass[i]) * f0_[i];
+    }
+  });
+  cached_ = false;  // f_position_ is overwritten next
+  // At t_end, the next step's t exactly (t + h may differ from it in the last bit).
+  evaluate_part(c, c.t_end, p.x, p.v, ForcePart::position, f_position_);
+  evaluate_part(c, c.t_end, p.x, p.v, ForcePart::velocity, f_velocity_);
+  cached_x_.assign(p.x.begin(), p.x.end());
+  cached_t_ = c.t_end;
+  cached_ = true;
+  for_free_particles(
+      c, [&](std::size_t i) { p.v[i] += (0.5 * h * p.inv_mass[i]) * (f0_[i] + (f_position_[i] + f_velocity_[i])); });
 }
 
 }  // namespace psys::detail
