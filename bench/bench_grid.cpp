@@ -3,8 +3,18 @@
 //
 //   BM_GridBuild       UniformGrid::build (the parallel counting sort)
 //   BM_GridPairs       build + a sweep counting every particle's neighbours
-//   BM_GridForce       ForceSystem::forces with the repulsion only: grid build and
-//                      force sweep, the engine's own path (the headline number)
+//   BM_GridForce       ForceSystem::forces with the repulsion only, its neighbour
+//                      list valid (the positions do not move): the displacement
+//                      check and the force sweep over the list
+//   BM_ListBuild       the same with the list invalidated first: a rebuild (grid at
+//                      R (1 + skin), the pairs) and the sweep
+//   BM_ListAmortised   the engine's repulsion with a rebuild every
+//                      --psys_lifetime evaluations (default 20, about what gas 100k
+//                      lists last, bench/results/README.md): the headline number
+//   BM_GridSweepForce  the sweep before the lists: grid build at R and a half
+//                      sweep of the cells at every evaluation (add_forces_grid)
+//   BM_SqrtDivLimit    the compute floor: one square root and one division per
+//                      item, vectorised as the pair loop is, over arrays in L1
 //   BM_AllPairsForce   repulsion::add_forces_all_pairs, O(n^2): n <= 10000 only
 //   BM_NanoflannBuild  KDTreeSingleIndexAdaptor::buildIndex (serial in nanoflann 1.4)
 //   BM_NanoflannForce  build + one radiusSearch per particle (tbb::parallel_for),
@@ -13,7 +23,11 @@
 //
 // Positions: make_gas(n), whose repulsion_radius R gives each particle ~15
 // neighbours. Counters: items_per_second in particles, pairs_per_second in
-// unordered pairs closer than R, neighbours = the mean per particle.
+// unordered pairs closer than R, neighbours = the mean per particle. The list
+// benchmarks add listed_pairs (per particle, R (1 + skin)) and tsc_per_pair /
+// tsc_per_listed_pair: TSC ticks (2.096 GHz here, constant rate; the VM has no
+// cycle counter) times threads, per pair within R / per listed pair, per
+// evaluation; BM_SqrtDivLimit's tsc_per_item is the floor to compare with.
 //
 // Every benchmark runs at 1 and 2 threads in a tbb::task_arena of that many
 // threads. The engine's stages (grid, force sweep) run serially below
@@ -30,6 +44,7 @@
 //   --psys_pin                               pin arena slot i to the i-th allowed CPU
 //                                            (the engine's ThreadPinning)
 //   --psys_leaf=20                           nanoflann leaf_max_size
+//   --psys_lifetime=20                       BM_ListAmortised's evaluations per list
 // Run: build/release/bench/psys_bench_grid --benchmark_filter=n:100000
 #include <benchmark/benchmark.h>
 
@@ -53,12 +68,15 @@
 #include <utility>
 #include <vector>
 
+#include <x86intrin.h>
+
 #ifdef PSYS_HAVE_NANOFLANN
 #include <nanoflann.hpp>
 #endif
 
-#include "forces/repulsion.hpp"  // internal: the kernels and the all-pairs oracle
-#include "parallel.hpp"          // internal: the engine's for_ranges
+#include "forces/neighbour_list.hpp"  // internal: the list the forces run over
+#include "forces/repulsion.hpp"       // internal: the kernels and the all-pairs oracle
+#include "parallel.hpp"               // internal: the engine's for_ranges
 #include "psys/forces.hpp"
 #include "psys/grid.hpp"
 #include "psys/presets.hpp"
@@ -83,6 +101,7 @@ bool g_pin = false;
 // thread), 20 builds 15-45% faster and queries as fast, so BM_NanoflannForce is
 // 2-5% faster.
 std::size_t g_leaf = 20;
+int g_lifetime = 20;
 
 // make_gas(n), built once per size (a million particles take a while).
 const Scene& gas(Index n) {
@@ -225,19 +244,121 @@ void BM_GridPairs(benchmark::State& state) {
   set_counters(state, n, neighbours);
 }
 
+// TSC ticks per pair (within R) and per listed pair, per evaluation, over all threads.
+void set_tsc_counters(benchmark::State& state, std::uint64_t ticks, Index n, const ForceSystem& fs) {
+  const double per_eval = double(ticks) * double(state.range(1)) / double(state.iterations());
+  const double pairs = double(gas_neighbours(n)) / 2.0;
+  const double listed = double(fs.neighbour_list().pairs());
+  state.counters["tsc_per_pair"] = per_eval / pairs;
+  state.counters["tsc_per_listed_pair"] = per_eval / listed;
+  state.counters["listed_pairs"] = listed / double(n);
+}
+
 void BM_GridForce(benchmark::State& state) {
   const Index n = Index(state.range(0));
   const Scene& s = gas(n);
   ForceSystem fs(s);
   std::vector<Vec2> f(static_cast<std::size_t>(n));
+  std::uint64_t ticks = 0;
   bench::Arena(int(state.range(1)), g_pin).run([&] {
-    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));  // grid buffers grown outside timing
+    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));  // the list built outside timing
+    const std::uint64_t t0 = __rdtsc();
     for (auto _ : state) {
       fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
       benchmark::DoNotOptimize(f.data());
     }
+    ticks = __rdtsc() - t0;
   });
   set_counters(state, n, gas_neighbours(n));
+  set_tsc_counters(state, ticks, n, fs);
+}
+
+void BM_ListBuild(benchmark::State& state) {
+  const Index n = Index(state.range(0));
+  const Scene& s = gas(n);
+  ForceSystem fs(s);
+  std::vector<Vec2> f(static_cast<std::size_t>(n));
+  std::uint64_t ticks = 0;
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
+    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
+    const std::uint64_t t0 = __rdtsc();
+    for (auto _ : state) {
+      fs.invalidate_neighbour_list();
+      fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
+      benchmark::DoNotOptimize(f.data());
+    }
+    ticks = __rdtsc() - t0;
+  });
+  set_counters(state, n, gas_neighbours(n));
+  set_tsc_counters(state, ticks, n, fs);
+}
+
+void BM_ListAmortised(benchmark::State& state) {
+  const Index n = Index(state.range(0));
+  const Scene& s = gas(n);
+  ForceSystem fs(s);
+  std::vector<Vec2> f(static_cast<std::size_t>(n));
+  std::uint64_t ticks = 0;
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
+    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
+    int k = 0;
+    const std::uint64_t t0 = __rdtsc();
+    for (auto _ : state) {
+      if (++k == g_lifetime) fs.invalidate_neighbour_list(), k = 0;
+      fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
+      benchmark::DoNotOptimize(f.data());
+    }
+    ticks = __rdtsc() - t0;
+  });
+  set_counters(state, n, gas_neighbours(n));
+  set_tsc_counters(state, ticks, n, fs);
+  state.counters["lifetime"] = g_lifetime;
+}
+
+void BM_GridSweepForce(benchmark::State& state) {
+  const Index n = Index(state.range(0));
+  const Scene& s = gas(n);
+  UniformGrid grid;
+  std::vector<Vec2> f(static_cast<std::size_t>(n)), fs;
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
+    const Execution ex{};
+    auto once = [&] {
+      grid.build(ex, s.particles.x, s.params.repulsion_radius);
+      detail::for_ranges(ex, f.size(), [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) f[i].setZero();
+      });
+      repulsion::add_forces_grid(ex, s, grid, fs, f.data());
+    };
+    once();
+    for (auto _ : state) {
+      once();
+      benchmark::DoNotOptimize(f.data());
+    }
+  });
+  set_counters(state, n, gas_neighbours(n));
+}
+
+// The arithmetic the pair loop cannot avoid, one square root and one division per
+// item, in the same clones as the pair loop (repulsion.cpp), over 2048 items that
+// stay in L1.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void sqrt_div(const double* __restrict a,
+                                                                           double* __restrict out, int count) {
+  for (int q = 0; q < count; ++q) out[q] = 1.0 / (std::sqrt(a[q]) + 1.0);
+}
+
+void BM_SqrtDivLimit(benchmark::State& state) {
+  constexpr int kItems = 2048;
+  std::vector<double> a(kItems), out(kItems);
+  for (int q = 0; q < kItems; ++q) a[std::size_t(q)] = 1.0 + 1e-3 * q;
+  const std::uint64_t t0 = __rdtsc();
+  for (auto _ : state) {
+    sqrt_div(a.data(), out.data(), kItems);
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+  const std::uint64_t ticks = __rdtsc() - t0;
+  state.counters["tsc_per_item"] = double(ticks) / (double(state.iterations()) * kItems);
+  state.SetItemsProcessed(std::int64_t(state.iterations()) * kItems);
 }
 
 void BM_AllPairsForce(benchmark::State& state) {
@@ -322,7 +443,9 @@ bool verify(std::string& summary) {
   bench::Arena(threads, g_pin).run([&] {
     ForceSystem fs(s);
     fs.forces(at_rest(s), f_grid, ForceMask::only(ForceKind::repulsion));
-    pairs_grid = count_neighbours(Execution{}, fs.grid()) / 2;
+    UniformGrid grid;  // fs.grid() is the list's, at R (1 + skin)
+    grid.build(Execution{}, s.particles.x, s.params.repulsion_radius);
+    pairs_grid = count_neighbours(Execution{}, grid) / 2;
     all_pairs_forces(s, f_all);
     pairs_all = all_pairs_count(s);
   });
@@ -372,7 +495,11 @@ void register_all() {
   sized("BM_GridBuild", BM_GridBuild, kAny);
   sized("BM_GridPairs", BM_GridPairs, kAny);
   sized("BM_GridForce", BM_GridForce, kAny);
+  sized("BM_ListBuild", BM_ListBuild, kAny);
+  sized("BM_ListAmortised", BM_ListAmortised, kAny);
+  sized("BM_GridSweepForce", BM_GridSweepForce, kAny);
   sized("BM_AllPairsForce", BM_AllPairsForce, kMaxAllPairs);
+  benchmark::RegisterBenchmark("BM_SqrtDivLimit", BM_SqrtDivLimit)->Unit(benchmark::kNanosecond);
 #ifdef PSYS_HAVE_NANOFLANN
   sized("BM_NanoflannBuild", BM_NanoflannBuild, kAny);
   sized("BM_NanoflannForce", BM_NanoflannForce, kAny);
@@ -385,6 +512,10 @@ int main(int argc, char** argv) {
   const bool flags_ok = psys::bench::initialize(argc, argv, g_sizes, g_threads, g_pin, [](std::string_view a) {
     if (auto l = psys::bench::flag_value(a, "--psys_leaf=")) {
       g_leaf = std::size_t(std::stoull(std::string(*l)));
+      return true;
+    }
+    if (auto l = psys::bench::flag_value(a, "--psys_lifetime=")) {
+      g_lifetime = std::max(1, std::stoi(std::string(*l)));
       return true;
     }
     return false;

@@ -9,6 +9,7 @@ add_library(psys_engine
   src/forces/bend.cpp
   src/forces/table.cpp
   src/forces/repulsion.cpp
+  src/forces/neighbour_list.cpp
   src/grid.cpp
   src/force_system.cpp
   src/jacobian.cpp

@@ -12,6 +12,7 @@ add_executable(psys_tests
   test_implicit.cpp
   test_amg.cpp
   test_grid.cpp
+  test_neighbour_list.cpp
   test_profile.cpp
   test_stability.cpp
   test_checkpoint.cpp

@@ -229,6 +229,9 @@ TEST_F(Cli, BadInputExitsTwoAndWritesNothing) {
       {"run octagon --set spring_stifness=5", {"--set", "spring_stifness", "unknown parameter"}},
       {"run octagon --set restitution=abc", {"--set", "restitution", "finite number"}},
       {"run octagon --set restitution=2", {"--set", "restitution", "[0, 1]"}},
+      {"run gas --set repulsion_skin=-0.1", {"--set", "repulsion_skin", "[0, 1]"}},
+      {"run gas --set repulsion_skin=1e300", {"--set", "repulsion_skin", "[0, 1]"}},
+      {"run gas --set repulsion_skin=nan", {"--set", "repulsion_skin", "finite number"}},
       {"run octagon --set time_step=0", {"--set", "time_step", "> 0"}},
       {"run octagon --external wind", {"--external", "wind"}},
       {"run octagon --area maybe", {"--area", "on or off"}},
@@ -491,6 +494,29 @@ TEST_F(Cli, RunProfilePrintsPhasesAndWritesThem) {
   // Without --profile there is no profile.
   ASSERT_EQ(psys("run gas --n 300 --steps 5 --out " + out("plain")).code, 0);
   EXPECT_FALSE(nlohmann::json::parse(read(fs::path(out("plain")) / "summary.json")).contains("profile"));
+}
+
+// The repulsion's neighbour lists: --profile's neighbour_list phase counts the
+// builds, the line under the table and summary.json say how long lists lasted.
+TEST_F(Cli, RunCountsNeighbourLists) {
+  const auto r = psys("run gas --n 3000 --steps 60 --energy-every 0 --reorder-every 25 --profile --out " + out("o"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string table = read(dir_ / "stdout.txt");
+  for (const char* e : {"neighbour_list", "neighbour lists: ", "steps (min "})
+    EXPECT_NE(table.find(e), std::string::npos) << e << "\n" << table;
+  const auto s = nlohmann::json::parse(read(fs::path(out("o")) / "summary.json"));
+  const auto& l = s["neighbour_lists"];
+  const int builds = l["builds"].get<int>();
+  EXPECT_GE(builds, 3);  // the start and the reorders after steps 25 and 50
+  EXPECT_LT(builds, 30);
+  EXPECT_EQ(s["profile"]["phases"]["neighbour_list"]["calls"].get<int>(), builds);
+  EXPECT_EQ(l["steps_per_list"]["lists"].get<int>(), builds - 1);
+  EXPECT_LE(l["steps_per_list"]["max"].get<int>(), 25);
+  EXPECT_GE(l["steps_per_list"]["min"].get<int>(), 1);
+  EXPECT_GE(l["steps_per_list"]["mean"].get<double>(), 2.0);
+  // Without the repulsion no list is built.
+  ASSERT_EQ(psys("run octagon --steps 20 --out " + out("plain")).code, 0);
+  EXPECT_EQ(nlohmann::json::parse(read(fs::path(out("plain")) / "summary.json"))["neighbour_lists"]["builds"], 0);
 }
 
 // --trace: Chrome trace-event JSON: complete ("X") events with name, cat, ts, dur,

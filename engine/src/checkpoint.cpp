@@ -30,9 +30,9 @@ static_assert(sizeof(Toggles) == 12, "update the checkpoint's toggles section");
 static_assert(sizeof(ImplicitSettings) == 24, "update the checkpoint's options section");
 static_assert(sizeof(SimulationOptions) == 72, "update the checkpoint's options section");
 static_assert(sizeof(SolverSummary) == 48, "update the checkpoint's state section");
-static_assert(sizeof(SimulationState) == 144, "update the checkpoint's state section");
+static_assert(sizeof(SimulationState) == 168, "update the checkpoint's state section");
 // The element arrays are written field by field from their declarations (scene_fields.hpp).
-static_assert(sizeof(Scene) == 816, "update the checkpoint's scene section");
+static_assert(sizeof(Scene) == 824, "update the checkpoint's scene section");
 
 // Types written as their bytes: trivially copyable ones, and Eigen's fixed-size
 // vectors (plain doubles, though not formally trivially copyable).
@@ -279,6 +279,8 @@ void write_state(Writer& w, const SimulationState& s) {
   w.pod(std::uint64_t(s.integrator.per_particle.size()));
   for (const auto& a : s.integrator.per_particle) w.array(a);
   w.array(s.integrator.scalars);
+  w.section("neighbour_list");
+  w.array(s.neighbour_list_x);
 }
 
 SimulationState read_state(Reader& r, std::int64_t particles) {
@@ -309,6 +311,11 @@ SimulationState read_state(Reader& r, std::int64_t particles) {
     s.integrator.per_particle.push_back(std::move(a));
   }
   s.integrator.scalars = r.array<double>();
+  r.section("neighbour_list");
+  s.neighbour_list_x = r.array<Vec2>();
+  if (!s.neighbour_list_x.empty() && std::int64_t(s.neighbour_list_x.size()) != particles)
+    r.fail("neighbour list positions: " + std::to_string(s.neighbour_list_x.size()) + " entries for " +
+           std::to_string(particles) + " particles");
   return s;
 }
 
@@ -339,6 +346,7 @@ std::size_t array_bytes(const Scene& s, const SimulationState& st) {
     fields::for_each_field(d, [&](const auto& f) { n += field_bytes(a.*f.member); });
   });
   for (const auto& a : st.integrator.per_particle) n += a.size() * sizeof(Vec2) + 8;
+  n += st.neighbour_list_x.size() * sizeof(Vec2) + 8;
   return n + st.integrator.scalars.size() * sizeof(double);
 }
 

@@ -71,14 +71,14 @@ struct ForceSystem::Scratch {
   std::array<std::vector<Vec2>, kForceKindCount> slots;
   std::array<detail::Incidence, kForceKindCount> incidence;
   std::array<std::vector<Vec2>, kForceKindCount> products;  // apply(): each element's rows (arity > 1, not two-body)
-  std::vector<Vec2> sorted_f;                               // repulsion forces in the grid's sorted order
+  repulsion::NeighbourList list;                            // the repulsion's forces run over it
   detail::PairScratch pairs;
 };
 
 std::int64_t max_candidate_pairs(Index particles) { return 128 * std::int64_t(particles) + (std::int64_t{1} << 24); }
 
 const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
-  if (same_positions_ && grid_current_) return grid_;
+  if (same_positions_ && grid_current_ && grid_.radius() == scene_.params.repulsion_radius) return grid_;
   const PhaseScope timed(profiler_, Phase::grid_build);
   grid_.build(exec_, s.x, scene_.params.repulsion_radius);
   const Index n = Index(s.x.size());
@@ -114,13 +114,36 @@ void ForceSystem::rebuild_topology() {
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f) { forces(s, f, active_forces(scene_)); }
 
+void ForceSystem::update_neighbour_list(const ForceState& s) {
+  if (same_positions_ && list_current_) return;
+  const Scene& sc = scene_;
+  if (scratch_->list.update(exec_, s.x, sc.params.repulsion_radius, sc.params.repulsion_skin, grid_, profiler_))
+    grid_current_ = false;  // grid_ now holds the list's grid
+  list_current_ = same_positions_;
+}
+
+void ForceSystem::invalidate_neighbour_list() { scratch_->list.invalidate(); }
+void ForceSystem::restore_neighbour_list(std::span<const Vec2> x_build) {
+  if (x_build.empty())
+    scratch_->list.invalidate();
+  else
+    scratch_->list.restore(x_build);
+}
+const repulsion::NeighbourList& ForceSystem::neighbour_list() const { return scratch_->list; }
+std::int64_t ForceSystem::neighbour_list_builds() const { return scratch_->list.builds(); }
+std::span<const Vec2> ForceSystem::neighbour_list_positions() const { return scratch_->list.build_positions(); }
+
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
   const Scene& sc = scene_;
   Scratch& w = *scratch_;
   const std::size_t n = sc.particles.x.size();
   PSYS_ASSERT(s.x.size() == n && s.v.size() == n && f.size() == n, "forces(): x, v and f hold one entry per particle");
   const ForceKindOps* pairs = pair_kind(sc, mask);
-  if (pairs) build_grid(s);
+  if (pairs) {
+    // The list before anything else, so that a scene too dense to sweep stops at once.
+    const PhaseScope timed(profiler_, force_phase(pairs->kind));
+    update_neighbour_list(s);
+  }
 
   // Stage 1: element forces into their own slots.
   for_element_kinds(sc, mask, false, [&](const ForceKindOps& k) {
@@ -165,7 +188,7 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
   }
   if (pairs) {
     const PhaseScope timed(profiler_, force_phase(pairs->kind));
-    pairs->pair.add_forces(exec_, sc, grid_, w.sorted_f, f.data());
+    pairs->pair.add_forces(exec_, sc, w.list, f.data());
   }
 
   // Stage 3: serial element kinds, evaluated and added in index order.
@@ -225,9 +248,9 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
   }
 
   if (const ForceKindOps* pairs = pair_kind(sc, mask)) {
-    const UniformGrid& grid = build_grid(s);
     const PhaseScope timed(profiler_, jacobian_phase(pairs->kind));
-    pairs->pair.blocks(exec_, sc, s, grid, mode, out, scratch_->pairs);
+    update_neighbour_list(s);
+    pairs->pair.blocks(exec_, sc, s, scratch_->list, mode, out, scratch_->pairs);
   } else {
     out.pair_ij.clear();
     out.pair_K.clear();

@@ -18,6 +18,7 @@ std::string_view to_string(Phase p) {
     PSYS_FORCE_KINDS(PSYS_FORCE_PHASE_NAME)
 #undef PSYS_FORCE_PHASE_NAME
     case Phase::grid_build: return "grid_build";
+    case Phase::neighbour_list: return "neighbour_list";
     case Phase::jacobian_product: return "jacobian_product";
     case Phase::assembly: return "assembly";
     case Phase::preconditioner: return "preconditioner";

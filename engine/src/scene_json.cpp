@@ -50,6 +50,10 @@ const ParameterInfo kParameters[] = {
     PSYS_PARAM(restitution, "1", "e of impulse-based collisions", R::unit_interval),
     PSYS_PARAM(repulsion_strength, "N", "C of the radius-limited repulsion", R::non_negative),
     PSYS_PARAM(repulsion_radius, "m", "cut-off radius R of the repulsion", R::positive),
+    PSYS_PARAM(repulsion_skin, "1",
+               "neighbour list skin, a fraction of repulsion_radius: pairs within R (1 + skin) are listed, and the "
+               "list is reused until a particle has moved skin R / 2 (0: rebuilt at every evaluation)",
+               R::unit_interval),
     PSYS_PARAM(drag_stiffness, "N/m", "default drag spring stiffness", R::non_negative),
     PSYS_PARAM(drag_damping, "kg/s", "default drag spring damping", R::non_negative),
     PSYS_PARAM(bending_stiffness, "N m/rad^2", "default bending spring stiffness k_b", R::non_negative),

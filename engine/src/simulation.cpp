@@ -32,6 +32,7 @@ int Simulation::threads() const { return arena_->max_concurrency(); }
 
 void Simulation::topology_changed() {
   forces_->rebuild_topology();
+  forces_->invalidate_neighbour_list();
   integrator_->reset();
 }
 
@@ -84,6 +85,18 @@ bool Simulation::step() {
   const double t_before = time_;
   ++steps_;
   time_ = clock_base_ + double(steps_ - clock_base_step_) * clock_h_;
+  if (const std::int64_t builds = forces_->neighbour_list_builds(); builds != seen_list_builds_) {
+    lists_.builds += builds - seen_list_builds_;
+    seen_list_builds_ = builds;
+    if (list_built_step_ >= 0) {
+      const std::int64_t lasted = steps_ - list_built_step_;
+      lists_.min_steps = lists_.lists ? std::min(lists_.min_steps, lasted) : lasted;
+      lists_.max_steps = std::max(lists_.max_steps, lasted);
+      lists_.steps += lasted;
+      ++lists_.lists;
+    }
+    list_built_step_ = steps_;
+  }
   // A step cut short by TooManyPairs stops for that reason, whatever it left in x
   // and v, and its partial solves are not counted.
   {
@@ -180,8 +193,16 @@ std::string describe(const BlowUp& b) {
 }
 
 SimulationState Simulation::state() const {
-  return SimulationState{time_,  clock_base_, clock_h_, clock_base_step_,
-                         steps_, reorders_,   solver_,  integrator_->carried_state()};
+  const auto list_x = forces_->neighbour_list_positions();
+  return SimulationState{time_,
+                         clock_base_,
+                         clock_h_,
+                         clock_base_step_,
+                         steps_,
+                         reorders_,
+                         solver_,
+                         integrator_->carried_state(),
+                         {list_x.begin(), list_x.end()}};
 }
 
 void Simulation::restore(const SimulationState& s) {
@@ -191,7 +212,12 @@ void Simulation::restore(const SimulationState& s) {
                                   std::to_string(scene_.particles.x.size()) + " particles");
   if (s.steps < 0 || s.clock_base_step < 0 || s.clock_base_step > s.steps || s.reorders < 0)
     throw std::invalid_argument("step counters out of order");
+  if (!s.neighbour_list_x.empty() && s.neighbour_list_x.size() != scene_.particles.x.size())
+    throw std::invalid_argument("neighbour list state has " + std::to_string(s.neighbour_list_x.size()) +
+                                " entries for " + std::to_string(scene_.particles.x.size()) + " particles");
   integrator_->restore_carried_state(s.integrator);
+  forces_->restore_neighbour_list(s.neighbour_list_x);
+  list_built_step_ = -1;
   time_ = s.time;
   clock_base_ = s.clock_base;
   clock_h_ = s.clock_h;
@@ -248,6 +274,7 @@ void Simulation::reorder_particles() {
   new_to_old_.assign(reorder_grid_.order().begin(), reorder_grid_.order().end());
   permute_particles(scene_, new_to_old_);
   forces_->rebuild_topology();
+  forces_->invalidate_neighbour_list();  // rebuilt in the new order, where neighbours sit close
   integrator_->permute(new_to_old_);
   ++reorders_;
 }

@@ -1,6 +1,7 @@
 // summary.json and psys run's closing line (run_summary.hpp).
 #include "cli/run_summary.hpp"
 
+#include <cstdio>
 #include <iostream>
 
 #include "cli/commands.hpp"
@@ -8,6 +9,21 @@
 #include "cli/profile_report.hpp"
 
 namespace psys::cli {
+
+nlohmann::ordered_json neighbour_lists_json(const NeighbourListSummary& l) {
+  return {
+      {"builds", l.builds},
+      {"steps_per_list", {{"mean", l.mean_steps()}, {"min", l.min_steps}, {"max", l.max_steps}, {"lists", l.lists}}}};
+}
+
+std::string describe(const NeighbourListSummary& l) {
+  char line[200];
+  std::snprintf(line, sizeof line,
+                "neighbour lists: %lld built; a list lasted %.1f steps (min %lld, max %lld) of %lld replaced",
+                static_cast<long long>(l.builds), l.mean_steps(), static_cast<long long>(l.min_steps),
+                static_cast<long long>(l.max_steps), static_cast<long long>(l.lists));
+  return line;
+}
 
 nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r) {
   const Scene& sc = sim.scene();
@@ -29,6 +45,7 @@ nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r) 
   s["toggles"] = toggles_json(sc.toggles);
   s["threads"] = sim.threads();
   s["reorders"] = sim.reorders();
+  s["neighbour_lists"] = neighbour_lists_json(sim.neighbour_lists());
   if (!r.frames.is_null()) s["frames"] = r.frames;
   if (!r.checkpoint.empty()) s["checkpoint"] = r.checkpoint;
   s["wall_seconds"] = r.wall_seconds;
@@ -67,7 +84,10 @@ void write_profile_reports(const Simulation& sim, const RunSummary& r, const Pro
   if (profiler->trace_truncated())
     std::cerr << "psys: warning: the trace kept only the first " << profiler->trace().size()
               << " intervals (trace_truncated in its otherData)\n";
-  if (table) print_profile_table(std::cout, *profiler, ProfiledRun{r.wall_seconds, sim.steps_taken()});
+  if (table) {
+    print_profile_table(std::cout, *profiler, ProfiledRun{r.wall_seconds, sim.steps_taken()});
+    if (sim.neighbour_lists().builds > 0) std::cout << describe(sim.neighbour_lists()) << "\n";
+  }
 }
 
 const char* signal_name(int signal) { return signal == SIGINT ? "SIGINT" : "SIGTERM"; }

@@ -33,6 +33,10 @@ struct RunSummary {
 
 // summary.json's fields, in its order.
 nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r);
+// summary.json's "neighbour_lists": {"builds", "steps_per_list": {"mean", "min", "max", "lists"}},
+// and the line --profile prints under its table.
+nlohmann::ordered_json neighbour_lists_json(const NeighbourListSummary& l);
+std::string describe(const NeighbourListSummary& l);
 
 // After the loop: the --trace file (if `trace` is not empty) and the --profile
 // table (`table`), from `profiler` (null: neither was asked for).

@@ -27,7 +27,7 @@
 
 namespace psys {
 
-inline constexpr int kCheckpointFormatVersion = 3;
+inline constexpr int kCheckpointFormatVersion = 4;
 
 struct Checkpoint {
   Scene scene;

@@ -30,6 +30,9 @@
 namespace psys {
 
 class Profiler;
+namespace repulsion {
+class NeighbourList;
+}
 
 // The force kinds, in the order of evaluation within each stage. Each kind is one
 // file in engine/src/forces/ and one row of the table in forces/table.cpp; the
@@ -179,7 +182,7 @@ class ForceSystem {
   class SamePositions {
    public:
     explicit SamePositions(ForceSystem& fs) : fs_(fs) { fs_.same_positions_ = true; }
-    ~SamePositions() { fs_.same_positions_ = fs_.grid_current_ = false; }
+    ~SamePositions() { fs_.same_positions_ = fs_.grid_current_ = fs_.list_current_ = false; }
     SamePositions(const SamePositions&) = delete;
     SamePositions& operator=(const SamePositions&) = delete;
 
@@ -187,9 +190,22 @@ class ForceSystem {
     ForceSystem& fs_;
   };
 
-  // The repulsion's grid as last built (at the state of the last evaluation that
-  // had the repulsion on).
+  // The repulsion's grid as last built: by the neighbour list (at R (1 + skin),
+  // when forces() rebuilt it) or by jacobians() and energy() (at R).
   const UniformGrid& grid() const { return grid_; }
+
+  // The repulsion's forces run over a neighbour list (engine/src/forces/
+  // neighbour_list.hpp) that forces() reuses while no particle has moved
+  // repulsion_skin R / 2 since its build, checked at every evaluation against the
+  // positions given, whatever wrote them. invalidate: the next evaluation rebuilds
+  // it (after a reorder, for locality, or a topology change). restore: the next
+  // evaluation rebuilds it at x_build (neighbour_list_positions() of a saved
+  // state; empty: invalidate), so that a resumed run sums in the same order.
+  void invalidate_neighbour_list();
+  void restore_neighbour_list(std::span<const Vec2> x_build);
+  std::span<const Vec2> neighbour_list_positions() const;  // empty while none is valid
+  std::int64_t neighbour_list_builds() const;              // since construction
+  const repulsion::NeighbourList& neighbour_list() const;  // internal (tests, benchmarks)
 
   // Phase timings of every evaluation go to `p` (profile.hpp); nullptr: none.
   void set_profiler(Profiler* p) { profiler_ = p; }
@@ -198,6 +214,8 @@ class ForceSystem {
  private:
   // Builds grid_ at s.x with the repulsion radius; throws TooManyPairs.
   const UniformGrid& build_grid(const ForceState& s) const;
+  // Makes the neighbour list valid for s.x (rebuilding it in grid_ if need be).
+  void update_neighbour_list(const ForceState& s);
 
   const Scene& scene_;
   Execution exec_;
@@ -209,6 +227,7 @@ class ForceSystem {
   mutable UniformGrid grid_;
   bool same_positions_ = false;        // inside a SamePositions
   mutable bool grid_current_ = false;  // grid_ was built inside it
+  bool list_current_ = false;          // the neighbour list was checked inside it
   Profiler* profiler_ = nullptr;
 };
 

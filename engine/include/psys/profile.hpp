@@ -34,6 +34,7 @@ enum class Phase : int {
       PSYS_FORCE_KINDS(PSYS_JACOBIAN_PHASE)
 #undef PSYS_JACOBIAN_PHASE
           grid_build,  // the repulsion's uniform grid (counting sort by cell)
+  neighbour_list,      // building the repulsion's neighbour list (its grid and pairs)
   jacobian_product,    // K v from the blocks, without a matrix (implicit right-hand side)
   assembly,            // the implicit step's system matrix values
   preconditioner,      // CG's diagonal preconditioners (inverse diagonal blocks)

@@ -42,6 +42,7 @@ struct Parameters {
   double restitution = 1.0;             // e of impulse-based planes, in [0, 1]
   double repulsion_strength = 1.0;      // C of the radius-limited repulsion [N]
   double repulsion_radius = 0.2;        // cut-off R of the repulsion [m]
+  double repulsion_skin = 0.3;          // neighbour list skin, a fraction of R (0: rebuilt every evaluation)
   double drag_stiffness = 1000.0;       // default k_s of drag springs [N/m]
   double drag_damping = 1.0;            // default k_d of drag springs [kg/s]
   double bending_stiffness = 0.0;       // default k_b of bending springs [N m/rad^2]

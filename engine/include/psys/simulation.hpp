@@ -68,6 +68,17 @@ struct SolverSummary {
   double mean_cg_iterations() const { return steps ? double(cg_iterations) / double(steps) : 0.0; }
 };
 
+// The repulsion's neighbour lists over a run's steps (ForceSystem): how many were
+// built, and how many steps each lasted, from the step whose evaluation built it
+// to the step that built the next (the lists still in use are not counted).
+struct NeighbourListSummary {
+  std::int64_t builds = 0;  // lists built during steps
+  std::int64_t lists = 0;   // lists replaced, whose lifetime is known
+  std::int64_t steps = 0;   // the steps those lasted, in total
+  std::int64_t min_steps = 0, max_steps = 0;
+  double mean_steps() const { return lists ? double(steps) / double(lists) : 0.0; }
+};
+
 // Everything besides the scene and the options that the next step depends on
 // (checkpoint.hpp writes it with them).
 struct SimulationState {
@@ -78,6 +89,9 @@ struct SimulationState {
   std::int64_t reorders = 0;
   SolverSummary solver;
   IntegratorState integrator;
+  // The build positions of the repulsion's neighbour list (empty: none), so that a
+  // restored simulation rebuilds the same list and sums in the same order.
+  std::vector<Vec2> neighbour_list_x;
 };
 
 // Why a run stopped early.
@@ -131,6 +145,7 @@ class Simulation {
   // options.reorder_every steps when the repulsion is on).
   void reorder_particles();
   std::int64_t reorders() const { return reorders_; }
+  const NeighbourListSummary& neighbour_lists() const { return lists_; }
 
   const SimulationOptions& options() const { return options_; }
   // The state a checkpoint needs, and putting it back into a simulation built
@@ -169,6 +184,8 @@ class Simulation {
   SolverSummary solver_;
   std::vector<Vec2> last_x_, last_v_;
   std::int64_t reorders_ = 0;
+  NeighbourListSummary lists_;
+  std::int64_t seen_list_builds_ = 0, list_built_step_ = -1;  // of the list in use
   UniformGrid reorder_grid_;       // scratch of reorder_particles(), kept so that a reorder allocates nothing
   std::vector<Index> new_to_old_;  // likewise
   Profiler* profiler_ = nullptr;

@@ -125,21 +125,43 @@ double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Ind
   return u;
 }
 
-void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState& s, const UniformGrid& grid,
+void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState& s, NeighbourList& list,
                       JacobianMode mode, JacobianBlocks& J, detail::PairScratch& w) {
   const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
-  const std::size_t n = std::size_t(grid.particles());
-  const auto order = grid.order();
-  const auto rank = grid.rank();
-
-  // Every particle's partner count, then its partners, sorted by index.
-  J.pair_start.assign(n + 1, 0);
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t i = b; i < e; ++i) {
-      Index count = 0;
-      grid.for_each_neighbour(rank[i], [&](Index, const Vec2&, double) { ++count; });
-      J.pair_start[i + 1] = count;
+  const double R2 = R * R;
+  const std::size_t n = std::size_t(list.particles());
+  const Index* order = list.order().data();
+  const Index* start = list.start().data();
+  const Index* partner = list.partner().data();
+  const double *sx = list.sx(), *sy = list.sy();
+  // The oracle's test, on the same numbers: d = x_i - x_j or its negation.
+  auto within = [&](Index k, Index m) {
+    const double dx = sx[k] - sx[m], dy = sy[k] - sy[m];
+    return dx * dx + dy * dy < R2;
+  };
+  // The listed pairs within R, band by band as the forces (each writes both sides).
+  auto for_bands = [&](auto&& band) {
+    const Index bands = list.bands();
+    for (Index parity = 0; parity < 2; ++parity) {
+      const Index count = (bands - parity + 1) / 2;
+      if (n < ex.serial_below)
+        for (Index i = 0; i < count; ++i) band(2 * i + parity);
+      else
+        tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
     }
+  };
+  // Every particle's partner count (by sorted position), then its partners, sorted by index.
+  w.cursor.assign(n, 0);
+  Index* cursor = w.cursor.data();
+  for_bands([&](Index b) {
+    for (Index k = list.band_begin(b), e = list.band_begin(b + 1); k < e; ++k)
+      for (Index q = start[k]; q < start[k + 1]; ++q)
+        if (within(k, partner[q])) ++cursor[k], ++cursor[partner[q]];
+  });
+  J.pair_start.resize(n + 1);
+  J.pair_start[0] = 0;
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) J.pair_start[std::size_t(order[k]) + 1] = cursor[k];
   });
   // The list's offsets are Index (32 bits): refuse a list that would not fit
   // (the candidate guard allows more at n above ~16M).
@@ -153,16 +175,27 @@ void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState&
                        " pairs, more than it can index (2^30); lower repulsion_radius or use fewer particles");
   detail::counts_to_starts(ex, J.pair_start);
   w.partner.resize(std::size_t(J.pair_start[n]));
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) cursor[k] = J.pair_start[std::size_t(order[k])];
+  });
+  for_bands([&](Index b) {
+    for (Index k = list.band_begin(b), e = list.band_begin(b + 1); k < e; ++k)
+      for (Index q = start[k]; q < start[k + 1]; ++q) {
+        const Index m = partner[q];
+        if (!within(k, m)) continue;
+        w.partner[std::size_t(cursor[k]++)] = order[m];
+        w.partner[std::size_t(cursor[m]++)] = order[k];
+      }
+  });
   w.lower.resize(n);
   w.upper_start.assign(n + 1, 0);
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) {
       Index* first = w.partner.data() + J.pair_start[i];
-      Index* out = first;
-      grid.for_each_neighbour(rank[i], [&](Index m, const Vec2&, double) { *out++ = order[m]; });
-      std::sort(first, out);
-      w.lower[i] = Index(std::lower_bound(first, out, Index(i)) - first);
-      w.upper_start[i + 1] = Index(out - first) - w.lower[i];
+      Index* last = w.partner.data() + J.pair_start[i + 1];
+      std::sort(first, last);  // the order the bands wrote them in does not matter
+      w.lower[i] = Index(std::lower_bound(first, last, Index(i)) - first);
+      w.upper_start[i + 1] = Index(last - first) - w.lower[i];
     }
   });
   detail::counts_to_starts(ex, w.upper_start);
@@ -175,9 +208,9 @@ void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState&
   J.pair_entry.resize(w.partner.size());
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) {
-      const Index start = J.pair_start[i], count = J.pair_start[i + 1] - start;
+      const Index start_i = J.pair_start[i], count = J.pair_start[i + 1] - start_i;
       for (Index q = 0; q < count; ++q) {
-        const Index j = w.partner[start + q];
+        const Index j = w.partner[start_i + q];
         Index p;
         if (j > Index(i)) {
           p = w.upper_start[i] + (q - w.lower[i]);
@@ -189,13 +222,95 @@ void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState&
           const Index pos = Index(std::lower_bound(first, last, Index(i)) - first);
           p = w.upper_start[j] + (pos - w.lower[j]);
         }
-        J.pair_entry[start + q] = p;
+        J.pair_entry[start_i + q] = p;
       }
     }
   });
 }
 
+namespace {
+
+// The pair loop at the compute limit: gx + i gy = the force of list pairs
+// (owner[q], partner[q]), q < count, from the sorted positions sx, sy. No branch:
+// a pair beyond R (the skin's) or at distance 0 gets exactly 0, its square root
+// and division taken at r = R so that nothing is infinite. Compiled for AVX-512 and
+// AVX2 besides the portable build, chosen at run time: with the fused
+// multiply-adds off (-ffp-contract=off) and square root and division correctly
+// rounded, every clone computes the same bits as the scalar loop, and as
+// force_scale (kept in step with it: the same operations in the same order).
+__attribute__((target_clones("avx512f", "avx2", "default"))) void list_forces(
+    const Index* __restrict owner, const Index* __restrict partner, const double* __restrict sx,
+    const double* __restrict sy, double* __restrict gx, double* __restrict gy, int count, double C, double R) {
+  const double R2 = R * R, rmin = kMinFraction * R;
+  for (int q = 0; q < count; ++q) {
+    const Index k = owner[q], m = partner[q];
+    const double dx = sx[k] - sx[m], dy = sy[k] - sy[m];
+    const double r2 = dx * dx + dy * dy;
+    const bool in = r2 < R2 && r2 > 0.0;
+    const double r = std::sqrt(in ? r2 : R2);
+    const double rc = std::max(r, rmin);
+    const double scale = in ? C * (R - rc) / (rc * r) : 0.0;
+    gx[q] = scale * dx;
+    gy[q] = scale * dy;
+  }
+}
+
+}  // namespace
+
+void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& list, Vec2* f) {
+  const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
+  const std::size_t n = std::size_t(list.particles());
+  const Index* start = list.start().data();
+  const Index* owner = list.owner().data();
+  const Index* partner = list.partner().data();
+  const double *sx = list.sx(), *sy = list.sy();
+  double *fx = list.fx(), *fy = list.fy();
+  // A band's pairs in chunks: the forces of a chunk's pairs (vectorised), then
+  // each added to both sides in list order. The chunks are fixed by the list, so
+  // the sum order is too.
+  constexpr Index kChunk = 512;
+  auto band = [&](Index b) {
+    alignas(64) double gx[kChunk], gy[kChunk];
+    const Index k1 = list.band_begin(b + 1), pend = start[k1];
+    Index k = list.band_begin(b);
+    for (Index p = start[k]; p < pend;) {
+      const Index p1 = std::min(pend, p + kChunk);
+      list_forces(owner + p, partner + p, sx, sy, gx, gy, int(p1 - p), C, R);
+      // Particles k with pairs in [p, p1); the last may go on in the next chunk.
+      for (; k < k1; ++k) {
+        const Index qb = std::max(start[k], p), qe = std::min(start[k + 1], p1);
+        double ax[2] = {0.0, 0.0}, ay[2] = {0.0, 0.0};  // two partial sums: the adds need not wait on each other
+        for (Index q = qb; q < qe; ++q) {
+          const Index m = partner[q];
+          const double x = gx[q - p], y = gy[q - p];
+          ax[q & 1] += x;
+          ay[q & 1] += y;
+          fx[m] -= x;
+          fy[m] -= y;
+        }
+        fx[k] += ax[0] + ax[1];
+        fy[k] += ay[0] + ay[1];
+        if (start[k + 1] > p1) break;
+      }
+      p = p1;
+    }
+  };
+  // Even bands, then odd ones, also when serial (neighbour_list.hpp).
+  const Index bands = list.bands();
+  for (Index parity = 0; parity < 2; ++parity) {
+    const Index count = (bands - parity + 1) / 2;
+    if (n < ex.serial_below)
+      for (Index i = 0; i < count; ++i) band(2 * i + parity);
+    else
+      tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
+  }
+  const Index* order = list.order().data();
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) f[order[k]] += Vec2(fx[k], fy[k]);
+  });
+}
+
 const detail::ForceKindOps kind = {
-    ForceKind::repulsion, detail::Shape::pairs, {}, {}, {add_forces_grid, pair_blocks_grid, energy_grid}};
+    ForceKind::repulsion, detail::Shape::pairs, {}, {}, {add_forces_list, pair_blocks_list, energy_grid}};
 
 }  // namespace psys::repulsion

@@ -70,17 +70,24 @@ void pair_blocks_all_pairs(const Scene& scene, const ForceState& s, JacobianMode
 // Energy of the pairs (i, j > i) for i in [begin, end).
 double energy_all_pairs(const Scene& scene, const ForceState& s, Index begin, Index end);
 
-// The same over a grid built at s.x with radius R. Forces: f[i] += the repulsion
+// f[i] += the repulsion on every particle over a neighbour list made valid for the
+// positions (NeighbourList::update): each listed pair once, evaluated where it
+// lies now and left out beyond R, summed in the list's fixed order. The engine's
+// forces (the table's row).
+void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& list, Vec2* f);
+
+// The same over a grid built at s.x with radius R (the sweep before the lists; the
+// grid tests and the benchmarks keep it). Forces: f[i] += the repulsion
 // on every particle i, each pair evaluated once (a half sweep) and summed in a
 // fixed order; fs is scratch (forces in sorted order).
 void add_forces_grid(const Execution& ex, const Scene& scene, const UniformGrid& grid, std::vector<Vec2>& fs, Vec2* f);
 // Energy of the pairs whose first sorted position is in [begin, end).
 double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Index end);
 
-// J.pair_ij, pair_K, pair_start and pair_entry from the grid: the same pairs, in
-// the same order, as pair_blocks_all_pairs and Incidence would give. Parallel and
-// deterministic.
-void pair_blocks_grid(const Execution& ex, const Scene& scene, const ForceState& s, const UniformGrid& grid,
+// J.pair_ij, pair_K, pair_start and pair_entry from a neighbour list made valid for
+// s.x: the listed pairs within R at s.x, the same pairs, in the same order, as
+// pair_blocks_all_pairs and Incidence would give. Parallel and deterministic.
+void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState& s, NeighbourList& list,
                       JacobianMode mode, JacobianBlocks& J, detail::PairScratch& scratch);
 
 extern const detail::ForceKindOps kind;

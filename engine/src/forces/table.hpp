@@ -10,7 +10,8 @@
 //     stage 2 gathers each particle's slots over an incidence, in a fixed order.
 //     A serial kind (drag springs, few by nature) is evaluated and gathered after
 //     the pairs, in index order.
-//   pairs (the repulsion): every pair within the cut-off, found over the grid.
+//   pairs (the repulsion): every pair within the cut-off, forces and blocks over a
+//     neighbour list (forces/neighbour_list.hpp), energy over the grid.
 //
 // Adding a kind: its file in engine/src/forces/ defining `const ForceKindOps kind`,
 // a line in PSYS_FORCE_KINDS, a row in table.cpp (docs/architecture.md).
@@ -19,14 +20,16 @@
 #include <span>
 #include <vector>
 
+#include "forces/neighbour_list.hpp"
 #include "forces/per_particle.hpp"
 #include "psys/forces.hpp"
 #include "psys/grid.hpp"
 
 namespace psys::detail {
 
-// Scratch of the repulsion's pair list (repulsion::pair_blocks_grid).
+// Scratch of the repulsion's pair list (repulsion::pair_blocks_list).
 struct PairScratch {
+  std::vector<Index> cursor;       // [particles] per sorted position: partner count, then next slot
   std::vector<Index> partner;      // [2 pairs] each particle's partners, sorted, CSR by pair_start
   std::vector<Index> lower;        // [particles] how many of a particle's partners have a lower index
   std::vector<Index> upper_start;  // [particles + 1] first pair (i, j > i) of each particle i
@@ -64,9 +67,10 @@ struct ElementOps {
 };
 
 struct PairOps {
-  void (*add_forces)(const Execution&, const Scene&, const UniformGrid&, std::vector<Vec2>& sorted_f, Vec2* f);
-  void (*blocks)(const Execution&, const Scene&, const ForceState&, const UniformGrid&, JacobianMode, JacobianBlocks&,
-                 PairScratch&);
+  // Over the neighbour list, made valid for the state by the caller.
+  void (*add_forces)(const Execution&, const Scene&, repulsion::NeighbourList&, Vec2* f);
+  void (*blocks)(const Execution&, const Scene&, const ForceState&, repulsion::NeighbourList&, JacobianMode,
+                 JacobianBlocks&, PairScratch&);
   double (*energy)(const Scene&, const UniformGrid&, Index begin, Index end);
 };
 

@@ -1,0 +1,144 @@
+#include "forces/neighbour_list.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "parallel.hpp"
+#include "psys/forces.hpp"
+#include "psys/profile.hpp"
+
+namespace psys::repulsion {
+
+namespace {
+
+// The list holds pairs closer than R (1 + skin) (1 + kMargin): the margin covers the
+// rounding of the distances compared here and in the displacement check (a few
+// ulps), so that the argument of the header holds in floating point too.
+constexpr double kMargin = 1e-9;
+
+// A vector grown with slack, so that a list that grows by a few pairs between
+// rebuilds does not allocate each time (psys_alloc_tests).
+template <class T>
+void resize_with_slack(std::vector<T>& v, std::size_t n) {
+  if (n > v.capacity()) v.reserve(n + n / 4 + 1024);
+  v.resize(n);
+}
+
+}  // namespace
+
+void NeighbourList::restore(std::span<const Vec2> x_build) {
+  valid_ = false;
+  pending_.assign(x_build.begin(), x_build.end());
+}
+
+double NeighbourList::refresh(const Execution& ex, std::span<const Vec2> x) {
+  const Index* order = order_.data();
+  double *sx = sx_.data(), *sy = sy_.data(), *fx = fx_.data(), *fy = fy_.data();
+  const double *bx = bx_.data(), *by = by_.data();
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  // A maximum does not depend on the order of its terms: deterministic.
+  return detail::deterministic_max(ex, order_.size(), [&](std::size_t k) {
+    const Vec2 p = x[std::size_t(order[k])];
+    sx[k] = p.x(), sy[k] = p.y();
+    fx[k] = 0.0, fy[k] = 0.0;
+    const double dx = p.x() - bx[k], dy = p.y() - by[k];
+    const double d2 = dx * dx + dy * dy;
+    return d2 <= kInf ? d2 : kInf;  // NaN: rebuild
+  });
+}
+
+bool NeighbourList::update(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,
+                           Profiler* profiler) {
+  const std::size_t n = x.size();
+  bool rebuilt = false;
+  if (!pending_.empty()) {  // a restored list: rebuild it where it was built
+    if (pending_.size() == n) {
+      const PhaseScope timed(profiler, Phase::neighbour_list);
+      build(ex, pending_, R, skin, grid, profiler);
+      rebuilt = true;
+    }
+    pending_.clear();
+  }
+  if (valid_ && order_.size() == n && R == R_ && skin == skin_ && skin > 0.0) {
+    const double limit = 0.5 * skin * R;
+    if (refresh(ex, x) < limit * limit) return rebuilt;
+  }
+  {
+    const PhaseScope timed(profiler, Phase::neighbour_list);
+    build(ex, x, R, skin, grid, profiler);
+  }
+  refresh(ex, x);
+  return true;
+}
+
+void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,
+                          Profiler* profiler) {
+  valid_ = false;
+  const std::size_t n = x.size();
+  {
+    const PhaseScope timed(profiler, Phase::grid_build);
+    grid.build(ex, x, R * (1.0 + skin) * (1.0 + kMargin));
+  }
+  if (grid.candidate_pairs() > max_candidate_pairs(Index(n)))
+    throw TooManyPairs("repulsion: the " + std::to_string(n) + " particles are packed so densely that a pair sweep " +
+                       "would examine " + std::to_string(grid.candidate_pairs()) + " candidate pairs (the limit is " +
+                       std::to_string(max_candidate_pairs(Index(n))) +
+                       "); many particles sit within repulsion_radius " + std::to_string(R) +
+                       " (plus the skin) of one another: spread them out or lower " + "repulsion_radius");
+  order_.assign(grid.order().begin(), grid.order().end());
+
+  // Each sorted position's partners above it (the grid's half sweep), counted,
+  // then listed: two sweeps, each writing only its own positions' entries.
+  start_.resize(n + 1);
+  start_[0] = 0;
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) {
+      Index count = 0;
+      grid.for_each_upper_neighbour_batch(Index(k), [&](const Index*, int c) { count += c; });
+      start_[k + 1] = count;
+    }
+  });
+  const std::int64_t pairs = detail::deterministic_sum(ex, n, [&](std::size_t b, std::size_t e) {
+    std::int64_t sum = 0;
+    for (std::size_t k = b; k < e; ++k) sum += start_[k + 1];
+    return sum;
+  });
+  // The same guard on the list itself (its ordered pairs, as the grid counts
+  // candidates), and its offsets are Index.
+  if (2 * pairs > max_candidate_pairs(Index(n)) || pairs > std::int64_t(std::numeric_limits<Index>::max()))
+    throw TooManyPairs("repulsion: the neighbour list would hold " + std::to_string(pairs) + " pairs (the limit is " +
+                       std::to_string(max_candidate_pairs(Index(n)) / 2) +
+                       "); many particles sit within repulsion_radius " + std::to_string(R) +
+                       " (plus the skin) of one another: spread them out or lower repulsion_radius");
+  detail::counts_to_starts(ex, start_);
+  resize_with_slack(partner_, std::size_t(pairs));
+  resize_with_slack(owner_, std::size_t(pairs));
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) {
+      Index* out = partner_.data() + start_[k];
+      grid.for_each_upper_neighbour_batch(Index(k), [&](const Index* m, int c) {
+        for (int q = 0; q < c; ++q) out[q] = m[q];
+        out += c;
+      });
+      std::fill(owner_.data() + start_[k], owner_.data() + start_[k + 1], Index(k));
+    }
+  });
+
+  const Index bands = grid.bands();
+  band_start_.resize(std::size_t(bands) + 1);
+  for (Index b = 0; b <= bands; ++b) band_start_[std::size_t(b)] = grid.band_begin(b);
+
+  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fx_.resize(n), fy_.resize(n);
+  const auto sorted = grid.sorted_x();
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) bx_[k] = sorted[k].x(), by_[k] = sorted[k].y();
+  });
+  x_build_.assign(x.begin(), x.end());
+  R_ = R, skin_ = skin;
+  valid_ = true;
+  ++builds_;
+}
+
+}  // namespace psys::repulsion
