@@ -35,14 +35,15 @@ void NeighbourList::restore(std::span<const Vec2> x_build) {
 
 double NeighbourList::refresh(const Execution& ex, std::span<const Vec2> x) {
   const Index* order = order_.data();
-  double *sx = sx_.data(), *sy = sy_.data(), *fx = fx_.data(), *fy = fy_.data();
+  double *sx = sx_.data(), *sy = sy_.data();
+  Vec2* fs = fs_.data();
   const double *bx = bx_.data(), *by = by_.data();
   constexpr double kInf = std::numeric_limits<double>::infinity();
   // A maximum does not depend on the order of its terms: deterministic.
   return detail::deterministic_max(ex, order_.size(), [&](std::size_t k) {
     const Vec2 p = x[std::size_t(order[k])];
     sx[k] = p.x(), sy[k] = p.y();
-    fx[k] = 0.0, fy[k] = 0.0;
+    fs[k].setZero();
     const double dx = p.x() - bx[k], dy = p.y() - by[k];
     const double d2 = dx * dx + dy * dy;
     return d2 <= kInf ? d2 : kInf;  // NaN: rebuild
@@ -130,7 +131,7 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   band_start_.resize(std::size_t(bands) + 1);
   for (Index b = 0; b <= bands; ++b) band_start_[std::size_t(b)] = grid.band_begin(b);
 
-  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fx_.resize(n), fy_.resize(n);
+  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fs_.resize(n);
   const auto sorted = grid.sorted_x();
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) bx_[k] = sorted[k].x(), by_[k] = sorted[k].y();

@@ -82,8 +82,7 @@ class NeighbourList {
   // Sorted positions [band_begin(b), band_begin(b + 1)) lie in band b.
   Index band_begin(Index b) const { return band_start_[std::size_t(b)]; }
   // Scratch of the force sweep: forces in sorted order, zeroed by update().
-  double* fx() { return fx_.data(); }
-  double* fy() { return fy_.data(); }
+  Vec2* sorted_forces() { return fs_.data(); }
 
  private:
   void build(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,
@@ -96,7 +95,7 @@ class NeighbourList {
   std::int64_t builds_ = 0;
   std::vector<Index> order_, start_, owner_, partner_, band_start_;
   std::vector<double> sx_, sy_, bx_, by_;  // current and build positions, sorted
-  std::vector<double> fx_, fy_;
+  std::vector<Vec2> fs_;
   std::vector<Vec2> x_build_;  // build positions by particle index
   std::vector<Vec2> pending_;  // restore()'s positions
 };

@@ -230,7 +230,7 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
 
 namespace {
 
-// The pair loop at the compute limit: gx + i gy = the force of list pairs
+// The pair loop at the compute limit: (g[2q], g[2q + 1]) = the force of list pairs
 // (owner[q], partner[q]), q < count, from the sorted positions sx, sy. No branch:
 // a pair beyond R (the skin's) or at distance 0 gets exactly 0, its square root
 // and division taken at r = R so that nothing is infinite. Compiled for AVX-512 and
@@ -240,7 +240,7 @@ namespace {
 // force_scale (kept in step with it: the same operations in the same order).
 __attribute__((target_clones("avx512f", "avx2", "default"))) void list_forces(
     const Index* __restrict owner, const Index* __restrict partner, const double* __restrict sx,
-    const double* __restrict sy, double* __restrict gx, double* __restrict gy, int count, double C, double R) {
+    const double* __restrict sy, double* __restrict g, int count, double C, double R) {
   const double R2 = R * R, rmin = kMinFraction * R;
   for (int q = 0; q < count; ++q) {
     const Index k = owner[q], m = partner[q];
@@ -250,8 +250,8 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void list_forces(
     const double r = std::sqrt(in ? r2 : R2);
     const double rc = std::max(r, rmin);
     const double scale = in ? C * (R - rc) / (rc * r) : 0.0;
-    gx[q] = scale * dx;
-    gy[q] = scale * dy;
+    g[2 * q] = scale * dx;  // interleaved: the scatter adds each as one 16-byte vector
+    g[2 * q + 1] = scale * dy;
   }
 }
 
@@ -264,32 +264,38 @@ void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& lis
   const Index* owner = list.owner().data();
   const Index* partner = list.partner().data();
   const double *sx = list.sx(), *sy = list.sy();
-  double *fx = list.fx(), *fy = list.fy();
+  Vec2* fs = list.sorted_forces();
   // A band's pairs in chunks: the forces of a chunk's pairs (vectorised), then
   // each added to both sides in list order. The chunks are fixed by the list, so
   // the sum order is too.
   constexpr Index kChunk = 512;
   auto band = [&](Index b) {
-    alignas(64) double gx[kChunk], gy[kChunk];
+    alignas(64) double g[2 * kChunk];
     const Index k1 = list.band_begin(b + 1), pend = start[k1];
     Index k = list.band_begin(b);
     for (Index p = start[k]; p < pend;) {
       const Index p1 = std::min(pend, p + kChunk);
-      list_forces(owner + p, partner + p, sx, sy, gx, gy, int(p1 - p), C, R);
+      list_forces(owner + p, partner + p, sx, sy, g, int(p1 - p), C, R);
+      const Vec2* gv = reinterpret_cast<const Vec2*>(g);  // gv[q - p]: pair q's force
       // Particles k with pairs in [p, p1); the last may go on in the next chunk.
       for (; k < k1; ++k) {
         const Index qb = std::max(start[k], p), qe = std::min(start[k + 1], p1);
-        double ax[2] = {0.0, 0.0}, ay[2] = {0.0, 0.0};  // two partial sums: the adds need not wait on each other
-        for (Index q = qb; q < qe; ++q) {
-          const Index m = partner[q];
-          const double x = gx[q - p], y = gy[q - p];
-          ax[q & 1] += x;
-          ay[q & 1] += y;
-          fx[m] -= x;
-          fy[m] -= y;
+        Vec2 a0 = Vec2::Zero(), a1 = Vec2::Zero();  // two partial sums: the adds need not wait on each other
+        const Vec2* gq = gv + (qb - p);
+        const Index* mq = partner + qb;
+        const Index count = qe - qb;
+        Index q = 0;
+        for (; q + 1 < count; q += 2) {
+          a0 += gq[q];
+          a1 += gq[q + 1];
+          fs[mq[q]] -= gq[q];
+          fs[mq[q + 1]] -= gq[q + 1];
         }
-        fx[k] += ax[0] + ax[1];
-        fy[k] += ay[0] + ay[1];
+        if (q < count) {
+          a0 += gq[q];
+          fs[mq[q]] -= gq[q];
+        }
+        fs[k] += a0 + a1;
         if (start[k + 1] > p1) break;
       }
       p = p1;
@@ -306,7 +312,7 @@ void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& lis
   }
   const Index* order = list.order().data();
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) f[order[k]] += Vec2(fx[k], fy[k]);
+    for (std::size_t k = b; k < e; ++k) f[order[k]] += fs[k];
   });
 }
 
