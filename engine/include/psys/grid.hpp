@@ -81,6 +81,16 @@ class UniformGrid {
     sweep(k, true, batch_fn);
   }
   Index bands() const { return (ny_ + reach_ - 1) / reach_; }
+  // How many candidates the half sweep of sorted position k examines: a bound on
+  // its upper neighbours known without a distance test (the neighbour list writes
+  // its pairs in one sweep into slots of this size).
+  Index upper_candidates(Index k) const {
+    const Block b = block_of(cell_[k]);
+    Index count = 0;
+    for (Index y = b.row; y <= b.y1; ++y)
+      count += cell_start_[y * nx_ + b.x1 + 1] - (y == b.row ? k + 1 : cell_start_[y * nx_ + b.x0]);
+    return count;
+  }
   // Sorted positions [band_begin(b), band_begin(b + 1)) lie in band b.
   Index band_begin(Index b) const { return cell_start_[std::min(b * reach_, ny_) * nx_]; }
 

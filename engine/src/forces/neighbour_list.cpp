@@ -88,16 +88,33 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
                        std::to_string(max_candidate_pairs(Index(n))) +
                        "); many particles sit within repulsion_radius " + std::to_string(R) +
                        " (plus the skin) of one another: spread them out or lower " + "repulsion_radius");
+  // The half sweep's candidates, (candidates + n) / 2, index the list's slots.
+  if ((grid.candidate_pairs() + std::int64_t(n)) / 2 > std::int64_t(std::numeric_limits<Index>::max()))
+    throw TooManyPairs("repulsion: the neighbour list's " + std::to_string(grid.candidate_pairs()) +
+                       " candidate pairs are more than it can index (2^31); lower repulsion_radius or use fewer "
+                       "particles");
   order_.assign(grid.order().begin(), grid.order().end());
 
-  // Each sorted position's partners above it (the grid's half sweep), counted,
-  // then listed: two sweeps, each writing only its own positions' entries.
+  // Each sorted position's partners above it (the grid's half sweep), in one
+  // sweep into slots as large as its candidates, then compacted: each pass writes
+  // only its own positions' entries.
+  slot_.resize(n + 1);
+  slot_[0] = 0;
+  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) slot_[k + 1] = grid.upper_candidates(Index(k));
+  });
+  detail::counts_to_starts(ex, slot_);
+  resize_with_slack(scratch_, std::size_t(slot_[n]));
   start_.resize(n + 1);
   start_[0] = 0;
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) {
+      Index* out = scratch_.data() + slot_[k];
       Index count = 0;
-      grid.for_each_upper_neighbour_batch(Index(k), [&](const Index*, int c) { count += c; });
+      grid.for_each_upper_neighbour_batch(Index(k), [&](const Index* m, int c) {
+        std::copy(m, m + c, out + count);
+        count += c;
+      });
       start_[k + 1] = count;
     }
   });
@@ -107,8 +124,8 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
     return sum;
   });
   // The same guard on the list itself (its ordered pairs, as the grid counts
-  // candidates), and its offsets are Index.
-  if (2 * pairs > max_candidate_pairs(Index(n)) || pairs > std::int64_t(std::numeric_limits<Index>::max()))
+  // candidates).
+  if (2 * pairs > max_candidate_pairs(Index(n)))
     throw TooManyPairs("repulsion: the neighbour list would hold " + std::to_string(pairs) + " pairs (the limit is " +
                        std::to_string(max_candidate_pairs(Index(n)) / 2) +
                        "); many particles sit within repulsion_radius " + std::to_string(R) +
@@ -118,11 +135,8 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   resize_with_slack(owner_, std::size_t(pairs));
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) {
-      Index* out = partner_.data() + start_[k];
-      grid.for_each_upper_neighbour_batch(Index(k), [&](const Index* m, int c) {
-        for (int q = 0; q < c; ++q) out[q] = m[q];
-        out += c;
-      });
+      const Index* in = scratch_.data() + slot_[k];
+      std::copy(in, in + (start_[k + 1] - start_[k]), partner_.data() + start_[k]);
       std::fill(owner_.data() + start_[k], owner_.data() + start_[k + 1], Index(k));
     }
   });
