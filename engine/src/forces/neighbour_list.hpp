@@ -94,7 +94,7 @@ class NeighbourList {
   double R_ = 0.0, skin_ = 0.0;
   std::int64_t builds_ = 0;
   std::vector<Index> order_, start_, owner_, partner_, band_start_;
-  std::vector<Index> slot_, scratch_;  // build(): each position's candidate slots, its partners in them
+  std::vector<Index> slot_, scratch_;      // build(): each position's candidate slots, its partners in them
   std::vector<double> sx_, sy_, bx_, by_;  // current and build positions, sorted
   std::vector<Vec2> fs_;
   std::vector<Vec2> x_build_;  // build positions by particle index
