@@ -227,6 +227,34 @@ TEST(NeighbourListRebuild, SkinZeroRebuildsEveryEvaluation) {
   for (int k = 1; k <= 4; ++k) EXPECT_EQ(p.evaluate(fs), k);
 }
 
+TEST(NeighbourListRebuild, DenseSceneWithinTheGuardOnlyWithoutTheSkinGetsNone) {
+  // 200000 particles with ~180 candidates each at R (the guard allows ~211 per
+  // particle) and ~300 at R (1 + skin): no TooManyPairs, a list without a skin,
+  // rebuilt at every evaluation.
+  std::mt19937_64 g(5);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const std::size_t n = 200000;
+  std::vector<Vec2> x(n);
+  for (Vec2& p : x) p = Vec2(u(g), u(g));
+  Scene s = random_gas(0, 1.0, std::sqrt(180.0 / (6.25 * double(n))), 0.0, 1);
+  for (const Vec2& p : x) s.particles.add(p, Vec2::Zero(), 0.1, 0.01, false);
+  ForceSystem fs(s);
+  std::vector<Vec2> f(n);
+  const std::vector<Vec2> v(n, Vec2::Zero());
+  EXPECT_NO_THROW(fs.forces(ForceState{0.0, x, v}, f, kRepulsion));
+  EXPECT_EQ(fs.neighbour_list().effective_skin(), 0.0);
+  EXPECT_NO_THROW(fs.forces(ForceState{0.0, x, v}, f, kRepulsion));
+  EXPECT_EQ(fs.neighbour_list_builds(), 2);
+  // With a quarter of the particles the skin fits.
+  Scene t = random_gas(0, 1.0, s.params.repulsion_radius, 0.0, 1);
+  for (std::size_t i = 0; i < n / 4; ++i) t.particles.add(x[i], Vec2::Zero(), 0.1, 0.01, false);
+  ForceSystem ft(t);
+  std::vector<Vec2> f4(n / 4);
+  const std::vector<Vec2> x4(x.begin(), x.begin() + std::ptrdiff_t(n / 4)), v4(n / 4, Vec2::Zero());
+  ft.forces(ForceState{0.0, x4, v4}, f4, kRepulsion);
+  EXPECT_EQ(ft.neighbour_list().effective_skin(), t.params.repulsion_skin);
+}
+
 TEST(NeighbourListRebuild, ReorderTopologyAndWrites) {
   Simulation sim(make_gas(2000), SimulationOptions{.threads = 2, .reorder_every = 0});
   ASSERT_TRUE(sim.step());

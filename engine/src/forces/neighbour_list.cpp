@@ -62,8 +62,8 @@ bool NeighbourList::update(const Execution& ex, std::span<const Vec2> x, double 
     }
     pending_.clear();
   }
-  if (valid_ && order_.size() == n && R == R_ && skin == skin_ && skin > 0.0) {
-    const double limit = 0.5 * skin * R;
+  if (valid_ && order_.size() == n && R == R_ && skin == skin_ && reach_ > 0.0) {
+    const double limit = 0.5 * reach_ * R;
     if (refresh(ex, x) < limit * limit) return rebuilt;
   }
   {
@@ -81,6 +81,15 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   {
     const PhaseScope timed(profiler, Phase::grid_build);
     grid.build(ex, x, R * (1.0 + skin) * (1.0 + kMargin));
+  }
+  // A scene the guard lets through at R but not with the skin (the skin adds
+  // (1 + skin)^2 candidates) gets a list without one, rebuilt at every
+  // evaluation: the guard stops the same scenes as before the lists.
+  reach_ = skin;
+  if (grid.candidate_pairs() > max_candidate_pairs(Index(n)) && skin > 0.0) {
+    const PhaseScope timed(profiler, Phase::grid_build);
+    grid.build(ex, x, R * (1.0 + kMargin));
+    reach_ = 0.0;
   }
   if (grid.candidate_pairs() > max_candidate_pairs(Index(n)))
     throw TooManyPairs("repulsion: the " + std::to_string(n) + " particles are packed so densely that a pair sweep " +

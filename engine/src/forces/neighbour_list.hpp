@@ -24,7 +24,9 @@
 // current positions in sorted order (structure of arrays), refreshed by update().
 //
 // skin = 0: no reuse, the list is rebuilt at every evaluation (the pairs within R,
-// as the grid sweep finds them).
+// as the grid sweep finds them). So is a list whose grid at R (1 + skin) has more
+// candidates than the TooManyPairs guard allows while the grid at R has not: the
+// guard stops the same scenes as before the lists.
 #pragma once
 
 #include <cstdint>
@@ -69,6 +71,7 @@ class NeighbourList {
   Index particles() const { return Index(order_.size()); }
   double radius() const { return R_; }  // R of the build
   double skin() const { return skin_; }
+  double effective_skin() const { return reach_; }  // 0 when the skin's candidates exceeded the guard
   std::int64_t pairs() const { return std::int64_t(partner_.size()); }
   std::int64_t builds() const { return builds_; }
 
@@ -92,6 +95,7 @@ class NeighbourList {
 
   bool valid_ = false;
   double R_ = 0.0, skin_ = 0.0;
+  double reach_ = 0.0;  // the skin the list was built with: skin_, or 0 where the skin's candidates exceed the guard
   std::int64_t builds_ = 0;
   std::vector<Index> order_, start_, owner_, partner_, band_start_;
   std::vector<Index> slot_, scratch_;      // build(): each position's candidate slots, its partners in them
