@@ -1,4 +1,4 @@
-# One file per force kind (forces/table.hpp): a new kind's file is picked up here.
+# The force kinds (one file each, forces/table.hpp) and their helpers: a new file is picked up here.
 file(GLOB psys_force_kind_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/forces/*.cpp)
 add_library(psys_engine
   ${psys_force_kind_sources}

@@ -563,8 +563,9 @@ TEST(VerletSplit, EqualsVerletWithWholeEvaluations) {
   }
 }
 
-// One evaluation of the repulsion (a position force) per step, after the first,
-// and the damping (a velocity force) twice per step.
+// One evaluation of the position forces (planes, the repulsion) per step, after
+// the first, and of the velocity forces (damping) twice per step. (The repulsion
+// has two timed pieces per evaluation: the neighbour list's check, then the sweep.)
 TEST(VerletSplit, EvaluatesThePositionForcesOncePerStep) {
   using namespace psys;
   Simulation sim(make_gas(600), verlet_split::verlet_options());
@@ -572,8 +573,9 @@ TEST(VerletSplit, EvaluatesThePositionForcesOncePerStep) {
   sim.set_profiler(&prof);
   const int steps = 25;
   for (int k = 0; k < steps; ++k) ASSERT_TRUE(sim.step());
-  EXPECT_EQ(prof.calls(Phase::force_repulsion), steps + 1);
-  EXPECT_EQ(prof.calls(Phase::grid_build), steps + 1);
+  EXPECT_EQ(prof.calls(Phase::force_plane), steps + 1);
+  EXPECT_EQ(prof.calls(Phase::force_repulsion), 2 * (steps + 1));
+  EXPECT_EQ(prof.calls(Phase::force_damping), 2 * steps);
 }
 
 // The cache serves only the state it was computed at: positions written between
@@ -582,7 +584,9 @@ TEST(VerletSplit, EvaluatesThePositionForcesOncePerStep) {
 TEST(VerletSplit, EditsBetweenStepsAreNotServedFromTheCache) {
   using namespace psys;
   Scene start = make_gas(400);
-  // Nothing in gas depends on t, so the two runs differ only in what was cached.
+  // Nothing in gas depends on t, and with no skin the neighbour list is rebuilt at
+  // every evaluation (no history): the two runs differ only in what Verlet cached.
+  start.params.repulsion_skin = 0.0;
   for (int edit = 0; edit < 2; ++edit) {
     SCOPED_TRACE(edit == 0 ? "positions written directly" : "a parameter through mutable_scene");
     Simulation sim(start, verlet_split::verlet_options());

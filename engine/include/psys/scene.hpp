@@ -52,6 +52,10 @@ std::string_view to_string(CollisionMode c);
   X(restitution, 1.0, "1", "e of impulse-based collisions", unit_interval, "collisions", 0.0, 1.0)                \
   X(repulsion_strength, 1.0, "N", "C of the radius-limited repulsion", non_negative, "repulsion", 0.0, 1e4)       \
   X(repulsion_radius, 0.2, "m", "cut-off radius R of the repulsion", positive, "repulsion", 1e-4, 1.0)            \
+  X(repulsion_skin, 0.3, "1",                                                                                     \
+    "neighbour list skin, a fraction of repulsion_radius: pairs within R (1 + skin) are listed, and the list is " \
+    "reused until a particle has moved skin R / 2 (0: rebuilt at every evaluation)",                              \
+    unit_interval, "repulsion", 0.0, 1.0)                                                                         \
   X(drag_stiffness, 1000.0, "N/m", "default drag spring stiffness", non_negative, "drag", 1.0, 1e7)               \
   X(drag_damping, 1.0, "kg/s", "default drag spring damping", non_negative, "drag", 0.0, 1e4)                     \
   X(bending_stiffness, 0.0, "N m/rad^2", "default bending spring stiffness k_b", non_negative, "bend", 0.0, 1e3)  \
