@@ -254,64 +254,46 @@ void set_tsc_counters(benchmark::State& state, std::uint64_t ticks, Index n, con
   state.counters["listed_pairs"] = listed / double(n);
 }
 
+// The repulsion's forces through ForceSystem on gas(n), timed in TSC ticks too;
+// before_each(k) runs ahead of the k-th timed evaluation (k from 1). The list is
+// built once outside timing.
+template <class BeforeEach>
+void time_list_forces(benchmark::State& state, BeforeEach&& before_each) {
+  const Index n = Index(state.range(0));
+  const Scene& s = gas(n);
+  ForceSystem fs(s);
+  std::vector<Vec2> f(static_cast<std::size_t>(n));
+  std::uint64_t ticks = 0;
+  bench::Arena(int(state.range(1)), g_pin).run([&] {
+    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
+    std::int64_t k = 0;
+    const std::uint64_t t0 = __rdtsc();
+    for (auto _ : state) {
+      before_each(fs, ++k);
+      fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
+      benchmark::DoNotOptimize(f.data());
+    }
+    ticks = __rdtsc() - t0;
+  });
+  set_counters(state, n, gas_neighbours(n));
+  set_tsc_counters(state, ticks, n, fs);
+}
+
+// The list as built: check + force.
 void BM_GridForce(benchmark::State& state) {
-  const Index n = Index(state.range(0));
-  const Scene& s = gas(n);
-  ForceSystem fs(s);
-  std::vector<Vec2> f(static_cast<std::size_t>(n));
-  std::uint64_t ticks = 0;
-  bench::Arena(int(state.range(1)), g_pin).run([&] {
-    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));  // the list built outside timing
-    const std::uint64_t t0 = __rdtsc();
-    for (auto _ : state) {
-      fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
-      benchmark::DoNotOptimize(f.data());
-    }
-    ticks = __rdtsc() - t0;
-  });
-  set_counters(state, n, gas_neighbours(n));
-  set_tsc_counters(state, ticks, n, fs);
+  time_list_forces(state, [](ForceSystem&, std::int64_t) {});
 }
 
+// A rebuild before every evaluation.
 void BM_ListBuild(benchmark::State& state) {
-  const Index n = Index(state.range(0));
-  const Scene& s = gas(n);
-  ForceSystem fs(s);
-  std::vector<Vec2> f(static_cast<std::size_t>(n));
-  std::uint64_t ticks = 0;
-  bench::Arena(int(state.range(1)), g_pin).run([&] {
-    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
-    const std::uint64_t t0 = __rdtsc();
-    for (auto _ : state) {
-      fs.invalidate_neighbour_list();
-      fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
-      benchmark::DoNotOptimize(f.data());
-    }
-    ticks = __rdtsc() - t0;
-  });
-  set_counters(state, n, gas_neighbours(n));
-  set_tsc_counters(state, ticks, n, fs);
+  time_list_forces(state, [](ForceSystem& fs, std::int64_t) { fs.invalidate_neighbour_list(); });
 }
 
+// A rebuild every g_lifetime evaluations.
 void BM_ListAmortised(benchmark::State& state) {
-  const Index n = Index(state.range(0));
-  const Scene& s = gas(n);
-  ForceSystem fs(s);
-  std::vector<Vec2> f(static_cast<std::size_t>(n));
-  std::uint64_t ticks = 0;
-  bench::Arena(int(state.range(1)), g_pin).run([&] {
-    fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
-    int k = 0;
-    const std::uint64_t t0 = __rdtsc();
-    for (auto _ : state) {
-      if (++k == g_lifetime) fs.invalidate_neighbour_list(), k = 0;
-      fs.forces(at_rest(s), f, ForceMask::only(ForceKind::repulsion));
-      benchmark::DoNotOptimize(f.data());
-    }
-    ticks = __rdtsc() - t0;
+  time_list_forces(state, [](ForceSystem& fs, std::int64_t k) {
+    if (k % g_lifetime == 0) fs.invalidate_neighbour_list();
   });
-  set_counters(state, n, gas_neighbours(n));
-  set_tsc_counters(state, ticks, n, fs);
   state.counters["lifetime"] = g_lifetime;
 }
 

@@ -65,6 +65,20 @@ inline void pair_scales(const double* __restrict dx, const double* __restrict dy
   }
 }
 
+// band(b) for every band, even bands first, then odd ones, each set in parallel
+// (a band writes only itself and the next), also when serial: the order in which
+// a particle's force adds up must not depend on the path.
+template <class Band>
+void for_bands_even_then_odd(const Execution& ex, std::size_t particles, Index bands, Band&& band) {
+  for (Index parity = 0; parity < 2; ++parity) {
+    const Index count = (bands - parity + 1) / 2;
+    if (particles < ex.serial_below)
+      for (Index i = 0; i < count; ++i) band(2 * i + parity);
+    else
+      tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
+  }
+}
+
 }  // namespace
 
 void add_forces_grid(const Execution& ex, const Scene& scene, const UniformGrid& grid, std::vector<Vec2>& fs, Vec2* f) {
@@ -99,16 +113,7 @@ void add_forces_grid(const Execution& ex, const Scene& scene, const UniformGrid&
       fs[k] += Vec2((fx[0] + fx[1]) + (fx[2] + fx[3]), (fy[0] + fy[1]) + (fy[2] + fy[3]));
     }
   };
-  // Even bands, then odd ones, also when serial: the order in which a particle's
-  // force adds up must not depend on the path.
-  const Index bands = grid.bands();
-  for (Index parity = 0; parity < 2; ++parity) {
-    const Index count = (bands - parity + 1) / 2;
-    if (n < ex.serial_below)
-      for (Index i = 0; i < count; ++i) band(2 * i + parity);
-    else
-      tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
-  }
+  for_bands_even_then_odd(ex, n, grid.bands(), band);
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) f[order[k]] += fs[k];
   });
@@ -140,16 +145,7 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
     return dx * dx + dy * dy < R2;
   };
   // The listed pairs within R, band by band as the forces (each writes both sides).
-  auto for_bands = [&](auto&& band) {
-    const Index bands = list.bands();
-    for (Index parity = 0; parity < 2; ++parity) {
-      const Index count = (bands - parity + 1) / 2;
-      if (n < ex.serial_below)
-        for (Index i = 0; i < count; ++i) band(2 * i + parity);
-      else
-        tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
-    }
-  };
+  auto for_bands = [&](auto&& band) { for_bands_even_then_odd(ex, n, list.bands(), band); };
   // Every particle's partner count (by sorted position), then its partners, sorted by index.
   w.cursor.assign(n, 0);
   Index* cursor = w.cursor.data();
@@ -301,15 +297,7 @@ void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& lis
       p = p1;
     }
   };
-  // Even bands, then odd ones, also when serial (neighbour_list.hpp).
-  const Index bands = list.bands();
-  for (Index parity = 0; parity < 2; ++parity) {
-    const Index count = (bands - parity + 1) / 2;
-    if (n < ex.serial_below)
-      for (Index i = 0; i < count; ++i) band(2 * i + parity);
-    else
-      tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
-  }
+  for_bands_even_then_odd(ex, n, list.bands(), band);  // neighbour_list.hpp
   const Index* order = list.order().data();
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) f[order[k]] += fs[k];
