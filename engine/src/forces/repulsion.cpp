@@ -234,9 +234,21 @@ namespace {
 // multiply-adds off (-ffp-contract=off) and square root and division correctly
 // rounded, every clone computes the same bits as the scalar loop, and as
 // force_scale (kept in step with it: the same operations in the same order).
-__attribute__((target_clones("avx512f", "avx2", "default"))) void list_forces(
-    const Index* __restrict owner, const Index* __restrict partner, const double* __restrict sx,
-    const double* __restrict sy, double* __restrict g, int count, double C, double R) {
+// Not under ThreadSanitizer: the clones' ifunc resolvers run during relocation,
+// before TSan's runtime is up, and crash the program at load.
+#if defined(__SANITIZE_THREAD__)
+#define PSYS_PAIR_LOOP_CLONES
+#elif defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define PSYS_PAIR_LOOP_CLONES
+#endif
+#endif
+#ifndef PSYS_PAIR_LOOP_CLONES
+#define PSYS_PAIR_LOOP_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#endif
+PSYS_PAIR_LOOP_CLONES void list_forces(const Index* __restrict owner, const Index* __restrict partner,
+                                       const double* __restrict sx, const double* __restrict sy, double* __restrict g,
+                                       int count, double C, double R) {
   const double R2 = R * R, rmin = kMinFraction * R;
   for (int q = 0; q < count; ++q) {
     const Index k = owner[q], m = partner[q];
