@@ -482,7 +482,7 @@ Scene mixed_scene() {
   return s;
 }
 
-// The method as PHYSICS.md states it, with whole force evaluations:
+// The method as docs/physics.md states it, with whole force evaluations:
 // x' = x + h v + h^2/2 a(t, x, v), v' = v + h/2 [a(t, x, v) + a(t + h, x', v)].
 void reference_verlet(Scene& s, int steps) {
   ForceSystem fs(s, Execution{});

@@ -2,8 +2,8 @@
 //
 // Every Jacobian block a kernel returns is compared with central differences of the
 // kernel's own force, and every conservative force with minus the central-difference
-// gradient of its energy (PHYSICS.md: "a finite-difference test is the final judge of
-// every Jacobian").
+// gradient of its energy: a finite-difference test is the final judge of every
+// Jacobian (docs/testing.md).
 //
 // Step and tolerance. Central differences with a step of kRelStep = 1e-6 times the
 // configuration's own length scale (spring length, pair distance, triangle size) have

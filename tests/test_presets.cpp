@@ -1,4 +1,5 @@
-// The presets: the six course scenes (exact geometry from PHYSICS.md), and the sized jelly, gas and bodies.
+// The presets: the six course scenes (exact geometry as docs/presets.md states it), and the sized jelly, gas
+// and bodies.
 #include <gtest/gtest.h>
 
 #include <algorithm>

@@ -1,5 +1,5 @@
 // Built-in scenes: the course framework's six, with its exact geometry and
-// default parameters (PHYSICS.md). One place builds them for the command line,
+// default parameters (docs/presets.md). One place builds them for the command line,
 // the tests and the benchmarks.
 #pragma once
 
