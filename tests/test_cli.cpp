@@ -609,9 +609,13 @@ TEST_F(Cli, ScaleWritesOneRowPerRun) {
         EXPECT_GE(v, 0.0) << columns[k];
         shares += v;
       }
+    // The phases and the unattributed rest add up to the run's wall time. How much
+    // the phases cover is a timing (3 steps of 100 particles on a loaded machine can
+    // be mostly fork-join), so it is not asserted.
     EXPECT_GT(std::stod(f[col("share_force/repulsion")]), 0.0);
+    EXPECT_GT(shares, 0.0);
     EXPECT_LE(shares, 1.0 + 1e-5);
-    EXPECT_GT(shares, 0.5);
+    EXPECT_NEAR(shares + std::stod(f[col("share_unattributed")]), 1.0, 1e-4);
   }
   const std::vector<std::tuple<std::string, std::string, std::string>> expected = {
       {"symplectic-euler", "100", "1"}, {"symplectic-euler", "100", "2"},
