@@ -578,6 +578,22 @@ TEST(VerletSplit, EvaluatesThePositionForcesOncePerStep) {
   EXPECT_EQ(prof.calls(Phase::force_damping), 2 * steps);
 }
 
+// Springs read velocities (their damping) and are evaluated whole in the velocity
+// part, twice per step like a textbook Verlet; the triangles once. (An element
+// kind has two timed pieces per evaluation: its elements, then the gather.)
+TEST(VerletSplit, SpringsAreEvaluatedWholeWithTheVelocityForces) {
+  using namespace psys;
+  Scene jelly = make_jelly(400);
+  ASSERT_TRUE(jelly.toggles.area);
+  Simulation sim(jelly, verlet_split::verlet_options());
+  Profiler prof;
+  sim.set_profiler(&prof);
+  const int steps = 20;
+  for (int k = 0; k < steps; ++k) ASSERT_TRUE(sim.step());
+  EXPECT_EQ(prof.calls(Phase::force_area), 2 * (steps + 1));
+  EXPECT_EQ(prof.calls(Phase::force_spring), 2 * 2 * steps);
+}
+
 // The cache serves only the state it was computed at: positions written between
 // steps (as Python's sim.x allows, bypassing mutable_scene) and parameters edited
 // through mutable_scene give the step a fresh simulation from that state takes.

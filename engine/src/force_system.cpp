@@ -26,8 +26,8 @@ ForceMask active_forces(const Scene& scene) {
   if (scene.toggles.collisions != CollisionMode::force) m = m.without(ForceKind::plane);
   if (!scene.toggles.area) m = m.without(ForceKind::area);
   if (!scene.toggles.repulsion) m = m.without(ForceKind::repulsion);
-  for (const detail::ForceKindOps* k : detail::force_kinds())
-    if (k->shape == detail::Shape::element && m.has(k->kind) && !k->element.acts(scene)) m = m.without(k->kind);
+  for (const detail::ForceKindOps* k : detail::kinds_of(detail::Shape::element))
+    if (m.has(k->kind) && !k->element.acts(scene)) m = m.without(k->kind);
   return m;
 }
 
@@ -53,15 +53,14 @@ Phase first_phase(ForceMask mask, Phase (*phase_of)(ForceKind)) {
 // The element kinds of `mask` with elements, serial or not.
 template <class Fn>
 void for_element_kinds(const Scene& sc, ForceMask mask, bool serial, Fn&& fn) {
-  for (const ForceKindOps* k : detail::force_kinds())
-    if (k->shape == Shape::element && k->element.serial == serial && mask.has(k->kind) && k->element.count(sc) > 0)
-      fn(*k);
+  for (const ForceKindOps* k : detail::element_kinds(serial))
+    if (mask.has(k->kind) && k->element.count(sc) > 0) fn(*k);
 }
 
 const ForceKindOps* pair_kind(const Scene& sc, ForceMask mask) {
   if (sc.particles.size() < 2) return nullptr;
-  for (const ForceKindOps* k : detail::force_kinds())
-    if (k->shape == Shape::pairs && mask.has(k->kind)) return k;
+  for (const ForceKindOps* k : detail::kinds_of(Shape::pairs))
+    if (mask.has(k->kind)) return k;
   return nullptr;
 }
 
@@ -141,11 +140,10 @@ std::int64_t ForceSystem::neighbour_list_builds() const { return scratch_->list.
 std::span<const Vec2> ForceSystem::neighbour_list_positions() const { return scratch_->list.build_positions(); }
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
-  for (const ForceKindOps* k : detail::force_kinds())
-    if (!k->in_part(s.part)) mask = mask.without(k->kind);
+  mask = mask & detail::kinds_in(s.part);
   const Scene& sc = scene_;
   Scratch& w = *scratch_;
-  const std::size_t n = sc.particles.x.size();
+  [[maybe_unused]] const std::size_t n = sc.particles.x.size();
   PSYS_ASSERT(s.x.size() == n && s.v.size() == n && f.size() == n, "forces(): x, v and f hold one entry per particle");
   const ForceKindOps* pairs = pair_kind(sc, mask);
   if (pairs) {
@@ -171,25 +169,30 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
     detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
       const detail::ParticleRange r{sc, s, Index(b), Index(e)};
       for (std::size_t i = b; i < e; ++i) f[i].setZero();
-      for (const ForceKindOps* k : detail::force_kinds())
-        if (k->shape == Shape::per_particle && mask.has(k->kind))
-          timed.time(force_phase(k->kind), [&] { k->particle.add_forces(r, f.data()); });
+      for (const ForceKindOps* k : detail::kinds_of(Shape::per_particle))
+        if (mask.has(k->kind)) timed.time(force_phase(k->kind), [&] { k->particle.add_forces(r, f.data()); });
       for_element_kinds(sc, mask, false, [&](const ForceKindOps& k) {
         const detail::Incidence& inc = w.incidence[int(k.kind)];
         const Vec2* slot = w.slots[int(k.kind)].data();
         timed.time(force_phase(k.kind), [&] {
+          // Summed in a register, in incidence order: a sum through f[i] in memory
+          // waits on a store per entry. The side's sign is a multiply, not a branch
+          // (sides alternate unpredictably); x * -1 is exact, so the sum is unchanged.
           if (k.element.two_body) {
-            for (std::size_t i = b; i < e; ++i)
+            for (std::size_t i = b; i < e; ++i) {
+              Vec2 acc = f[i];
               for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
                 const Index entry = inc.entry[q];
-                if (entry & 1)
-                  f[i] -= slot[entry >> 1];
-                else
-                  f[i] += slot[entry >> 1];
+                acc += (1.0 - 2.0 * double(entry & 1)) * slot[entry >> 1];
               }
+              f[i] = acc;
+            }
           } else {
-            for (std::size_t i = b; i < e; ++i)
-              for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) f[i] += slot[inc.entry[q]];
+            for (std::size_t i = b; i < e; ++i) {
+              Vec2 acc = f[i];
+              for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) acc += slot[inc.entry[q]];
+              f[i] = acc;
+            }
           }
         });
       });
@@ -231,15 +234,14 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
         out.particle_K[i].setZero();
         out.particle_D[i].setZero();
       }
-      for (const ForceKindOps* k : detail::force_kinds())
-        if (k->shape == Shape::per_particle && k->particle.add_blocks && mask.has(k->kind))
+      for (const ForceKindOps* k : detail::kinds_of(Shape::per_particle))
+        if (k->particle.add_blocks && mask.has(k->kind))
           timed.time(jacobian_phase(k->kind),
                      [&] { k->particle.add_blocks(r, out.particle_K.data(), out.particle_D.data()); });
     });
   }
 
-  for (const ForceKindOps* k : detail::force_kinds()) {
-    if (k->shape != Shape::element) continue;
+  for (const ForceKindOps* k : detail::kinds_of(Shape::element)) {
     const auto& el = k->element;
     const std::size_t count = mask.has(k->kind) ? std::size_t(el.count(sc)) : 0;
     ElementBlocks& B = out.of(k->kind);
@@ -280,8 +282,8 @@ void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2
     return K ? J.of(k.kind).K : J.of(k.kind).D;
   };
   const auto element_kinds = [&](bool serial, auto&& fn) {
-    for (const ForceKindOps* k : detail::force_kinds())
-      if (k->shape == Shape::element && k->element.serial == serial && !blocks_of(*k).empty()) fn(*k);
+    for (const ForceKindOps* k : detail::element_kinds(serial))
+      if (!blocks_of(*k).empty()) fn(*k);
   };
   const bool pairs = K && !J.pair_K.empty();
   // Stage 1: the output rows of each element of arity > 1 (not two-body) into its slots.
@@ -304,25 +306,36 @@ void ForceSystem::apply(const JacobianBlocks& J, Part part, std::span<const Vec2
         }
     });
   });
-  // Stage 2: per particle, in the same fixed order as the force gather.
+  // Stage 2: per particle, in the same fixed order as the force gather. Each kind's
+  // arrays are looked up once here, not per particle.
+  struct Gathered {
+    const Index *start, *entry, *corners;  // corners: two-body only
+    const Mat2* blocks;                    // two-body: one per element
+    const Vec2* rows;                      // else: the products of stage 1
+  };
+  std::array<Gathered, kForceKindCount> kinds{};
+  int nk = 0;
+  element_kinds(false, [&](const ForceKindOps& k) {
+    const detail::Incidence& inc = w.incidence[int(k.kind)];
+    const bool two = k.element.two_body;
+    kinds[nk++] = {inc.start.data(), inc.entry.data(), two ? k.element.corners(sc) : nullptr,
+                   two ? blocks_of(k).data() : nullptr, two ? nullptr : w.products[int(k.kind)].data()};
+  });
   detail::for_ranges(exec_, sc.particles.x.size(), [&](std::size_t b, std::size_t e) {
     for (std::size_t i = b; i < e; ++i) {
       Vec2 yi = pd[i] * v[i];
-      element_kinds(false, [&](const ForceKindOps& k) {
-        const detail::Incidence& inc = w.incidence[int(k.kind)];
-        if (k.element.two_body) {
-          const std::vector<Mat2>& B = blocks_of(k);
-          const Index* c = k.element.corners(sc);
-          for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) {
-            const Index el = inc.entry[q] >> 1;
-            const Index other = c[2 * el + ((inc.entry[q] & 1) ? 0 : 1)];
-            yi += B[el] * (v[i] - v[other]);
+      for (int kk = 0; kk < nk; ++kk) {
+        const Gathered& g = kinds[kk];
+        if (g.corners) {
+          for (Index q = g.start[i]; q < g.start[i + 1]; ++q) {
+            const Index el = g.entry[q] >> 1;
+            const Index other = g.corners[2 * el + ((g.entry[q] & 1) ? 0 : 1)];
+            yi += g.blocks[el] * (v[i] - v[other]);
           }
         } else {
-          const Vec2* rows = w.products[int(k.kind)].data();
-          for (Index q = inc.start[i]; q < inc.start[i + 1]; ++q) yi += rows[inc.entry[q]];
+          for (Index q = g.start[i]; q < g.start[i + 1]; ++q) yi += g.rows[g.entry[q]];
         }
-      });
+      }
       if (pairs)
         for (Index k = J.pair_start[i]; k < J.pair_start[i + 1]; ++k) {
           const auto& ij = J.pair_ij[J.pair_entry[k]];

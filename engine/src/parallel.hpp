@@ -29,6 +29,15 @@ void for_ranges(const Execution& ex, std::size_t n, Fn&& fn) {
                     [&](const tbb::blocked_range<std::size_t>& r) { fn(r.begin(), r.end()); });
 }
 
+// The Execution for a stage whose items each cost about `cost` items of a light
+// per-particle stage (serial_below and grain count those): a particle's sweep over
+// 40 pairs splits at 1/40 of the particles. Only where to split changes, never
+// the results.
+inline Execution for_cost(const Execution& ex, std::size_t cost) {
+  cost = std::max<std::size_t>(cost, 1);
+  return Execution{std::max<std::size_t>(ex.grain / cost, 16), ex.serial_below / cost};
+}
+
 // Per-block partials of a reduction or scan: on the stack up to kInline blocks
 // (2M items of a reduction), so that a step's reductions allocate nothing; on the
 // heap beyond.

@@ -79,7 +79,7 @@ bool Simulation::step() {
     const PhaseScope integrating(profiler_, Phase::integration);
     arena_->execute([&] {
       try {
-        integrator_->step(StepContext{scene_, *forces_, time_, h, t_end});
+        integrator_->step(StepContext{scene_, *forces_, time_, h, t_end, active_forces(scene_)});
       } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
         too_dense = e.what();
         return;

@@ -70,6 +70,7 @@ class ForceMask {
   constexpr bool has(ForceKind k) const { return (bits_ >> static_cast<int>(k)) & 1u; }
   constexpr ForceMask with(ForceKind k) const { return ForceMask(bits_ | (1u << static_cast<int>(k))); }
   constexpr ForceMask without(ForceKind k) const { return ForceMask(bits_ & ~(1u << static_cast<int>(k))); }
+  constexpr ForceMask operator&(const ForceMask& o) const { return ForceMask(bits_ & o.bits_); }
   constexpr bool operator==(const ForceMask&) const = default;
 
  private:
@@ -84,14 +85,14 @@ ForceMask active_forces(const Scene& scene);
 
 // Where and when forces are evaluated: the integrators evaluate at intermediate
 // states, so positions and velocities are passed in rather than read from the scene.
-// A force splits into a part that depends on positions (and time) only and one
-// that depends on velocities: elastic and viscous. Velocity Verlet evaluates the
-// position part once per step (integrators/verlet.cpp). all == position + velocity
-// up to round-off (a sum order differs).
+// The forces split by kind into those that read positions (and time) only and
+// those that read velocities too. Velocity Verlet evaluates the position part once
+// per step (integrators/verlet.cpp). all == position + velocity up to round-off
+// (a sum order differs).
 enum class ForcePart {
   all,
-  position,  // gravity, center, planes, triangles, repulsion; the elastic part of springs, drags, bends
-  velocity,  // viscous damping; the damping part of springs, drags, bends
+  position,  // gravity, center, planes, triangles, repulsion
+  velocity,  // viscous damping; springs, drag springs and bends, whole (stiffness and damping)
 };
 struct ForceState {
   double t = 0.0;

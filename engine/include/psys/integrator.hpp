@@ -32,6 +32,7 @@ struct StepContext {
   double t;             // time at the start of the step
   double h;             // step size
   double t_end;         // time at the end: t + h up to round-off, and exactly the next step's t
+  ForceMask active;     // active_forces(scene), found once per step
 };
 
 // Options of the implicit step (the CG tolerance and iteration cap are scene

@@ -24,16 +24,13 @@ namespace {
 std::array<Vec2, 3> gather(std::span<const Vec2> x, const std::array<Index, 3>& c) {
   return {x[c[0]], x[c[1]], x[c[2]]};
 }
-std::array<Vec2, 3> gather_moving(const ForceState& s, const std::array<Index, 3>& c) {
-  return {detail::moving(s, s.v[c[0]]), detail::moving(s, s.v[c[1]]), detail::moving(s, s.v[c[2]])};
-}
 }  // namespace
 
 void element_forces(const Scene& scene, const ForceState& s, Index begin, Index end, Vec2* slot) {
   const auto& bn = scene.bends;
   for (Index e = begin; e < end; ++e) {
-    const auto f = forces(gather(s.x, bn.ijk[e]), gather_moving(s, bn.ijk[e]), detail::elastic(s, bn.stiffness[e]),
-                          detail::viscous(s, bn.damping[e]), bn.rest_angle[e]);
+    const auto f =
+        forces(gather(s.x, bn.ijk[e]), gather(s.v, bn.ijk[e]), bn.stiffness[e], bn.damping[e], bn.rest_angle[e]);
     for (int a = 0; a < 3; ++a) slot[3 * e + a] = f[a];
   }
 }

@@ -9,8 +9,7 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
   for (Index e = begin; e < end; ++e) {
     const Index p = dr.particle[e];
     const DragTarget y = drag_target(dr.path[e], s.t);
-    out[e] = spring::force(s.x[p] - y.y, detail::moving(s, s.v[p] - y.dy), detail::elastic(s, dr.stiffness[e]),
-                           detail::viscous(s, dr.damping[e]), 0.0);
+    out[e] = spring::force(s.x[p] - y.y, s.v[p] - y.dy, dr.stiffness[e], dr.damping[e], 0.0);
   }
 }
 

@@ -116,7 +116,10 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   resize_with_slack(scratch_, std::size_t(slot_[n]));
   start_.resize(n + 1);
   start_[0] = 0;
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
+  // Each position tests its candidates: heavier than a particle of a light stage.
+  const Execution sweep =
+      detail::for_cost(ex, std::size_t(grid.candidate_pairs() / std::int64_t(std::max<std::size_t>(n, 1)) / 2));
+  detail::for_ranges(sweep, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) {
       Index* out = scratch_.data() + slot_[k];
       Index count = 0;

@@ -67,12 +67,14 @@ inline void pair_scales(const double* __restrict dx, const double* __restrict dy
 
 // band(b) for every band, even bands first, then odd ones, each set in parallel
 // (a band writes only itself and the next), also when serial: the order in which
-// a particle's force adds up must not depend on the path.
+// a particle's force adds up must not depend on the path. `pairs`, the pairs the
+// bands sweep, decides whether to split: a pair costs about what a particle of a
+// light stage does, and a gas of 10k particles has 200k of them.
 template <class Band>
-void for_bands_even_then_odd(const Execution& ex, std::size_t particles, Index bands, Band&& band) {
+void for_bands_even_then_odd(const Execution& ex, std::int64_t pairs, Index bands, Band&& band) {
   for (Index parity = 0; parity < 2; ++parity) {
     const Index count = (bands - parity + 1) / 2;
-    if (particles < ex.serial_below)
+    if (pairs < std::int64_t(ex.serial_below))
       for (Index i = 0; i < count; ++i) band(2 * i + parity);
     else
       tbb::parallel_for(Index(0), count, [&](Index i) { band(2 * i + parity); });
@@ -113,7 +115,7 @@ void add_forces_grid(const Execution& ex, const Scene& scene, const UniformGrid&
       fs[k] += Vec2((fx[0] + fx[1]) + (fx[2] + fx[3]), (fy[0] + fy[1]) + (fy[2] + fy[3]));
     }
   };
-  for_bands_even_then_odd(ex, n, grid.bands(), band);
+  for_bands_even_then_odd(ex, grid.candidate_pairs() / 2, grid.bands(), band);
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) f[order[k]] += fs[k];
   });
@@ -145,7 +147,7 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
     return dx * dx + dy * dy < R2;
   };
   // The listed pairs within R, band by band as the forces (each writes both sides).
-  auto for_bands = [&](auto&& band) { for_bands_even_then_odd(ex, n, list.bands(), band); };
+  auto for_bands = [&](auto&& band) { for_bands_even_then_odd(ex, list.pairs(), list.bands(), band); };
   // Every particle's partner count (by sorted position), then its partners, sorted by index.
   w.cursor.assign(n, 0);
   Index* cursor = w.cursor.data();
@@ -309,7 +311,7 @@ void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& lis
       p = p1;
     }
   };
-  for_bands_even_then_odd(ex, n, list.bands(), band);  // neighbour_list.hpp
+  for_bands_even_then_odd(ex, list.pairs(), list.bands(), band);  // neighbour_list.hpp
   const Index* order = list.order().data();
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
     for (std::size_t k = b; k < e; ++k) f[order[k]] += fs[k];

@@ -6,8 +6,7 @@ void element_forces(const Scene& scene, const ForceState& s, Index begin, Index 
   const auto& sp = scene.springs;
   for (Index e = begin; e < end; ++e) {
     const auto [i, j] = sp.ij[e];
-    slot[e] = force(s.x[i] - s.x[j], detail::moving(s, s.v[i] - s.v[j]), detail::elastic(s, sp.stiffness[e]),
-                    detail::viscous(s, sp.damping[e]), sp.rest[e]);
+    slot[e] = force(s.x[i] - s.x[j], s.v[i] - s.v[j], sp.stiffness[e], sp.damping[e], sp.rest[e]);
   }
 }
 

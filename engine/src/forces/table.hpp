@@ -37,14 +37,11 @@ struct PairScratch {
 
 enum class Shape { per_particle, element, pairs };
 
-// What a kind's force depends on (ForcePart): a kind of both has elastic and
-// viscous coefficients, of which its forces use elastic() and viscous().
-enum class Dependence { position, velocity, both };
-inline double elastic(const ForceState& s, double k) { return s.part == ForcePart::velocity ? 0.0 : k; }
-inline double viscous(const ForceState& s, double k) { return s.part == ForcePart::position ? 0.0 : k; }
-// A velocity the viscous coefficient multiplies: zero in the position part, so that
-// the position part never reads v (its bits do not depend on the velocities).
-inline Vec2 moving(const ForceState& s, const Vec2& w) { return s.part == ForcePart::position ? Vec2::Zero() : w; }
+// What a kind's force reads (ForcePart): positions (and time) only, or velocities
+// too. A kind that reads velocities is evaluated whole in the velocity part, its
+// stiffness terms included: a spring's damping needs the same length and direction
+// as its stiffness, so splitting it would cost the square root twice.
+enum class Dependence { position, velocity };
 
 struct ParticleOps {
   void (*add_forces)(const ParticleRange&, Vec2* f);
@@ -90,20 +87,24 @@ struct PairOps {
 struct ForceKindOps {
   ForceKind kind;
   Shape shape;
-  ParticleOps particle{};  // shape per_particle
-  ElementOps element{};    // shape element
-  PairOps pair{};          // shape pairs
-  Dependence depends_on = Dependence::both;
+  ParticleOps particle{};                        // shape per_particle
+  ElementOps element{};                          // shape element
+  PairOps pair{};                                // shape pairs
+  Dependence depends_on = Dependence::velocity;  // the safe default: evaluated in every velocity part
 
-  // Whether forces() of this part evaluates the kind at all.
+  // Whether forces() of this part evaluates the kind.
   bool in_part(ForcePart p) const {
-    return p == ForcePart::all || depends_on == Dependence::both ||
-           (depends_on == Dependence::position) == (p == ForcePart::position);
+    return p == ForcePart::all || (depends_on == Dependence::position) == (p == ForcePart::position);
   }
 };
 
 // Every kind, in ForceKind order (the order of evaluation within each stage).
 std::span<const ForceKindOps* const> force_kinds();
+// The same rows filtered once, for the stages' loops (which run several times per
+// step on scenes of a few particles, where a scan of the whole table shows).
+std::span<const ForceKindOps* const> kinds_of(Shape shape);
+std::span<const ForceKindOps* const> element_kinds(bool serial);
+ForceMask kinds_in(ForcePart part);  // the kinds forces() evaluates for `part`
 inline const ForceKindOps& ops(ForceKind k) { return *force_kinds()[std::size_t(k)]; }
 
 // Corners of an element array stored as std::array<Index, A> per element.

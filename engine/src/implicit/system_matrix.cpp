@@ -29,22 +29,29 @@ bool in_pattern(const ForceKindOps& k, const Scene& sc) {
   return k.shape == Shape::element && k.element.count(sc) > 0 && k.element.acts(sc);
 }
 
+// An element kind's arrays for the row loop, looked up once per assembly.
+struct AssembledKind {
+  const Index *start, *entry, *slot;  // the incidence and its slots in the fixed pattern
+  const Mat2 *K, *D;                  // D: nullptr without damping blocks
+  int arity;
+  bool two_body;
+};
+
 // Row i's share of the blocks of a (not two-body) element kind: for every element
 // corner at i, block (corner, c) goes to slot (i, c). A = the arity when known at
-// compile time (no division per entry), else 0 and `arity` at run time.
+// compile time (no division per entry), else 0 and the kind's arity at run time.
 template <int A>
-void subtract_element_rows(const detail::Incidence& inc, const std::vector<Index>& slot, const ElementBlocks& B,
-                           bool damped, double h, double h2, Index i, std::vector<Mat2>& val, int arity = A) {
-  const int a = A > 0 ? A : arity;
-  for (Index k = inc.start[i]; k < inc.start[i + 1]; ++k) {
-    const Index t = inc.entry[k] / a, row = inc.entry[k] % a;
+void subtract_element_rows(const AssembledKind& g, double h, double h2, Index i, Mat2* val) {
+  const int a = A > 0 ? A : g.arity;
+  for (Index k = g.start[i]; k < g.start[i + 1]; ++k) {
+    const Index t = g.entry[k] / a, row = g.entry[k] % a;
     const std::size_t first = std::size_t(a * a) * t + std::size_t(a * row);
     for (int c = 0; c < a; ++c) {
-      Mat2& v = val[slot[std::size_t(a) * k + c]];
-      if (damped)
-        v -= h2 * B.K[first + c] + h * B.D[first + c];
+      Mat2& v = val[g.slot[std::size_t(a) * k + c]];
+      if (g.D)
+        v -= h2 * g.K[first + c] + h * g.D[first + c];
       else
-        v -= h2 * B.K[first + c];
+        v -= h2 * g.K[first + c];
     }
   }
 }
@@ -135,8 +142,8 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
   // an element kind's blocks are not in it (its elements started to act, e.g. a
   // bending stiffness set from 0).
   bool stale = topology_version_ != forces_.topology_version();
-  for (const ForceKindOps* k : detail::force_kinds())
-    if (k->shape == Shape::element && !J.of(k->kind).K.empty() && !pattern_kinds_.has(k->kind)) stale = true;
+  for (const ForceKindOps* k : detail::kinds_of(Shape::element))
+    if (!J.of(k->kind).K.empty() && !pattern_kinds_.has(k->kind)) stale = true;
   if (stale) rebuild_pattern();
   const auto& P = scene_.particles;
   const Index n = P.size();
@@ -154,33 +161,40 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
     pairs_f_.resize(pairs_.val.size());
   }
   // The element kinds with blocks, in table order.
-  std::array<const ForceKindOps*, kForceKindCount> kinds{};
+  std::array<AssembledKind, kForceKindCount> kinds{};
   int nk = 0;
-  for (const ForceKindOps* k : detail::force_kinds())
-    if (pattern_kinds_.has(k->kind) && !k->element.serial && !J.of(k->kind).K.empty()) kinds[nk++] = k;
+  for (const ForceKindOps* k : detail::element_kinds(false))
+    if (pattern_kinds_.has(k->kind) && !J.of(k->kind).K.empty()) {
+      const detail::Incidence& inc = forces_.incidence(k->kind);
+      const ElementBlocks& B = J.of(k->kind);
+      kinds[nk++] = {inc.start.data(),
+                     inc.entry.data(),
+                     w.slot[int(k->kind)].data(),
+                     B.K.data(),
+                     B.D.empty() ? nullptr : B.D.data(),
+                     k->element.arity,
+                     k->element.two_body};
+    }
+  Mat2* const val = fixed_.val.data();
 
-  detail::for_ranges(ex, std::size_t(n), [&](std::size_t b, std::size_t e) {
+  // h and h2 by value: by reference, every block stored could alias them.
+  detail::for_ranges(ex, std::size_t(n), [&, h, h2](std::size_t b, std::size_t e) {
     for (Index i = Index(b); i < Index(e); ++i) {
       for (Index k = fixed_.row_start[i]; k < fixed_.row_start[i + 1]; ++k) fixed_.val[k].setZero();
       Mat2 Aii = P.mass[i] * Mat2::Identity() - h * J.particle_D[i] - h2 * J.particle_K[i];
       for (int kk = 0; kk < nk; ++kk) {
-        const ForceKindOps& kind = *kinds[kk];
-        const auto& el = kind.element;
-        const detail::Incidence& inc = forces_.incidence(kind.kind);
-        const std::vector<Index>& slot = w.slot[int(kind.kind)];
-        const ElementBlocks& B = J.of(kind.kind);
-        const bool damped = !B.D.empty();
-        if (el.two_body) {
-          for (Index k = inc.start[i]; k < inc.start[i + 1]; ++k) {
-            const Index s = inc.entry[k] >> 1;
-            const Mat2 Bii = damped ? Mat2(-h2 * B.K[s] - h * B.D[s]) : Mat2(-h2 * B.K[s]);  // the (i, i) block of A
+        const AssembledKind& g = kinds[kk];
+        if (g.two_body) {
+          for (Index k = g.start[i]; k < g.start[i + 1]; ++k) {
+            const Index s = g.entry[k] >> 1;
+            const Mat2 Bii = g.D ? Mat2(-h2 * g.K[s] - h * g.D[s]) : Mat2(-h2 * g.K[s]);  // the (i, i) block of A
             Aii += Bii;
-            fixed_.val[slot[k]] -= Bii;
+            val[g.slot[k]] -= Bii;
           }
-        } else if (el.arity == 3) {
-          subtract_element_rows<3>(inc, slot, B, damped, h, h2, i, fixed_.val);
+        } else if (g.arity == 3) {
+          subtract_element_rows<3>(g, h, h2, i, val);
         } else {
-          subtract_element_rows<0>(inc, slot, B, damped, h, h2, i, fixed_.val, el.arity);
+          subtract_element_rows<0>(g, h, h2, i, val);
         }
       }
       for (Index k = J.pair_start[i]; k < J.pair_start[i + 1]; ++k) {
@@ -194,8 +208,8 @@ void SystemMatrix::assemble(const Execution& ex, const JacobianBlocks& J, double
     }
   });
   // Serial element kinds (drag springs), in index order.
-  for (const ForceKindOps* k : detail::force_kinds()) {
-    if (!pattern_kinds_.has(k->kind) || !k->element.serial) continue;
+  for (const ForceKindOps* k : detail::element_kinds(true)) {
+    if (!pattern_kinds_.has(k->kind)) continue;
     const ElementBlocks& B = J.of(k->kind);
     const std::vector<Index>& slot = w.slot[int(k->kind)];
     for (std::size_t q = 0; q < B.K.size(); ++q)

@@ -6,9 +6,9 @@ namespace psys::detail {
 void ExplicitEuler::step(const StepContext& c) {
   auto& p = c.scene.particles;
   evaluate(c, c.t, p.x, p.v, f_);
-  for_free_particles(c, [&](std::size_t i) {
-    p.x[i] += c.h * p.v[i];
-    p.v[i] += (c.h * p.inv_mass[i]) * f_[i];
+  for_free_particles(c, [h = c.h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), f = f_.data()](std::size_t i) {
+    x[i] += h * v[i];
+    v[i] += (h * w[i]) * f[i];
   });
 }
 

@@ -171,7 +171,7 @@ void ImplicitEuler::step(const StepContext& c) {
       });
       const ForceState sk{c.t + h, x_trial_, v_trial_};
       const ForceSystem::SamePositions one_grid(c.forces);  // forces and Jacobians at sk: one grid
-      c.forces.forces(sk, lin_.f);
+      c.forces.forces(sk, lin_.f, c.active);
       const double g_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
         double s = 0.0;
         for (std::size_t i = bgn; i < end; ++i) {
@@ -181,7 +181,7 @@ void ImplicitEuler::step(const StepContext& c) {
         return s;
       });
       if (std::sqrt(g_norm2) <= stop) break;
-      c.forces.jacobians(sk, lin_.J, JacobianMode::solver);
+      c.forces.jacobians(sk, lin_.J, c.active, JacobianMode::solver);
       assemble();
       std::fill(delta_.begin(), delta_.end(), Vec2::Zero());
       record(solver_->solve(ex, *matrix_, b_, delta_, tol, max_it, prof));

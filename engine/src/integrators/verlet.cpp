@@ -20,7 +20,7 @@ namespace {
 void evaluate_part(const StepContext& c, double t, std::span<const Vec2> x, std::span<const Vec2> v, ForcePart part,
                    std::vector<Vec2>& f) {
   f.resize(x.size());
-  c.forces.forces(ForceState{t, x, v, part}, f);
+  c.forces.forces(ForceState{t, x, v, part}, f, c.active);
 }
 }  // namespace
 
@@ -33,12 +33,14 @@ void Verlet::step(const StepContext& c) {
   if (!reuse) evaluate_part(c, c.t, p.x, p.v, ForcePart::position, f_position_);
   evaluate_part(c, c.t, p.x, p.v, ForcePart::velocity, f_velocity_);
   f0_.resize(p.x.size());
-  for_ranges(c.forces.execution(), p.x.size(), [&](std::size_t b, std::size_t e) {
-    for (std::size_t i = b; i < e; ++i) {
-      f0_[i] = f_position_[i] + f_velocity_[i];
-      if (!p.locked[i]) p.x[i] += h * p.v[i] + (hh2 * p.inv_mass[i]) * f0_[i];
-    }
-  });
+  for_ranges(c.forces.execution(), p.x.size(),
+             [h, hh2, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(),
+              fp = f_position_.data(), fv = f_velocity_.data(), f0 = f0_.data()](std::size_t b, std::size_t e) {
+               for (std::size_t i = b; i < e; ++i) {
+                 f0[i] = fp[i] + fv[i];
+                 if (!locked[i]) x[i] += h * v[i] + (hh2 * w[i]) * f0[i];
+               }
+             });
   cached_ = false;  // f_position_ is overwritten next
   // At t_end, the next step's t exactly (t + h may differ from it in the last bit).
   evaluate_part(c, c.t_end, p.x, p.v, ForcePart::position, f_position_);
@@ -46,8 +48,8 @@ void Verlet::step(const StepContext& c) {
   cached_x_.assign(p.x.begin(), p.x.end());
   cached_t_ = c.t_end;
   cached_ = true;
-  for_free_particles(
-      c, [&](std::size_t i) { p.v[i] += (0.5 * h * p.inv_mass[i]) * (f0_[i] + (f_position_[i] + f_velocity_[i])); });
+  for_free_particles(c, [h, v = p.v.data(), w = p.inv_mass.data(), fp = f_position_.data(), fv = f_velocity_.data(),
+                         f0 = f0_.data()](std::size_t i) { v[i] += (0.5 * h * w[i]) * (f0[i] + (fp[i] + fv[i])); });
 }
 
 }  // namespace psys::detail
