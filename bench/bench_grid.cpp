@@ -30,8 +30,10 @@
 // evaluation; BM_SqrtDivLimit's tsc_per_item is the floor to compare with.
 //
 // Every benchmark runs at 1 and 2 threads in a tbb::task_arena of that many
-// threads. The engine's stages (grid, force sweep) run serially below
-// Execution::serial_below = 16384 items, so there 2 threads time the same as 1.
+// threads. The engine's stages run serially below Execution::serial_below = 16384
+// items: particles for the grid, pairs for the force sweeps and the list's
+// candidate test (detail::for_cost): at 10k the sweeps split, the particle stages
+// do not.
 // Times are wall-clock (real_time); cpu_time is the whole process's.
 //
 // Before any benchmark, the forces of the grid, nanoflann and all-pairs paths are

@@ -459,6 +459,59 @@ TEST(IntegratorBlowUp, StableStepIsNotFlagged) {
   EXPECT_FALSE(sim.blow_up().has_value());
 }
 
+// The check names the smallest offending index whatever the split (one range of
+// 5000 tested in blocks of 256, or ranges of 16 on two threads) and wherever in a
+// block it sits, for each way a particle goes wrong; a gas with none is not flagged.
+TEST(IntegratorBlowUp, TheFirstOffendingParticleIsNamed) {
+  enum class Wrong { nan_x, inf_x, escaped };
+  struct Bad {
+    Index i;
+    Wrong how;
+  };
+  struct Case {
+    const char* what;
+    std::vector<Bad> bad;
+    const char* reason;  // of the smallest index
+  };
+  const std::vector<Case> cases = {
+      {"NaN positions, the first at a block's end",
+       {{4095, Wrong::nan_x}, {700, Wrong::nan_x}, {255, Wrong::nan_x}},
+       "non-finite position"},
+      {"an infinite position first in a block", {{3000, Wrong::escaped}, {256, Wrong::inf_x}}, "non-finite position"},
+      {"escaped, the last particle", {{4999, Wrong::escaped}}, "escaped"},
+      {"escaped before NaN in one block", {{1030, Wrong::nan_x}, {1027, Wrong::escaped}}, "escaped"},
+      {"none", {}, nullptr},
+  };
+  for (const bool parallel : {false, true})
+    for (const Case& c : cases) {
+      SCOPED_TRACE(std::string(c.what) + (parallel ? ", ranges of 16" : ", one range"));
+      SimulationOptions o;
+      o.integrator = IntegratorKind::symplectic_euler;
+      o.threads = 2;
+      o.execution = parallel ? Execution::always_parallel() : Execution{};
+      Scene gas = make_gas(5000);
+      gas.toggles.repulsion = false;  // nothing but the check matters here
+      const double far = 2.0 * gas.params.escape_radius;
+      Simulation sim(std::move(gas), o);
+      auto& p = sim.mutable_scene().particles;
+      for (const Bad& w : c.bad)
+        p.x[w.i] = w.how == Wrong::escaped ? Vec2(far, 0.0)
+                   : w.how == Wrong::inf_x ? Vec2(0.0, std::numeric_limits<double>::infinity())
+                                           : Vec2(std::numeric_limits<double>::quiet_NaN(), 0.0);
+      const bool ok = sim.step();
+      if (c.bad.empty()) {
+        EXPECT_TRUE(ok);
+        continue;
+      }
+      ASSERT_FALSE(ok);
+      const BlowUp& b = *sim.blow_up();
+      Index first = c.bad.front().i;
+      for (const Bad& w : c.bad) first = std::min(first, w.i);
+      EXPECT_EQ(b.particle, first) << b.reason;
+      EXPECT_EQ(b.reason.rfind(c.reason, 0), 0u) << b.reason;
+    }
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------

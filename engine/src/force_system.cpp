@@ -82,13 +82,7 @@ const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
   if (same_positions_ && grid_current_ && grid_.radius() == scene_.params.repulsion_radius) return grid_;
   const PhaseScope timed(profiler_, Phase::grid_build);
   grid_.build(exec_, s.x, scene_.params.repulsion_radius);
-  const Index n = Index(s.x.size());
-  if (grid_.candidate_pairs() > max_candidate_pairs(n))
-    throw TooManyPairs("repulsion: the " + std::to_string(n) + " particles are packed so densely that a pair sweep " +
-                       "would examine " + std::to_string(grid_.candidate_pairs()) + " candidate pairs (the limit is " +
-                       std::to_string(max_candidate_pairs(n)) + "); many particles sit within repulsion_radius " +
-                       std::to_string(scene_.params.repulsion_radius) + " of one another: spread them out or " +
-                       "lower repulsion_radius");
+  repulsion::refuse_too_many_candidates(grid_, scene_.params.repulsion_radius);
   grid_current_ = same_positions_;
   return grid_;
 }

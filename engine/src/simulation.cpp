@@ -62,8 +62,17 @@ bool Simulation::step() {
   auto& p = scene_.particles;
   if (options_.keep_last_good) {
     const PhaseScope timed(profiler_, Phase::check);
-    last_x_ = p.x;
-    last_v_ = p.v;
+    // Copied on both threads: at 100k particles a serial copy is most of the check.
+    last_x_.resize(p.x.size());
+    last_v_.resize(p.v.size());
+    arena_->execute([&] {
+      detail::for_ranges(options_.execution, p.x.size(), [&](std::size_t b, std::size_t e) {
+        std::copy(p.x.begin() + std::ptrdiff_t(b), p.x.begin() + std::ptrdiff_t(e),
+                  last_x_.begin() + std::ptrdiff_t(b));
+        std::copy(p.v.begin() + std::ptrdiff_t(b), p.v.begin() + std::ptrdiff_t(e),
+                  last_v_.begin() + std::ptrdiff_t(b));
+      });
+    });
   }
   const double h = scene_.params.time_step;
   // The clock: t = clock_base + (steps - clock_base_step) h, rebased when h changes.
@@ -247,10 +256,22 @@ std::optional<BlowUp> Simulation::check_state() const {
   // The smallest offending index, whatever the split: integer min is order-free.
   std::atomic<Index> first{std::numeric_limits<Index>::max()};
   arena_->execute([&] {
+    const Vec2 *x = p.x.data(), *v = p.v.data();
+    // Good: finite x and v (a - a == 0 fails only for inf and NaN) and |x|^2 <=
+    // escape^2. Tested without a branch over blocks of 256 (vectorised), and only a
+    // block with a bad particle is searched for the first.
+    auto good = [&](std::size_t i) {
+      return ((x[i].x() - x[i].x()) == 0.0) & ((x[i].y() - x[i].y()) == 0.0) & ((v[i].x() - v[i].x()) == 0.0) &
+             ((v[i].y() - v[i].y()) == 0.0) & (x[i].squaredNorm() <= escape2);
+    };
     detail::for_ranges(options_.execution, p.x.size(), [&](std::size_t b, std::size_t e) {
-      for (std::size_t i = b; i < e; ++i) {
-        const bool bad = !p.x[i].allFinite() || !p.v[i].allFinite() || p.x[i].squaredNorm() > escape2;
-        if (!bad) continue;
+      for (std::size_t b0 = b; b0 < e; b0 += 256) {
+        const std::size_t b1 = std::min(e, b0 + 256);
+        bool all = true;
+        for (std::size_t i = b0; i < b1; ++i) all &= good(i);
+        if (all) continue;
+        std::size_t i = b0;
+        while (good(i)) ++i;
         Index cur = first.load();
         while (Index(i) < cur && !first.compare_exchange_weak(cur, Index(i))) {
         }

@@ -28,6 +28,15 @@ void resize_with_slack(std::vector<T>& v, std::size_t n) {
 
 }  // namespace
 
+void refuse_too_many_candidates(const UniformGrid& grid, double R) {
+  const Index n = grid.particles();
+  if (grid.candidate_pairs() <= max_candidate_pairs(n)) return;
+  throw TooManyPairs("repulsion: the " + std::to_string(n) + " particles are packed so densely that a pair sweep " +
+                     "would examine " + std::to_string(grid.candidate_pairs()) + " candidate pairs (the limit is " +
+                     std::to_string(max_candidate_pairs(n)) + "); many particles sit within repulsion_radius " +
+                     std::to_string(R) + " of one another: spread them out or lower repulsion_radius");
+}
+
 void NeighbourList::restore(std::span<const Vec2> x_build) {
   valid_ = false;
   pending_.assign(x_build.begin(), x_build.end());
@@ -91,12 +100,7 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
     grid.build(ex, x, R * (1.0 + kMargin));
     reach_ = 0.0;
   }
-  if (grid.candidate_pairs() > max_candidate_pairs(Index(n)))
-    throw TooManyPairs("repulsion: the " + std::to_string(n) + " particles are packed so densely that a pair sweep " +
-                       "would examine " + std::to_string(grid.candidate_pairs()) + " candidate pairs (the limit is " +
-                       std::to_string(max_candidate_pairs(Index(n))) +
-                       "); many particles sit within repulsion_radius " + std::to_string(R) +
-                       " (plus the skin) of one another: spread them out or lower " + "repulsion_radius");
+  refuse_too_many_candidates(grid, R);
   // The half sweep's candidates, (candidates + n) / 2, index the list's slots.
   if ((grid.candidate_pairs() + std::int64_t(n)) / 2 > std::int64_t(std::numeric_limits<Index>::max()))
     throw TooManyPairs("repulsion: the neighbour list's " + std::to_string(grid.candidate_pairs()) +

@@ -43,6 +43,10 @@ class Profiler;
 
 namespace psys::repulsion {
 
+// Throws TooManyPairs, saying why, when `grid` (built at R, or at R plus a skin)
+// has more candidate pairs than max_candidate_pairs(particles) (forces.hpp).
+void refuse_too_many_candidates(const UniformGrid& grid, double R);
+
 class NeighbourList {
  public:
   // Makes the list valid for positions x, cut-off R and skin (a fraction of R):
