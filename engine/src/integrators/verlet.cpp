@@ -1,11 +1,12 @@
 // Velocity Verlet:
 //   x' = x + h v + h^2/2 a(t, x, v)
 //   v' = v + h/2 [a(t, x, v) + a(t + h, x', v)]
-// Every force is the sum of a position part and a velocity part (ForcePart). The
-// position part of a(t + h, x', v) is also that of the next step's a(t + h, x', v'),
-// so it is evaluated once and kept: a step costs one evaluation of the position
-// forces (the repulsion, springs' elasticity, ...) and two of the velocity forces
-// (damping). Both accelerations are always summed from the two parts, cached or
+// The force kinds split into those that read positions only and those that read
+// velocities too (ForcePart). The position part of a(t + h, x', v) is also that of
+// the next step's a(t + h, x', v'), so it is evaluated once and kept: a step costs
+// one evaluation of the position forces (the repulsion, triangles, planes, ...) and
+// two of the velocity forces (damping; springs, drags and bends whole, as their
+// damping needs their geometry anyway). Both accelerations are always summed from the two parts, cached or
 // not, so a step's bits do not depend on whether the cache was used (a resumed run
 // equals an uninterrupted one). The cache is used only at the very (t, x) it was
 // computed at, and dropped on any edit of the scene (Integrator::scene_edited).
