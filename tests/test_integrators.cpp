@@ -570,8 +570,7 @@ SimulationOptions verlet_options() {
 }  // namespace verlet_split
 
 // The position part plus the velocity part is the whole force (to round-off), for
-// every kind in play; the position part does not read v; the velocity part has no
-// repulsion, gravity, planes or triangles.
+// every kind in play, and the position part does not read v.
 TEST(VerletSplit, PositionPlusVelocityPartIsTheWholeForce) {
   using namespace psys;
   for (Scene s : {verlet_split::mixed_scene(), make_gas(500), make_jelly(400)}) {

@@ -6,10 +6,11 @@
 // the next step's a(t + h, x', v'), so it is evaluated once and kept: a step costs
 // one evaluation of the position forces (the repulsion, triangles, planes, ...) and
 // two of the velocity forces (damping; springs, drags and bends whole, as their
-// damping needs their geometry anyway). Both accelerations are always summed from the two parts, cached or
-// not, so a step's bits do not depend on whether the cache was used (a resumed run
-// equals an uninterrupted one). The cache is used only at the very (t, x) it was
-// computed at, and dropped on any edit of the scene (Integrator::scene_edited).
+// damping needs their geometry anyway). Both accelerations are always summed from
+// the two parts, cached or not, so a step's bits do not depend on whether the cache
+// was used (a resumed run equals an uninterrupted one). The cache is used only at
+// the very (t, x) it was computed at, and dropped on any edit of the scene
+// (Integrator::scene_edited).
 #include <algorithm>
 
 #include "integrators/common.hpp"
