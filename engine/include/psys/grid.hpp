@@ -91,6 +91,27 @@ class UniformGrid {
       count += cell_start_[y * nx_ + b.x1 + 1] - (y == b.row ? k + 1 : cell_start_[y * nx_ + b.x0]);
     return count;
   }
+  // The half sweep's neighbours of sorted position k, in the same order, written to
+  // out[0, count), count returned. out must have room for upper_candidates(k):
+  // every candidate is written before its distance is known, and kept only if it
+  // passes (no branch, no intermediate batch).
+  Index upper_neighbours(Index k, Index* __restrict out) const {
+    const Block b = block_of(cell_[k]);
+    const double xk = sorted_x_[k].x(), yk = sorted_x_[k].y();
+    const double r2max = radius_ * radius_;
+    const double* sx = sorted_x_.data()->data();  // x, y interleaved
+    const Index* start = cell_start_.data();
+    Index* o = out;
+    for (Index y = b.row; y <= b.y1; ++y) {
+      const Index end = start[y * nx_ + b.x1 + 1];
+      for (Index m = y == b.row ? k + 1 : start[y * nx_ + b.x0]; m < end; ++m) {
+        const double dx = xk - sx[2 * m], dy = yk - sx[2 * m + 1];
+        *o = m;
+        o += dx * dx + dy * dy < r2max;
+      }
+    }
+    return Index(o - out);
+  }
   // Sorted positions [band_begin(b), band_begin(b + 1)) lie in band b.
   Index band_begin(Index b) const { return cell_start_[std::min(b * reach_, ny_) * nx_]; }
 

@@ -5,8 +5,16 @@ namespace psys::damping {
 void add_forces(const detail::ParticleRange& r, Vec2* f) {
   const auto& p = r.scene.particles;
   const double d = r.scene.params.viscous_damping;
-  for (Index i = r.begin; i < r.end; ++i)
-    if (!p.locked[i]) f[i] -= d * r.s.v[i];
+  // A select, not a branch, and plain pointers: the loop vectorises.
+  const Vec2* __restrict v = r.s.v.data();
+  const std::uint8_t* __restrict locked = p.locked.data();
+  Vec2* __restrict out = f;
+  for (Index i = r.begin; i < r.end; ++i) {
+    const Vec2 g = out[i] - d * v[i];
+    const bool moves = locked[i] == 0;
+    out[i].x() = moves ? g.x() : out[i].x();
+    out[i].y() = moves ? g.y() : out[i].y();
+  }
 }
 
 void add_blocks(const detail::ParticleRange& r, Mat2* K, Mat2* D) {

@@ -18,6 +18,14 @@ namespace {
 // ulps), so that the argument of the header holds in floating point too.
 constexpr double kMargin = 1e-9;
 
+// Sorted positions per block of the build's sweep: large enough that a block's
+// bookkeeping is small against its sweep (about 25 candidates each), small enough
+// that 100k particles give two threads many blocks to share.
+constexpr std::size_t kBlock = 512;
+// A position's owner entries are written as one run of this many (a few vector
+// stores, no loop on its count) when its pairs fit.
+constexpr Index kOwnerRun = 16;
+
 // A vector grown with slack, so that a list that grows by a few pairs between
 // rebuilds does not allocate each time (psys_alloc_tests).
 template <class T>
@@ -108,37 +116,45 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
                        "particles");
   order_.assign(grid.order().begin(), grid.order().end());
 
-  // Each sorted position's partners above it (the grid's half sweep), in one
-  // sweep into slots as large as its candidates, then compacted: each pass writes
-  // only its own positions' entries.
-  slot_.resize(n + 1);
-  slot_[0] = 0;
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) slot_[k + 1] = grid.upper_candidates(Index(k));
-  });
-  detail::counts_to_starts(ex, slot_);
-  resize_with_slack(scratch_, std::size_t(slot_[n]));
-  start_.resize(n + 1);
-  start_[0] = 0;
-  // Each position tests its candidates: heavier than a particle of a light stage.
-  const Execution sweep =
-      detail::for_cost(ex, std::size_t(grid.candidate_pairs() / std::int64_t(std::max<std::size_t>(n, 1)) / 2));
-  detail::for_ranges(sweep, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) {
-      Index* out = scratch_.data() + slot_[k];
-      Index count = 0;
-      grid.for_each_upper_neighbour_batch(Index(k), [&](const Index* m, int c) {
-        std::copy(m, m + c, out + count);
-        count += c;
-      });
-      start_[k + 1] = count;
+  // Each sorted position's partners above it (the grid's half sweep), block by
+  // block of kBlock sorted positions: a block's candidates bound its slots in the
+  // scratch, its sweep writes its pairs there contiguously, and one copy per block
+  // closes the gaps. Blocks are fixed by n, not by the threads, and each writes
+  // only its own entries: the list is the same for any thread count.
+  const std::size_t blocks = (n + kBlock - 1) / kBlock;
+  auto block_end = [&](std::size_t j) { return std::min(n, (j + 1) * kBlock); };
+  block_slot_.resize(blocks + 1);
+  block_pairs_.resize(blocks + 1);
+  block_slot_[0] = block_pairs_[0] = 0;
+  // Per block, as per particle: a position tests about candidates / n of them.
+  const std::size_t cost = std::size_t(grid.candidate_pairs() / std::int64_t(std::max<std::size_t>(n, 1)) / 2);
+  const Execution per_particle = detail::for_cost(ex, cost);
+  const Execution by_block{1, per_particle.serial_below / kBlock};
+  detail::for_ranges(by_block, blocks, [&](std::size_t j0, std::size_t j1) {
+    for (std::size_t j = j0; j < j1; ++j) {
+      std::int64_t slots = 0;
+      for (std::size_t k = j * kBlock, e = block_end(j); k < e; ++k) slots += grid.upper_candidates(Index(k));
+      block_slot_[j + 1] = slots;
     }
   });
-  const std::int64_t pairs = detail::deterministic_sum(ex, n, [&](std::size_t b, std::size_t e) {
-    std::int64_t sum = 0;
-    for (std::size_t k = b; k < e; ++k) sum += start_[k + 1];
-    return sum;
+  detail::counts_to_starts(ex, block_slot_);
+  resize_with_slack(scratch_, std::size_t(block_slot_[blocks]));
+  start_.resize(n + 1);
+  start_[0] = 0;
+  detail::for_ranges(by_block, blocks, [&](std::size_t j0, std::size_t j1) {
+    for (std::size_t j = j0; j < j1; ++j) {
+      Index* out = scratch_.data() + block_slot_[j];
+      Index count = 0;
+      for (std::size_t k = j * kBlock, e = block_end(j); k < e; ++k) {
+        const Index c = grid.upper_neighbours(Index(k), out + count);
+        count += c;
+        start_[k + 1] = c;
+      }
+      block_pairs_[j + 1] = count;
+    }
   });
+  detail::counts_to_starts(ex, block_pairs_);
+  const std::int64_t pairs = block_pairs_[blocks];
   // The same guard on the list itself (its ordered pairs, as the grid counts
   // candidates).
   if (2 * pairs > max_candidate_pairs(Index(n)))
@@ -146,14 +162,28 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
                        std::to_string(max_candidate_pairs(Index(n)) / 2) +
                        "); many particles sit within repulsion_radius " + std::to_string(R) +
                        " (plus the skin) of one another: spread them out or lower repulsion_radius");
-  detail::counts_to_starts(ex, start_);
   resize_with_slack(partner_, std::size_t(pairs));
   resize_with_slack(owner_, std::size_t(pairs));
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) {
-      const Index* in = scratch_.data() + slot_[k];
-      std::copy(in, in + (start_[k + 1] - start_[k]), partner_.data() + start_[k]);
-      std::fill(owner_.data() + start_[k], owner_.data() + start_[k + 1], Index(k));
+  detail::for_ranges(by_block, blocks, [&](std::size_t j0, std::size_t j1) {
+    for (std::size_t j = j0; j < j1; ++j) {
+      const Index first = Index(block_pairs_[j]);
+      std::copy_n(scratch_.data() + block_slot_[j], block_pairs_[j + 1] - first, partner_.data() + first);
+      // start_[k + 1] held k's count; now its end. Owners are written kOwnerRun
+      // at a time, each run's excess overwritten by the next position's, except
+      // near the block's end (the next block's entries are its own).
+      const Index last = Index(block_pairs_[j + 1]);
+      Index* owner = owner_.data();
+      Index end = first;
+      for (std::size_t k = j * kBlock, e = block_end(j); k < e; ++k) {
+        const Index begin = end;
+        end += start_[k + 1];
+        start_[k + 1] = end;
+        if (begin + kOwnerRun <= last && end <= begin + kOwnerRun) {
+          for (Index q = 0; q < kOwnerRun; ++q) owner[begin + q] = Index(k);
+        } else {
+          std::fill(owner + begin, owner + end, Index(k));
+        }
+      }
     }
   });
 
@@ -161,12 +191,11 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   band_start_.resize(std::size_t(bands) + 1);
   for (Index b = 0; b <= bands; ++b) band_start_[std::size_t(b)] = grid.band_begin(b);
 
-  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fs_.resize(n);
+  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fs_.resize(n), x_build_.resize(n);
   const auto sorted = grid.sorted_x();
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) bx_[k] = sorted[k].x(), by_[k] = sorted[k].y();
+    for (std::size_t k = b; k < e; ++k) bx_[k] = sorted[k].x(), by_[k] = sorted[k].y(), x_build_[k] = x[k];
   });
-  x_build_.assign(x.begin(), x.end());
   R_ = R, skin_ = skin;
   valid_ = true;
   ++builds_;

@@ -21,9 +21,29 @@ void for_each_contact(const detail::ParticleRange& r, Fn&& fn) {
 
 }  // namespace
 
+// The same contacts as for_each_contact, plane by plane (each particle still adds
+// its planes in order, so the sums are the same), without a branch per particle:
+// contacts are rare and unpredictable, and a select keeps the untouched force's
+// bits. Plain pointers, so that the stores to f do not reload the scene.
 void add_forces(const detail::ParticleRange& r, Vec2* f) {
   const double k = r.scene.params.collision_stiffness;
-  for_each_contact(r, [&](Index i, const Vec2& n, double s) { f[i] -= k * s * n; });
+  const auto& p = r.scene.particles;
+  const auto& pl = r.scene.planes;
+  const Vec2* __restrict x = r.s.x.data();
+  const double* __restrict radius = p.radius.data();
+  const std::uint8_t* __restrict locked = p.locked.data();
+  Vec2* __restrict out = f;
+  for (Index q = 0; q < pl.size(); ++q) {
+    const Vec2 n = pl.normal[q];
+    const double c = pl.offset[q];
+    for (Index i = r.begin; i < r.end; ++i) {
+      const double s = penetration(x[i], radius[i], n, c);
+      const bool touch = s < 0.0 && locked[i] == 0;
+      const Vec2 g = out[i] - k * s * n;
+      out[i].x() = touch ? g.x() : out[i].x();
+      out[i].y() = touch ? g.y() : out[i].y();
+    }
+  }
 }
 
 void add_blocks(const detail::ParticleRange& r, Mat2* K, Mat2* D) {

@@ -279,7 +279,9 @@ void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& lis
   // each added to both sides in list order. The chunks are fixed by the list, so
   // the sum order is too.
   constexpr Index kChunk = 512;
-  auto band = [&](Index b) {
+  // By value: a store to fs[] could alias a captured reference, so each would be
+  // reloaded per pair.
+  auto band = [&list, start, owner, partner, sx, sy, fs, C, R](Index b) {
     alignas(64) double g[2 * kChunk];
     const Index k1 = list.band_begin(b + 1), pend = start[k1];
     Index k = list.band_begin(b);

@@ -6,10 +6,19 @@ namespace psys::detail {
 void SymplecticEuler::step(const StepContext& c) {
   auto& p = c.scene.particles;
   evaluate(c, c.t, p.x, p.v, f_);
-  for_free_particles(c, [h = c.h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), f = f_.data()](std::size_t i) {
-    v[i] += (h * w[i]) * f[i];
-    x[i] += h * v[i];
-  });
+  // Locked particles keep their state by a select, not a branch: the loop
+  // vectorises.
+  for_ranges(c.forces.execution(), p.x.size(),
+             [h = c.h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), f = f_.data(),
+              locked = p.locked.data()](std::size_t b, std::size_t e) {
+               for (std::size_t i = b; i < e; ++i) {
+                 const Vec2 vi = v[i] + (h * w[i]) * f[i];
+                 const Vec2 xi = x[i] + h * vi;
+                 const bool moves = locked[i] == 0;
+                 v[i].x() = moves ? vi.x() : v[i].x(), v[i].y() = moves ? vi.y() : v[i].y();
+                 x[i].x() = moves ? xi.x() : x[i].x(), x[i].y() = moves ? xi.y() : x[i].y();
+               }
+             });
 }
 
 }  // namespace psys::detail

@@ -29,13 +29,17 @@ void evaluate_part(const StepContext& c, double t, std::span<const Vec2> x, std:
 void Verlet::step(const StepContext& c) {
   auto& p = c.scene.particles;
   const double h = c.h, hh2 = 0.5 * h * h;
+  const Execution& ex = c.forces.execution();
+  // Whether x is still the cache's, bit for bit, compared on all threads (a
+  // maximum of 0 / 1 terms: exact in any split).
   const bool reuse = cached_ && cached_t_ == c.t && cached_x_.size() == p.x.size() &&
-                     std::equal(p.x.begin(), p.x.end(), cached_x_.begin(),
-                                [](const Vec2& a, const Vec2& b) { return a.x() == b.x() && a.y() == b.y(); });
+                     deterministic_max(ex, p.x.size(), [x = p.x.data(), cx = cached_x_.data()](std::size_t i) {
+                       return double(x[i].x() != cx[i].x() || x[i].y() != cx[i].y());
+                     }) == 0.0;
   if (!reuse) evaluate_part(c, c.t, p.x, p.v, ForcePart::position, f_position_);
   evaluate_part(c, c.t, p.x, p.v, ForcePart::velocity, f_velocity_);
   f0_.resize(p.x.size());
-  for_ranges(c.forces.execution(), p.x.size(),
+  for_ranges(ex, p.x.size(),
              [h, hh2, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(),
               fp = f_position_.data(), fv = f_velocity_.data(), f0 = f0_.data()](std::size_t b, std::size_t e) {
                for (std::size_t i = b; i < e; ++i) {
@@ -47,11 +51,19 @@ void Verlet::step(const StepContext& c) {
   // At t_end, the next step's t exactly (t + h may differ from it in the last bit).
   evaluate_part(c, c.t_end, p.x, p.v, ForcePart::position, f_position_);
   evaluate_part(c, c.t_end, p.x, p.v, ForcePart::velocity, f_velocity_);
-  cached_x_.assign(p.x.begin(), p.x.end());
+  // The velocities, and the positions the cache is valid at, in one pass.
+  cached_x_.resize(p.x.size());
+  for_ranges(ex, p.x.size(),
+             [h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(),
+              fp = f_position_.data(), fv = f_velocity_.data(), f0 = f0_.data(),
+              cx = cached_x_.data()](std::size_t b, std::size_t e) {
+               for (std::size_t i = b; i < e; ++i) {
+                 if (!locked[i]) v[i] += (0.5 * h * w[i]) * (f0[i] + (fp[i] + fv[i]));
+                 cx[i] = x[i];
+               }
+             });
   cached_t_ = c.t_end;
   cached_ = true;
-  for_free_particles(c, [h, v = p.v.data(), w = p.inv_mass.data(), fp = f_position_.data(), fv = f_velocity_.data(),
-                         f0 = f0_.data()](std::size_t i) { v[i] += (0.5 * h * w[i]) * (f0[i] + (fp[i] + fv[i])); });
 }
 
 }  // namespace psys::detail
