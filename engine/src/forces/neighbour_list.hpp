@@ -103,8 +103,8 @@ class NeighbourList {
   std::int64_t builds_ = 0;
   std::vector<Index> order_, start_, owner_, partner_, band_start_;
   std::vector<std::int64_t> block_slot_, block_pairs_;  // build(): per block of positions, its first slot and pair
-  std::vector<Index> scratch_;                         // build(): each block's partners, in its candidate slots
-  std::vector<double> sx_, sy_, bx_, by_;  // current and build positions, sorted
+  std::vector<Index> scratch_;                          // build(): each block's partners, in its candidate slots
+  std::vector<double> sx_, sy_, bx_, by_;               // current and build positions, sorted
   std::vector<Vec2> fs_;
   std::vector<Vec2> x_build_;  // build positions by particle index
   std::vector<Vec2> pending_;  // restore()'s positions

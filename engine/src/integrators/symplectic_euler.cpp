@@ -9,8 +9,8 @@ void SymplecticEuler::step(const StepContext& c) {
   // Locked particles keep their state by a select, not a branch: the loop
   // vectorises.
   for_ranges(c.forces.execution(), p.x.size(),
-             [h = c.h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), f = f_.data(),
-              locked = p.locked.data()](std::size_t b, std::size_t e) {
+             [h = c.h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), f = f_.data(), locked = p.locked.data()](
+                 std::size_t b, std::size_t e) {
                for (std::size_t i = b; i < e; ++i) {
                  const Vec2 vi = v[i] + (h * w[i]) * f[i];
                  const Vec2 xi = x[i] + h * vi;

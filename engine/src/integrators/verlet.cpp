@@ -53,15 +53,15 @@ void Verlet::step(const StepContext& c) {
   evaluate_part(c, c.t_end, p.x, p.v, ForcePart::velocity, f_velocity_);
   // The velocities, and the positions the cache is valid at, in one pass.
   cached_x_.resize(p.x.size());
-  for_ranges(ex, p.x.size(),
-             [h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(),
-              fp = f_position_.data(), fv = f_velocity_.data(), f0 = f0_.data(),
-              cx = cached_x_.data()](std::size_t b, std::size_t e) {
-               for (std::size_t i = b; i < e; ++i) {
-                 if (!locked[i]) v[i] += (0.5 * h * w[i]) * (f0[i] + (fp[i] + fv[i]));
-                 cx[i] = x[i];
-               }
-             });
+  for_ranges(
+      ex, p.x.size(),
+      [h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(), fp = f_position_.data(),
+       fv = f_velocity_.data(), f0 = f0_.data(), cx = cached_x_.data()](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) {
+          if (!locked[i]) v[i] += (0.5 * h * w[i]) * (f0[i] + (fp[i] + fv[i]));
+          cx[i] = x[i];
+        }
+      });
   cached_t_ = c.t_end;
   cached_ = true;
 }
