@@ -13,7 +13,9 @@
 //   list summary count the builds.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstring>
+#include <limits>
 #include <random>
 #include <string>
 #include <vector>
@@ -21,6 +23,7 @@
 #include "forces/neighbour_list.hpp"
 #include "forces/repulsion.hpp"
 #include "psys/checkpoint.hpp"
+#include "psys/grid.hpp"
 #include "psys/presets.hpp"
 #include "psys/profile.hpp"
 #include "psys/simulation.hpp"
@@ -323,6 +326,53 @@ TEST(NeighbourListCounters, ProfilePhaseAndSummary) {
   EXPECT_LE(l.steps, 100);
   EXPECT_NEAR(l.mean_steps(), double(l.steps) / double(l.lists), 1e-12);
   EXPECT_EQ(to_string(Phase::neighbour_list), "neighbour_list");
+}
+
+// The build's AVX-512 sweep writes the same list as the portable one: the same
+// pairs in the same order, position by position, over runs shorter and longer than
+// its eight lanes, at the rows' ends, with coincident and non-finite positions, and
+// on a grid of enlarged cells.
+TEST(NeighbourListSweep, Avx512WritesThePortableList) {
+  const repulsion::SweepKernel fast = repulsion::sweep_kernel_avx512();
+  if (!fast) GTEST_SKIP() << "this CPU has no AVX-512";
+  const repulsion::SweepKernel portable = repulsion::sweep_kernel_portable();
+  auto compare = [&](std::vector<Vec2> x, double radius, const std::string& what) {
+    UniformGrid grid;
+    grid.build(Execution{}, x, radius);
+    const std::size_t n = x.size();
+    std::int64_t slots = 0;
+    for (std::size_t k = 0; k < n; ++k) slots += grid.upper_candidates(Index(k));
+    std::vector<Index> out_a(std::size_t(slots) + 8, -1), out_b(std::size_t(slots) + 8, -1);
+    std::vector<Index> count_a(n, -1), count_b(n, -1);
+    const Index total_a = portable(grid, 0, n, out_a.data(), count_a.data());
+    const Index total_b = fast(grid, 0, n, out_b.data(), count_b.data());
+    ASSERT_EQ(total_a, total_b) << what;
+    EXPECT_GT(total_a, 0) << what;
+    EXPECT_EQ(count_a, count_b) << what;
+    EXPECT_TRUE(std::equal(out_a.begin(), out_a.begin() + total_a, out_b.begin())) << what;
+    // A sub-range starts where asked: positions [n/3, n/2) alone.
+    const Index part = fast(grid, n / 3, n / 2, out_b.data(), count_b.data());
+    Index expected = 0;
+    for (std::size_t k = n / 3; k < n / 2; ++k) expected += count_a[k];
+    EXPECT_EQ(part, expected) << what;
+  };
+  const Scene gas = make_gas(5000);
+  compare(gas.particles.x, gas.params.repulsion_radius, "gas");
+  compare(gas.particles.x, 3.0 * gas.params.repulsion_radius, "gas, long rows");
+  compare(gas.particles.x, 0.3 * gas.params.repulsion_radius, "gas, short rows");
+  std::vector<Vec2> x = random_gas(3000, 1.0, 0.1, 0.0, 7).particles.x;
+  for (std::size_t i = 0; i < 40; ++i) x[i + 100] = x[i];  // coincident pairs
+  x[5] = Vec2(std::numeric_limits<double>::quiet_NaN(), 0.0);
+  x[6] = Vec2(std::numeric_limits<double>::infinity(), 1.0);
+  compare(x, 0.1, "random, coincident and non-finite");
+  // A particle far away enlarges the cells (UniformGrid::kMaxCellsPerParticle): a
+  // block of two rows of many particles each.
+  std::vector<Vec2> far = random_gas(400, 1.0, 0.1, 0.0, 8).particles.x;
+  far.push_back(Vec2(1e4, 1e4));
+  UniformGrid probe;
+  probe.build(Execution{}, far, 0.05);
+  EXPECT_EQ(probe.reach(), 1) << "the far particle should have enlarged the cells";
+  compare(far, 0.05, "enlarged cells");
 }
 
 }  // namespace

@@ -112,6 +112,19 @@ class UniformGrid {
     }
     return Index(o - out);
   }
+  // The half sweep's candidates of sorted position k as runs, one per row of its
+  // block, bottom to top: [first[r], last[r]) for r < the count returned, at most
+  // reach() + 1 (what upper_neighbours tests, for a caller with its own loop).
+  int upper_runs(Index k, Index* first, Index* last) const {
+    const Block b = block_of(cell_[k]);
+    const Index* start = cell_start_.data();
+    int rows = 0;
+    for (Index y = b.row; y <= b.y1; ++y, ++rows) {
+      first[rows] = y == b.row ? k + 1 : start[y * nx_ + b.x0];
+      last[rows] = start[y * nx_ + b.x1 + 1];
+    }
+    return rows;
+  }
   // Sorted positions [band_begin(b), band_begin(b + 1)) lie in band b.
   Index band_begin(Index b) const { return cell_start_[std::min(b * reach_, ny_) * nx_]; }
 

@@ -5,6 +5,10 @@
 #include <limits>
 #include <string>
 
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
 #include "parallel.hpp"
 #include "psys/forces.hpp"
 #include "psys/profile.hpp"
@@ -34,7 +38,80 @@ void resize_with_slack(std::vector<T>& v, std::size_t n) {
   v.resize(n);
 }
 
+// Every candidate of the AVX-512 sweep writes eight indices: room past a block's
+// last pair.
+constexpr std::int64_t kSweepPad = 8;
+
+// The pairs of sorted positions [k0, k1) into out, each position's count into
+// count[k - k0]; returns the total. The portable loop (UniformGrid::upper_neighbours)
+// and an AVX-512 one that tests eight candidates at once and compresses the
+// indices of those within the radius; both write the same list.
+Index sweep_portable(const UniformGrid& grid, std::size_t k0, std::size_t k1, Index* out, Index* count) {
+  Index total = 0;
+  for (std::size_t k = k0; k < k1; ++k) {
+    const Index c = grid.upper_neighbours(Index(k), out + total);
+    total += c;
+    count[k - k0] = c;
+  }
+  return total;
+}
+
+#if defined(__x86_64__)
+__attribute__((target("avx512f,avx512vl,bmi2"))) Index sweep_avx512(const UniformGrid& grid, std::size_t k0,
+                                                                    std::size_t k1, Index* out, Index* count) {
+  const double* p = grid.sorted_x().data()->data();  // x, y interleaved
+  const __m512d r2max = _mm512_set1_pd(grid.radius() * grid.radius());
+  const __m512i xs = _mm512_setr_epi64(0, 2, 4, 6, 8, 10, 12, 14), ys = _mm512_setr_epi64(1, 3, 5, 7, 9, 11, 13, 15);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  constexpr int kMaxRows = 8;
+  Index first[kMaxRows], last[kMaxRows];
+  Index total = 0;
+  for (std::size_t k = k0; k < k1; ++k) {
+    if (grid.reach() + 1 > kMaxRows) {  // not with cells of R / 2 or larger (reach 1 or 2): a guard
+      const Index c = grid.upper_neighbours(Index(k), out + total);
+      total += c;
+      count[k - k0] = c;
+      continue;
+    }
+    const int rows = grid.upper_runs(Index(k), first, last);
+    const __m512d xk = _mm512_set1_pd(p[2 * k]), yk = _mm512_set1_pd(p[2 * k + 1]);
+    Index* o = out + total;
+    for (int row = 0; row < rows; ++row)
+      for (Index m = first[row], end = last[row]; m < end; m += 8) {
+        // Candidates m .. m + 7, masked at the row's end (masked loads do not fault).
+        const int left = end - m;
+        const __mmask8 valid = left >= 8 ? __mmask8(0xff) : __mmask8((1u << left) - 1u);
+        const __mmask8 lo = __mmask8(_pdep_u32(valid & 0xfu, 0x55u) * 3u);  // two doubles per candidate
+        const __mmask8 hi = __mmask8(_pdep_u32(valid >> 4, 0x55u) * 3u);
+        const __m512d a = _mm512_maskz_loadu_pd(lo, p + 2 * m), b = _mm512_maskz_loadu_pd(hi, p + 2 * m + 8);
+        const __m512d dx = _mm512_sub_pd(xk, _mm512_permutex2var_pd(a, xs, b));
+        const __m512d dy = _mm512_sub_pd(yk, _mm512_permutex2var_pd(a, ys, b));
+        const __m512d d2 = _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy));
+        const __mmask8 in = _mm512_mask_cmp_pd_mask(valid, d2, r2max, _CMP_LT_OQ);
+        const __m256i idx = _mm256_add_epi32(_mm256_set1_epi32(m), lane);
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(o), _mm256_maskz_compress_epi32(in, idx));
+        o += __builtin_popcount(in);
+      }
+    const Index c = Index(o - (out + total));
+    total += c;
+    count[k - k0] = c;
+  }
+  return total;
+}
+#endif
+
 }  // namespace
+
+SweepKernel sweep_kernel_portable() { return sweep_portable; }
+
+SweepKernel sweep_kernel_avx512() {
+#if defined(__x86_64__)
+  __builtin_cpu_init();  // may be called before the constructor that does it
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("bmi2"))
+    return sweep_avx512;
+#endif
+  return nullptr;
+}
 
 void refuse_too_many_candidates(const UniformGrid& grid, double R) {
   const Index n = grid.particles();
@@ -134,24 +211,18 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
     for (std::size_t j = j0; j < j1; ++j) {
       std::int64_t slots = 0;
       for (std::size_t k = j * kBlock, e = block_end(j); k < e; ++k) slots += grid.upper_candidates(Index(k));
-      block_slot_[j + 1] = slots;
+      block_slot_[j + 1] = slots + kSweepPad;
     }
   });
   detail::counts_to_starts(ex, block_slot_);
   resize_with_slack(scratch_, std::size_t(block_slot_[blocks]));
   start_.resize(n + 1);
   start_[0] = 0;
+  static const SweepKernel sweep = sweep_kernel_avx512() ? sweep_kernel_avx512() : sweep_kernel_portable();
   detail::for_ranges(by_block, blocks, [&](std::size_t j0, std::size_t j1) {
-    for (std::size_t j = j0; j < j1; ++j) {
-      Index* out = scratch_.data() + block_slot_[j];
-      Index count = 0;
-      for (std::size_t k = j * kBlock, e = block_end(j); k < e; ++k) {
-        const Index c = grid.upper_neighbours(Index(k), out + count);
-        count += c;
-        start_[k + 1] = c;
-      }
-      block_pairs_[j + 1] = count;
-    }
+    for (std::size_t j = j0; j < j1; ++j)
+      block_pairs_[j + 1] =
+          sweep(grid, j * kBlock, block_end(j), scratch_.data() + block_slot_[j], start_.data() + j * kBlock + 1);
   });
   detail::counts_to_starts(ex, block_pairs_);
   const std::int64_t pairs = block_pairs_[blocks];

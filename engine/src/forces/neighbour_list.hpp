@@ -47,6 +47,16 @@ namespace psys::repulsion {
 // has more candidate pairs than max_candidate_pairs(particles) (forces.hpp).
 void refuse_too_many_candidates(const UniformGrid& grid, double R);
 
+// The build's sweep over sorted positions [k0, k1) of a grid: their pairs (the
+// grid's half sweep) into out, one position after another, each position's count
+// into count[k - k0]; returns the total. out needs the positions' candidates and 8
+// more. Two versions write the same list: a portable loop, and one in AVX-512
+// (nullptr where the CPU lacks it) that the build uses where it can. Exposed for
+// the test that they agree.
+using SweepKernel = Index (*)(const UniformGrid& grid, std::size_t k0, std::size_t k1, Index* out, Index* count);
+SweepKernel sweep_kernel_portable();
+SweepKernel sweep_kernel_avx512();
+
 class NeighbourList {
  public:
   // Makes the list valid for positions x, cut-off R and skin (a fraction of R):
