@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <stdexcept>
 
@@ -91,6 +92,7 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
       n < ex.serial_below ? 1 : std::size_t(std::clamp(tbb::this_task_arena::max_concurrency(), 1, kMaxChunks));
   const std::size_t chunk_size = (n + chunks - 1) / chunks;
   particle_cell_.resize(n);
+  particle_row_.resize(n);
   chunk_count_.resize(chunks * cells);
   const double cx_max = double(nx_ - 1), cy_max = double(ny_ - 1);
   auto each_chunk = [&](auto&& fn) {
@@ -101,13 +103,14 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
     Index* count = chunk_count_.data() + p * cells;
     std::fill(count, count + cells, 0);
     for (std::size_t i = p * chunk_size, e = std::min(n, (p + 1) * chunk_size); i < e; ++i) {
-      Index c = 0;  // non-finite positions
+      Index cy = 0, c = 0;  // non-finite positions: cell 0
       if (x[i].allFinite()) {
         const Index cx = Index(std::min(cx_max, (x[i].x() - lo_.x()) * inv_cell_));
-        const Index cy = Index(std::min(cy_max, (x[i].y() - lo_.y()) * inv_cell_));
+        cy = Index(std::min(cy_max, (x[i].y() - lo_.y()) * inv_cell_));
         c = cy * nx_ + cx;
       }
       particle_cell_[i] = c;
+      particle_row_[i] = cy;
       ++count[c];
     }
   });
@@ -140,28 +143,42 @@ void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double rad
 
   sorted_x_.resize(n);
   cell_.resize(n);
+  row_.resize(n);
   rank_.resize(n);
   detail::for_ranges(ex, n, [&](std::size_t bgn, std::size_t end) {
     for (std::size_t k = bgn; k < end; ++k) {
       const Index i = order_[k];
       sorted_x_[k] = x[i];
       cell_[k] = particle_cell_[i];
+      row_[k] = particle_row_[i];
       rank_[i] = Index(k);
     }
   });
 
-  candidates_ = detail::deterministic_sum(ex, cells, [&](std::size_t c0, std::size_t c1) {
+  // Row by row, so that a cell's coordinates need no division; an integer sum, so
+  // any split gives the same.
+  auto rows_candidates = [&](Index y0, Index y1) {
     std::int64_t sum = 0;
-    for (std::size_t c = c0; c < c1; ++c) {
-      const Index in_cell = cell_start_[c + 1] - cell_start_[c];
-      if (in_cell == 0) continue;
-      const Block bl = block_of(Index(c));
-      std::int64_t block = 0;
-      for (Index y = bl.y0; y <= bl.y1; ++y) block += cell_start_[y * nx_ + bl.x1 + 1] - cell_start_[y * nx_ + bl.x0];
-      sum += std::int64_t(in_cell) * block;
-    }
+    for (Index cy = y0; cy < y1; ++cy)
+      for (Index cx = 0; cx < nx_; ++cx) {
+        const Index c = cy * nx_ + cx;
+        const Index in_cell = cell_start_[c + 1] - cell_start_[c];
+        if (in_cell == 0) continue;
+        const Block bl = block_of(cx, cy);
+        std::int64_t block = 0;
+        for (Index y = bl.y0; y <= bl.y1; ++y) block += cell_start_[y * nx_ + bl.x1 + 1] - cell_start_[y * nx_ + bl.x0];
+        sum += std::int64_t(in_cell) * block;
+      }
     return sum;
-  });
+  };
+  if (cells < ex.serial_below) {
+    candidates_ = rows_candidates(0, ny_);
+  } else {
+    candidates_ = tbb::parallel_reduce(
+        tbb::blocked_range<Index>(0, ny_, std::max<Index>(1, Index(ex.grain / std::size_t(nx_)))), std::int64_t{0},
+        [&](const tbb::blocked_range<Index>& r, std::int64_t acc) { return acc + rows_candidates(r.begin(), r.end()); },
+        std::plus<>());
+  }
 }
 
 }  // namespace psys

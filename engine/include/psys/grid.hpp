@@ -85,7 +85,7 @@ class UniformGrid {
   // its upper neighbours known without a distance test (the neighbour list writes
   // its pairs in one sweep into slots of this size).
   Index upper_candidates(Index k) const {
-    const Block b = block_of(cell_[k]);
+    const Block b = block_of_sorted(k);
     Index count = 0;
     for (Index y = b.row; y <= b.y1; ++y)
       count += cell_start_[y * nx_ + b.x1 + 1] - (y == b.row ? k + 1 : cell_start_[y * nx_ + b.x0]);
@@ -96,7 +96,7 @@ class UniformGrid {
   // every candidate is written before its distance is known, and kept only if it
   // passes (no branch, no intermediate batch).
   Index upper_neighbours(Index k, Index* __restrict out) const {
-    const Block b = block_of(cell_[k]);
+    const Block b = block_of_sorted(k);
     const double xk = sorted_x_[k].x(), yk = sorted_x_[k].y();
     const double r2max = radius_ * radius_;
     const double* sx = sorted_x_.data()->data();  // x, y interleaved
@@ -116,7 +116,7 @@ class UniformGrid {
   // block, bottom to top: [first[r], last[r]) for r < the count returned, at most
   // reach() + 1 (what upper_neighbours tests, for a caller with its own loop).
   int upper_runs(Index k, Index* first, Index* last) const {
-    const Block b = block_of(cell_[k]);
+    const Block b = block_of_sorted(k);
     const Index* start = cell_start_.data();
     int rows = 0;
     for (Index y = b.row; y <= b.y1; ++y, ++rows) {
@@ -148,11 +148,13 @@ class UniformGrid {
   struct Block {
     Index row, x0, x1, y0, y1;
   };
-  Block block_of(Index c) const {
-    const Index cy = c / nx_, cx = c - cy * nx_;
+  Block block_of(Index cx, Index cy) const {
     return {cy, std::max<Index>(cx - reach_, 0), std::min<Index>(cx + reach_, nx_ - 1), std::max<Index>(cy - reach_, 0),
             std::min<Index>(cy + reach_, ny_ - 1)};
   }
+  // The block of sorted position k's cell, from its row kept by build() (a
+  // division per position would cost more than the rest of a build's bookkeeping).
+  Block block_of_sorted(Index k) const { return block_of(cell_[k] - row_[k] * nx_, row_[k]); }
 
   // Candidates are compacted without branching on the distance test (a third to a
   // half pass it, unpredictably); only the index is stored, in a local buffer the
@@ -160,7 +162,7 @@ class UniformGrid {
   // a few flops and one store.
   template <class BatchFn>
   void sweep(Index k, bool upper, BatchFn& batch_fn) const {
-    const Block b = block_of(cell_[k]);
+    const Block b = block_of_sorted(k);
     const Index cy = b.row, x0 = b.x0, x1 = b.x1, y0 = upper ? b.row : b.y0, y1 = b.y1;
     const double xk = sorted_x_[k].x(), yk = sorted_x_[k].y();
     const double r2max = radius_ * radius_;
@@ -192,8 +194,8 @@ class UniformGrid {
   Index nx_ = 1, ny_ = 1, reach_ = 1;
   std::int64_t candidates_ = 0;
   std::vector<Index> order_, rank_, cell_start_;
-  std::vector<Index> cell_;                         // [sorted positions] the cell of each
-  std::vector<Index> particle_cell_, chunk_count_;  // scratch of build()
+  std::vector<Index> cell_, row_;                                  // [sorted positions] the cell of each, its row
+  std::vector<Index> particle_cell_, particle_row_, chunk_count_;  // scratch of build()
   std::vector<Vec2> sorted_x_;
 };
 
