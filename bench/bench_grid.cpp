@@ -9,8 +9,9 @@
 //   BM_ListBuild       the same with the list invalidated first: a rebuild (grid at
 //                      R (1 + skin), the pairs) and the sweep
 //   BM_ListAmortised   the engine's repulsion with a rebuild every
-//                      --psys_lifetime evaluations (default 20, about what gas 100k
-//                      lists last, bench/results/README.md): the headline number
+//                      --psys_lifetime evaluations (default 4, about what gas 100k
+//                      lists last in a run, 3.2-3.9 steps, bench/results/README.md):
+//                      the headline number
 //   BM_GridSweepForce  the sweep before the lists: grid build at R and a half
 //                      sweep of the cells at every evaluation (add_forces_grid)
 //   BM_SqrtDivLimit    the compute floor: one square root and one division per
@@ -46,7 +47,7 @@
 //   --psys_pin                               pin arena slot i to the i-th allowed CPU
 //                                            (the engine's ThreadPinning)
 //   --psys_leaf=20                           nanoflann leaf_max_size
-//   --psys_lifetime=20                       BM_ListAmortised's evaluations per list
+//   --psys_lifetime=4                        BM_ListAmortised's evaluations per list
 // Run: build/release/bench/psys_bench_grid --benchmark_filter=n:100000
 #include <benchmark/benchmark.h>
 
@@ -103,7 +104,7 @@ bool g_pin = false;
 // thread), 20 builds 15-45% faster and queries as fast, so BM_NanoflannForce is
 // 2-5% faster.
 std::size_t g_leaf = 20;
-int g_lifetime = 20;
+int g_lifetime = 4;
 
 // make_gas(n), built once per size (a million particles take a while).
 const Scene& gas(Index n) {
