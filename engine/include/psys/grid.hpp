@@ -85,10 +85,8 @@ class UniformGrid {
   // its upper neighbours known without a distance test (the neighbour list writes
   // its pairs in one sweep into slots of this size).
   Index upper_candidates(Index k) const {
-    const Block b = block_of_sorted(k);
     Index count = 0;
-    for (Index y = b.row; y <= b.y1; ++y)
-      count += cell_start_[y * nx_ + b.x1 + 1] - (y == b.row ? k + 1 : cell_start_[y * nx_ + b.x0]);
+    for_each_upper_run(k, [&](Index first, Index last) { count += last - first; });
     return count;
   }
   // The half sweep's neighbours of sorted position k, in the same order, written to
@@ -96,33 +94,24 @@ class UniformGrid {
   // every candidate is written before its distance is known, and kept only if it
   // passes (no branch, no intermediate batch).
   Index upper_neighbours(Index k, Index* __restrict out) const {
-    const Block b = block_of_sorted(k);
     const double xk = sorted_x_[k].x(), yk = sorted_x_[k].y();
     const double r2max = radius_ * radius_;
     const double* sx = sorted_x_.data()->data();  // x, y interleaved
-    const Index* start = cell_start_.data();
     Index* o = out;
-    for (Index y = b.row; y <= b.y1; ++y) {
-      const Index end = start[y * nx_ + b.x1 + 1];
-      for (Index m = y == b.row ? k + 1 : start[y * nx_ + b.x0]; m < end; ++m) {
+    for_each_upper_run(k, [&](Index first, Index last) {
+      for (Index m = first; m < last; ++m) {
         const double dx = xk - sx[2 * m], dy = yk - sx[2 * m + 1];
         *o = m;
         o += dx * dx + dy * dy < r2max;
       }
-    }
+    });
     return Index(o - out);
   }
-  // The half sweep's candidates of sorted position k as runs, one per row of its
-  // block, bottom to top: [first[r], last[r]) for r < the count returned, at most
-  // reach() + 1 (what upper_neighbours tests, for a caller with its own loop).
+  // The same runs as [first[r], last[r]) for r < the count returned, at most
+  // reach() + 1: for a caller with its own loop over them.
   int upper_runs(Index k, Index* first, Index* last) const {
-    const Block b = block_of_sorted(k);
-    const Index* start = cell_start_.data();
     int rows = 0;
-    for (Index y = b.row; y <= b.y1; ++y, ++rows) {
-      first[rows] = y == b.row ? k + 1 : start[y * nx_ + b.x0];
-      last[rows] = start[y * nx_ + b.x1 + 1];
-    }
+    for_each_upper_run(k, [&](Index b, Index e) { first[rows] = b, last[rows] = e, ++rows; });
     return rows;
   }
   // Sorted positions [band_begin(b), band_begin(b + 1)) lie in band b.
@@ -155,6 +144,15 @@ class UniformGrid {
   // The block of sorted position k's cell, from its row kept by build() (a
   // division per position would cost more than the rest of a build's bookkeeping).
   Block block_of_sorted(Index k) const { return block_of(cell_[k] - row_[k] * nx_, row_[k]); }
+  // fn(first, last) for each row of the half sweep's block of sorted position k,
+  // bottom to top: the candidates [first, last) of that row (in k's own row, those
+  // after k).
+  template <class RunFn>
+  void for_each_upper_run(Index k, RunFn&& fn) const {
+    const Block b = block_of_sorted(k);
+    const Index* start = cell_start_.data();
+    for (Index y = b.row; y <= b.y1; ++y) fn(y == b.row ? k + 1 : start[y * nx_ + b.x0], start[y * nx_ + b.x1 + 1]);
+  }
 
   // Candidates are compacted without branching on the distance test (a third to a
   // half pass it, unpredictably); only the index is stored, in a local buffer the

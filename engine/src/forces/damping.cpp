@@ -5,7 +5,9 @@ namespace psys::damping {
 void add_forces(const detail::ParticleRange& r, Vec2* f) {
   const auto& p = r.scene.particles;
   const double d = r.scene.params.viscous_damping;
-  // A select, not a branch, and plain pointers: the loop vectorises.
+  // Restrict pointers, so that the store to f[i] does not make the loop reload the
+  // scene's arrays; the store is unconditional, a select keeping a locked
+  // particle's force.
   const Vec2* __restrict v = r.s.v.data();
   const std::uint8_t* __restrict locked = p.locked.data();
   Vec2* __restrict out = f;

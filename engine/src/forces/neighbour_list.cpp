@@ -38,8 +38,8 @@ void resize_with_slack(std::vector<T>& v, std::size_t n) {
   v.resize(n);
 }
 
-// Every candidate of the AVX-512 sweep writes eight indices: room past a block's
-// last pair.
+// Each group of eight candidates of the AVX-512 sweep stores eight indices, however
+// many pass: room past a block's last pair.
 constexpr std::int64_t kSweepPad = 8;
 
 // The pairs of sorted positions [k0, k1) into out, each position's count into
@@ -64,15 +64,11 @@ __attribute__((target("avx512f,avx512vl,bmi2"))) Index sweep_avx512(const Unifor
   const __m512i xs = _mm512_setr_epi64(0, 2, 4, 6, 8, 10, 12, 14), ys = _mm512_setr_epi64(1, 3, 5, 7, 9, 11, 13, 15);
   const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
   constexpr int kMaxRows = 8;
+  // Cells of R / 2 or larger give reach 1 or 2 (3 rows at most): a guard.
+  if (grid.reach() + 1 > kMaxRows) return sweep_portable(grid, k0, k1, out, count);
   Index first[kMaxRows], last[kMaxRows];
   Index total = 0;
   for (std::size_t k = k0; k < k1; ++k) {
-    if (grid.reach() + 1 > kMaxRows) {  // not with cells of R / 2 or larger (reach 1 or 2): a guard
-      const Index c = grid.upper_neighbours(Index(k), out + total);
-      total += c;
-      count[k - k0] = c;
-      continue;
-    }
     const int rows = grid.upper_runs(Index(k), first, last);
     const __m512d xk = _mm512_set1_pd(p[2 * k]), yk = _mm512_set1_pd(p[2 * k + 1]);
     Index* o = out + total;

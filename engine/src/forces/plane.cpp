@@ -22,9 +22,10 @@ void for_each_contact(const detail::ParticleRange& r, Fn&& fn) {
 }  // namespace
 
 // The same contacts as for_each_contact, plane by plane (each particle still adds
-// its planes in order, so the sums are the same), without a branch per particle:
-// contacts are rare and unpredictable, and a select keeps the untouched force's
-// bits. Plain pointers, so that the stores to f do not reload the scene.
+// its planes in order, so the sums are the same), over restrict pointers, so that
+// the store to f[i] does not make the loop reload the scene's arrays; the store is
+// unconditional, a select keeping an untouched force's bits. (for_each_contact
+// stays particle by particle for the energy, whose sum order it fixes.)
 void add_forces(const detail::ParticleRange& r, Vec2* f) {
   const double k = r.scene.params.collision_stiffness;
   const auto& p = r.scene.particles;

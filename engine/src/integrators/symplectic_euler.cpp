@@ -6,8 +6,8 @@ namespace psys::detail {
 void SymplecticEuler::step(const StepContext& c) {
   auto& p = c.scene.particles;
   evaluate(c, c.t, p.x, p.v, f_);
-  // Locked particles keep their state by a select, not a branch: the loop
-  // vectorises.
+  // Unconditional stores, a select keeping a locked particle's state: x and v of a
+  // particle are each one 16-byte vector operation.
   for_ranges(c.forces.execution(), p.x.size(),
              [h = c.h, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), f = f_.data(), locked = p.locked.data()](
                  std::size_t b, std::size_t e) {
