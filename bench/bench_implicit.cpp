@@ -225,13 +225,13 @@ struct Phases {
 // four stages timed into ph's jacobians, forces, apply and contacts.
 void linearise(ImplicitLinearisation& lin, ForceSystem& fs, const Scene& sc, double t, Phases* ph) {
   if (!ph) {
-    lin.compute(fs, sc, t, sc.params.time_step);
+    lin.compute(fs, sc, active_forces(sc), t, sc.params.time_step);
     return;
   }
   double* const stages[] = {&ph->jacobians, &ph->forces, &ph->apply, &ph->contacts};
   int k = 0;
   auto t0 = Clock::now();
-  lin.compute(fs, sc, t, sc.params.time_step, [&] {
+  lin.compute(fs, sc, active_forces(sc), t, sc.params.time_step, [&] {
     const auto t1 = Clock::now();
     *stages[k++] += seconds(t0, t1);
     t0 = t1;

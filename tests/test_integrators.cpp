@@ -616,8 +616,8 @@ TEST(VerletSplit, EqualsVerletWithWholeEvaluations) {
 }
 
 // One evaluation of the position forces (planes, the repulsion) per step, after
-// the first, and of the velocity forces (damping) twice per step. (The repulsion
-// has two timed pieces per evaluation: the neighbour list's check, then the sweep.)
+// the first, and of the velocity forces (damping) twice per step. (The repulsion's
+// neighbour list is checked once per evaluation, timed apart.)
 TEST(VerletSplit, EvaluatesThePositionForcesOncePerStep) {
   using namespace psys;
   Simulation sim(make_gas(600), verlet_split::verlet_options());
@@ -626,7 +626,8 @@ TEST(VerletSplit, EvaluatesThePositionForcesOncePerStep) {
   const int steps = 25;
   for (int k = 0; k < steps; ++k) ASSERT_TRUE(sim.step());
   EXPECT_EQ(prof.calls(Phase::force_plane), steps + 1);
-  EXPECT_EQ(prof.calls(Phase::force_repulsion), 2 * (steps + 1));
+  EXPECT_EQ(prof.calls(Phase::force_repulsion), steps + 1);
+  EXPECT_EQ(prof.calls(Phase::neighbour_check), steps + 1);
   EXPECT_EQ(prof.calls(Phase::force_damping), 2 * steps);
 }
 

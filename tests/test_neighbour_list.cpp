@@ -326,6 +326,11 @@ TEST(NeighbourListCounters, ProfilePhaseAndSummary) {
   EXPECT_LE(l.steps, 100);
   EXPECT_NEAR(l.mean_steps(), double(l.steps) / double(l.lists), 1e-12);
   EXPECT_EQ(to_string(Phase::neighbour_list), "neighbour_list");
+  // One pair loop and one check per evaluation, and symplectic Euler evaluates the
+  // forces once a step.
+  EXPECT_EQ(prof.calls(Phase::force_repulsion), 100);
+  EXPECT_EQ(prof.calls(Phase::neighbour_check), 100);
+  EXPECT_EQ(to_string(Phase::neighbour_check), "neighbour_check");
 }
 
 // The build's AVX-512 sweep writes the same list as the portable one: the same

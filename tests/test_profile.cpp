@@ -140,8 +140,8 @@ const Case kCases[] = {
      3000,
      IntegratorKind::symplectic_euler,
      CollisionMode::force,
-     {Phase::force_repulsion, Phase::grid_build, Phase::force_damping, Phase::force_plane, Phase::integration,
-      Phase::check, Phase::reorder}},
+     {Phase::force_repulsion, Phase::neighbour_check, Phase::grid_build, Phase::force_damping, Phase::force_plane,
+      Phase::integration, Phase::check, Phase::reorder}},
     {"jelly",
      2500,
      IntegratorKind::implicit_euler,
@@ -153,8 +153,8 @@ const Case kCases[] = {
      1800,
      IntegratorKind::midpoint,
      CollisionMode::impulse,
-     {Phase::force_spring, Phase::force_area, Phase::force_repulsion, Phase::grid_build, Phase::collisions,
-      Phase::integration, Phase::reorder}},
+     {Phase::force_spring, Phase::force_area, Phase::force_repulsion, Phase::neighbour_check, Phase::grid_build,
+      Phase::collisions, Phase::integration, Phase::reorder}},
 };
 INSTANTIATE_TEST_SUITE_P(Presets, ProfileSteps, ::testing::ValuesIn(kCases),
                          [](const auto& p) { return name_of(p.param); });

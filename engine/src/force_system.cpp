@@ -76,8 +76,6 @@ struct ForceSystem::Scratch {
   detail::PairScratch pairs;
 };
 
-std::int64_t max_candidate_pairs(Index particles) { return 128 * std::int64_t(particles) + (std::int64_t{1} << 24); }
-
 const UniformGrid& ForceSystem::build_grid(const ForceState& s) const {
   if (same_positions_ && grid_current_ && grid_.radius() == scene_.params.repulsion_radius) return grid_;
   const PhaseScope timed(profiler_, Phase::grid_build);
@@ -116,6 +114,7 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f) { forces(s, f, 
 
 void ForceSystem::update_neighbour_list(const ForceState& s) {
   if (same_positions_ && list_current_) return;
+  const PhaseScope timed(profiler_, Phase::neighbour_check);  // a build inside is timed as its own phases
   const Scene& sc = scene_;
   if (scratch_->list.update(exec_, s.x, sc.params.repulsion_radius, sc.params.repulsion_skin, grid_, profiler_))
     grid_current_ = false;  // grid_ now holds the list's grid
@@ -131,7 +130,7 @@ void ForceSystem::restore_neighbour_list(std::span<const Vec2> x_build) {
 }
 const repulsion::NeighbourList& ForceSystem::neighbour_list() const { return scratch_->list; }
 std::int64_t ForceSystem::neighbour_list_builds() const { return scratch_->list.builds(); }
-std::span<const Vec2> ForceSystem::neighbour_list_positions() const { return scratch_->list.build_positions(); }
+std::vector<Vec2> ForceSystem::neighbour_list_positions() const { return scratch_->list.build_positions(); }
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
   mask = mask & detail::kinds_in(s.part);
@@ -140,11 +139,8 @@ void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask)
   [[maybe_unused]] const std::size_t n = sc.particles.x.size();
   PSYS_ASSERT(s.x.size() == n && s.v.size() == n && f.size() == n, "forces(): x, v and f hold one entry per particle");
   const ForceKindOps* pairs = pair_kind(sc, mask);
-  if (pairs) {
-    // The list before anything else, so that a scene too dense to sweep stops at once.
-    const PhaseScope timed(profiler_, force_phase(pairs->kind));
-    update_neighbour_list(s);
-  }
+  // The list before anything else, so that a scene too dense to sweep stops at once.
+  if (pairs) update_neighbour_list(s);
 
   // Stage 1: element forces into their own slots.
   for_element_kinds(sc, mask, false, [&](const ForceKindOps& k) {
@@ -253,8 +249,8 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask 
   }
 
   if (const ForceKindOps* pairs = pair_kind(sc, mask)) {
-    const PhaseScope timed(profiler_, jacobian_phase(pairs->kind));
     update_neighbour_list(s);
+    const PhaseScope timed(profiler_, jacobian_phase(pairs->kind));
     pairs->pair.blocks(exec_, sc, s, scratch_->list, mode, out, scratch_->pairs);
   } else {
     out.pair_ij.clear();

@@ -19,6 +19,7 @@ std::string_view to_string(Phase p) {
 #undef PSYS_FORCE_PHASE_NAME
     case Phase::grid_build: return "grid_build";
     case Phase::neighbour_list: return "neighbour_list";
+    case Phase::neighbour_check: return "neighbour_check";
     case Phase::jacobian_product: return "jacobian_product";
     case Phase::assembly: return "assembly";
     case Phase::preconditioner: return "preconditioner";

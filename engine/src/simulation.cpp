@@ -210,7 +210,6 @@ std::string describe(const BlowUp& b) {
 }
 
 SimulationState Simulation::state() const {
-  const auto list_x = forces_->neighbour_list_positions();
   return SimulationState{time_,
                          clock_base_,
                          clock_h_,
@@ -219,7 +218,7 @@ SimulationState Simulation::state() const {
                          reorders_,
                          solver_,
                          integrator_->carried_state(),
-                         {list_x.begin(), list_x.end()}};
+                         forces_->neighbour_list_positions()};
 }
 
 void Simulation::restore(const SimulationState& s) {

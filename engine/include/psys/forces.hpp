@@ -158,8 +158,8 @@ class TooManyPairs : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 // 128 per particle (about 4 times the 30 a full sweep of an even spread with 15
-// neighbours examines)
-// plus 2^24, so that small scenes may cluster freely.
+// neighbours examines) plus 2^24, so that small scenes may cluster freely. The
+// guard lives with the neighbour list (forces/neighbour_list.cpp), which applies it.
 std::int64_t max_candidate_pairs(Index particles);
 
 class ForceSystem {
@@ -223,7 +223,7 @@ class ForceSystem {
   // state; empty: invalidate), so that a resumed run sums in the same order.
   void invalidate_neighbour_list();
   void restore_neighbour_list(std::span<const Vec2> x_build);
-  std::span<const Vec2> neighbour_list_positions() const;  // empty while none is valid
+  std::vector<Vec2> neighbour_list_positions() const;  // empty while none is valid
   std::int64_t neighbour_list_builds() const;              // since construction
   const repulsion::NeighbourList& neighbour_list() const;  // internal (tests, benchmarks)
 

@@ -160,9 +160,10 @@ struct ImplicitLinearisation {
   std::vector<Vec2> f, Kv, predicted, contact_f;
   bool contacts = false;  // plane contacts are active
 
+  // Over the forces in `active` (active_forces(scene), which the step has found).
   // `after_stage`, if set, is called after each of its four stages: the blocks,
   // the forces, K v0, the contacts (benchmarks time them).
-  void compute(ForceSystem& forces, const Scene& scene, double t, double h,
+  void compute(ForceSystem& forces, const Scene& scene, ForceMask active, double t, double h,
                const std::function<void()>& after_stage = {});
   // Row i of b (0 for a locked particle).
   Vec2 rhs(const Scene& scene, double h, std::size_t i) const {

@@ -35,6 +35,7 @@ enum class Phase : int {
 #undef PSYS_JACOBIAN_PHASE
           grid_build,  // the repulsion's uniform grid (counting sort by cell)
   neighbour_list,      // building the repulsion's neighbour list (its grid and pairs)
+  neighbour_check,     // the list's check that it still holds, with its copy of the positions (every evaluation)
   jacobian_product,    // K v from the blocks, without a matrix (implicit right-hand side)
   assembly,            // the implicit step's system matrix values
   preconditioner,      // CG's diagonal preconditioners (inverse diagonal blocks)

@@ -109,6 +109,15 @@ SweepKernel sweep_kernel_avx512() {
   return nullptr;
 }
 
+}  // namespace psys::repulsion
+
+namespace psys {
+// The guard's limit; its refusals are below and in NeighbourList::build.
+std::int64_t max_candidate_pairs(Index particles) { return 128 * std::int64_t(particles) + (std::int64_t{1} << 24); }
+}  // namespace psys
+
+namespace psys::repulsion {
+
 void refuse_too_many_candidates(const UniformGrid& grid, double R) {
   const Index n = grid.particles();
   if (grid.candidate_pairs() <= max_candidate_pairs(n)) return;
@@ -116,6 +125,15 @@ void refuse_too_many_candidates(const UniformGrid& grid, double R) {
                      "would examine " + std::to_string(grid.candidate_pairs()) + " candidate pairs (the limit is " +
                      std::to_string(max_candidate_pairs(n)) + "); many particles sit within repulsion_radius " +
                      std::to_string(R) + " of one another: spread them out or lower repulsion_radius");
+}
+
+std::vector<Vec2> NeighbourList::build_positions() const {
+  std::vector<Vec2> x;
+  if (!valid_) return x;
+  x.resize(order_.size());
+  for (std::size_t k = 0; k < order_.size(); ++k)
+    x[std::size_t(order_[k])] = Vec2(bx_[k], by_[k]);  // the grid's copies
+  return x;
 }
 
 void NeighbourList::restore(std::span<const Vec2> x_build) {
@@ -258,10 +276,10 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   band_start_.resize(std::size_t(bands) + 1);
   for (Index b = 0; b <= bands; ++b) band_start_[std::size_t(b)] = grid.band_begin(b);
 
-  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fs_.resize(n), x_build_.resize(n);
+  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fs_.resize(n);
   const auto sorted = grid.sorted_x();
   detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) bx_[k] = sorted[k].x(), by_[k] = sorted[k].y(), x_build_[k] = x[k];
+    for (std::size_t k = b; k < e; ++k) bx_[k] = sorted[k].x(), by_[k] = sorted[k].y();
   });
   R_ = R, skin_ = skin;
   valid_ = true;

@@ -78,9 +78,7 @@ class NeighbourList {
   bool valid() const { return valid_; }
   // The build positions by particle index (empty if no valid list): what a
   // checkpoint carries to rebuild the same list.
-  std::span<const Vec2> build_positions() const {
-    return valid_ ? std::span<const Vec2>(x_build_) : std::span<const Vec2>();
-  }
+  std::vector<Vec2> build_positions() const;
 
   Index particles() const { return Index(order_.size()); }
   double radius() const { return R_; }  // R of the build
@@ -116,7 +114,6 @@ class NeighbourList {
   std::vector<Index> scratch_;                          // build(): each block's partners, in its candidate slots
   std::vector<double> sx_, sy_, bx_, by_;               // current and build positions, sorted
   std::vector<Vec2> fs_;
-  std::vector<Vec2> x_build_;  // build positions by particle index
   std::vector<Vec2> pending_;  // restore()'s positions
 };
 

@@ -57,7 +57,7 @@ namespace psys {
 // in the matrix (linearised at x0, where it is not yet touching, it would have
 // none and sink deep into the plane at large steps). Their terms are
 //   h f_c(x0 + h v0) on the right and -h^2 K_c(x0 + h v0) in the matrix.
-void ImplicitLinearisation::compute(ForceSystem& forces, const Scene& scene, double t, double h,
+void ImplicitLinearisation::compute(ForceSystem& forces, const Scene& scene, ForceMask active, double t, double h,
                                     const std::function<void()>& after_stage) {
   const auto& p = scene.particles;
   const std::size_t n = p.x.size();
@@ -66,7 +66,6 @@ void ImplicitLinearisation::compute(ForceSystem& forces, const Scene& scene, dou
     if (after_stage) after_stage();
   };
   const ForceState s0{t, p.x, p.v};
-  const ForceMask active = active_forces(scene);
   contacts = active.has(ForceKind::plane);
   const ForceMask smooth = active.without(ForceKind::plane);
   f.resize(n);
@@ -135,7 +134,7 @@ void ImplicitEuler::step(const StepContext& c) {
     report_.converged = report_.converged && s.converged;
   };
 
-  lin_.compute(c.forces, c.scene, c.t, h);
+  lin_.compute(c.forces, c.scene, c.active, c.t, h);
   const double b_norm2 = deterministic_sum(ex, n, [&](std::size_t bgn, std::size_t end) {
     double s = 0.0;
     for (std::size_t i = bgn; i < end; ++i) {
