@@ -223,7 +223,7 @@ class ForceSystem {
   // state; empty: invalidate), so that a resumed run sums in the same order.
   void invalidate_neighbour_list();
   void restore_neighbour_list(std::span<const Vec2> x_build);
-  std::vector<Vec2> neighbour_list_positions() const;  // empty while none is valid
+  std::vector<Vec2> neighbour_list_positions() const;      // empty while none is valid
   std::int64_t neighbour_list_builds() const;              // since construction
   const repulsion::NeighbourList& neighbour_list() const;  // internal (tests, benchmarks)
 
