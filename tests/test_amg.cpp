@@ -356,6 +356,20 @@ TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
   }
 }
 
+// With repulsion pairs AMG sets its hierarchy up at every solve (a new pattern), so
+// a gas that block-Jacobi solves in about 60 iterations stays on block-Jacobi: an
+// AMG solve there costs about twice as much (it went to AMG while the model left
+// the set-up out).
+TEST(AutoPreconditioner, CountsAmgSetUpWhereThePatternChangesEverySolve) {
+  Scene s = make_gas(20000);
+  s.params.time_step = 0.1;
+  const SimRun a = run_sim(s, Preconditioner::automatic, 6);
+  const SimRun bj = run_sim(s, Preconditioner::block_jacobi, 6);
+  EXPECT_GT(bj.solver.cg_iterations, 6 * 40);  // the regime: dearer than AMG's iterations, cheaper than its set-up
+  EXPECT_EQ(a.last, Preconditioner::block_jacobi);
+  EXPECT_EQ(a.solver.cg_iterations, bj.solver.cg_iterations);  // never left it
+}
+
 // A 4096 jelly at h = 0.01 (block-Jacobi needs hundreds of iterations), implicit
 // Euler with the default (auto) preconditioner.
 Scene stiff_jelly() {

@@ -14,8 +14,12 @@ namespace {
 
 // The automatic choice's cost model, in block-Jacobi iterations (measured on the
 // jelly at 50k, 2 threads: one block-Jacobi iteration 0.56 ms, an AMG refresh
-// 10 ms, a V-cycle 1.5 ms), and AMG's count before one was seen.
+// 10 ms, a V-cycle 1.5 ms), and AMG's count before one was seen. A matrix with
+// repulsion pairs changes its pattern every step, so AMG also sets up its
+// hierarchy every solve (gas at 20k, 100k and 200k, h = 0.05-0.1, 2 threads: 49,
+// 24 and 37 block-Jacobi iterations).
 constexpr double kAmgRefreshCost = 18.0;
+constexpr double kAmgSetupCost = 36.0;
 constexpr double kAmgIterationCost = 3.7;
 constexpr double kAmgIterationsGuess = 10.0;
 
@@ -64,7 +68,8 @@ class PcgSolver final : public LinearSolver {
   // square root of the condition number, which grows with h^2 k / m and with the
   // body's size in particles; AMG's stays nearly constant. Costs are counted in
   // block-Jacobi iterations: an AMG solve of k iterations costs about
-  // kAmgRefreshCost + kAmgIterationCost k (jelly, 10k-200k). Both counts are kept
+  // kAmgRefreshCost + kAmgIterationCost k (jelly, 10k-200k), plus kAmgSetupCost
+  // when the matrix has repulsion pairs (a new pattern each solve). Both counts are kept
   // as running averages, and each solve takes the cheaper method:
   //  - block-Jacobi is capped at twice an AMG solve's cost; a solve that reaches
   //    the cap goes on from where it stopped with AMG, and AMG is chosen;
@@ -77,8 +82,8 @@ class PcgSolver final : public LinearSolver {
                           double tolerance, int max_iterations, Profiler* profiler) {
     AutoState& a = auto_;
     auto average = [](double avg, double value) { return avg < 0.0 ? value : 0.7 * avg + 0.3 * value; };
-    const double amg_cost =
-        kAmgRefreshCost + kAmgIterationCost * (a.amg_iterations < 0.0 ? kAmgIterationsGuess : a.amg_iterations);
+    const double amg_cost = kAmgRefreshCost + (A.pairs().blocks() > 0 ? kAmgSetupCost : 0.0) +
+                            kAmgIterationCost * (a.amg_iterations < 0.0 ? kAmgIterationsGuess : a.amg_iterations);
     auto run_amg = [&](int budget, int spent) {
       CgStats st = solve_amg(ex, A, b, x, tolerance, budget, profiler);
       a.amg_iterations = average(a.amg_iterations, st.iterations);
