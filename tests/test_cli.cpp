@@ -306,6 +306,11 @@ TEST_F(Cli, UnconvergedSolvesAreCountedOrStopTheRun) {
   const auto s = nlohmann::json::parse(read(fs::path(out("a")) / "summary.json"));
   EXPECT_EQ(s["solver"]["unconverged_steps"], 20);
   EXPECT_GT(s["solver"]["worst_relative_residual"].get<double>(), s["solver"]["cg_tolerance"].get<double>());
+  // Counted, and said: the run's steps are approximate.
+  EXPECT_NE(r.err.find("warning: 20 of 20 implicit steps did not reach cg_tolerance"), std::string::npos) << r.err;
+  r = psys("run jelly --n 400 --integrator implicit-euler --steps 20 --out " + out("c"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.err.find("warning"), std::string::npos) << r.err;
 
   r = psys(run + "--require-convergence --out " + out("b"));
   EXPECT_EQ(r.code, 3) << r.err;

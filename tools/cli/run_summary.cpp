@@ -94,6 +94,15 @@ const char* signal_name(int signal) { return signal == SIGINT ? "SIGINT" : "SIGT
 
 int close_run(const Simulation& sim, const RunSummary& r, const RunEnd& end) {
   const Scene& sc = sim.scene();
+  // Solves that missed their tolerance are counted, not fatal (--require-convergence
+  // makes them so), but their steps are approximate: say so, whatever else ends the run.
+  if (const SolverSummary& ss = sim.solver_summary(); ss.unconverged_steps > 0)
+    std::cerr << "psys: warning: " << ss.unconverged_steps << " of " << ss.steps
+              << " implicit steps did not reach cg_tolerance " << sc.params.cg_tolerance
+              << " (worst relative residual " << ss.worst_residual << ", at most " << ss.max_cg_iterations
+              << " CG iterations a step, cg_max_iterations " << sc.params.cg_max_iterations
+              << "); those steps are approximate: raise cg_max_iterations, try --preconditioner amg, or stop at the "
+                 "first with --require-convergence\n";
   const std::string outputs_note = end.out_dir.empty() ? "" : ", the outputs are complete up to it";
   if (!r.output_error.empty()) {
     std::cerr << "psys: error: an output could not be written: " << r.output_error << "; stopped at step "
