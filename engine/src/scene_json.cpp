@@ -117,6 +117,9 @@ class Reader {
       case R::unit_interval:
         if (!(v >= 0 && v <= 1)) fail(where, "must be in [0, 1], got " + fmt(v));
         break;
+      case R::fraction:
+        if (!(v > 0 && v < 1)) fail(where, "must be in (0, 1), got " + fmt(v));
+        break;
       case R::positive_integer:
         if (!(v >= 1 && v <= 1e9 && v == std::floor(v)))
           fail(where, "must be a whole number in [1, 10^9], got " + fmt(v));

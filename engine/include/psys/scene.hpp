@@ -62,7 +62,8 @@ std::string_view to_string(CollisionMode c);
   X(bending_damping, 0.0, "N m s/rad^2", "default bending spring damping k_d", non_negative, "bend", 0.0, 10.0)   \
   X(escape_radius, 100.0, "m", "a particle farther than this from the origin has escaped (blow-up)", positive,    \
     "scene", 0, 0)                                                                                                \
-  X(cg_tolerance, 1e-6, "1", "implicit step: CG stops when |r| <= cg_tolerance |b|", positive, "implicit", 0, 0)  \
+  X(cg_tolerance, 1e-6, "1", "implicit step: CG stops when |r| <= cg_tolerance |b| (below 1, or it never starts)", \
+    fraction, "implicit", 0, 0)                                                                                   \
   X(cg_max_iterations, 1000, "1", "implicit step: CG iteration cap", positive_integer, "implicit", 0, 0)
 
 // Scene-wide parameters (PSYS_PARAMETERS).

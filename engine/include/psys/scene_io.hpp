@@ -37,7 +37,8 @@ struct ParameterInfo {
   std::string_view unit;
   std::string_view meaning;
   double Parameters::*member;
-  enum class Range { any, positive, non_negative, unit_interval, positive_integer } range;
+  // fraction: (0, 1), open at both ends.
+  enum class Range { any, positive, non_negative, unit_interval, fraction, positive_integer } range;
   std::string_view group;         // the force kind's name, or "step", "scene", "collisions", "implicit"
   double slider_min, slider_max;  // the viewer's slider; slider_max 0: not editable there
 };
