@@ -98,8 +98,8 @@ int close_run(const Simulation& sim, const RunSummary& r, const RunEnd& end) {
   // makes them so), but their steps are approximate: say so, whatever else ends the run.
   if (const SolverSummary& ss = sim.solver_summary(); ss.unconverged_steps > 0)
     std::cerr << "psys: warning: " << ss.unconverged_steps << " of " << ss.steps
-              << " implicit steps did not reach cg_tolerance " << sc.params.cg_tolerance
-              << " (worst relative residual " << ss.worst_residual << ", at most " << ss.max_cg_iterations
+              << " implicit steps did not reach cg_tolerance " << sc.params.cg_tolerance << " (worst relative residual "
+              << ss.worst_residual << ", at most " << ss.max_cg_iterations
               << " CG iterations a step, cg_max_iterations " << sc.params.cg_max_iterations
               << "); those steps are approximate: raise cg_max_iterations, try --preconditioner amg, or stop at the "
                  "first with --require-convergence\n";
