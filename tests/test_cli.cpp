@@ -5,6 +5,7 @@
 #include <pty.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -1456,6 +1457,145 @@ TEST_F(CliHostile, UnusableOutputPathsAreRefusedUpFront) {
       false);
   // No temporary beside the directory (it was EXISTING_DIR.tmp.PID before).
   for (const auto& f : files_below(dir_)) EXPECT_EQ(f.find(".tmp"), std::string::npos) << f;
+}
+
+// Class: an output path that cannot be created or replaced (/proc, /sys, a name
+// longer than the file system takes, a read-only or immutable directory) is found
+// by probing it before anything runs: exit 2 naming the option, nothing written,
+// no temporary left, whichever command and output it is.
+TEST_F(CliHostile, UnwritableOutputPathsAreProbedBeforeRunning) {
+  const std::string o = " --out " + out("o"), frames = " --render " + out("png");
+  const std::string long_name = out(std::string(300, 'n'));
+  const std::string long_file = long_name + ".json";
+  ASSERT_EQ(psys("run octagon --steps 20 --checkpoint-every 10 -q --out " + out("run")).code, 0);
+  const std::string ck = out("run/checkpoint.bin");
+  std::vector<BadRun> cases = {
+      {"run octagon --steps 3 --trace /proc/t.json" + o + frames, {"--trace", "/proc/t.json", "cannot be written"}},
+      {"run octagon --steps 3 --trace /sys/t.json" + o + frames, {"--trace", "/sys/t.json", "cannot be written"}},
+      {"run octagon --steps 3 --trace " + long_file + o, {"--trace", "File name too long"}},
+      {"run octagon --steps 3 --trace /proc/sub/t.json" + o, {"--trace", "cannot be written"}},
+      {"run octagon --steps 3 --out /proc/o", {"--out", "/proc/o", "cannot be written"}},
+      {"run octagon --steps 3 --out " + long_name, {"--out", "File name too long"}},
+      {"run octagon --steps 3 --out " + long_name + "/sub", {"--out", "File name too long"}},
+      {"run octagon --steps 3 --vtk /proc/v" + o, {"--vtk", "cannot be written"}},
+      {"run octagon --steps 3 --render /proc/r" + o, {"--render", "cannot be written"}},
+      {"run octagon --steps 3 --render " + out("png") + " --video /proc/v.mp4" + o, {"--video", "cannot be written"}},
+      {"run --resume " + ck + " --steps 30 --trace /proc/t.json", {"--trace", "cannot be written"}},
+      {"run --resume " + ck + " --out /proc/zz", {"--out", "/proc/zz", "cannot be written"}},
+      {"scale gas --n 100 --steps 1 --out /proc/x.csv", {"--out", "cannot be written"}},
+      {"scale gas --n 100 --steps 1 --out " + long_name + ".csv", {"--out", "File name too long"}},
+      {"stability octagon --out /proc/x", {"--out", "cannot be written"}},
+      {"stability octagon --out /sys/x", {"--out", "cannot be written"}},
+      {"stability octagon --out " + long_name, {"--out", "File name too long"}},
+      {"scene octagon -o /proc/x.json", {"--output", "cannot be written"}},
+      {"scene octagon -o " + long_file, {"--output", "File name too long"}},
+  };
+  // psys view checks its paths before it opens a window (no display needed to refuse).
+  if (psys("--help").code == 0 && read(dir_ / "stdout.txt").find("not in this build") == std::string::npos) {
+    cases.push_back(
+        {"view octagon --exit-after-seconds 1 --screenshot /proc/x.png", {"--screenshot", "cannot be written"}});
+    cases.push_back({"view octagon --exit-after-seconds 1 --out /proc/x", {"--out", "cannot be written"}});
+  }
+  const auto before = contents_below(dir_);
+  expect_refused(cases, false);
+  EXPECT_TRUE(contents_below(dir_) == before) << "a refused command changed a file";
+  for (const auto& f : files_below(dir_)) EXPECT_EQ(f.find(".tmp"), std::string::npos) << f;
+}
+
+// chattr +i: immutable even for root (chmod is not, and the tests may run as root).
+// Cleared again when the test ends, whatever happened, so that TearDown can remove it.
+class Immutable {
+ public:
+  explicit Immutable(const fs::path& p) : path_(p) {
+    ok_ = std::system(("chattr +i " + p.string() + " 2>/dev/null").c_str()) == 0;
+  }
+  ~Immutable() {
+    if (ok_) (void)std::system(("chattr -i " + path_.string()).c_str());
+  }
+  bool ok() const { return ok_; }
+
+ private:
+  fs::path path_;
+  bool ok_ = false;
+};
+
+// Class: outputs in a directory (or a file) that cannot be changed, among them an
+// earlier run's --out, are refused before the run: nothing of either run mixed.
+TEST_F(CliHostile, ImmutableOutputsAreProbedBeforeRunning) {
+  ASSERT_EQ(psys("run octagon --steps 3 --every 1 --checkpoint-every 1 -q --out " + out("imm4")).code, 0);
+  ASSERT_EQ(psys("run octagon --steps 3 --every 1 -q --out " + out("immfile")).code, 0);
+  fs::create_directories(dir_ / "imm");
+  write("imm/old.txt", "x");
+  const Immutable imm4(dir_ / "imm4"), imm(dir_ / "imm"), energy(dir_ / "immfile" / "energy.csv");
+  if (!imm4.ok() || !imm.ok() || !energy.ok()) GTEST_SKIP() << "chattr +i does not work here";
+  const auto before = contents_below(dir_);
+  expect_refused(
+      {{"run chain --steps 50 --every 1 --out " + out("imm4"), {"--out", "imm4", "cannot be written"}},
+       {"run chain --steps 50 --every 1 --checkpoint-every 10 --out " + out("imm4"), {"--out", "cannot be written"}},
+       {"run chain --steps 50 --out " + out("immfile"), {"--out", "energy.csv", "cannot be written"}},
+       {"run octagon --steps 3 --render " + out("imm") + " --out " + out("ro1"), {"--render", "cannot be written"}},
+       {"run octagon --steps 3 --vtk " + out("imm") + "/v --out " + out("ro1"), {"--vtk", "cannot be written"}},
+       {"run octagon --steps 3 --trace " + out("imm") + "/t.json --out " + out("ro1"),
+        {"--trace", "cannot be written"}},
+       {"run octagon --steps 3 --trace " + out("imm") + "/old.txt --out " + out("ro1"),
+        {"--trace", "cannot be written"}},
+       {"run --resume " + out("imm4") + "/checkpoint.bin --steps 5", {"cannot be written"}},
+       {"scale gas --n 100 --steps 1 --out " + out("imm") + "/x.csv", {"--out", "cannot be written"}},
+       {"stability octagon --out " + out("imm"), {"--out", "cannot be written"}},
+       {"stability octagon --out " + out("imm") + "/s", {"--out", "cannot be written"}},
+       {"scene octagon -o " + out("imm") + "/x.json", {"--output", "cannot be written"}}},
+      false);
+  EXPECT_TRUE(contents_below(dir_) == before) << "a refused command changed a file";
+}
+
+// Class: no output replaces an input or another output: a file output is not the
+// scene file, the checkpoint, another file output, nor in or equal to an output
+// directory; no two output directories are one (paths compared canonically).
+TEST_F(CliHostile, OutputsNeverReplaceInputsOrEachOther) {
+  ASSERT_EQ(psys("run octagon --steps 5 -q --out " + out("o")).code, 0);
+  ASSERT_EQ(psys("run octagon --steps 5 -q --vtk " + out("vv") + " --render " + out("r3")).code, 0);
+  ASSERT_EQ(psys("run octagon --steps 20 --checkpoint-every 10 -q --out " + out("ck")).code, 0);
+  ASSERT_EQ(psys("scene octagon -o " + out("in.json")).code, 0);
+  fs::create_directories(dir_ / "s");
+  fs::copy_file(dir_ / "in.json", dir_ / "s" / "energy.csv");  // a scene file where a run would write energy.csv
+  const std::string run = "run octagon --steps 5 ";
+  const auto before = contents_below(dir_);
+  expect_refused({{run + "--out " + out("o") + " --trace " + out("o/summary.json"), {"--trace", "--out"}},
+                  {run + "--out " + out("o") + " --trace " + out("o/energy.csv"), {"--trace", "--out"}},
+                  {run + "--out " + out("o") + " --trace " + out("o/new.json"), {"--trace", "--out"}},
+                  {run + "--out " + out("o") + " --trace " + out("o") + "/../o/./summary.json", {"--trace", "--out"}},
+                  {run + "--vtk " + out("vv") + " --trace " + out("vv/series.pvd"), {"--trace", "--vtk"}},
+                  {run + "--render " + out("r3") + " --trace " + out("r3/frame_000000.png"), {"--trace", "--render"}},
+                  {run + "--render " + out("r3") + " --video " + out("r3/clip.mp4"), {"--video", "--render"}},
+                  {run + "--out " + out("o2") + " --trace " + out("o2"), {"--trace", "--out"}},
+                  {run + "--render " + out("rr") + " --trace " + out("rr"), {"--trace", "--render"}},
+                  {run + "--render " + out("rr") + " --video " + out("t.mp4") + " --trace " + out("t.mp4"),
+                   {"--video", "--trace"}},
+                  {run + "--out " + out("o") + " --vtk " + out("o"), {"--vtk", "--out"}},
+                  {run + "--out " + out("o3") + " --render " + out("o3") + "/", {"--render", "--out"}},
+                  {"run " + out("in.json") + " --steps 5 --trace " + out("in.json"), {"--trace", "SCENE"}},
+                  {"run " + out("s/energy.csv") + " --steps 5 --out " + out("s"), {"--out", "SCENE", "energy.csv"}},
+                  {"run --resume " + out("ck/checkpoint.bin") + " --steps 30 --trace " + out("ck/checkpoint.bin"),
+                   {"--trace", "--resume"}},
+                  {"run --resume " + out("ck/checkpoint.bin") + " --steps 30 --trace " + out("ck/t.json"), {"--trace"}},
+                  {"stability " + out("s/energy.csv") + " --out " + out("s"), {"--out", "SCENE"}}},
+                 false);
+  EXPECT_TRUE(contents_below(dir_) == before) << "a refused command changed a file";
+  // Beside the directories, and in other ones, is fine.
+  EXPECT_EQ(psys(run + "-q --out " + out("o") + " --trace " + out("t.json") + " --vtk " + out("o/vtk")).code, 0);
+}
+
+// Class: a scene written to something psys cannot replace, or to a standard output
+// that takes no bytes, is an error, never exit 0.
+TEST_F(CliHostile, SceneWriteErrorsAreReported) {
+  const fs::path fifo = dir_ / "fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
+  expect_refused({{"scene octagon -o " + fifo.string(), {"--output", "not a regular file"}}}, false);
+  EXPECT_TRUE(fs::is_fifo(fifo));
+  const std::string err = (dir_ / "closed.err").string();
+  const int status = std::system((std::string(PSYS_BINARY) + " scene octagon >&- 2> " + err).c_str());
+  EXPECT_EQ(WIFEXITED(status) ? WEXITSTATUS(status) : -1, 1);
+  EXPECT_NE(read(err).find("standard output"), std::string::npos) << read(err);
 }
 
 // Class: a resume that is refused has changed nothing (every check runs before

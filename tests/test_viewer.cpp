@@ -319,7 +319,7 @@ class Viewer : public ::testing::Test {
   // (0.5, 0.4) held until the particle rests there and let go; space pauses, q quits.
   void session(const std::string& name, bool drag, Session& s) {
     s.out = dir_ / name;
-    s.screenshot = s.out / "shot.png";
+    s.screenshot = dir_ / (name + "-shot.png");  // beside --out: a file output may not lie in an output directory
     fs::create_directories(s.out);
     // A thick medium (viscous damping 20/s): the drag spring's own damping acts only
     // along the spring, so without it the particle would keep orbiting the cursor.

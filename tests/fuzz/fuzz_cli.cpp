@@ -466,8 +466,14 @@ void set_up() {
   psys::cli::set_dry_run(true);
   (void)table();
   if (!verbose()) {
-    // psys's messages (and CLI11's help) are not the fuzzer's: discarded.
-    static std::ostream* sink = new std::ostream(nullptr);
+    // psys's messages (and CLI11's help) are not the fuzzer's: discarded, by a
+    // buffer that takes every byte (a stream without one fails its writes, and
+    // psys scene reports a standard output it cannot write to).
+    struct Discard : std::streambuf {
+      int overflow(int c) override { return traits_type::not_eof(c); }
+      std::streamsize xsputn(const char*, std::streamsize n) override { return n; }
+    };
+    static std::ostream* sink = new std::ostream(new Discard);
     std::cout.rdbuf(sink->rdbuf()), std::cerr.rdbuf(sink->rdbuf());
   }
 }

@@ -3,6 +3,7 @@
 #include "cli/options.hpp"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <zlib.h>
 
@@ -286,24 +287,130 @@ void check_ancestors(const std::string& option, const std::filesystem::path& pat
     if (p == p.root_path() || p.empty()) return;
   }
 }
+
+[[noreturn]] void cannot_write(const std::string& option, const std::filesystem::path& path, int err) {
+  bad_option(option, path.string() + ": cannot be written there (" + std::strerror(err) + ")");
+}
+
+// Creating what the command will create, and removing it at once, is the only
+// check that sees every way a path fails (a read-only file system, an immutable
+// directory, /proc, a name too long): permission bits say nothing for root.
+// `path` does not exist; `directory`: it will be a directory, else a file written
+// through its temporary_path. Components below the first missing one are only
+// checked for length (creating them would need the first). Errors name `named`
+// (default: `path`).
+void probe_create(const std::string& option, const std::filesystem::path& path, bool directory,
+                  std::filesystem::path named = {}) {
+  if (named.empty()) named = path;
+  std::error_code ec;
+  std::filesystem::path first = path;  // the first missing component on the way to `path`
+  while (first.has_relative_path() && !std::filesystem::exists(first.parent_path(), ec)) first = first.parent_path();
+  if (first == path && !directory) {
+    const std::filesystem::path tmp = temporary_path(path);
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+    if (fd < 0 && errno != EEXIST) cannot_write(option, named, errno);
+    if (fd >= 0) ::close(fd), ::unlink(tmp.c_str());
+    return;
+  }
+  if (::mkdir(first.c_str(), 0755) != 0) {
+    if (errno != EEXIST) cannot_write(option, named, errno);
+  } else {
+    ::rmdir(first.c_str());
+  }
+  const long name_max = ::pathconf(first.parent_path().c_str(), _PC_NAME_MAX);
+  if (name_max <= 0) return;
+  for (const auto& part : path.lexically_relative(first.parent_path()))
+    if (part.string().size() > std::size_t(name_max)) cannot_write(option, named, ENAMETOOLONG);
+  if (!directory && temporary_path(path.filename()).string().size() > std::size_t(name_max))
+    cannot_write(option, named, ENAMETOOLONG);
+}
+
+// An existing file the command replaces (or appends to, energy.csv on --resume):
+// a regular file it can open for writing (not immutable, not on a read-only file
+// system), in a directory where its temporary can be created.
+void probe_replace(const std::string& option, const std::filesystem::path& path) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec))
+    bad_option(option, path.string() + " exists and is not a regular file (psys would replace it)");
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
+  if (fd < 0) cannot_write(option, path, errno);
+  ::close(fd);
+  probe_create(option, path.parent_path() / ".psys-probe", false, path);
+}
 }  // namespace
 
 void check_output_file(const std::string& option, const std::filesystem::path& path, bool parent_must_exist) {
   check_ancestors(option, path, parent_must_exist);
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) bad_option(option, path.string() + " is a directory (give a file name)");
+  const std::filesystem::path p = std::filesystem::absolute(path, ec);
+  if (std::filesystem::exists(std::filesystem::symlink_status(p, ec)))
+    probe_replace(option, p);
+  else
+    probe_create(option, p, false);
 }
 
 void check_output_dir(const std::string& option, const std::filesystem::path& dir,
                       const std::vector<std::string_view>& files) {
   check_ancestors(option, dir, false);
   std::error_code ec;
-  const auto st = std::filesystem::status(dir, ec);
-  if (!std::filesystem::exists(st)) return;
+  const std::filesystem::path d = std::filesystem::absolute(dir, ec);
+  const auto st = std::filesystem::status(d, ec);
+  if (!std::filesystem::exists(st)) return probe_create(option, d, true);
   if (!std::filesystem::is_directory(st)) bad_option(option, dir.string() + " exists and is not a directory");
   for (std::string_view f : files)
     if (std::filesystem::is_directory(dir / f, ec))
       bad_option(option, (dir / f).string() + " is a directory where psys writes a file");
+  probe_create(option, d / ".psys-probe", false, dir);
+  for (std::string_view f : files)
+    if (std::filesystem::exists(std::filesystem::symlink_status(d / f, ec))) probe_replace(option, d / f);
+}
+
+namespace {
+std::filesystem::path canonical_path(const std::filesystem::path& p) {
+  std::error_code ec;
+  std::filesystem::path c = std::filesystem::weakly_canonical(std::filesystem::absolute(p, ec), ec);
+  if (ec) c = std::filesystem::absolute(p).lexically_normal();
+  return c.has_filename() ? c : c.parent_path();  // o/ is o
+}
+// `inner` is `outer` or lies below it (both canonical).
+bool within(const std::filesystem::path& inner, const std::filesystem::path& outer) {
+  auto i = inner.begin();
+  for (auto o = outer.begin(); o != outer.end(); ++o, ++i)
+    if (i == inner.end() || *i != *o) return false;
+  return true;
+}
+}  // namespace
+
+void check_output_conflicts(const OutputPaths& paths) {
+  auto refuse = [](const std::string& option, const std::filesystem::path& p, const std::string& what) {
+    bad_option(option, p.string() + " " + what);
+  };
+  for (std::size_t k = 0; k < paths.files.size(); ++k) {
+    const auto& [option, file] = paths.files[k];
+    const std::filesystem::path f = canonical_path(file);
+    for (const auto* inputs : {&paths.inputs, &paths.scene_inputs})
+      for (const auto& [in_option, in] : *inputs)
+        if (f == canonical_path(in)) refuse(option, file, "is the input " + in_option + " (psys would replace it)");
+    for (std::size_t j = 0; j < k; ++j)
+      if (f == canonical_path(paths.files[j].second))
+        refuse(option, file, "is also the output of " + paths.files[j].first);
+    for (const OutputPaths::Dir& d : paths.dirs)
+      if (within(f, canonical_path(d.path)))
+        refuse(option, file, "lies in the output directory of " + d.option + " (give a file outside it)");
+  }
+  for (std::size_t k = 0; k < paths.dirs.size(); ++k) {
+    const OutputPaths::Dir& d = paths.dirs[k];
+    const std::filesystem::path c = canonical_path(d.path);
+    for (std::size_t j = 0; j < k; ++j)
+      if (c == canonical_path(paths.dirs[j].path))
+        refuse(d.option, d.path, "is also the output directory of " + paths.dirs[j].option);
+    for (const auto& [in_option, in] : paths.scene_inputs)
+      for (std::string_view f : d.files)
+        if (canonical_path(in) == canonical_path(c / f))
+          refuse(d.option, d.path,
+                 "holds the input of " + in_option + " as " + std::string(f) + " (psys would replace it)");
+  }
 }
 
 }  // namespace psys::cli

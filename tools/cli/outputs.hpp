@@ -91,12 +91,37 @@ std::string csv_quote(const std::string& s);
 
 // Output paths that can be seen to be unusable before anything runs are bad
 // input (SceneError naming the option: exit 2, nothing written): something on
-// the way to them that is not a directory, a file output that is a directory.
+// the way to them that is not a directory, a file output that is a directory or
+// not a regular file, and anything that cannot be created or replaced there (a
+// read-only or immutable directory, /proc, a name too long), found by creating
+// and removing at once what the command would create. Every output path of
+// every command goes through these two before anything runs.
 // `parent_must_exist`: the command does not create the file's directory.
 void check_output_file(const std::string& option, const std::filesystem::path& path, bool parent_must_exist = false);
-// A directory output: it is not something else, and none of `files` (the files the
-// command writes in it) is a directory.
+// A directory output: it is not something else, files can be created in it (or
+// it can be created), and none of `files` (the files the command writes in it)
+// is a directory or a file that cannot be replaced.
 void check_output_dir(const std::string& option, const std::filesystem::path& dir,
                       const std::vector<std::string_view>& files = {});
+
+// A command's inputs and outputs, compared by canonical path (./o/../o/x is o/x).
+struct OutputPaths {
+  struct Dir {
+    std::string option;
+    std::filesystem::path path;
+    std::vector<std::string_view> files;  // the files written in it
+  };
+  // Files read: scene files, which nothing may replace, and other inputs (the
+  // checkpoint of a --resume), which only file outputs may not replace (a resumed
+  // run rewrites its own directory's checkpoint.bin on purpose).
+  std::vector<std::pair<std::string, std::filesystem::path>> scene_inputs, inputs;
+  std::vector<std::pair<std::string, std::filesystem::path>> files;  // file outputs
+  std::vector<Dir> dirs;                                             // directory outputs
+};
+// Outputs never replace an input or each other: a file output is no input, no
+// other file output, and neither is nor lies in a directory output; no two
+// directory outputs are the same; no file written in a directory output is a
+// scene input. SceneError naming the option otherwise.
+void check_output_conflicts(const OutputPaths& paths);
 
 }  // namespace psys::cli

@@ -57,7 +57,8 @@ RunOutputs::RunOutputs(RunPlan& plan, Simulation& sim, const EnergyBreakdown& e0
         if (out_.every > 0) trajectory_csv_ = CsvFile(dir / "trajectory.csv", "step,time,id,x,y,vx,vy");
       }
     } catch (const std::runtime_error& e) {
-      throw SceneError(resume ? plan.checkpoint_file : "--out", "", e.what());
+      // Continuing the checkpoint's own files, the checkpoint's problem; new files, --out's.
+      throw SceneError(resume && !resume->fresh_streams ? plan.checkpoint_file : "--out", "", e.what());
     }
   }
   if (!resume) {

@@ -322,12 +322,29 @@ RunPlan make_run_plan(const RunArgs& a) {
     // A resume is refused before it changes anything: where it writes, and what it
     // continues, are checked first.
     check_output_dir(a.out.empty() ? "--resume" : "--out", plan.dir, kRunFiles);
+    // The frame outputs it continues, the checkpoint's own (none with another --out).
+    if (!plan.vtk.empty()) check_output_dir("--resume", plan.vtk, {"series.pvd"});
+    if (!plan.render.empty()) check_output_dir("--resume", plan.render);
+    if (!plan.video.empty()) check_output_file("--resume", plan.video);
     try {
       verify_resume_outputs(plan, *resume);
     } catch (const std::runtime_error& e) {
       throw SceneError(a.resume, "", std::string("cannot continue its outputs: ") + e.what());
     }
   }
+  // No output may replace an input or another output (the --trace that would
+  // become summary.json, the scene file or the checkpoint).
+  OutputPaths paths;
+  if (resuming)
+    paths.inputs.push_back({"--resume", a.resume});
+  else if (names_a_file(a.s.scene))
+    paths.scene_inputs.push_back({"SCENE", a.s.scene});
+  if (!a.trace.empty()) paths.files.push_back({"--trace", a.trace});
+  if (!plan.video.empty()) paths.files.push_back({"--video", plan.video});
+  if (!plan.dir.empty()) paths.dirs.push_back({a.out.empty() ? "--resume" : "--out", plan.dir, kRunFiles});
+  if (!plan.vtk.empty()) paths.dirs.push_back({"--vtk", plan.vtk, {"series.pvd"}});
+  if (!plan.render.empty()) paths.dirs.push_back({"--render", plan.render, {}});
+  check_output_conflicts(paths);
   check_run_size(p.scene, p.options.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.s.scene);
   if (!resuming)
     plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));

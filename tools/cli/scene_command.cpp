@@ -1,4 +1,6 @@
 // psys scene NAME [-o FILE.json] | psys scene --list
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <iostream>
 #include <optional>
@@ -40,7 +42,14 @@ Command add_scene_command(CLI::App& app) {
     }
     if (!scene) throw SceneError(args->name, "", "no such preset (see `psys scene --list`)");
     if (args->out.empty()) {
-      std::cout << scene_to_json(*scene);
+      errno = 0;
+      std::cout.clear();  // this write's failure, not an earlier one's
+      std::cout << scene_to_json(*scene) << std::flush;
+      if (!std::cout) {  // a full disk or a closed pipe: known only now, so not bad input
+        std::cerr << "psys: error: cannot write the scene to standard output"
+                  << (errno ? std::string(" (") + std::strerror(errno) + ")" : std::string()) << "\n";
+        return kInternalError;
+      }
     } else {
       check_output_file("--output", args->out, true);  // a path that cannot take the file: exit 2 now
       try {

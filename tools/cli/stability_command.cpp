@@ -91,6 +91,10 @@ int stability(const StabilityArgs& a) {
   const std::filesystem::path dir =
       a.out.empty() ? std::filesystem::path("out") / ("stability-" + scene.name) : std::filesystem::path(a.out);
   check_output_dir("--out", dir, {"stability.csv", "energy.csv"});
+  OutputPaths paths;
+  if (names_a_file(a.scene)) paths.scene_inputs.push_back({"SCENE", a.scene});
+  paths.dirs.push_back({"--out", dir, {"stability.csv", "energy.csv"}});
+  check_output_conflicts(paths);
   if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
 
   StabilityCriterion c;

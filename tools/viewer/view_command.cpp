@@ -50,6 +50,11 @@ int view(const ViewArgs& a) {
   }
   SimulationOptions opts = engine_options(a.engine);
   opts.threads = a.threads;
+  OutputPaths paths;
+  if (names_a_file(a.s.scene)) paths.scene_inputs.push_back({"SCENE", a.s.scene});
+  if (!a.screenshot.empty()) paths.files.push_back({"--screenshot", a.screenshot});
+  if (!a.out.empty()) paths.dirs.push_back({"--out", a.out, {"final.csv", "view.json"}});
+  check_output_conflicts(paths);
   Scene scene = load_scene_args(a.s, a.engine.max_memory_gib);
   opts.integrator = resolve_integrator(requested, scene).kind;  // the worker keeps following this rule
   // h in range, memory (--max-memory) for the running simulation and the copy kept to reset to.
