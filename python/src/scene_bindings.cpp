@@ -6,6 +6,7 @@
 
 #include "bindings.hpp"
 #include "cli/options.hpp"
+#include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/presets.hpp"
 
@@ -173,8 +174,12 @@ void bind_scene(py::module_& m) {
           "The toggles as a dict (a copy).")
       .def("to_json", &scene_to_json, "The scene file's text (format version 1).")
       .def(
-          "save", [](const Scene& s, const std::filesystem::path& path) { save_scene_file(s, path); }, py::arg("path"),
-          "Writes the scene file (atomically).")
+          "save",
+          [](const Scene& s, const std::filesystem::path& path) {
+            cli::check_output_file("save", path, true);  // ValueError for a path that cannot take the file
+            save_scene_file(s, path);
+          },
+          py::arg("path"), "Writes the scene file (atomically).")
       .def("copy", [](const Scene& s) { return s; })
       .def("__copy__", [](const Scene& s) { return s; })
       .def("__deepcopy__", [](const Scene& s, py::dict) { return s; })

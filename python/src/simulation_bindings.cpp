@@ -15,9 +15,6 @@
 #include <pybind11/stl.h>
 #include <pybind11/stl/filesystem.h>
 
-#include <fcntl.h>
-#include <unistd.h>
-
 #include <atomic>
 #include <cerrno>
 #include <chrono>
@@ -148,36 +145,6 @@ std::string read_file(const std::string& path, const std::string& what) {
   text << in.rdbuf();
   if (in.bad()) throw SceneError(path, "", "cannot read the " + what + ": " + std::strerror(errno));
   return std::move(text).str();
-}
-
-// `bytes` into `path` through a temporary file beside it, fsynced, and a rename:
-// a reader never sees half a checkpoint, and the new file survives a crash.
-void write_durably(const std::filesystem::path& path, std::string_view bytes) {
-  const std::filesystem::path tmp = path.string() + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(errno));
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      const int err = errno;
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(err));
-    }
-    done += std::size_t(n);
-  }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    ::unlink(tmp.c_str());
-    throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(errno));
-  }
-  std::filesystem::rename(tmp, path);
-  const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
-  if (const int d = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC); d >= 0) {
-    ::fsync(d);
-    ::close(d);
-  }
 }
 
 constexpr const char* kSimulationDoc = R"(A running simulation of a copy of `scene`.
@@ -318,7 +285,11 @@ void bind_simulation(py::module_& m) {
       "checkpoint",
       [](PySimulation& s, const std::filesystem::path& path) {
         Exclusive one(s);
-        write_durably(path, encode_checkpoint(s.sim, R"({"format":"psys python"})"));
+        // A path that cannot take the file is a bad argument (ValueError), refused
+        // before the state is encoded; the write itself is atomic and fsynced
+        // (a reader never sees half a checkpoint, no temporary is left behind).
+        cli::check_output_file("checkpoint", path, true);
+        write_file_atomically(path, encode_checkpoint(s.sim, R"({"format":"psys python"})"), true);
       },
       py::arg("path"), "Writes the whole state (psys.resume continues from it bit-identically).");
   c.def_property(

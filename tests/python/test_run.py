@@ -1,6 +1,7 @@
 """psys.run and psys.scale against the command line: the same numbers bit for bit,
 the same summary fields, the same error messages."""
 import math
+import re
 import os
 import pickle
 
@@ -242,3 +243,19 @@ def test_scale_rows_have_the_cli_columns(tmp_path):
     with pytest.raises(ValueError) as e:
         psys.scale("gas", n="10,x")
     assert str(e.value) == cli_error(["scale", "gas", "--n", "10,x"])
+
+
+def test_checkpoint_and_save_refuse_paths_that_cannot_take_the_file(tmp_path):
+    # A bad path is a ValueError naming it, like the reads' (psys.resume), and
+    # nothing is left behind: no temporary beside the directory.
+    sim = psys.Simulation(psys.preset("octagon"))
+    (tmp_path / "adir").mkdir()
+    cases = {tmp_path / "adir": "is a directory", tmp_path / "missing" / "ck.bin": "does not exist",
+             "/proc/ck.bin": "cannot be written"}
+    for bad, why in cases.items():
+        with pytest.raises(ValueError, match="^checkpoint: .*" + why):
+            sim.checkpoint(str(bad))
+        with pytest.raises(ValueError, match="^save: .*" + why):
+            psys.preset("octagon").save(str(bad))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir"]
+    assert list((tmp_path / "adir").iterdir()) == []
