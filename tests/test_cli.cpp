@@ -1598,6 +1598,27 @@ TEST_F(CliHostile, SceneWriteErrorsAreReported) {
   EXPECT_NE(read(err).find("standard output"), std::string::npos) << read(err);
 }
 
+// An output that fails while running (here: checkpoint.bin's and final.csv's
+// temporaries are directories, made by the shell that psys replaces, so they have
+// its pid) is the run's output error: exit 1, named on stderr and in summary.json,
+// the first one rather than a later one's "internal error".
+TEST_F(Cli, OutputErrorsWhileRunningAreReportedFirst) {
+  const fs::path o = out("o");
+  fs::create_directories(o);
+  const std::string cmd = "mkdir " + (o / "checkpoint.bin.tmp.$$").string() + " " + (o / "final.csv.tmp.$$").string() +
+                          " && exec " + PSYS_BINARY + " run chain --steps 50 --checkpoint-every 10 -q --out " +
+                          o.string() + " 2> " + out("err.txt");
+  const int status = std::system(("sh -c '" + cmd + "'").c_str());
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 1);
+  const std::string err = read(out("err.txt"));
+  EXPECT_NE(err.find("an output could not be written"), std::string::npos) << err;
+  EXPECT_NE(err.find("checkpoint.bin"), std::string::npos) << err;
+  EXPECT_EQ(err.find("internal error"), std::string::npos) << err;
+  const auto summary = nlohmann::json::parse(read(o / "summary.json"));
+  EXPECT_NE(summary["output_error"].get<std::string>().find("checkpoint.bin"), std::string::npos) << summary;
+}
+
 // Class: a resume that is refused has changed nothing (every check runs before
 // any file is touched), including a --steps / --duration that ends before the
 // checkpoint.

@@ -95,8 +95,13 @@ int run(const RunArgs& a) {
   r.checkpoint = stop_checkpoint;
   r.output_error = outputs.output_error();
   r.signal = signals.signal();
-  if (!plan.outputs.dir.empty())
-    write_file_atomically(plan.outputs.dir / "summary.json", summary_json(sim, r).dump(2) + "\n");
+  if (!plan.outputs.dir.empty()) {
+    try {
+      write_file_atomically(plan.outputs.dir / "summary.json", summary_json(sim, r).dump(2) + "\n");
+    } catch (const std::exception& e) {  // reported by close_run (exit 1), after an earlier output error
+      if (r.output_error.empty()) r.output_error = e.what();
+    }
+  }
   write_profile_reports(sim, r, prof, a.trace, a.profile);
   r.signal = signals.signal();
   return close_run(sim, r, RunEnd{plan.steps, plan.outputs.dir, stop_checkpoint, a.quiet});

@@ -156,9 +156,16 @@ void RunOutputs::finish(Simulation& sim, const EnergyTrack& energy) {
       !assemble_video(out_.render, out_.video, out_.fps, video_problem_))
     std::cerr << "psys: warning: --video " << out_.video << " not made: " << video_problem_ << "\n";
   if (!out_.dir.empty()) {
-    energy_csv_.close();
-    trajectory_csv_.close();
-    write_final_csv(out_.dir / "final.csv", sim.scene().particles);
+    // A file that cannot be finished is the run's output error (exit 1, said on
+    // stderr and in summary.json), after an earlier one (a failed checkpoint)
+    // rather than instead of it.
+    try {
+      energy_csv_.close();
+      trajectory_csv_.close();
+      write_final_csv(out_.dir / "final.csv", sim.scene().particles);
+    } catch (const std::exception& ex) {
+      if (output_error_.empty()) output_error_ = ex.what();
+    }
   }
 }
 
