@@ -332,6 +332,7 @@ TEST_F(Cli, SizedPresets) {
            "run jelly --integrator implicit-euler --preconditioner ilu",
            "run jelly --integrator implicit-euler --newton 0", "run jelly --set cg_max_iterations=2.5",
            "run jelly --set cg_tolerance=1", "run jelly --set cg_tolerance=0",
+           "run jelly --set cg_tolerance=1e-16", "run jelly --set cg_tolerance=1e-300",
            "run jelly --integrator implicit-euler --warm-start guess",
            "run jelly --integrator implicit-euler --matrix-precision half"}) {
     SCOPED_TRACE(bad);

@@ -117,8 +117,9 @@ class Reader {
       case R::unit_interval:
         if (!(v >= 0 && v <= 1)) fail(where, "must be in [0, 1], got " + fmt(v));
         break;
-      case R::fraction:
-        if (!(v > 0 && v < 1)) fail(where, "must be in (0, 1), got " + fmt(v));
+      case R::tolerance:
+        if (!(v >= 1e-15 && v < 1))
+          fail(where, "must be in [1e-15, 1) (below, double precision's round-off; at 1, no iteration), got " + fmt(v));
         break;
       case R::positive_integer:
         if (!(v >= 1 && v <= 1e9 && v == std::floor(v)))

@@ -38,32 +38,31 @@ std::string_view to_string(CollisionMode c);
 //   max 0: not editable in the viewer.
 // A per-element default (spring_stiffness...) is copied into each element when the
 // scene is built (scene_fields.hpp says which).
-#define PSYS_PARAMETERS(X)                                                                                         \
-  X(time_step, 0.001, "s", "integration step h", positive, "step", 1e-6, 0.05)                                     \
-  X(gravity, 9.81, "m/s^2", "gravitational acceleration |g|, pointing along -y", any, "gravity", 0.0, 100.0)       \
-  X(particle_mass, 0.1, "kg", "default particle mass", positive, "scene", 0, 0)                                    \
-  X(particle_radius, 0.03, "m", "default particle radius (collisions)", non_negative, "scene", 0, 0)               \
-  X(viscous_damping, 0.1, "kg/s", "d of the viscous damping f = -d v", non_negative, "damping", 0.0, 100.0)        \
-  X(collision_stiffness, 1000.0, "N/m", "k_col of force-based plane collisions", non_negative, "plane", 1.0, 1e7)  \
-  X(spring_stiffness, 1000.0, "N/m", "default spring stiffness k_s", non_negative, "spring", 1.0, 1e7)             \
-  X(spring_damping, 1.0, "kg/s", "default spring damping k_d", non_negative, "spring", 0.0, 1e4)                   \
-  X(area_stiffness, 100000.0, "N/m^3", "default triangle area stiffness k_A", non_negative, "area", 1.0, 1e10)     \
-  X(center_strength, 20.0, "N/m", "C of the center force f = -C x", non_negative, "center", 0.0, 1e4)              \
-  X(restitution, 1.0, "1", "e of impulse-based collisions", unit_interval, "collisions", 0.0, 1.0)                 \
-  X(repulsion_strength, 1.0, "N", "C of the radius-limited repulsion", non_negative, "repulsion", 0.0, 1e4)        \
-  X(repulsion_radius, 0.2, "m", "cut-off radius R of the repulsion", positive, "repulsion", 1e-4, 1.0)             \
-  X(repulsion_skin, 0.3, "1",                                                                                      \
-    "neighbour list skin, a fraction of repulsion_radius: pairs within R (1 + skin) are listed, and the list is "  \
-    "reused until a particle has moved skin R / 2 (0: rebuilt at every evaluation)",                               \
-    unit_interval, "repulsion", 0.0, 1.0)                                                                          \
-  X(drag_stiffness, 1000.0, "N/m", "default drag spring stiffness", non_negative, "drag", 1.0, 1e7)                \
-  X(drag_damping, 1.0, "kg/s", "default drag spring damping", non_negative, "drag", 0.0, 1e4)                      \
-  X(bending_stiffness, 0.0, "N m/rad^2", "default bending spring stiffness k_b", non_negative, "bend", 0.0, 1e3)   \
-  X(bending_damping, 0.0, "N m s/rad^2", "default bending spring damping k_d", non_negative, "bend", 0.0, 10.0)    \
-  X(escape_radius, 100.0, "m", "a particle farther than this from the origin has escaped (blow-up)", positive,     \
-    "scene", 0, 0)                                                                                                 \
-  X(cg_tolerance, 1e-6, "1", "implicit step: CG stops when |r| <= cg_tolerance |b| (below 1, or it never starts)", \
-    fraction, "implicit", 0, 0)                                                                                    \
+#define PSYS_PARAMETERS(X)                                                                                        \
+  X(time_step, 0.001, "s", "integration step h", positive, "step", 1e-6, 0.05)                                    \
+  X(gravity, 9.81, "m/s^2", "gravitational acceleration |g|, pointing along -y", any, "gravity", 0.0, 100.0)      \
+  X(particle_mass, 0.1, "kg", "default particle mass", positive, "scene", 0, 0)                                   \
+  X(particle_radius, 0.03, "m", "default particle radius (collisions)", non_negative, "scene", 0, 0)              \
+  X(viscous_damping, 0.1, "kg/s", "d of the viscous damping f = -d v", non_negative, "damping", 0.0, 100.0)       \
+  X(collision_stiffness, 1000.0, "N/m", "k_col of force-based plane collisions", non_negative, "plane", 1.0, 1e7) \
+  X(spring_stiffness, 1000.0, "N/m", "default spring stiffness k_s", non_negative, "spring", 1.0, 1e7)            \
+  X(spring_damping, 1.0, "kg/s", "default spring damping k_d", non_negative, "spring", 0.0, 1e4)                  \
+  X(area_stiffness, 100000.0, "N/m^3", "default triangle area stiffness k_A", non_negative, "area", 1.0, 1e10)    \
+  X(center_strength, 20.0, "N/m", "C of the center force f = -C x", non_negative, "center", 0.0, 1e4)             \
+  X(restitution, 1.0, "1", "e of impulse-based collisions", unit_interval, "collisions", 0.0, 1.0)                \
+  X(repulsion_strength, 1.0, "N", "C of the radius-limited repulsion", non_negative, "repulsion", 0.0, 1e4)       \
+  X(repulsion_radius, 0.2, "m", "cut-off radius R of the repulsion", positive, "repulsion", 1e-4, 1.0)            \
+  X(repulsion_skin, 0.3, "1",                                                                                     \
+    "neighbour list skin, a fraction of repulsion_radius: pairs within R (1 + skin) are listed, and the list is " \
+    "reused until a particle has moved skin R / 2 (0: rebuilt at every evaluation)",                              \
+    unit_interval, "repulsion", 0.0, 1.0)                                                                         \
+  X(drag_stiffness, 1000.0, "N/m", "default drag spring stiffness", non_negative, "drag", 1.0, 1e7)               \
+  X(drag_damping, 1.0, "kg/s", "default drag spring damping", non_negative, "drag", 0.0, 1e4)                     \
+  X(bending_stiffness, 0.0, "N m/rad^2", "default bending spring stiffness k_b", non_negative, "bend", 0.0, 1e3)  \
+  X(bending_damping, 0.0, "N m s/rad^2", "default bending spring damping k_d", non_negative, "bend", 0.0, 10.0)   \
+  X(escape_radius, 100.0, "m", "a particle farther than this from the origin has escaped (blow-up)", positive,    \
+    "scene", 0, 0)                                                                                                \
+  X(cg_tolerance, 1e-6, "1", "implicit step: CG stops when |r| <= cg_tolerance |b|", tolerance, "implicit", 0, 0) \
   X(cg_max_iterations, 1000, "1", "implicit step: CG iteration cap", positive_integer, "implicit", 0, 0)
 
 // Scene-wide parameters (PSYS_PARAMETERS).

@@ -37,8 +37,9 @@ struct ParameterInfo {
   std::string_view unit;
   std::string_view meaning;
   double Parameters::*member;
-  // fraction: (0, 1), open at both ends.
-  enum class Range { any, positive, non_negative, unit_interval, fraction, positive_integer } range;
+  // tolerance: a relative tolerance, [1e-15, 1): from double precision's round-off
+  // up to, not including, 1 (where an iteration stops before it starts).
+  enum class Range { any, positive, non_negative, unit_interval, tolerance, positive_integer } range;
   std::string_view group;         // the force kind's name, or "step", "scene", "collisions", "implicit"
   double slider_min, slider_max;  // the viewer's slider; slider_max 0: not editable there
 };
