@@ -331,9 +331,8 @@ TEST_F(Cli, SizedPresets) {
            "run octagon --n 100", "run jelly --n 2", "run " + out("j.json") + " --n 100",
            "run jelly --integrator implicit-euler --preconditioner ilu",
            "run jelly --integrator implicit-euler --newton 0", "run jelly --set cg_max_iterations=2.5",
-           "run jelly --set cg_tolerance=1", "run jelly --set cg_tolerance=0",
-           "run jelly --set cg_tolerance=1e-16", "run jelly --set cg_tolerance=1e-300",
-           "run jelly --integrator implicit-euler --warm-start guess",
+           "run jelly --set cg_tolerance=1", "run jelly --set cg_tolerance=0", "run jelly --set cg_tolerance=1e-16",
+           "run jelly --set cg_tolerance=1e-300", "run jelly --integrator implicit-euler --warm-start guess",
            "run jelly --integrator implicit-euler --matrix-precision half"}) {
     SCOPED_TRACE(bad);
     const auto r = psys(bad + " --out " + out("bad"));
