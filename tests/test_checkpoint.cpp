@@ -108,7 +108,7 @@ TEST(Checkpoint, EveryFieldSurvives) {
   s.planes.add(0.3, -1.0, 0.7);
   s.particles.locked[3] = 1;
   s.particles.inv_mass[3] = 0.0;
-  s.particles.id[4] = 1000;
+  std::swap(s.particles.id[4], s.particles.id[5]);  // ids: any order of the indices (a reorder's)
   s.springs.stiffness[2] = 12.5;
   s.triangles.stiffness[1] = 7.0;
   SimulationOptions o = options_for(IntegratorKind::implicit_euler);
@@ -241,11 +241,63 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
        [](Checkpoint& c) { c.scene.drags.path[0][1].t = c.scene.drags.path[0][0].t; }},
       {"particles: empty (a scene needs at least one particle)",
        [](Checkpoint& c) { c.scene.particles = Particles{}; }},
-      {"options: newton iterations below 1", [](Checkpoint& c) { c.options.implicit.newton_iterations = 0; }},
-      {"state: step counters out of order", [](Checkpoint& c) { c.state.clock_base_step = c.state.steps + 1; }},
+      {"options.newton_iterations: must be in [1, 100] (as --newton), got 0",
+       [](Checkpoint& c) { c.options.implicit.newton_iterations = 0; }},
+      // Every option and counter past the checksum, in the command line's ranges.
+      {"options.newton_iterations: must be in [1, 100] (as --newton), got 101",
+       [](Checkpoint& c) { c.options.implicit.newton_iterations = 101; }},
+      {"options.newton_iterations: must be in [1, 100] (as --newton), got 1000000",
+       [](Checkpoint& c) { c.options.implicit.newton_iterations = 1000000; }},
+      {"options.newton_iterations: must be in [1, 100] (as --newton), got 2147483647",
+       [](Checkpoint& c) { c.options.implicit.newton_iterations = 2147483647; }},
+      {"options.newton_tolerance: must be in [0, 1], got -1",
+       [](Checkpoint& c) { c.options.implicit.newton_tolerance = -1.0; }},
+      {"options.newton_tolerance: must be in [0, 1], got nan",
+       [](Checkpoint& c) { c.options.implicit.newton_tolerance = NAN; }},
+      {"options.newton_tolerance: must be in [0, 1], got 5",
+       [](Checkpoint& c) { c.options.implicit.newton_tolerance = 5; }},
+      {"options.reorder_every: must be >= 0 (as --reorder-every), got -2",
+       [](Checkpoint& c) { c.options.reorder_every = -2; }},
+      {"state.time: 1e+308 is not where its clock stands", [](Checkpoint& c) { c.state.time = 1e308; }},
+      {"state.clock_base: must be in [0, 10 s x steps], got 1e+308",
+       [](Checkpoint& c) { c.state.time = c.state.clock_base = 1e308; }},
+      {"state.clock_h: must be 0 or in [1e-9, 10] s, got 20", [](Checkpoint& c) { c.state.clock_h = 20.0; }},
+      {"state.clock_h: must be 0 or in [1e-9, 10] s, got inf", [](Checkpoint& c) { c.state.clock_h = INFINITY; }},
+      {"state.steps: must be in [0, 10^12], got -1", [](Checkpoint& c) { c.state.steps = -1; }},
+      {"state.steps: must be in [0, 10^12], got 2000000000000",
+       [](Checkpoint& c) { c.state.steps = 2'000'000'000'000; }},
+      {"state.reorders: must be in [0, steps = 3], got 4", [](Checkpoint& c) { c.state.reorders = 4; }},
+      {"state.solver.steps: must be in [0, steps + 1 = 4], got -1", [](Checkpoint& c) { c.state.solver.steps = -1; }},
+      {"state.solver.unconverged_steps: must be in [0, solver.steps = 3], got -7",
+       [](Checkpoint& c) { c.state.solver.unconverged_steps = -7; }},
+      {"state.solver.newton_iterations: must be in [0, 100 solver.steps = 300], got -1",
+       [](Checkpoint& c) { c.state.solver.newton_iterations = -1; }},
+      {"state.solver.max_cg_iterations: out of range, got -1",
+       [](Checkpoint& c) { c.state.solver.max_cg_iterations = -1; }},
+      {"state.solver.cg_iterations: -3 does not fit 3 steps", [](Checkpoint& c) { c.state.solver.cg_iterations = -3; }},
+      {"state.solver.worst_residual: must be >= 0, got -1", [](Checkpoint& c) { c.state.solver.worst_residual = -1; }},
+      {"particles[1].id: ids must be 0 to 11, each once; got 0 twice",
+       [](Checkpoint& c) { c.scene.particles.id[1] = 0; }},
+      {"particles[3].id: ids must be 0 to 11, each once; got -5", [](Checkpoint& c) { c.scene.particles.id[3] = -5; }},
+      {"particles[0].mass: mass 1e-320 is too small: 1/mass overflows",
+       [](Checkpoint& c) { c.scene.particles.mass[0] = 1e-320; }},
+      {"particles[0].x: |x| = ", [](Checkpoint& c) { c.scene.params.escape_radius = 1e-9; }},
+      {"integrator_state.scalars[0]: not finite", [](Checkpoint& c) { c.state.integrator.scalars[0] = NAN; }},
+      {"neighbour_list[2]: position not finite",
+       [](Checkpoint& c) {
+         c.state.neighbour_list_x.assign(c.scene.particles.x.size(), Vec2(0, 0));
+         c.state.neighbour_list_x[2].y() = INFINITY;
+       }},
+      {"neighbour_list: neighbour list positions: 5 entries for 12",
+       [](Checkpoint& c) { c.state.neighbour_list_x.assign(5, Vec2(0, 0)); }},
+      {"state.clock_base_step: must be in [0, steps = 3], got 4",
+       [](Checkpoint& c) { c.state.clock_base_step = c.state.steps + 1; }},
       {"integrator_state: array 1 has 5 entries for 12",
        [](Checkpoint& c) { c.state.integrator.per_particle[1].resize(5); }},
   };
+  ASSERT_EQ(good.state.steps, 3);
+  ASSERT_EQ(good.state.solver.steps, 3);
+  ASSERT_FALSE(good.state.integrator.scalars.empty());
   for (const Case& k : cases) {
     Checkpoint c = good;
     k.spoil(c);

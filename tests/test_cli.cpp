@@ -1549,6 +1549,118 @@ TEST_F(CliHostile, ForgedCheckpointPlansAreRefused) {
   EXPECT_EQ(psys("run --resume " + (d / "checkpoint.bin").string() + " -q").code, 0);
 }
 
+// Class: the checkpoint's own values past its checksum (options, clock, counters,
+// ids, the neighbour list's build positions) are checked as strictly as the
+// command line: refused, exit 2, the field named, nothing changed.
+TEST_F(CliHostile, ForgedCheckpointStatesAreRefused) {
+  const fs::path o = out("run");
+  ASSERT_EQ(psys("run octagon --steps 300 --every 50 --checkpoint-every 100 -q --out " + o.string()).code, 0);
+  const psys::Checkpoint original = psys::decode_checkpoint(bytes_of(o / "checkpoint.bin"), "checkpoint.bin");
+  const std::size_t n = original.scene.particles.x.size();
+  ASSERT_GE(n, 4u);
+  using Edit = void (*)(psys::Checkpoint&);
+  const std::vector<std::tuple<std::string, Edit, std::string>> cases = {
+      {"newton_huge",
+       [](psys::Checkpoint& c) {
+         c.options.implicit.newton_iterations = 1000000;
+         c.options.implicit.newton_tolerance = 0;
+       },
+       "options.newton_iterations: must be in [1, 100]"},
+      {"newton_101", [](psys::Checkpoint& c) { c.options.implicit.newton_iterations = 101; }, "got 101"},
+      {"newton_tolerance", [](psys::Checkpoint& c) { c.options.implicit.newton_tolerance = -1e-300; },
+       "options.newton_tolerance"},
+      {"reorder_every", [](psys::Checkpoint& c) { c.options.reorder_every = -1; }, "options.reorder_every"},
+      {"time", [](psys::Checkpoint& c) { c.state.time = 1e308; }, "state.time: 1e+308"},
+      {"clock", [](psys::Checkpoint& c) { c.state.time = c.state.clock_base = 1e308; }, "state.clock_base"},
+      {"reorders", [](psys::Checkpoint& c) { c.state.reorders = -3; }, "state.reorders"},
+      {"unconverged", [](psys::Checkpoint& c) { c.state.solver.unconverged_steps = -7; },
+       "state.solver.unconverged_steps"},
+      {"cg_iterations", [](psys::Checkpoint& c) { c.state.solver.cg_iterations = -1; }, "state.solver.cg_iterations"},
+      {"solver_steps", [](psys::Checkpoint& c) { c.state.solver.steps = -3; }, "state.solver.steps"},
+      {"ids",
+       [](psys::Checkpoint& c) {
+         const psys::Index last = c.scene.particles.size() - 1;
+         c.scene.particles.id[0] = c.scene.particles.id[1] = c.scene.particles.id[2] = last;
+         c.scene.particles.id[3] = -5;
+       },
+       "particles[1].id"},
+      {"list_nan",
+       [](psys::Checkpoint& c) {
+         c.state.neighbour_list_x = c.scene.particles.x;
+         c.state.neighbour_list_x[1].x() = NAN;
+       },
+       "neighbour_list[1]: position not finite"},
+      {"list_count", [](psys::Checkpoint& c) { c.state.neighbour_list_x.assign(2, psys::Vec2(0, 0)); },
+       "2 entries for"},
+      {"escaped", [](psys::Checkpoint& c) { c.scene.params.escape_radius = 1e-6; }, "escape_radius 1e-06"},
+  };
+  for (const auto& [name, edit, expected] : cases) {
+    SCOPED_TRACE(name);
+    const fs::path d = dir_ / name;
+    fs::copy(o, d, fs::copy_options::recursive);
+    psys::Checkpoint c = original;
+    edit(c);
+    std::ofstream(d / "checkpoint.bin", std::ios::binary | std::ios::trunc) << psys::encode_checkpoint(c);
+    const auto before = contents_below(d);
+    const auto r = psys("run --resume " + (d / "checkpoint.bin").string());
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find("checkpoint.bin"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
+    EXPECT_TRUE(contents_below(d) == before) << "a refused resume changed a file";
+  }
+}
+
+// Class: a checkpoint whose neighbour list was built from positions packed too
+// densely is refused up front (exit 2, before any output is reopened), as a scene
+// packed that densely is, not a blow-up at the first step.
+TEST_F(CliHostile, AForgedDenseNeighbourListIsRefusedUpFront) {
+  const fs::path o = out("gas");
+  ASSERT_EQ(psys("run gas --n 5000 --steps 4 --checkpoint-every 2 -q --out " + o.string()).code, 0);
+  psys::Checkpoint c = psys::decode_checkpoint(bytes_of(o / "checkpoint.bin"), "checkpoint.bin");
+  ASSERT_FALSE(c.state.neighbour_list_x.empty());
+  c.state.neighbour_list_x.assign(c.state.neighbour_list_x.size(), psys::Vec2(0, 0));
+  std::ofstream(o / "checkpoint.bin", std::ios::binary | std::ios::trunc) << psys::encode_checkpoint(c);
+  const auto before = contents_below(o);
+  const auto r = psys("run --resume " + (o / "checkpoint.bin").string() + " --steps 8");
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("checkpoint.bin: neighbour_list: repulsion:"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("packed so densely"), std::string::npos) << r.err;
+  EXPECT_TRUE(contents_below(o) == before) << "a refused resume changed a file";
+  EXPECT_FALSE(fs::exists(o / "last_good.bin"));
+}
+
+// Class: command-line values of every command in the same ranges as psys run's,
+// refused with exit 2 and a message naming the option (and the value as written).
+TEST_F(CliHostile, EveryCommandRefusesWhatPsysRunRefuses) {
+  expect_refused({{"stability octagon --dt-range 20:1000 --out " + out("st"), {"--dt-range", "10 s"}},
+                  {"stability octagon --dt-range 1e-3:10.5 --out " + out("st"), {"--dt-range", "10.5"}},
+                  {"stability octagon --plot-dt 11 --out " + out("st"), {"--plot-dt", "(0, 10]"}},
+                  {"stability octagon --ratio 1.0000000001 --out " + out("st"), {"--ratio", "(1 + 1e-9, 2]"}},
+                  {"stability octagon --ratio 1 --out " + out("st"), {"--ratio"}},
+                  {"stability octagon --duration 1e300 --out " + out("st"), {"--duration", "10^8"}},
+                  {"scene --list --n 3", {"--list", "takes no NAME"}},
+                  {"scene --list -o " + out("list.txt") + " octagon", {"--list"}},
+                  {"scene", {"NAME", "preset name is required"}},
+                  {"bogus", {"unknown subcommand 'bogus'"}},
+                  {"run octagon --steps 99999999999999999999 --out " + out("o"),
+                   {"--steps", "\"99999999999999999999\" is out of range"}},
+                  {"run octagon --steps 5 --set time_step=10.000001 --out " + out("o"),
+                   {"time step 10.000001 s is outside [1e-9, 10] s"}},
+                  {"run octagon --steps 5 --set escape_radius=0.1 --out " + out("o"),
+                   {"preset octagon", "].x: |x| = ", "escape_radius 0.1"}},
+                  {"run octagon --steps 5 --set escape_radius=1e-300 --out " + out("o"), {"escape_radius 1e-300"}},
+                  {"run octagon --steps 5 --set particle_mass=1e-320 --out " + out("o"),
+                   {"--set: particle_mass: 1e-320 is too small"}}},
+                 false);
+  const std::string planes = write("planes.json", R"({"version": 1, "particles": [{"x": [0, 0]}],
+     "planes": [{"a": 1e-320, "b": 0, "c": 1}]})");
+  const std::string mass = write("mass.json", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [0.2, 0.5],
+     "mass": 1e-320}]})");
+  expect_refused({{"run " + planes + " --steps 1", {"planes.json: planes[0]: (a, b) = (1e-320, 0) is too small"}},
+                  {"run " + mass + " --steps 1", {"mass.json: particles[1].mass: mass 1e-320 is too small"}}},
+                 true);
+}
+
 // Class: --max-memory bounds the whole run, parsing included. A scene of many
 // small elements parses to about 16 times its text; it is refused before it is
 // parsed when that does not fit, whatever the file's size alone would say.

@@ -207,7 +207,19 @@ INSTANTIATE_TEST_SUITE_P(
         BadCase{"toggle_area_string", doc(R"("toggles": {"area": "on"})"), "toggles.area", "expected true or false"},
         BadCase{"unknown_integrator", doc(R"("integrator": "rk4")"), "integrator",
                 "unknown value \"rk4\" (expected one of: euler, symplectic-euler, midpoint, verlet, implicit-euler)"},
-        BadCase{"integrator_not_a_string", doc(R"("integrator": 3)"), "integrator", "expected a string"}),
+        BadCase{"integrator_not_a_string", doc(R"("integrator": 3)"), "integrator", "expected a string"},
+        // Derived values (1/mass, the plane's offset c / |(a, b)|) refused under the keys the file wrote.
+        BadCase{"denormal_mass", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [0.2, 0.5], "mass": 1e-320}]})",
+                "particles[1].mass", "mass 1e-320 is too small: 1/mass overflows"},
+        BadCase{"denormal_plane_normal", doc(R"("planes": [{"a": 1e-320, "b": 0, "c": 1}])"), "planes[0]",
+                "(a, b) = (1e-320, 0) is too small for c = 1"},
+        BadCase{"denormal_parameter", doc(R"("parameters": {"particle_mass": 1e-320})"), "parameters.particle_mass",
+                "1e-320 is too small: its reciprocal overflows"},
+        BadCase{"denormal_time_step", doc(R"("parameters": {"time_step": 5e-324})"), "parameters.time_step",
+                "too small"},
+        // A particle beyond escape_radius would have escaped at step 1: refused up front.
+        BadCase{"beyond_escape_radius", doc(R"("parameters": {"escape_radius": 0.05})"), "particles[1].x",
+                "|x| = 0.1 is beyond escape_radius 0.05"}),
     [](const auto& tc) { return std::string(tc.param.name); });
 
 // "integrator": the integrator the scene is meant to run with, written only when

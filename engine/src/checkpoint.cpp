@@ -236,6 +236,16 @@ Scene read_scene(Reader& r) {
   // As scene files: the same rules, the same messages.
   r.at("scene");
   validate_scene(s, r.source());
+  // Ids only: a file's are the indices, a checkpoint's any order of them (reorders move them).
+  std::vector<std::uint8_t> seen(s.particles.size());
+  for (std::size_t k = 0; k < s.particles.id.size(); ++k) {
+    const Index id = s.particles.id[k];
+    if (id < 0 || id >= s.particles.size() || seen[std::size_t(id)]++) {
+      r.at("particles[" + std::to_string(k) + "].id");
+      r.fail("ids must be 0 to " + std::to_string(s.particles.size() - 1) + ", each once; got " + std::to_string(id) +
+             (id >= 0 && id < s.particles.size() ? " twice" : ""));
+    }
+  }
   return s;
 }
 
@@ -256,14 +266,22 @@ SimulationOptions read_options(Reader& r) {
   r.section("options");
   o.integrator = enum_value<IntegratorKind>(r, int(std::size(kAllIntegrators)), "integrator");
   o.implicit.preconditioner = enum_value<Preconditioner>(r, kPreconditionerCount, "preconditioner");
+  // The command line's ranges (psys run --newton, --reorder-every): a run bounded as one it could start.
+  r.at("options.newton_iterations");
   o.implicit.newton_iterations = r.pod<std::int32_t>();
-  if (o.implicit.newton_iterations < 1) r.fail("newton iterations below 1");
+  if (o.implicit.newton_iterations < 1 || o.implicit.newton_iterations > 100)
+    r.fail("must be in [1, 100] (as --newton), got " + std::to_string(o.implicit.newton_iterations));
+  r.at("options.newton_tolerance");
   o.implicit.newton_tolerance = r.pod<double>();
-  if (!(finite(o.implicit.newton_tolerance) && o.implicit.newton_tolerance >= 0)) r.fail("bad newton tolerance");
+  if (!(o.implicit.newton_tolerance >= 0 && o.implicit.newton_tolerance <= 1))
+    r.fail("must be in [0, 1], got " + number_text(o.implicit.newton_tolerance));
+  r.at("options");
   o.implicit.warm_start = enum_value<ImplicitSettings::WarmStart>(r, 3, "warm start");
   o.implicit.single_precision_matrix = enum_value<std::uint8_t>(r, 2, "matrix precision") != 0;
+  r.at("options.reorder_every");
   o.reorder_every = r.pod<std::int32_t>();
-  if (o.reorder_every < 0) r.fail("negative reorder interval");
+  if (o.reorder_every < 0) r.fail("must be >= 0 (as --reorder-every), got " + std::to_string(o.reorder_every));
+  r.at("options");
   o.require_convergence = enum_value<std::uint8_t>(r, 2, "convergence flag") != 0;
   return o;
 }
@@ -283,21 +301,58 @@ void write_state(Writer& w, const SimulationState& s) {
   w.array(s.neighbour_list_x);
 }
 
+// The most steps a run takes (psys run --steps), each at most the longest time step (10 s).
+constexpr std::int64_t kMaxSteps = 1'000'000'000'000;
+constexpr double kMaxTimeStep = 10.0;
+
 SimulationState read_state(Reader& r, std::int64_t particles) {
   SimulationState s;
   r.section("state");
   s.time = r.pod<double>(), s.clock_base = r.pod<double>(), s.clock_h = r.pod<double>();
   s.clock_base_step = r.pod<std::int64_t>(), s.steps = r.pod<std::int64_t>(), s.reorders = r.pod<std::int64_t>();
-  if (!finite(s.time) || !finite(s.clock_base) || !(finite(s.clock_h) && s.clock_h >= 0)) r.fail("clock not finite");
-  if (s.steps < 0 || s.clock_base_step < 0 || s.clock_base_step > s.steps || s.reorders < 0)
-    r.fail("step counters out of order");
+  const auto field = [&](const char* name, const std::string& what) {
+    r.at(std::string("state.") + name);
+    r.fail(what);
+  };
+  if (s.steps < 0 || s.steps > kMaxSteps) field("steps", "must be in [0, 10^12], got " + std::to_string(s.steps));
+  if (s.clock_base_step < 0 || s.clock_base_step > s.steps)
+    field("clock_base_step",
+          "must be in [0, steps = " + std::to_string(s.steps) + "], got " + std::to_string(s.clock_base_step));
+  if (s.reorders < 0 || s.reorders > s.steps)
+    field("reorders", "must be in [0, steps = " + std::to_string(s.steps) + "], got " + std::to_string(s.reorders));
+  // The clock as Simulation::step keeps it: h is 0 before the first step, else a time
+  // step psys run accepts; the time is where that clock stands (bit for bit).
+  if (!(s.clock_h == 0 || (s.clock_h >= 1e-9 && s.clock_h <= kMaxTimeStep)))
+    field("clock_h", "must be 0 or in [1e-9, 10] s, got " + number_text(s.clock_h));
+  if (!(s.clock_base >= 0 && s.clock_base <= kMaxTimeStep * double(s.steps)))
+    field("clock_base", "must be in [0, 10 s x steps], got " + number_text(s.clock_base));
+  if (!(s.time == s.clock_base + double(s.steps - s.clock_base_step) * s.clock_h))
+    field("time", number_text(s.time) + " is not where its clock stands (clock_base + (steps - clock_base_step) h)");
   SolverSummary& v = s.solver;
   v.steps = r.pod<std::int64_t>(), v.cg_iterations = r.pod<std::int64_t>();
   const auto max_cg = r.pod<std::int64_t>();
-  if (max_cg < 0 || max_cg > std::numeric_limits<int>::max()) r.fail("bad CG iteration count");
-  v.max_cg_iterations = int(max_cg);
   v.newton_iterations = r.pod<std::int64_t>(), v.unconverged_steps = r.pod<std::int64_t>();
   v.worst_residual = r.pod<double>();
+  // Counts of what the steps did: none negative, none more than the steps allow
+  // (they are published as they are: summary.json's means and totals).
+  // (A step rolled back by a blow-up stays counted: one more than the steps.)
+  if (v.steps < 0 || v.steps > s.steps + 1)
+    field("solver.steps",
+          "must be in [0, steps + 1 = " + std::to_string(s.steps + 1) + "], got " + std::to_string(v.steps));
+  if (v.unconverged_steps < 0 || v.unconverged_steps > v.steps)
+    field("solver.unconverged_steps",
+          "must be in [0, solver.steps = " + std::to_string(v.steps) + "], got " + std::to_string(v.unconverged_steps));
+  if (v.newton_iterations < 0 || v.newton_iterations > 100 * v.steps)
+    field("solver.newton_iterations", "must be in [0, 100 solver.steps = " + std::to_string(100 * v.steps) + "], got " +
+                                          std::to_string(v.newton_iterations));
+  if (max_cg < 0 || max_cg > std::numeric_limits<int>::max() || (v.steps == 0 && max_cg != 0))
+    field("solver.max_cg_iterations", "out of range, got " + std::to_string(max_cg));
+  v.max_cg_iterations = int(max_cg);
+  if (v.cg_iterations < max_cg || v.cg_iterations / std::max<std::int64_t>(v.steps, 1) > max_cg)
+    field("solver.cg_iterations", std::to_string(v.cg_iterations) + " does not fit " + std::to_string(v.steps) +
+                                      " steps of at most " + std::to_string(max_cg));
+  if (v.worst_residual < 0)  // NaN and inf are what a diverged solve leaves
+    field("solver.worst_residual", "must be >= 0, got " + number_text(v.worst_residual));
   r.section("integrator_state");
   const auto arrays = r.pod<std::uint64_t>();
   if (arrays > 16) r.fail(std::to_string(arrays) + " per-particle arrays (at most 16)");
@@ -310,12 +365,17 @@ SimulationState read_state(Reader& r, std::int64_t particles) {
         r, "integrator_state", a, [](const Vec2& x) { return finite(x); }, "not finite");
     s.integrator.per_particle.push_back(std::move(a));
   }
+  r.at("integrator_state.scalars");
   s.integrator.scalars = r.array<double>();
+  check_all(
+      r, "integrator_state.scalars", s.integrator.scalars, [](double x) { return finite(x); }, "not finite");
   r.section("neighbour_list");
   s.neighbour_list_x = r.array<Vec2>();
   if (!s.neighbour_list_x.empty() && std::int64_t(s.neighbour_list_x.size()) != particles)
     r.fail("neighbour list positions: " + std::to_string(s.neighbour_list_x.size()) + " entries for " +
            std::to_string(particles) + " particles");
+  check_all(
+      r, "neighbour_list", s.neighbour_list_x, [](const Vec2& x) { return finite(x); }, "position not finite");
   return s;
 }
 

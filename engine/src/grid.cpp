@@ -10,6 +10,8 @@
 #include <limits>
 #include <stdexcept>
 
+#include "psys/scene_io.hpp"
+
 #include "parallel.hpp"
 
 namespace psys {
@@ -51,7 +53,7 @@ Bounds finite_bounds(const Execution& ex, std::span<const Vec2> x) {
 void UniformGrid::build(const Execution& ex, std::span<const Vec2> x, double radius) {
   if (!(radius > 0.0) || !std::isfinite(radius))
     throw std::invalid_argument("UniformGrid: the search radius must be positive and finite, got " +
-                                std::to_string(radius));
+                                number_text(radius));
   const std::size_t n = x.size();
   radius_ = radius;
 

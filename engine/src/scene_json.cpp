@@ -54,12 +54,7 @@ std::string type_name(const json& j) {
   return "null";
 }
 
-std::string fmt(double v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
-}
+std::string fmt(double v) { return number_text(v); }
 
 // Reads one document, failing with the source and the path of the offending value.
 class Reader {
@@ -110,6 +105,8 @@ class Reader {
       case R::any: break;
       case R::positive:
         if (!(v > 0)) fail(where, "must be > 0, got " + fmt(v));
+        // 1/v is used (1/mass, 1/h...): a denormal would make it infinite.
+        if (!std::isfinite(1 / v)) fail(where, fmt(v) + " is too small: its reciprocal overflows");
         break;
       case R::non_negative:
         if (!(v >= 0)) fail(where, "must be >= 0, got " + fmt(v));

@@ -1,5 +1,6 @@
 // validate_scene: the values a scene may hold, one rule per declared field
 // (scene_fields.hpp), checked the same way for scene files and checkpoints.
+#include <charconv>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -17,27 +18,24 @@ namespace {
 using fields::Check;
 using fields::Kind;
 
-std::string fmt(double v) {
-  std::ostringstream s;
-  s.precision(17);
-  s << v;
-  return s.str();
-}
+std::string fmt(double v) { return number_text(v); }
 
 bool in_range(double v, Check c) {
   if (!std::isfinite(v)) return c == Check::none;
   switch (c) {
-    case Check::positive: return v > 0;
+    case Check::positive: return v > 0 && std::isfinite(1 / v);  // a mass: 1/m is used
     case Check::non_negative: return v >= 0;
     case Check::angle: return v > -std::numbers::pi && v <= std::numbers::pi;
     default: return true;
   }
 }
 
-std::string range_message(double v, Check c) {
+std::string range_message(double v, Check c, std::string_view name) {
   if (!std::isfinite(v)) return "not a finite number";
   switch (c) {
-    case Check::positive: return "must be > 0, got " + fmt(v);
+    case Check::positive:
+      if (v > 0) return std::string(name) + " " + fmt(v) + " is too small: 1/" + std::string(name) + " overflows";
+      return "must be > 0, got " + fmt(v);
     case Check::non_negative: return "must be >= 0, got " + fmt(v);
     case Check::angle: return "must be an angle in (-pi, pi], got " + fmt(v);
     default: return "out of range, got " + fmt(v);
@@ -60,7 +58,7 @@ class ElementCheck {
   void value(const F& f, const T& v) const {
     const auto key = [&f] { return "." + std::string(f.name); };  // built only on failure
     if constexpr (std::is_same_v<T, double>) {
-      if (!in_range(v, f.check)) fail(key(), range_message(v, f.check));
+      if (!in_range(v, f.check)) fail(key(), range_message(v, f.check, f.name));
     } else if constexpr (std::is_same_v<T, Vec2>) {
       for (int c = 0; c < 2; ++c)
         if (!std::isfinite(v[c])) fail(key() + "[" + std::to_string(c) + "]", "not a finite number");
@@ -72,6 +70,10 @@ class ElementCheck {
         if (!std::isfinite(v[c])) fail("." + std::string(f.key(c)), "not a finite number");
       if (v[0] == 0.0 && v[1] == 0.0) fail("", "a = b = 0 is not a plane (its normal (a, b) must be non-zero)");
       if (!std::isfinite(std::hypot(v[0], v[1]))) fail("", "(a, b) is too large to normalise");
+      // The offset c / |(a, b)| is derived: its overflow is the file's a, b and c.
+      if (!std::isfinite(v[2] / std::hypot(v[0], v[1])))
+        fail("", "(a, b) = (" + fmt(v[0]) + ", " + fmt(v[1]) + ") is too small for c = " + fmt(v[2]) +
+                     ": the offset c / |(a, b)| overflows");
     } else if constexpr (std::is_same_v<T, std::vector<Keyframe>>) {
       if (v.empty()) fail(key(), "empty (a drag spring needs at least one keyframe)");
       for (std::size_t q = 0; q < v.size(); ++q) {
@@ -112,7 +114,7 @@ class ElementCheck {
     if (!f.agrees_with.empty() && !(v == f.derive(array, k)))
       fail("." + std::string(f.name), "does not match " + std::string(f.agrees_with));
     if constexpr (std::is_same_v<T, double>) {
-      if (!in_range(v, f.check)) fail("." + std::string(f.name), range_message(v, f.check));
+      if (!in_range(v, f.check)) fail("." + std::string(f.name), range_message(v, f.check, f.name));
     } else if constexpr (std::is_same_v<T, Vec2>) {
       if (!v.allFinite()) fail("." + std::string(f.name), "not a finite number");
     }
@@ -162,6 +164,12 @@ void validate_array(const Scene& s, const Decl& d, const std::string& source) {
 
 }  // namespace
 
+std::string number_text(double v) {
+  char buf[32];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, r.ptr);
+}
+
 std::string no_such_particle(std::int64_t i, std::int64_t particles) {
   return "particle " + std::to_string(i) + " does not exist (the scene has " + std::to_string(particles) +
          " particles)";
@@ -171,6 +179,13 @@ void validate_scene(const Scene& scene, const std::string& source) {
   for (const auto& p : parameter_table())
     check_parameter(p, scene.params.*(p.member), source, "parameters." + std::string(p.name));
   fields::for_each_array([&](const auto& d) { validate_array(scene, d, source); });
+  // A particle that starts beyond escape_radius would be a blow-up at the first step.
+  const double R = scene.params.escape_radius;
+  for (std::size_t k = 0; k < scene.particles.x.size(); ++k)
+    if (scene.particles.x[k].squaredNorm() > R * R)
+      throw SceneError(source, "particles[" + std::to_string(k) + "].x",
+                       "|x| = " + fmt(scene.particles.x[k].norm()) + " is beyond escape_radius " + fmt(R) +
+                           " (a particle that far has escaped: move it, or raise parameters.escape_radius)");
 }
 
 }  // namespace psys

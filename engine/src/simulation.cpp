@@ -9,6 +9,7 @@
 
 #include "parallel.hpp"
 #include "psys/collisions.hpp"
+#include "psys/scene_io.hpp"
 #include "thread_pinning.hpp"
 
 namespace psys {
@@ -129,8 +130,8 @@ bool Simulation::step() {
     // A solve that ended with a non-finite residual (diverged, or met a NaN) is
     // what went wrong first, whatever particle the check found.
     if (!std::isfinite(r->relative_residual)) {
-      const std::string diverged = "CG diverged (relative residual " + std::to_string(r->relative_residual) +
-                                   " after " + std::to_string(r->cg_iterations) + " iterations)";
+      const std::string diverged = "CG diverged (relative residual " + number_text(r->relative_residual) + " after " +
+                                   std::to_string(r->cg_iterations) + " iterations)";
       if (blow_up_)
         blow_up_->reason += "; " + diverged;
       else
@@ -139,10 +140,9 @@ bool Simulation::step() {
     if (!r->converged) {
       ++solver_.unconverged_steps;
       if (options_.require_convergence && !blow_up_)
-        blow_up_ =
-            stop_without_particle("CG did not converge: relative residual " + std::to_string(r->relative_residual) +
-                                  " after " + std::to_string(r->cg_iterations) + " iterations (cg_tolerance " +
-                                  std::to_string(scene_.params.cg_tolerance) + ")");
+        blow_up_ = stop_without_particle("CG did not converge: relative residual " + number_text(r->relative_residual) +
+                                         " after " + std::to_string(r->cg_iterations) + " iterations (cg_tolerance " +
+                                         number_text(scene_.params.cg_tolerance) + ")");
     }
   }
   if (!blow_up_) {
@@ -290,8 +290,8 @@ std::optional<BlowUp> Simulation::check_state() const {
   else if (!p.v[i].allFinite())
     b.reason = "non-finite velocity";
   else
-    b.reason = "escaped: |x| = " + std::to_string(p.x[i].norm()) + " > escape_radius " +
-               std::to_string(scene_.params.escape_radius);
+    b.reason =
+        "escaped: |x| = " + number_text(p.x[i].norm()) + " > escape_radius " + number_text(scene_.params.escape_radius);
   return b;
 }
 

@@ -5,6 +5,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "psys/scene_io.hpp"
+
 namespace psys {
 
 StabilityRun run_for_stability(const Scene& scene, IntegratorKind kind, double h, const StabilityCriterion& c,
@@ -69,8 +71,8 @@ StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, dou
                                     const std::function<void(const StabilityRun&)>& progress,
                                     const StabilityStepObserver& on_step) {
   if (!(lo > 0.0 && hi > lo && std::isfinite(hi)))
-    throw std::invalid_argument("find_stability_limit: needs 0 < lo < hi, got " + std::to_string(lo) + ", " +
-                                std::to_string(hi));
+    throw std::invalid_argument("find_stability_limit: needs 0 < lo < hi, got " + number_text(lo) + ", " +
+                                number_text(hi));
   if (!(ratio > 1.0 + 1e-9)) throw std::invalid_argument("find_stability_limit: ratio must be > 1");
   StabilityLimit L;
   auto run = [&](double h) {

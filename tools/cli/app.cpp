@@ -35,6 +35,19 @@ std::unique_ptr<Program> make_program() {
 
 int run_program(Program& program, int argc, const char* const* argv) {
   CLI::App& app = program.app;
+  // A first word that is no subcommand is named (CLI11 would only say one is required).
+  if (argc > 1 && argv[1][0] != '-') {
+    std::string names;
+    bool known = false;
+    for (const CLI::App* sub : app.get_subcommands({})) {
+      names += (names.empty() ? "" : ", ") + sub->get_name();
+      known = known || sub->check_name(argv[1]);
+    }
+    if (!known) {
+      std::cerr << "psys: error: unknown subcommand '" << argv[1] << "' (expected one of: " << names << ")\n";
+      return kBadInput;
+    }
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

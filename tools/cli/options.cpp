@@ -1,6 +1,7 @@
 #include "cli/options.hpp"
 
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -22,8 +23,16 @@ namespace psys::cli {
 void refuse_empty_values(const CLI::App& sub) {
   for (const CLI::Option* o : sub.get_options()) {
     if (o->get_type_size_max() == 0) continue;  // a flag: takes no value
-    for (const std::string& value : o->results())
+    for (const std::string& value : o->results()) {
       if (value.empty()) bad_option(o->get_name(), "empty value (give a value, or leave the option out)");
+      // CLI11 clamps a whole number past 64 bits to the largest one: refused as the user wrote it.
+      std::int64_t v = 0;
+      const bool digits = value.find_first_not_of("+-0123456789") == std::string::npos;
+      if (digits && o->get_type_name().find("INT") != std::string::npos &&
+          std::from_chars(value.data() + (value[0] == '+'), value.data() + value.size(), v).ec ==
+              std::errc::result_out_of_range)
+        bad_option(o->get_name(), "\"" + value + "\" is out of range (not a 64-bit whole number)");
+    }
   }
 }
 
@@ -260,11 +269,12 @@ void check_scene_parse_size(std::string_view text, const std::string& source, do
                          (max_memory_gib > 0 ? " GiB of --max-memory" : " GiB available"));
 }
 
-void refuse_too_dense(const Scene& scene, const std::string& source) {
+void refuse_too_dense(const Scene& scene, const std::string& source, const std::vector<Vec2>* x,
+                      const std::string& where) {
   try {
-    (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
+    (void)ForceSystem(scene).energy(ForceState{0.0, x ? *x : scene.particles.x, scene.particles.v});
   } catch (const TooManyPairs& e) {
-    throw SceneError(source, "", e.what());
+    throw SceneError(source, where, e.what());
   }
 }
 
@@ -273,7 +283,7 @@ void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t 
   const double h = scene.params.time_step;
   if (h < 1e-9 || h > 10.0)
     throw SceneError(source, "parameters.time_step",
-                     "time step " + measured(h) + " s is outside [1e-9, 10] s (a step that size is a typo)");
+                     "time step " + number_text(h) + " s is outside [1e-9, 10] s (a step that size is a typo)");
   if (steps > std::int64_t(1e12)) throw SceneError(source, "", std::to_string(steps) + " steps: more than 10^12");
   const std::uint64_t need = estimated_run_bytes(scene, integrator) * std::uint64_t(copies);
   const std::uint64_t have = memory_limit_bytes(max_memory_gib);

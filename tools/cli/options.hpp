@@ -110,8 +110,10 @@ SimulationOptions engine_options(const EngineArgs& a);
 void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,
                     const std::string& source, int copies = 1);
 // A scene packed too densely for the repulsion's pair sweep (TooManyPairs) is
-// bad input: SceneError naming `source`.
-void refuse_too_dense(const Scene& scene, const std::string& source);
+// bad input: SceneError naming `source` (and `where`). `x`: the positions the
+// sweep starts from (default: the particles'; a checkpoint's neighbour list's).
+void refuse_too_dense(const Scene& scene, const std::string& source, const std::vector<Vec2>* x = nullptr,
+                      const std::string& where = "");
 // Bytes a simulation of this scene holds while it runs, roughly (at least).
 std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator);
 // MemAvailable of /proc/meminfo, or the physical memory where that is missing.

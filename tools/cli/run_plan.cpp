@@ -345,7 +345,16 @@ void restore_state(Simulation& sim, const RunPlan& plan) {
 }
 
 EnergyBreakdown initial_energy(Simulation& sim, const RunPlan& plan) {
-  if (plan.resume) return plan.resume->e0;
+  if (plan.resume) {
+    // A resume skips the first sweep: the same guard on what the first step will
+    // sweep (the positions, and the list's build positions), before any output opens.
+    if (sim.scene().toggles.repulsion) {
+      refuse_too_dense(sim.scene(), plan.checkpoint_file);
+      if (plan.state && !plan.state->neighbour_list_x.empty())
+        refuse_too_dense(sim.scene(), plan.checkpoint_file, &plan.state->neighbour_list_x, "neighbour_list");
+    }
+    return plan.resume->e0;
+  }
   try {
     return sim.energy();  // also the first pair sweep: a scene packed too densely is refused here
   } catch (const TooManyPairs& e) {

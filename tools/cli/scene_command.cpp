@@ -28,10 +28,14 @@ Command add_scene_command(CLI::App& app) {
   sub->add_flag("--list", args->list, "List the presets");
   sub->add_option("--n", args->n, "Particle count of a sized preset (jelly)");
   return [args] {
-    if (args->list || args->name.empty()) {
+    if (args->list) {
+      // --list takes nothing else: a NAME, -o or --n with it is a mistake, not to be ignored.
+      if (!args->name.empty() || !args->out.empty() || args->n)
+        bad_option("--list", "lists the presets and takes no NAME, -o or --n");
       for (const auto& p : presets()) std::cout << p.name << "\t" << p.description << "\n";
-      return args->list ? kOk : kBadInput;
+      return kOk;
     }
+    if (args->name.empty()) bad_option("NAME", "a preset name is required (see `psys scene --list`)");
     std::optional<Scene> scene;
     try {
       scene = make_preset(args->name, PresetOptions{args->n});

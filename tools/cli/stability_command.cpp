@@ -75,9 +75,15 @@ int stability(const StabilityArgs& a) {
   if (!(std::isfinite(a.duration) && a.duration > 0)) bad_option("--duration", "must be a positive number of seconds");
   if (!(std::isfinite(a.max_growth) && a.max_growth >= 0)) bad_option("--max-growth", "must be >= 0");
   if (!(std::isfinite(a.end_growth) && a.end_growth >= 0)) bad_option("--end-growth", "must be >= 0");
-  if (!(std::isfinite(a.ratio) && a.ratio > 1.0 && a.ratio <= 2.0)) bad_option("--ratio", "must be in (1, 2]");
-  if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0)) bad_option("--plot-dt", "must be > 0");
+  // The bisection's own bound (find_stability_limit): closer to 1 than 1e-9 it would not end.
+  if (!(std::isfinite(a.ratio) && a.ratio > 1.0 + 1e-9 && a.ratio <= 2.0))
+    bad_option("--ratio", "must be in (1 + 1e-9, 2], got " + number_text(a.ratio));
+  // Time steps as psys run takes them (check_run_size): at most 10 s.
+  if (hi > 10.0) bad_option("--dt-range", "B = " + number_text(hi) + " s is above the 10 s a time step may be");
+  if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0 && *a.plot_dt <= 10.0))
+    bad_option("--plot-dt", "must be a time step in (0, 10] s, got " + number_text(*a.plot_dt));
   check_threads_option("--threads", a.threads);
+  if (a.duration / hi > 1e8) bad_option("--duration", "needs more than 10^8 steps per run even at the largest step");
   if (a.duration / lo > 1e8) bad_option("--dt-range", "the smallest step needs more than 10^8 steps per run");
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));

@@ -58,6 +58,9 @@ void check_parameter(const ParameterInfo& info, double value, const std::string&
 void validate_scene(const Scene& scene, const std::string& source);
 // "particle 12 does not exist (the scene has 4 particles)".
 std::string no_such_particle(std::int64_t i, std::int64_t particles);
+// A number as messages print it: the shortest text that reads back as the same
+// double (10.000001, 1e-300, 1e+300), never std::to_string's fixed 6 decimals.
+std::string number_text(double v);
 
 using ParameterOverrides = std::vector<std::pair<std::string, double>>;
 

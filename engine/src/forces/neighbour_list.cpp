@@ -12,6 +12,7 @@
 #include "parallel.hpp"
 #include "psys/forces.hpp"
 #include "psys/profile.hpp"
+#include "psys/scene_io.hpp"
 
 namespace psys::repulsion {
 
@@ -124,7 +125,7 @@ void refuse_too_many_candidates(const UniformGrid& grid, double R) {
   throw TooManyPairs("repulsion: the " + std::to_string(n) + " particles are packed so densely that a pair sweep " +
                      "would examine " + std::to_string(grid.candidate_pairs()) + " candidate pairs (the limit is " +
                      std::to_string(max_candidate_pairs(n)) + "); many particles sit within repulsion_radius " +
-                     std::to_string(R) + " of one another: spread them out or lower repulsion_radius");
+                     number_text(R) + " of one another: spread them out or lower repulsion_radius");
 }
 
 std::vector<Vec2> NeighbourList::build_positions() const {
@@ -245,7 +246,7 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   if (2 * pairs > max_candidate_pairs(Index(n)))
     throw TooManyPairs("repulsion: the neighbour list would hold " + std::to_string(pairs) + " pairs (the limit is " +
                        std::to_string(max_candidate_pairs(Index(n)) / 2) +
-                       "); many particles sit within repulsion_radius " + std::to_string(R) +
+                       "); many particles sit within repulsion_radius " + number_text(R) +
                        " (plus the skin) of one another: spread them out or lower repulsion_radius");
   resize_with_slack(partner_, std::size_t(pairs));
   resize_with_slack(owner_, std::size_t(pairs));
