@@ -216,13 +216,15 @@ Command add_stability_command(CLI::App& app) {
   sub->add_option("SCENE", a->scene, "Preset name or scene file")->required();
   sub->add_option("--n", a->n, "Particle count of a sized preset");
   sub->add_option("--integrators", a->integrators, "Integrators, comma-separated")->capture_default_str();
-  sub->add_option("--dt-range", a->dt_range, "A:B, the steps [s] searched (log-scale bisection)")
+  sub->add_option("--dt-range", a->dt_range,
+                  "A:B, the steps [s] searched (log-scale bisection; B at most 10 s, as psys run)")
       ->capture_default_str();
   sub->add_option("--duration", a->duration, "Simulated time of every run [s]")->capture_default_str();
   sub->add_option("--max-growth", a->max_growth, "Stable: energy never above E0 + G |E0|")->capture_default_str();
   sub->add_option("--end-growth", a->end_growth, "Stable: energy at the end at most E0 + G |E0|")
       ->capture_default_str();
-  sub->add_option("--ratio", a->ratio, "Bisect until first unstable / largest stable <= this")->capture_default_str();
+  sub->add_option("--ratio", a->ratio, "Bisect until first unstable / largest stable <= this, in (1 + 1e-9, 2]")
+      ->capture_default_str();
   sub->add_option("--plot-dt", a->plot_dt,
                   "The shared step of energy.csv (default: the largest stable step of the explicit integrators)");
   sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable)")->allow_extra_args(false);
