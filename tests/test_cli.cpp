@@ -1649,6 +1649,9 @@ TEST_F(CliHostile, EveryCommandRefusesWhatPsysRunRefuses) {
                   {"run octagon --steps 5 --set escape_radius=0.1 --out " + out("o"),
                    {"preset octagon", "].x: |x| = ", "escape_radius 0.1"}},
                   {"run octagon --steps 5 --set escape_radius=1e-300 --out " + out("o"), {"escape_radius 1e-300"}},
+                  {"run gas --n 6000 --steps 1 --set repulsion_radius=1e300 --out " + out("o"),
+                   {"within repulsion_radius 1e+300 of one another"}},
+                  {"scene jelly --n 40 --list", {"--list", "takes no NAME"}},
                   {"run octagon --steps 5 --set particle_mass=1e-320 --out " + out("o"),
                    {"--set: particle_mass: 1e-320 is too small"}}},
                  false);

@@ -36,13 +36,11 @@ Command add_scene_command(CLI::App& app) {
       return kOk;
     }
     if (args->name.empty()) bad_option("NAME", "a preset name is required (see `psys scene --list`)");
-    std::optional<Scene> scene;
-    try {
-      scene = make_preset(args->name, PresetOptions{args->n});
-    } catch (const std::invalid_argument& e) {
-      throw SceneError("--n", "", e.what());
-    }
+    const std::optional<Scene> scene = build_preset(args->name, PresetOptions{args->n});
     if (!scene) throw SceneError(args->name, "", "no such preset (see `psys scene --list`)");
+    // The scene psys run would refuse for its size is refused here too (its text and
+    // the scene it is written from need no less), before the text is built.
+    check_run_size(*scene, resolve_integrator(std::nullopt, *scene).kind, 0, 0.0, "preset " + args->name);
     if (args->out.empty()) {
       std::cout << scene_to_json(*scene);
     } else {

@@ -6,6 +6,7 @@
 #include <charconv>
 #include <cmath>
 #include <filesystem>
+#include <new>
 
 namespace psys::cli {
 
@@ -20,12 +21,7 @@ Scene load_scene_argument(const std::string& arg, const ParameterOverrides& over
     check_scene_parse_size(text, arg, max_memory_gib);
     return scene_from_json(text, arg, overrides);
   }
-  std::optional<Scene> preset;
-  try {
-    preset = make_preset(arg, options);
-  } catch (const std::invalid_argument& e) {
-    throw SceneError("--n", "", e.what());
-  }
+  const std::optional<Scene> preset = build_preset(arg, options);
   if (preset) {
     if (overrides.empty()) return *preset;
     const std::string text = scene_to_json(*preset);
@@ -36,6 +32,18 @@ Scene load_scene_argument(const std::string& arg, const ParameterOverrides& over
   for (const auto& p : presets()) names += (names.empty() ? "" : ", ") + std::string(p.name);
   const bool looks_like_file = arg.find('/') != std::string::npos || arg.find('.') != std::string::npos;
   throw SceneError(arg, "", looks_like_file ? "no such file" : "no such file or preset (presets: " + names + ")");
+}
+
+std::optional<Scene> build_preset(const std::string& name, const PresetOptions& options) {
+  try {
+    return make_preset(name, options);
+  } catch (const std::invalid_argument& e) {
+    throw SceneError("--n", "", e.what());
+  } catch (const std::bad_alloc&) {
+    throw SceneError("preset " + name, "",
+                     "cannot allocate its elements" + (options.n ? " at --n " + std::to_string(*options.n) : "") +
+                         " (not enough memory for this process): ask for fewer");
+  }
 }
 
 std::pair<std::string, double> parse_override(const std::string& text) {

@@ -1,6 +1,7 @@
 // Turns a SCENE argument (a preset name or a scene file) into a Scene.
 #pragma once
 
+#include <optional>
 #include <string>
 
 #include "psys/presets.hpp"
@@ -16,6 +17,10 @@ namespace psys::cli {
 // by read_input_file, limited by `max_memory_gib` (--max-memory; 0: available).
 Scene load_scene_argument(const std::string& arg, const ParameterOverrides& overrides, const PresetOptions& preset = {},
                           double max_memory_gib = 0.0);
+
+// make_preset for the command line: a bad --n, or a size this process cannot
+// allocate (ulimit -v), is a SceneError (exit 2), not an internal error.
+std::optional<Scene> build_preset(const std::string& name, const PresetOptions& options);
 
 // "name=value" -> (name, value); throws SceneError("--set", ...) on malformed input.
 std::pair<std::string, double> parse_override(const std::string& text);
