@@ -217,6 +217,10 @@ INSTANTIATE_TEST_SUITE_P(
                 "1e-320 is too small: its reciprocal overflows"},
         BadCase{"denormal_time_step", doc(R"("parameters": {"time_step": 5e-324})"), "parameters.time_step",
                 "too small"},
+        BadCase{"rest_from_far_positions",
+                R"({"version": 1, "parameters": {"escape_radius": 1.7e308},
+                    "particles": [{"x": [1e308, 0]}, {"x": [-1e308, 0]}], "springs": [{"i": 0, "j": 1}]})",
+                "springs[0].rest", "computed from its particles' positions"},
         // A particle beyond escape_radius would have escaped at step 1: refused up front.
         BadCase{"beyond_escape_radius", doc(R"("parameters": {"escape_radius": 0.05})"), "particles[1].x",
                 "|x| = 0.1 is beyond escape_radius 0.05"}),

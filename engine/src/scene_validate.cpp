@@ -58,7 +58,13 @@ class ElementCheck {
   void value(const F& f, const T& v) const {
     const auto key = [&f] { return "." + std::string(f.name); };  // built only on failure
     if constexpr (std::is_same_v<T, double>) {
-      if (!in_range(v, f.check)) fail(key(), range_message(v, f.check, f.name));
+      if (!in_range(v, f.check)) {
+        // A value a file may leave out is then derived from the positions: say so, as it may not be the file's.
+        const bool derived = f.fallback == fields::Default::computed && !std::isfinite(v);
+        fail(key(),
+             range_message(v, f.check, f.name) +
+                 (derived ? " (left out, it is computed from its particles' positions: they are too far apart)" : ""));
+      }
     } else if constexpr (std::is_same_v<T, Vec2>) {
       for (int c = 0; c < 2; ++c)
         if (!std::isfinite(v[c])) fail(key() + "[" + std::to_string(c) + "]", "not a finite number");
