@@ -30,17 +30,19 @@ Command add_scene_command(CLI::App& app) {
   sub->add_flag("--list", args->list, "List the presets");
   sub->add_option("--n", args->n, "Particle count of a sized preset (jelly)");
   return [args] {
-    if (args->list || args->name.empty()) {
+    if (args->list) {
+      // --list takes nothing else: a NAME, -o or --n with it is a mistake, not to be ignored.
+      if (!args->name.empty() || !args->out.empty() || args->n)
+        bad_option("--list", "lists the presets and takes no NAME, -o or --n");
       for (const auto& p : presets()) std::cout << p.name << "\t" << p.description << "\n";
-      return args->list ? kOk : kBadInput;
+      return kOk;
     }
-    std::optional<Scene> scene;
-    try {
-      scene = make_preset(args->name, PresetOptions{args->n});
-    } catch (const std::invalid_argument& e) {
-      throw SceneError("--n", "", e.what());
-    }
+    if (args->name.empty()) bad_option("NAME", "a preset name is required (see `psys scene --list`)");
+    const std::optional<Scene> scene = build_preset(args->name, PresetOptions{args->n});
     if (!scene) throw SceneError(args->name, "", "no such preset (see `psys scene --list`)");
+    // The scene psys run would refuse for its size is refused here too (its text and
+    // the scene it is written from need no less), before the text is built.
+    check_run_size(*scene, resolve_integrator(std::nullopt, *scene).kind, 0, 0.0, "preset " + args->name);
     if (args->out.empty()) {
       errno = 0;
       std::cout.clear();  // this write's failure, not an earlier one's

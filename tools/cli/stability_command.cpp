@@ -75,9 +75,15 @@ int stability(const StabilityArgs& a) {
   if (!(std::isfinite(a.duration) && a.duration > 0)) bad_option("--duration", "must be a positive number of seconds");
   if (!(std::isfinite(a.max_growth) && a.max_growth >= 0)) bad_option("--max-growth", "must be >= 0");
   if (!(std::isfinite(a.end_growth) && a.end_growth >= 0)) bad_option("--end-growth", "must be >= 0");
-  if (!(std::isfinite(a.ratio) && a.ratio > 1.0 && a.ratio <= 2.0)) bad_option("--ratio", "must be in (1, 2]");
-  if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0)) bad_option("--plot-dt", "must be > 0");
+  // The bisection's own bound (find_stability_limit): closer to 1 than 1e-9 it would not end.
+  if (!(std::isfinite(a.ratio) && a.ratio > 1.0 + 1e-9 && a.ratio <= 2.0))
+    bad_option("--ratio", "must be in (1 + 1e-9, 2], got " + number_text(a.ratio));
+  // Time steps as psys run takes them (check_run_size): at most 10 s.
+  if (hi > 10.0) bad_option("--dt-range", "B = " + number_text(hi) + " s is above the 10 s a time step may be");
+  if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0 && *a.plot_dt <= 10.0))
+    bad_option("--plot-dt", "must be a time step in (0, 10] s, got " + number_text(*a.plot_dt));
   check_threads_option("--threads", a.threads);
+  if (a.duration / hi > 1e8) bad_option("--duration", "needs more than 10^8 steps per run even at the largest step");
   if (a.duration / lo > 1e8) bad_option("--dt-range", "the smallest step needs more than 10^8 steps per run");
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
@@ -214,13 +220,15 @@ Command add_stability_command(CLI::App& app) {
   sub->add_option("SCENE", a->scene, "Preset name or scene file")->required();
   sub->add_option("--n", a->n, "Particle count of a sized preset");
   sub->add_option("--integrators", a->integrators, "Integrators, comma-separated")->capture_default_str();
-  sub->add_option("--dt-range", a->dt_range, "A:B, the steps [s] searched (log-scale bisection)")
+  sub->add_option("--dt-range", a->dt_range,
+                  "A:B, the steps [s] searched (log-scale bisection; B at most 10 s, as psys run)")
       ->capture_default_str();
   sub->add_option("--duration", a->duration, "Simulated time of every run [s]")->capture_default_str();
   sub->add_option("--max-growth", a->max_growth, "Stable: energy never above E0 + G |E0|")->capture_default_str();
   sub->add_option("--end-growth", a->end_growth, "Stable: energy at the end at most E0 + G |E0|")
       ->capture_default_str();
-  sub->add_option("--ratio", a->ratio, "Bisect until first unstable / largest stable <= this")->capture_default_str();
+  sub->add_option("--ratio", a->ratio, "Bisect until first unstable / largest stable <= this, in (1 + 1e-9, 2]")
+      ->capture_default_str();
   sub->add_option("--plot-dt", a->plot_dt,
                   "The shared step of energy.csv (default: the largest stable step of the explicit integrators)");
   sub->add_option("--set", a->sets, "KEY=VALUE: set a scene parameter (repeatable)")->allow_extra_args(false);
