@@ -301,10 +301,6 @@ void write_state(Writer& w, const SimulationState& s) {
   w.array(s.neighbour_list_x);
 }
 
-// The most steps a run takes (psys run --steps), each at most the longest time step (10 s).
-constexpr std::int64_t kMaxSteps = 1'000'000'000'000;
-constexpr double kMaxTimeStep = 10.0;
-
 SimulationState read_state(Reader& r, std::int64_t particles) {
   SimulationState s;
   r.section("state");
@@ -322,7 +318,7 @@ SimulationState read_state(Reader& r, std::int64_t particles) {
     field("reorders", "must be in [0, steps = " + std::to_string(s.steps) + "], got " + std::to_string(s.reorders));
   // The clock as Simulation::step keeps it: h is 0 before the first step, else a time
   // step psys run accepts; the time is where that clock stands (bit for bit).
-  if (!(s.clock_h == 0 || (s.clock_h >= 1e-9 && s.clock_h <= kMaxTimeStep)))
+  if (!(s.clock_h == 0 || (s.clock_h >= kMinTimeStep && s.clock_h <= kMaxTimeStep)))
     field("clock_h", "must be 0 or in [1e-9, 10] s, got " + number_text(s.clock_h));
   if (!(s.clock_base >= 0 && s.clock_base <= kMaxTimeStep * double(s.steps)))
     field("clock_base", "must be in [0, 10 s x steps], got " + number_text(s.clock_base));

@@ -73,7 +73,7 @@ StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, dou
   if (!(lo > 0.0 && hi > lo && std::isfinite(hi)))
     throw std::invalid_argument("find_stability_limit: needs 0 < lo < hi, got " + number_text(lo) + ", " +
                                 number_text(hi));
-  if (!(ratio > 1.0 + 1e-9)) throw std::invalid_argument("find_stability_limit: ratio must be > 1");
+  if (!(ratio > kMinBisectionRatio)) throw std::invalid_argument("find_stability_limit: ratio must be > 1");
   StabilityLimit L;
   auto run = [&](double h) {
     StabilityRun r = run_for_stability(scene, kind, h, c, options, false, on_step);

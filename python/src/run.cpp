@@ -130,11 +130,11 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   // Options first, as psys run checks them.
   if (steps_opt && duration) cli::bad_option("--duration", "excludes --steps");
   cli::check_dt_option(dt);
-  if (steps_opt) cli::check_int_option("--steps", *steps_opt, 0, cli::kMaxSteps);
+  if (steps_opt) cli::check_int_option("--steps", *steps_opt, 0, kMaxSteps);
   if (duration && !(std::isfinite(*duration) && *duration >= 0))
     cli::bad_option("--duration", "must be a non-negative finite number");
   cli::check_threads_option("--threads", threads);
-  cli::check_int_option("--energy-every", energy_every, 0, cli::kMaxSteps, "0: first and last step only");
+  cli::check_int_option("--energy-every", energy_every, 0, kMaxSteps, "0: first and last step only");
   SimulationOptions opts = cli::engine_options(engine);
   const std::optional<IntegratorKind> requested = cli::requested_integrator("--integrator", integrator);
 
@@ -247,8 +247,8 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
     cli::check_threads_option("--threads", t);
     threads.push_back(int(t));
   }
-  cli::check_int_option("--steps", steps, 1, cli::kMaxSteps);
-  cli::check_int_option("--warmup", warmup, 0, cli::kMaxSteps);
+  cli::check_int_option("--steps", steps, 1, kMaxSteps);
+  cli::check_int_option("--warmup", warmup, 0, kMaxSteps);
   const SimulationOptions engine_opts = cli::engine_options(engine);
   if (dt && !(std::isfinite(*dt) && *dt > 0)) cli::bad_option("--dt", "must be a positive finite number");
   const auto preset =

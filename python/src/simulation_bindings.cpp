@@ -181,7 +181,7 @@ void bind_simulation(py::module_& m) {
   c.def(
       "step",
       [](PySimulation& s, std::int64_t k) {
-        cli::check_int_option("k", k, 0, cli::kMaxSteps);
+        cli::check_int_option("k", k, 0, kMaxSteps);
         Exclusive one(s);
         bool ok = true, interrupted = false;
         const auto start = std::chrono::steady_clock::now();
@@ -219,11 +219,7 @@ void bind_simulation(py::module_& m) {
       "dt", [](const PySimulation& s) { return s.sim.scene().params.time_step; },
       [](PySimulation& s, double dt) {
         cli::check_dt_option(dt);
-        // check_run_size's range of h (without copying the scene to call it).
-        if (dt < 1e-9 || dt > 10.0)
-          throw SceneError(
-              s.sim.scene().name, "parameters.time_step",
-              "time step " + cli::measured(dt) + " s is outside [1e-9, 10] s (a step that size is a typo)");
+        cli::check_time_step(dt, s.sim.scene().name);  // check_run_size's range of h
         Exclusive one(s);
         s.sim.mutable_scene().params.time_step = dt;
       },

@@ -278,13 +278,16 @@ void refuse_too_dense(const Scene& scene, const std::string& source, const std::
   }
 }
 
-void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,
-                    const std::string& source, int copies) {
-  const double h = scene.params.time_step;
-  if (h < 1e-9 || h > 10.0)
+void check_time_step(double h, const std::string& source) {
+  if (h < kMinTimeStep || h > kMaxTimeStep)
     throw SceneError(source, "parameters.time_step",
                      "time step " + number_text(h) + " s is outside [1e-9, 10] s (a step that size is a typo)");
-  if (steps > std::int64_t(1e12)) throw SceneError(source, "", std::to_string(steps) + " steps: more than 10^12");
+}
+
+void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,
+                    const std::string& source, int copies) {
+  check_time_step(scene.params.time_step, source);
+  if (steps > kMaxSteps) throw SceneError(source, "", std::to_string(steps) + " steps: more than 10^12");
   const std::uint64_t need = estimated_run_bytes(scene, integrator) * std::uint64_t(copies);
   const std::uint64_t have = memory_limit_bytes(max_memory_gib);
   if (need > have)

@@ -66,9 +66,8 @@ Scene load_scene_args(const SceneArgs& a, double max_memory_gib = 0.0);
 bool parse_on_off(const std::string& option, const std::string& value);
 // Ranges of the numeric options (README, "psys run options"), checked before
 // anything runs; SceneError naming the option outside them.
-inline constexpr int kMaxThreads = 1024;                      // --threads: [0, 1024]
-inline constexpr std::int64_t kMaxSteps = 1'000'000'000'000;  // steps of a run, and every interval: 10^12
-inline constexpr double kMaxMemoryGiB = 1 << 20;              // --max-memory: [0, 2^20] GiB (1 PiB)
+inline constexpr int kMaxThreads = 1024;          // --threads: [0, 1024]
+inline constexpr double kMaxMemoryGiB = 1 << 20;  // --max-memory: [0, 2^20] GiB (1 PiB)
 // --threads: [0, kMaxThreads] (0: all cores).
 void check_threads_option(const std::string& option, std::int64_t threads);
 // An integer option in [min, max]; `meaning` says what its bounds mean ("0: never").
@@ -101,6 +100,9 @@ void add_engine_options(CLI::App& sub, EngineArgs& a);
 // options they make (integrator and threads left at their defaults).
 SimulationOptions engine_options(const EngineArgs& a);
 
+// h in [kMinTimeStep, kMaxTimeStep] (check_run_size's first test): SceneError
+// naming `source` and parameters.time_step otherwise.
+void check_time_step(double h, const std::string& source);
 // Limits, checked before a run starts: a time step below 1 ns or above 10 s,
 // more than 10^12 steps, or a scene whose simulation would need more memory than
 // the machine has available (an estimate from its element counts and the

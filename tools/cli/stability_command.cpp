@@ -76,11 +76,11 @@ int stability(const StabilityArgs& a) {
   if (!(std::isfinite(a.max_growth) && a.max_growth >= 0)) bad_option("--max-growth", "must be >= 0");
   if (!(std::isfinite(a.end_growth) && a.end_growth >= 0)) bad_option("--end-growth", "must be >= 0");
   // The bisection's own bound (find_stability_limit): closer to 1 than 1e-9 it would not end.
-  if (!(std::isfinite(a.ratio) && a.ratio > 1.0 + 1e-9 && a.ratio <= 2.0))
+  if (!(std::isfinite(a.ratio) && a.ratio > kMinBisectionRatio && a.ratio <= 2.0))
     bad_option("--ratio", "must be in (1 + 1e-9, 2], got " + number_text(a.ratio));
   // Time steps as psys run takes them (check_run_size): at most 10 s.
-  if (hi > 10.0) bad_option("--dt-range", "B = " + number_text(hi) + " s is above the 10 s a time step may be");
-  if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0 && *a.plot_dt <= 10.0))
+  if (hi > kMaxTimeStep) bad_option("--dt-range", "B = " + number_text(hi) + " s is above the 10 s a time step may be");
+  if (a.plot_dt && !(std::isfinite(*a.plot_dt) && *a.plot_dt > 0 && *a.plot_dt <= kMaxTimeStep))
     bad_option("--plot-dt", "must be a time step in (0, 10] s, got " + number_text(*a.plot_dt));
   check_threads_option("--threads", a.threads);
   if (a.duration / hi > 1e8) bad_option("--duration", "needs more than 10^8 steps per run even at the largest step");
@@ -96,10 +96,11 @@ int stability(const StabilityArgs& a) {
   }
   const std::filesystem::path dir =
       a.out.empty() ? std::filesystem::path("out") / ("stability-" + scene.name) : std::filesystem::path(a.out);
-  check_output_dir("--out", dir, {"stability.csv", "energy.csv"});
+  const std::vector<std::string_view> files = {"stability.csv", "energy.csv"};
+  check_output_dir("--out", dir, files);
   OutputPaths paths;
   if (names_a_file(a.scene)) paths.scene_inputs.push_back({"SCENE", a.scene});
-  paths.dirs.push_back({"--out", dir, {"stability.csv", "energy.csv"}});
+  paths.dirs.push_back({"--out", dir, files});
   check_output_conflicts(paths);
   if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
 

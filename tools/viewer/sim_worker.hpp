@@ -46,8 +46,6 @@ struct EditableParameter {
   bool logarithmic;
 };
 std::span<const EditableParameter> editable_parameters();
-// The time steps the command line accepts (cli::check_run_size).
-inline constexpr double kMinTimeStep = 1e-9, kMaxTimeStep = 10.0;
 
 struct Command {
   enum class Kind {

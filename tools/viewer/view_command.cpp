@@ -43,7 +43,8 @@ int view(const ViewArgs& a) {
     bad_option("--speed", "must be 0 (as fast as possible) or in [0.001, 1000] simulated seconds per second");
   if (!(a.fps >= 1 && a.fps <= 1000)) bad_option("--max-fps", "must be in [1, 1000]");
   const auto [width, height] = parse_size("--size", a.size, 480, 320);
-  if (!a.out.empty()) check_output_dir("--out", a.out, {"final.csv", "view.json"});
+  const std::vector<std::string_view> out_files = {"final.csv", "view.json"};
+  if (!a.out.empty()) check_output_dir("--out", a.out, out_files);
   if (!a.screenshot.empty()) {
     const std::filesystem::path shot = a.screenshot;
     check_output_file("--screenshot", shot, true);
@@ -53,7 +54,7 @@ int view(const ViewArgs& a) {
   OutputPaths paths;
   if (names_a_file(a.s.scene)) paths.scene_inputs.push_back({"SCENE", a.s.scene});
   if (!a.screenshot.empty()) paths.files.push_back({"--screenshot", a.screenshot});
-  if (!a.out.empty()) paths.dirs.push_back({"--out", a.out, {"final.csv", "view.json"}});
+  if (!a.out.empty()) paths.dirs.push_back({"--out", a.out, out_files});
   check_output_conflicts(paths);
   Scene scene = load_scene_args(a.s, a.engine.max_memory_gib);
   opts.integrator = resolve_integrator(requested, scene).kind;  // the worker keeps following this rule

@@ -20,6 +20,12 @@
 
 namespace psys {
 
+// The bounds every entry point holds a run to (the command line, the viewer,
+// Python, a checkpoint's clock): a time step in [kMinTimeStep, kMaxTimeStep] s (a
+// step outside is a typo), at most kMaxSteps steps (and every interval of steps).
+inline constexpr double kMinTimeStep = 1e-9, kMaxTimeStep = 10.0;
+inline constexpr std::int64_t kMaxSteps = 1'000'000'000'000;
+
 // The integrator of a run told none and given a scene that recommends none.
 inline constexpr IntegratorKind kDefaultIntegrator = IntegratorKind::symplectic_euler;
 

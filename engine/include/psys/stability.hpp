@@ -66,7 +66,9 @@ struct StabilityLimit {
 // fail above it (true of the methods here on these scenes; a scene where it is not
 // monotone gives one of its limits). `progress` (optional) sees every run as it
 // ends, `on_step` (optional) every step of every run.
-// Throws std::invalid_argument unless 0 < lo < hi and ratio > 1.
+// Throws std::invalid_argument unless 0 < lo < hi and ratio > kMinBisectionRatio
+// (closer to 1, the bisection would not end).
+inline constexpr double kMinBisectionRatio = 1.0 + 1e-9;
 StabilityLimit find_stability_limit(const Scene& scene, IntegratorKind kind, double lo, double hi,
                                     const StabilityCriterion& criterion, double ratio = 1.01,
                                     SimulationOptions options = {},
