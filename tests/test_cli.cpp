@@ -945,6 +945,31 @@ TEST_F(Cli, ResumedRunContinuesTheFrames) {
   for (const auto& [path, bytes] : first) EXPECT_TRUE(fs::exists(path) && bytes_of(path) == bytes) << path;
 }
 
+// The per-step times divide by the steps the run timed: a resumed run's own
+// steps (not the checkpoint's before them), and a blown-up run's good steps plus
+// the one that failed (its time is in the wall).
+TEST_F(Cli, PerStepTimesCountTheStepsTheRunTimed) {
+  const fs::path o = out("run");
+  ASSERT_EQ(psys("run gas --n 3000 --steps 50 --checkpoint-every 25 -q --out " + o.string()).code, 0);
+  ASSERT_EQ(psys("run --resume " + (o / "checkpoint.bin").string() + " --profile --out " + out("resumed")).code, 0);
+  const auto s = nlohmann::json::parse(read(fs::path(out("resumed")) / "summary.json"));
+  EXPECT_EQ(s["steps"], 50);
+  EXPECT_EQ(s["profile"]["steps"], 25) << "the resumed run timed steps 26 to 50";
+  EXPECT_NEAR(s["seconds_per_step"].get<double>(), s["wall_seconds"].get<double>() / 25, 1e-15);
+  const auto& rep = s["profile"]["phases"]["force/repulsion"];
+  EXPECT_EQ(rep["calls"], 25);
+  EXPECT_NEAR(rep["per_step_seconds"].get<double>(), rep["seconds"].get<double>() / 25, 1e-15);
+  const std::string table = read(dir_ / "stdout.txt");
+  EXPECT_NE(table.find("25 steps"), std::string::npos) << table;
+
+  const auto b = psys("run octagon --integrator euler --dt 0.02 --steps 100000 --profile --out " + out("blown"));
+  ASSERT_EQ(b.code, 3) << b.err;
+  const auto bs = nlohmann::json::parse(read(fs::path(out("blown")) / "summary.json"));
+  const long good = bs["blow_up"]["last_good_step"];
+  EXPECT_EQ(bs["profile"]["steps"], good + 1);
+  EXPECT_NEAR(bs["seconds_per_step"].get<double>(), bs["wall_seconds"].get<double>() / double(good + 1), 1e-15);
+}
+
 // What a checkpoint can be instead of one: each is refused with its message and
 // exit 2, before anything is written.
 TEST_F(Cli, BadCheckpointsAreRefused) {
@@ -1334,10 +1359,10 @@ TEST_F(CliProgress, NothingWithQuietOrWhenStderrIsNotATerminal) {
   const auto quiet = on_pty("run octagon --steps 300000 -q");
   ASSERT_EQ(quiet.code, 0) << quiet.err;
   EXPECT_EQ(quiet.err, "");
-  for (const std::string args : {"scale gas --n 100 --steps 30 --threads 1 -q --out " + out("s.csv"),
-                                 "stability octagon --integrators verlet --dt-range 1e-3:0.5 --duration 0.2 "
-                                 "--ratio 1.2 -q --out " +
-                                     out("st")}) {
+  for (const std::string& args : {"scale gas --n 100 --steps 30 --threads 1 -q --out " + out("s.csv"),
+                                  "stability octagon --integrators verlet --dt-range 1e-3:0.5 --duration 0.2 "
+                                  "--ratio 1.2 -q --out " +
+                                      out("st")}) {
     const auto q = on_pty(args);
     ASSERT_EQ(q.code, 0) << args << "\n" << q.err;
     EXPECT_EQ(q.err, "") << args;

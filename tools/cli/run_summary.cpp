@@ -49,8 +49,9 @@ nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r) 
   if (!r.frames.is_null()) s["frames"] = r.frames;
   if (!r.checkpoint.empty()) s["checkpoint"] = r.checkpoint;
   s["wall_seconds"] = r.wall_seconds;
-  s["seconds_per_step"] = sim.steps_taken() > 0 ? r.wall_seconds / double(sim.steps_taken() - r.first_step) : 0.0;
-  if (r.profile) s["profile"] = profile_json(*r.profile, ProfiledRun{r.wall_seconds, sim.steps_taken()});
+  const std::int64_t timed = steps_timed(sim, r);
+  s["seconds_per_step"] = timed > 0 ? r.wall_seconds / double(timed) : 0.0;
+  if (r.profile) s["profile"] = profile_json(*r.profile, ProfiledRun{r.wall_seconds, timed});
   s["initial_energy"] = energy_json(r.initial_energy);
   s["final_energy"] = energy_json(r.final_energy);
   if (sim.integrator() == IntegratorKind::implicit_euler) {
@@ -85,7 +86,7 @@ void write_profile_reports(const Simulation& sim, const RunSummary& r, const Pro
     std::cerr << "psys: warning: the trace kept only the first " << profiler->trace().size()
               << " intervals (trace_truncated in its otherData)\n";
   if (table) {
-    print_profile_table(std::cout, *profiler, ProfiledRun{r.wall_seconds, sim.steps_taken()});
+    print_profile_table(std::cout, *profiler, ProfiledRun{r.wall_seconds, steps_timed(sim, r)});
     if (sim.neighbour_lists().builds > 0) std::cout << describe(sim.neighbour_lists()) << "\n";
   }
 }

@@ -31,6 +31,14 @@ struct RunSummary {
   int signal = 0;  // the signal that stopped the run (0: none)
 };
 
+// The steps the loop's wall time covers: those from the run's first step (a
+// resume's checkpoint) on, and the one that blew up (its time is in the wall and
+// the phases too, not in steps_taken()). What seconds_per_step and the profile's
+// per-step times divide by.
+inline std::int64_t steps_timed(const Simulation& sim, const RunSummary& r) {
+  return sim.steps_taken() - r.first_step + (r.blow_up ? 1 : 0);
+}
+
 // summary.json's fields, in its order.
 nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r);
 // summary.json's "neighbour_lists": {"builds", "steps_per_list": {"mean", "min", "max", "lists"}},
