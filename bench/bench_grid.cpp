@@ -25,10 +25,12 @@
 // Positions: make_gas(n), whose repulsion_radius R gives each particle ~15
 // neighbours. Counters: items_per_second in particles, pairs_per_second in
 // unordered pairs closer than R, neighbours = the mean per particle. The list
-// benchmarks add listed_pairs (per particle, R (1 + skin)) and tsc_per_pair /
-// tsc_per_listed_pair: TSC ticks (2.096 GHz here, constant rate; the VM has no
-// cycle counter) times threads, per pair within R / per listed pair, per
-// evaluation; BM_SqrtDivLimit's tsc_per_item is the floor to compare with.
+// benchmarks add listed_pairs (per particle, within R (1 + skin) at the build),
+// lanes (per particle: 16 per listed cluster pair, what the force loop computes)
+// and tsc_per_pair / tsc_per_listed_pair / tsc_per_lane: TSC ticks (2.096 GHz
+// here, constant rate; the VM has no cycle counter) times threads, per pair
+// within R / per listed pair / per lane, per evaluation; BM_SqrtDivLimit's
+// tsc_per_item is the floor to compare a lane with.
 //
 // Every benchmark runs at 1 and 2 threads in a tbb::task_arena of that many
 // threads. The engine's stages run serially below Execution::serial_below = 16384
@@ -251,10 +253,12 @@ void BM_GridPairs(benchmark::State& state) {
 void set_tsc_counters(benchmark::State& state, std::uint64_t ticks, Index n, const ForceSystem& fs) {
   const double per_eval = double(ticks) * double(state.range(1)) / double(state.iterations());
   const double pairs = double(gas_neighbours(n)) / 2.0;
-  const double listed = double(fs.neighbour_list().pairs());
+  const double lanes = double(fs.neighbour_list().lanes()), listed = double(fs.neighbour_list().pairs());
   state.counters["tsc_per_pair"] = per_eval / pairs;
   state.counters["tsc_per_listed_pair"] = per_eval / listed;
+  state.counters["tsc_per_lane"] = per_eval / lanes;
   state.counters["listed_pairs"] = listed / double(n);
+  state.counters["lanes"] = lanes / double(n);
 }
 
 // The repulsion's forces through ForceSystem on gas(n), timed in TSC ticks too;

@@ -14,6 +14,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <limits>
 #include <random>
@@ -333,51 +334,104 @@ TEST(NeighbourListCounters, ProfilePhaseAndSummary) {
   EXPECT_EQ(to_string(Phase::neighbour_check), "neighbour_check");
 }
 
-// The build's AVX-512 sweep writes the same list as the portable one: the same
-// pairs in the same order, position by position, over runs shorter and longer than
-// its eight lanes, at the rows' ends, with coincident and non-finite positions, and
-// on a grid of enlarged cells.
-TEST(NeighbourListSweep, Avx512WritesThePortableList) {
-  const repulsion::SweepKernel fast = repulsion::sweep_kernel_avx512();
-  if (!fast) GTEST_SKIP() << "this CPU has no AVX-512";
-  const repulsion::SweepKernel portable = repulsion::sweep_kernel_portable();
-  auto compare = [&](std::vector<Vec2> x, double radius, const std::string& what) {
-    UniformGrid grid;
-    grid.build(Execution{}, x, radius);
-    const std::size_t n = x.size();
-    std::int64_t slots = 0;
-    for (std::size_t k = 0; k < n; ++k) slots += grid.upper_candidates(Index(k));
-    std::vector<Index> out_a(std::size_t(slots) + 8, -1), out_b(std::size_t(slots) + 8, -1);
-    std::vector<Index> count_a(n, -1), count_b(n, -1);
-    const Index total_a = portable(grid, 0, n, out_a.data(), count_a.data());
-    const Index total_b = fast(grid, 0, n, out_b.data(), count_b.data());
-    ASSERT_EQ(total_a, total_b) << what;
-    EXPECT_GT(total_a, 0) << what;
-    EXPECT_EQ(count_a, count_b) << what;
-    EXPECT_TRUE(std::equal(out_a.begin(), out_a.begin() + total_a, out_b.begin())) << what;
-    // A sub-range starts where asked: positions [n/3, n/2) alone.
-    const Index part = fast(grid, n / 3, n / 2, out_b.data(), count_b.data());
-    Index expected = 0;
-    for (std::size_t k = n / 3; k < n / 2; ++k) expected += count_a[k];
-    EXPECT_EQ(part, expected) << what;
-  };
+// Scenes for the cluster tests: a gas, its cut-off wider and narrower than the
+// cells, coincident and non-finite positions, and cells enlarged by a far particle.
+struct ClusterCase {
+  std::vector<Vec2> x;
+  double R;
+  std::string what;
+};
+std::vector<ClusterCase> cluster_cases() {
+  std::vector<ClusterCase> cases;
   const Scene gas = make_gas(5000);
-  compare(gas.particles.x, gas.params.repulsion_radius, "gas");
-  compare(gas.particles.x, 3.0 * gas.params.repulsion_radius, "gas, long rows");
-  compare(gas.particles.x, 0.3 * gas.params.repulsion_radius, "gas, short rows");
+  cases.push_back({gas.particles.x, gas.params.repulsion_radius, "gas"});
+  cases.push_back({gas.particles.x, 3.0 * gas.params.repulsion_radius, "gas, long rows"});
+  cases.push_back({gas.particles.x, 0.3 * gas.params.repulsion_radius, "gas, short rows"});
   std::vector<Vec2> x = random_gas(3000, 1.0, 0.1, 0.0, 7).particles.x;
   for (std::size_t i = 0; i < 40; ++i) x[i + 100] = x[i];  // coincident pairs
   x[5] = Vec2(std::numeric_limits<double>::quiet_NaN(), 0.0);
   x[6] = Vec2(std::numeric_limits<double>::infinity(), 1.0);
-  compare(x, 0.1, "random, coincident and non-finite");
-  // A particle far away enlarges the cells (UniformGrid::kMaxCellsPerParticle): a
-  // block of two rows of many particles each.
+  x[7] = Vec2(0.5, -std::numeric_limits<double>::infinity());
+  cases.push_back({x, 0.1, "random, coincident and non-finite"});
   std::vector<Vec2> far = random_gas(400, 1.0, 0.1, 0.0, 8).particles.x;
   far.push_back(Vec2(1e4, 1e4));
   UniformGrid probe;
-  probe.build(Execution{}, far, 0.05);
+  probe.build(Execution{}, far, 0.05 * 1.3);
   EXPECT_EQ(probe.reach(), 1) << "the far particle should have enlarged the cells";
-  compare(far, 0.05, "enlarged cells");
+  cases.push_back({far, 0.05, "enlarged cells"});
+  cases.push_back({{Vec2(0, 0), Vec2(0.01, 0), Vec2(0.5, 0.5)}, 0.1, "three particles"});
+  return cases;
+}
+
+// Every pair of finite particles closer than R (1 + skin) at the build is a lane
+// of exactly one listed cluster pair, no slot pair is listed twice, and no pair
+// farther away is listed.
+TEST(NeighbourListClusters, CoverEveryPairWithinReachOnce) {
+  constexpr double kSkin = 0.3;
+  for (const ClusterCase& c : cluster_cases()) {
+    repulsion::NeighbourList list;
+    UniformGrid grid;
+    list.update(Execution::always_parallel(), c.x, c.R, kSkin, grid);
+    const auto order = list.order();
+    std::vector<std::pair<Index, Index>> listed;
+    for (Index b = 0; b < list.bands(); ++b)
+      list.for_each_slot_pair(b, [&](Index k, Index m) {
+        ASSERT_GE(order[k], 0) << c.what;
+        ASSERT_GE(order[m], 0) << c.what;
+        listed.push_back(std::minmax(order[k], order[m]));
+      });
+    std::sort(listed.begin(), listed.end());
+    EXPECT_EQ(std::adjacent_find(listed.begin(), listed.end()), listed.end()) << c.what << ": a pair listed twice";
+    const double reach = c.R * (1.0 + kSkin);
+    std::int64_t within = 0;
+    for (Index i = 0; i < Index(c.x.size()); ++i)
+      for (Index j = i + 1; j < Index(c.x.size()); ++j) {
+        const Vec2 d = c.x[std::size_t(i)] - c.x[std::size_t(j)];
+        if (!(d.squaredNorm() < reach * reach)) continue;  // NaN too
+        ++within;
+        EXPECT_TRUE(std::binary_search(listed.begin(), listed.end(), std::pair{i, j}))
+            << c.what << ": pair " << i << ", " << j << " at " << d.norm() << " not covered";
+        if (testing::Test::HasFailure()) return;
+      }
+    EXPECT_GT(within, 0) << c.what;
+    EXPECT_GE(std::int64_t(listed.size()), within) << c.what;
+    EXPECT_EQ(std::int64_t(listed.size()), list.pairs()) << c.what;
+    EXPECT_EQ(list.lanes(), 16 * list.cluster_pairs()) << c.what;
+    // Nothing farther is listed (the build's margin aside), and no cluster pair
+    // without a listed lane.
+    for (const auto& [i, j] : listed)
+      EXPECT_LT((c.x[std::size_t(i)] - c.x[std::size_t(j)]).norm(), reach * (1.0 + 1e-8)) << c.what;
+    EXPECT_LE(list.cluster_pairs(), list.pairs()) << c.what;
+  }
+}
+
+// The force loop's AVX-512 kernel computes the portable one's bits, over every
+// case above and over a range of clusters alone.
+TEST(NeighbourListClusters, Avx512KernelComputesThePortableBits) {
+  const repulsion::ClusterKernel fast = repulsion::cluster_kernel_avx512();
+  if (!fast) GTEST_SKIP() << "this CPU has no AVX-512";
+  const repulsion::ClusterKernel portable = repulsion::cluster_kernel_portable();
+  for (const ClusterCase& c : cluster_cases()) {
+    repulsion::NeighbourList list;
+    UniformGrid grid;
+    list.update(Execution{}, c.x, c.R, 0.3, grid);
+    const std::size_t slots = list.order().size();
+    auto run = [&](repulsion::ClusterKernel kernel, Index c0, Index c1) {
+      list.update(Execution{}, c.x, c.R, 0.3, grid);  // zeroes the forces (and rebuilds, with a non-finite position)
+      const repulsion::ClusterView v = list.view();
+      kernel(v, c0, c1, 0.7, c.R);
+      std::vector<double> f(v.fx, v.fx + slots);
+      f.insert(f.end(), v.fy, v.fy + slots);
+      return f;
+    };
+    const Index n = list.clusters();
+    const std::vector<double> a = run(portable, 0, n), b = run(fast, 0, n);
+    EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0) << c.what;
+    EXPECT_TRUE(std::any_of(a.begin(), a.end(), [](double v) { return v != 0.0; })) << c.what;
+    EXPECT_TRUE(std::all_of(a.begin(), a.end(), [](double v) { return std::isfinite(v); })) << c.what;
+    const std::vector<double> pa = run(portable, n / 3, n / 2), pb = run(fast, n / 3, n / 2);
+    EXPECT_EQ(std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(double)), 0) << c.what << ", a range";
+  }
 }
 
 }  // namespace

@@ -81,39 +81,6 @@ class UniformGrid {
     sweep(k, true, batch_fn);
   }
   Index bands() const { return (ny_ + reach_ - 1) / reach_; }
-  // How many candidates the half sweep of sorted position k examines: a bound on
-  // its upper neighbours known without a distance test (the neighbour list writes
-  // its pairs in one sweep into slots of this size).
-  Index upper_candidates(Index k) const {
-    Index count = 0;
-    for_each_upper_run(k, [&](Index first, Index last) { count += last - first; });
-    return count;
-  }
-  // The half sweep's neighbours of sorted position k, in the same order, written to
-  // out[0, count), count returned. out must have room for upper_candidates(k):
-  // every candidate is written before its distance is known, and kept only if it
-  // passes (no branch, no intermediate batch).
-  Index upper_neighbours(Index k, Index* __restrict out) const {
-    const double xk = sorted_x_[k].x(), yk = sorted_x_[k].y();
-    const double r2max = radius_ * radius_;
-    const double* sx = sorted_x_.data()->data();  // x, y interleaved
-    Index* o = out;
-    for_each_upper_run(k, [&](Index first, Index last) {
-      for (Index m = first; m < last; ++m) {
-        const double dx = xk - sx[2 * m], dy = yk - sx[2 * m + 1];
-        *o = m;
-        o += dx * dx + dy * dy < r2max;
-      }
-    });
-    return Index(o - out);
-  }
-  // The same runs as [first[r], last[r]) for r < the count returned, at most
-  // reach() + 1: for a caller with its own loop over them.
-  int upper_runs(Index k, Index* first, Index* last) const {
-    int rows = 0;
-    for_each_upper_run(k, [&](Index b, Index e) { first[rows] = b, last[rows] = e, ++rows; });
-    return rows;
-  }
   // Sorted positions [band_begin(b), band_begin(b + 1)) lie in band b.
   Index band_begin(Index b) const { return cell_start_[std::min(b * reach_, ny_) * nx_]; }
 
@@ -144,16 +111,6 @@ class UniformGrid {
   // The block of sorted position k's cell, from its row kept by build() (a
   // division per position would cost more than the rest of a build's bookkeeping).
   Block block_of_sorted(Index k) const { return block_of(cell_[k] - row_[k] * nx_, row_[k]); }
-  // fn(first, last) for each row of the half sweep's block of sorted position k,
-  // bottom to top: the candidates [first, last) of that row (in k's own row, those
-  // after k).
-  template <class RunFn>
-  void for_each_upper_run(Index k, RunFn&& fn) const {
-    const Block b = block_of_sorted(k);
-    const Index* start = cell_start_.data();
-    for (Index y = b.row; y <= b.y1; ++y) fn(y == b.row ? k + 1 : start[y * nx_ + b.x0], start[y * nx_ + b.x1 + 1]);
-  }
-
   // Candidates are compacted without branching on the distance test (a third to a
   // half pass it, unpredictably); only the index is stored, in a local buffer the
   // compiler can keep the count of in a register, so each candidate costs a load,

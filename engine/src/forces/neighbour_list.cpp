@@ -1,14 +1,17 @@
 #include "forces/neighbour_list.hpp"
 
 #include <algorithm>
+#include <bitset>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 #include <string>
 
 #if defined(__x86_64__)
 #include <immintrin.h>
 #endif
 
+#include "forces/repulsion.hpp"
 #include "parallel.hpp"
 #include "psys/forces.hpp"
 #include "psys/profile.hpp"
@@ -18,20 +21,19 @@ namespace psys::repulsion {
 
 namespace {
 
-// The list holds pairs closer than R (1 + skin) (1 + kMargin): the margin covers the
-// rounding of the distances compared here and in the displacement check (a few
-// ulps), so that the argument of the header holds in floating point too.
+constexpr Index kC = kClusterSize;
+constexpr std::size_t kSC = std::size_t(kClusterSize);
+
+// The list covers pairs closer than R (1 + skin) (1 + kMargin): the margin covers
+// the rounding of the distances compared here and in the displacement check (a
+// few ulps), so that the argument of the header holds in floating point too.
 constexpr double kMargin = 1e-9;
 
-// Sorted positions per block of the build's sweep: large enough that a block's
-// bookkeeping is small against its sweep (about 25 candidates each), small enough
-// that 100k particles give two threads many blocks to share.
-constexpr std::size_t kBlock = 512;
-// A position's owner entries are written as one run of this many (a few vector
-// stores, no loop on its count) when its pairs fit.
-constexpr Index kOwnerRun = 16;
+// Rows above a cluster's that the build searches: cells are at least R / 2
+// (grid.hpp), so the grid's reach is 1 or 2 (3 if the ratio rounds up).
+constexpr Index kMaxReach = 7;
 
-// A vector grown with slack, so that a list that grows by a few pairs between
+// A vector grown with slack, so that a list that grows by a few clusters between
 // rebuilds does not allocate each time (psys_alloc_tests).
 template <class T>
 void resize_with_slack(std::vector<T>& v, std::size_t n) {
@@ -39,73 +41,225 @@ void resize_with_slack(std::vector<T>& v, std::size_t n) {
   v.resize(n);
 }
 
-// Each group of eight candidates of the AVX-512 sweep stores eight indices, however
-// many pass: room past a block's last pair.
-constexpr std::int64_t kSweepPad = 8;
+// Particles with a non-finite coordinate sort last in their cell and stay out of
+// the clusters' x extents (their distances compare false).
+inline bool finite(double x, double y) { return std::isfinite(x) && std::isfinite(y); }
 
-// The pairs of sorted positions [k0, k1) into out, each position's count into
-// count[k - k0]; returns the total. The portable loop (UniformGrid::upper_neighbours)
-// and an AVX-512 one that tests eight candidates at once and compresses the
-// indices of those within the radius; both write the same list.
-Index sweep_portable(const UniformGrid& grid, std::size_t k0, std::size_t k1, Index* out, Index* count) {
-  Index total = 0;
-  for (std::size_t k = k0; k < k1; ++k) {
-    const Index c = grid.upper_neighbours(Index(k), out + total);
-    total += c;
-    count[k - k0] = c;
+// Lane l = 4 a + b of a cluster pair (c, d) pairs slot a of c with slot b of d.
+// The lanes with both slots occupied, and on a self pair (d = c) only b > a.
+constexpr unsigned kSelfLanes = 0x08CEu;  // (0,1) (0,2) (0,3) (1,2) (1,3) (2,3)
+inline unsigned row_lanes(unsigned occupied_c) {
+  unsigned rows = 0;
+  for (unsigned a = 0; a < kSC; ++a)
+    if (occupied_c >> a & 1u) rows |= 0xFu << (4 * a);
+  return rows;
+}
+inline unsigned occupied_lanes(unsigned rows_c, unsigned occupied_d, bool self) {
+  return rows_c & (occupied_d * 0x1111u) & (self ? kSelfLanes : 0xFFFFu);
+}
+
+// What the build's lane test reads: positions by slot at the build, occupancy.
+struct BuildView {
+  const double *bx, *by;
+  const std::uint8_t* occupied;
+};
+// Candidate partners [first[r], last[r]) of cluster c, r < rows.
+struct Candidates {
+  Index first[kMaxReach + 1], last[kMaxReach + 1];
+  int rows = 0;
+};
+// The candidates d of cluster c with a lane (occupied, b > a on d = c) closer than
+// sqrt(reach2) at the build, in order: the first `room` of them written to
+// out[], with their lanes; returns how many there are. Two versions that decide
+// alike (the same distances, computed the same way): a portable loop and one in
+// AVX-512 (nullptr where the CPU lacks it).
+using LaneTest = Index (*)(const BuildView& b, Index c, const Candidates& cand, double reach2, Index* out,
+                           std::uint16_t* lanes, Index room);
+
+Index near_lanes_portable(const BuildView& v, Index c, const Candidates& cand, double reach2, Index* out,
+                          std::uint16_t* lanes, Index room) {
+  const std::size_t s = kSC * std::size_t(c);
+  const unsigned rows = row_lanes(v.occupied[c]);
+  Index count = 0;
+  for (int r = 0; r < cand.rows; ++r)
+    for (Index d = cand.first[r]; d < cand.last[r]; ++d) {
+      const std::size_t t = kSC * std::size_t(d);
+      unsigned near = 0;
+      for (unsigned l = 0; l < 16; ++l) {
+        const double dx = v.bx[s + (l >> 2)] - v.bx[t + (l & 3u)], dy = v.by[s + (l >> 2)] - v.by[t + (l & 3u)];
+        near |= unsigned(dx * dx + dy * dy < reach2) << l;
+      }
+      near &= occupied_lanes(rows, v.occupied[d], d == c);
+      if (count < room) out[count] = d, lanes[count] = std::uint16_t(near);
+      count += near != 0;
+    }
+  return count;
+}
+
+// The portable force kernel, and the reference for the AVX-512 one: the same
+// operations in the same order (no fused multiply-adds in this build, square
+// root and division correctly rounded), so both give the same bits. A lane beyond
+// R, at distance 0 or not listed gets exactly 0, its square root and division
+// taken at r = R; its force is the same expression as force_scale's.
+void clusters_portable(const ClusterView v, Index c0, Index c1, double C, double R) {
+  const double R2 = R * R, rmin = kMinFraction * R;
+  for (Index c = c0; c < c1; ++c) {
+    const std::size_t s = kSC * std::size_t(c);
+    const double xi[4] = {v.sx[s], v.sx[s + 1], v.sx[s + 2], v.sx[s + 3]};
+    const double yi[4] = {v.sy[s], v.sy[s + 1], v.sy[s + 2], v.sy[s + 3]};
+    double ax[16] = {}, ay[16] = {};
+    for (Index q = v.start[c]; q < v.start[c + 1]; ++q) {
+      const std::size_t t = kSC * std::size_t(v.partner[q]);
+      const unsigned lanes = v.lanes[q];
+      double gx[16], gy[16];
+      for (unsigned l = 0; l < 16; ++l) {
+        const unsigned a = l >> 2, b = l & 3u;
+        const double dx = xi[a] - v.sx[t + b], dy = yi[a] - v.sy[t + b];
+        const double r2 = dx * dx + dy * dy;
+        const bool in = (lanes >> l & 1u) && r2 < R2 && r2 > 0.0;
+        const double r = std::sqrt(in ? r2 : R2);
+        const double rc = std::max(r, rmin);
+        const double scale = C * (R - rc) / (rc * r);
+        gx[l] = in ? scale * dx : 0.0;
+        gy[l] = in ? scale * dy : 0.0;
+        ax[l] += gx[l];
+        ay[l] += gy[l];
+      }
+      for (unsigned b = 0; b < 4; ++b) {
+        v.fx[t + b] -= (gx[b] + gx[8 + b]) + (gx[4 + b] + gx[12 + b]);
+        v.fy[t + b] -= (gy[b] + gy[8 + b]) + (gy[4 + b] + gy[12 + b]);
+      }
+    }
+    for (unsigned a = 0; a < 4; ++a) {
+      v.fx[s + a] += (ax[4 * a] + ax[4 * a + 1]) + (ax[4 * a + 2] + ax[4 * a + 3]);
+      v.fy[s + a] += (ay[4 * a] + ay[4 * a + 1]) + (ay[4 * a + 2] + ay[4 * a + 3]);
+    }
   }
-  return total;
 }
 
 #if defined(__x86_64__)
-__attribute__((target("avx512f,avx512vl,bmi2"))) Index sweep_avx512(const UniformGrid& grid, std::size_t k0,
-                                                                    std::size_t k1, Index* out, Index* count) {
-  const double* p = grid.sorted_x().data()->data();  // x, y interleaved
-  const __m512d r2max = _mm512_set1_pd(grid.radius() * grid.radius());
-  const __m512i xs = _mm512_setr_epi64(0, 2, 4, 6, 8, 10, 12, 14), ys = _mm512_setr_epi64(1, 3, 5, 7, 9, 11, 13, 15);
-  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-  constexpr int kMaxRows = 8;
-  // Cells of R / 2 or larger give reach 1 or 2 (3 rows at most): a guard.
-  if (grid.reach() + 1 > kMaxRows) return sweep_portable(grid, k0, k1, out, count);
-  Index first[kMaxRows], last[kMaxRows];
-  Index total = 0;
-  for (std::size_t k = k0; k < k1; ++k) {
-    const int rows = grid.upper_runs(Index(k), first, last);
-    const __m512d xk = _mm512_set1_pd(p[2 * k]), yk = _mm512_set1_pd(p[2 * k + 1]);
-    Index* o = out + total;
-    for (int row = 0; row < rows; ++row)
-      for (Index m = first[row], end = last[row]; m < end; m += 8) {
-        // Candidates m .. m + 7, masked at the row's end (masked loads do not fault).
-        const int left = end - m;
-        const __mmask8 valid = left >= 8 ? __mmask8(0xff) : __mmask8((1u << left) - 1u);
-        const __mmask8 lo = __mmask8(_pdep_u32(valid & 0xfu, 0x55u) * 3u);  // two doubles per candidate
-        const __mmask8 hi = __mmask8(_pdep_u32(valid >> 4, 0x55u) * 3u);
-        const __m512d a = _mm512_maskz_loadu_pd(lo, p + 2 * m), b = _mm512_maskz_loadu_pd(hi, p + 2 * m + 8);
-        const __m512d dx = _mm512_sub_pd(xk, _mm512_permutex2var_pd(a, xs, b));
-        const __m512d dy = _mm512_sub_pd(yk, _mm512_permutex2var_pd(a, ys, b));
-        const __m512d d2 = _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy));
-        const __mmask8 in = _mm512_mask_cmp_pd_mask(valid, d2, r2max, _CMP_LT_OQ);
-        const __m256i idx = _mm256_add_epi32(_mm256_set1_epi32(m), lane);
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(o), _mm256_maskz_compress_epi32(in, idx));
-        o += __builtin_popcount(in);
-      }
-    const Index c = Index(o - (out + total));
-    total += c;
-    count[k - k0] = c;
-  }
-  return total;
+// GCC 12's intrinsics start some results from an undefined vector, which
+// -Wmaybe-uninitialized reports as uninitialised.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#define PSYS_AVX512 __attribute__((target("avx512f,avx512vl")))
+#define PSYS_AVX512_INLINE PSYS_AVX512 inline __attribute__((always_inline))
+
+// A cluster pair is two vectors of eight lanes: slots 0 and 1 of the first
+// cluster against the four of the second, then slots 2 and 3.
+struct ClusterLanes {
+  __m512d xl, xh, yl, yh;
+};
+PSYS_AVX512_INLINE ClusterLanes cluster_lanes(const double* x, const double* y) {
+  const __m512i first_two = _mm512_setr_epi64(0, 0, 0, 0, 1, 1, 1, 1);
+  const __m512i last_two = _mm512_setr_epi64(2, 2, 2, 2, 3, 3, 3, 3);
+  const __m512d xi = _mm512_zextpd256_pd512(_mm256_loadu_pd(x)), yi = _mm512_zextpd256_pd512(_mm256_loadu_pd(y));
+  return {_mm512_permutexvar_pd(first_two, xi), _mm512_permutexvar_pd(last_two, xi),
+          _mm512_permutexvar_pd(first_two, yi), _mm512_permutexvar_pd(last_two, yi)};
 }
+
+PSYS_AVX512 Index near_lanes_avx512(const BuildView& v, Index c, const Candidates& cand, double reach2, Index* out,
+                                    std::uint16_t* lanes, Index room) {
+  const std::size_t s = kSC * std::size_t(c);
+  const ClusterLanes i = cluster_lanes(v.bx + s, v.by + s);
+  const __m512d r2 = _mm512_set1_pd(reach2);
+  const unsigned rows = row_lanes(v.occupied[c]);
+  Index count = 0;
+  for (int r = 0; r < cand.rows; ++r)
+    for (Index d = cand.first[r]; d < cand.last[r]; ++d) {
+      const std::size_t t = kSC * std::size_t(d);
+      const __m512d jx = _mm512_broadcast_f64x4(_mm256_loadu_pd(v.bx + t));
+      const __m512d jy = _mm512_broadcast_f64x4(_mm256_loadu_pd(v.by + t));
+      const __m512d dxl = _mm512_sub_pd(i.xl, jx), dyl = _mm512_sub_pd(i.yl, jy);
+      const __m512d dxh = _mm512_sub_pd(i.xh, jx), dyh = _mm512_sub_pd(i.yh, jy);
+      const __mmask8 lo =
+          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxl, dxl), _mm512_mul_pd(dyl, dyl)), r2, _CMP_LT_OQ);
+      const __mmask8 hi =
+          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxh, dxh), _mm512_mul_pd(dyh, dyh)), r2, _CMP_LT_OQ);
+      const unsigned near = (unsigned(lo) | unsigned(hi) << 8) & occupied_lanes(rows, v.occupied[d], d == c);
+      if (count < room) out[count] = d, lanes[count] = std::uint16_t(near);
+      count += near != 0;
+    }
+  return count;
+}
+
+// The force kernel.
+struct Constants {
+  __m512d R2, R, C, rmin;
+};
+// Eight lanes of a cluster pair: the forces (gx, gy) of i's slots against j's,
+// 0 outside `mask` and beyond R.
+PSYS_AVX512_INLINE void eight_lanes(__m512d ix, __m512d iy, __m512d jx, __m512d jy, __mmask8 mask, const Constants& k,
+                                    __m512d& gx, __m512d& gy) {
+  const __m512d dx = _mm512_sub_pd(ix, jx), dy = _mm512_sub_pd(iy, jy);
+  const __m512d r2 = _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy));
+  __mmask8 in = _mm512_mask_cmp_pd_mask(mask, r2, k.R2, _CMP_LT_OQ);
+  in = _mm512_mask_cmp_pd_mask(in, r2, _mm512_setzero_pd(), _CMP_GT_OQ);
+  const __m512d r = _mm512_sqrt_pd(_mm512_mask_blend_pd(in, k.R2, r2));
+  const __m512d rc = _mm512_max_pd(r, k.rmin);
+  const __m512d scale = _mm512_div_pd(_mm512_mul_pd(k.C, _mm512_sub_pd(k.R, rc)), _mm512_mul_pd(rc, r));
+  gx = _mm512_maskz_mul_pd(in, scale, dx);
+  gy = _mm512_maskz_mul_pd(in, scale, dy);
+}
+// Each group of four lanes summed as (0 + 1) + (2 + 3), into lanes 0 and 4.
+PSYS_AVX512_INLINE __m512d sum_fours(__m512d a) {
+  const __m512d t = _mm512_add_pd(a, _mm512_permute_pd(a, 0x55));
+  return _mm512_add_pd(t, _mm512_shuffle_f64x2(t, t, _MM_SHUFFLE(2, 3, 0, 1)));
+}
+PSYS_AVX512 void clusters_avx512(const ClusterView v, Index c0, Index c1, double C, double R) {
+  const Constants k{_mm512_set1_pd(R * R), _mm512_set1_pd(R), _mm512_set1_pd(C), _mm512_set1_pd(kMinFraction * R)};
+  const __m512d zero = _mm512_setzero_pd();
+  const __m512i own_lanes = _mm512_setr_epi64(0, 4, 8, 12, 0, 0, 0, 0);
+  for (Index c = c0; c < c1; ++c) {
+    const std::size_t s = kSC * std::size_t(c);
+    const ClusterLanes i = cluster_lanes(v.sx + s, v.sy + s);
+    __m512d axl = zero, axh = zero, ayl = zero, ayh = zero;
+    for (Index q = v.start[c]; q < v.start[c + 1]; ++q) {
+      const std::size_t t = kSC * std::size_t(v.partner[q]);
+      const unsigned lanes = v.lanes[q];
+      const __m512d jx = _mm512_broadcast_f64x4(_mm256_loadu_pd(v.sx + t));
+      const __m512d jy = _mm512_broadcast_f64x4(_mm256_loadu_pd(v.sy + t));
+      __m512d gxl, gyl, gxh, gyh;
+      eight_lanes(i.xl, i.yl, jx, jy, __mmask8(lanes & 0xFFu), k, gxl, gyl);
+      eight_lanes(i.xh, i.yh, jx, jy, __mmask8(lanes >> 8), k, gxh, gyh);
+      axl = _mm512_add_pd(axl, gxl), axh = _mm512_add_pd(axh, gxh);
+      ayl = _mm512_add_pd(ayl, gyl), ayh = _mm512_add_pd(ayh, gyh);
+      // The partner's share: (slot 0 + slot 2) + (slot 1 + slot 3), per slot of it.
+      const __m512d sxp = _mm512_add_pd(gxl, gxh), syp = _mm512_add_pd(gyl, gyh);
+      const __m256d fjx = _mm256_add_pd(_mm512_castpd512_pd256(sxp), _mm512_extractf64x4_pd(sxp, 1));
+      const __m256d fjy = _mm256_add_pd(_mm512_castpd512_pd256(syp), _mm512_extractf64x4_pd(syp, 1));
+      _mm256_storeu_pd(v.fx + t, _mm256_sub_pd(_mm256_loadu_pd(v.fx + t), fjx));
+      _mm256_storeu_pd(v.fy + t, _mm256_sub_pd(_mm256_loadu_pd(v.fy + t), fjy));
+    }
+    // The cluster's own, each slot's four lanes as (0 + 1) + (2 + 3).
+    const __m256d ownx = _mm512_castpd512_pd256(_mm512_permutex2var_pd(sum_fours(axl), own_lanes, sum_fours(axh)));
+    const __m256d owny = _mm512_castpd512_pd256(_mm512_permutex2var_pd(sum_fours(ayl), own_lanes, sum_fours(ayh)));
+    _mm256_storeu_pd(v.fx + s, _mm256_add_pd(_mm256_loadu_pd(v.fx + s), ownx));
+    _mm256_storeu_pd(v.fy + s, _mm256_add_pd(_mm256_loadu_pd(v.fy + s), owny));
+  }
+}
+#undef PSYS_AVX512_INLINE
+#undef PSYS_AVX512
+#pragma GCC diagnostic pop
 #endif
+
+bool cpu_has_avx512() {
+#if defined(__x86_64__)
+  __builtin_cpu_init();  // may be called before the constructor that does it
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl");
+#else
+  return false;
+#endif
+}
 
 }  // namespace
 
-SweepKernel sweep_kernel_portable() { return sweep_portable; }
+ClusterKernel cluster_kernel_portable() { return clusters_portable; }
 
-SweepKernel sweep_kernel_avx512() {
+ClusterKernel cluster_kernel_avx512() {
 #if defined(__x86_64__)
-  __builtin_cpu_init();  // may be called before the constructor that does it
-  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("bmi2"))
-    return sweep_avx512;
+  if (cpu_has_avx512()) return clusters_avx512;
 #endif
   return nullptr;
 }
@@ -128,12 +282,18 @@ void refuse_too_many_candidates(const UniformGrid& grid, double R) {
                      number_text(R) + " of one another: spread them out or lower repulsion_radius");
 }
 
+std::int64_t NeighbourList::pairs() const {
+  std::int64_t count = 0;
+  for (const std::uint16_t m : lanes_) count += std::bitset<16>(m).count();
+  return count;
+}
+
 std::vector<Vec2> NeighbourList::build_positions() const {
   std::vector<Vec2> x;
   if (!valid_) return x;
-  x.resize(order_.size());
-  for (std::size_t k = 0; k < order_.size(); ++k)
-    x[std::size_t(order_[k])] = Vec2(bx_[k], by_[k]);  // the grid's copies
+  x.resize(std::size_t(particles_));
+  for (std::size_t s = 0; s < order_.size(); ++s)
+    if (order_[s] >= 0) x[std::size_t(order_[s])] = Vec2(bx_[s], by_[s]);  // the grid's copies
   return x;
 }
 
@@ -144,16 +304,16 @@ void NeighbourList::restore(std::span<const Vec2> x_build) {
 
 double NeighbourList::refresh(const Execution& ex, std::span<const Vec2> x) {
   const Index* order = order_.data();
-  double *sx = sx_.data(), *sy = sy_.data();
-  Vec2* fs = fs_.data();
+  double *sx = sx_.data(), *sy = sy_.data(), *fx = fx_.data(), *fy = fy_.data();
   const double *bx = bx_.data(), *by = by_.data();
   constexpr double kInf = std::numeric_limits<double>::infinity();
   // A maximum does not depend on the order of its terms: deterministic.
-  return detail::deterministic_max(ex, order_.size(), [&](std::size_t k) {
-    const Vec2 p = x[std::size_t(order[k])];
-    sx[k] = p.x(), sy[k] = p.y();
-    fs[k].setZero();
-    const double dx = p.x() - bx[k], dy = p.y() - by[k];
+  return detail::deterministic_max(ex, order_.size(), [&](std::size_t s) {
+    fx[s] = fy[s] = 0.0;
+    if (order[s] < 0) return 0.0;  // an empty slot: stays at 0, never listed
+    const Vec2 p = x[std::size_t(order[s])];
+    sx[s] = p.x(), sy[s] = p.y();
+    const double dx = p.x() - bx[s], dy = p.y() - by[s];
     const double d2 = dx * dx + dy * dy;
     return d2 <= kInf ? d2 : kInf;  // NaN: rebuild
   });
@@ -171,7 +331,7 @@ bool NeighbourList::update(const Execution& ex, std::span<const Vec2> x, double 
     }
     pending_.clear();
   }
-  if (valid_ && order_.size() == n && R == R_ && skin == skin_ && reach_ > 0.0) {
+  if (valid_ && std::size_t(particles_) == n && R == R_ && skin == skin_ && reach_ > 0.0) {
     const double limit = 0.5 * reach_ * R;
     if (refresh(ex, x) < limit * limit) return rebuilt;
   }
@@ -201,87 +361,168 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
     reach_ = 0.0;
   }
   refuse_too_many_candidates(grid, R);
-  // The half sweep's candidates, (candidates + n) / 2, index the list's slots.
-  if ((grid.candidate_pairs() + std::int64_t(n)) / 2 > std::int64_t(std::numeric_limits<Index>::max()))
-    throw TooManyPairs("repulsion: the neighbour list's " + std::to_string(grid.candidate_pairs()) +
-                       " candidate pairs are more than it can index (2^31); lower repulsion_radius or use fewer "
-                       "particles");
-  order_.assign(grid.order().begin(), grid.order().end());
 
-  // Each sorted position's partners above it (the grid's half sweep), block by
-  // block of kBlock sorted positions: a block's candidates bound its slots in the
-  // scratch, its sweep writes its pairs there contiguously, and one copy per block
-  // closes the gaps. Blocks are fixed by n, not by the threads, and each writes
-  // only its own entries: the list is the same for any thread count.
-  const std::size_t blocks = (n + kBlock - 1) / kBlock;
-  auto block_end = [&](std::size_t j) { return std::min(n, (j + 1) * kBlock); };
-  block_slot_.resize(blocks + 1);
-  block_pairs_.resize(blocks + 1);
-  block_slot_[0] = block_pairs_[0] = 0;
-  // Per block, as per particle: a position tests about candidates / n of them.
-  const std::size_t cost = std::size_t(grid.candidate_pairs() / std::int64_t(std::max<std::size_t>(n, 1)) / 2);
-  const Execution per_particle = detail::for_cost(ex, cost);
-  const Execution by_block{1, per_particle.serial_below / kBlock};
-  detail::for_ranges(by_block, blocks, [&](std::size_t j0, std::size_t j1) {
-    for (std::size_t j = j0; j < j1; ++j) {
-      std::int64_t slots = 0;
-      for (std::size_t k = j * kBlock, e = block_end(j); k < e; ++k) slots += grid.upper_candidates(Index(k));
-      block_slot_[j + 1] = slots + kSweepPad;
-    }
-  });
-  detail::counts_to_starts(ex, block_slot_);
-  resize_with_slack(scratch_, std::size_t(block_slot_[blocks]));
-  start_.resize(n + 1);
-  start_[0] = 0;
-  static const SweepKernel sweep = sweep_kernel_avx512() ? sweep_kernel_avx512() : sweep_kernel_portable();
-  detail::for_ranges(by_block, blocks, [&](std::size_t j0, std::size_t j1) {
-    for (std::size_t j = j0; j < j1; ++j)
-      block_pairs_[j + 1] =
-          sweep(grid, j * kBlock, block_end(j), scratch_.data() + block_slot_[j], start_.data() + j * kBlock + 1);
-  });
-  detail::counts_to_starts(ex, block_pairs_);
-  const std::int64_t pairs = block_pairs_[blocks];
-  // The same guard on the list itself (its ordered pairs, as the grid counts
-  // candidates).
-  if (2 * pairs > max_candidate_pairs(Index(n)))
-    throw TooManyPairs("repulsion: the neighbour list would hold " + std::to_string(pairs) + " pairs (the limit is " +
-                       std::to_string(max_candidate_pairs(Index(n)) / 2) +
-                       "); many particles sit within repulsion_radius " + number_text(R) +
-                       " (plus the skin) of one another: spread them out or lower repulsion_radius");
-  resize_with_slack(partner_, std::size_t(pairs));
-  resize_with_slack(owner_, std::size_t(pairs));
-  detail::for_ranges(by_block, blocks, [&](std::size_t j0, std::size_t j1) {
-    for (std::size_t j = j0; j < j1; ++j) {
-      const Index first = Index(block_pairs_[j]);
-      std::copy_n(scratch_.data() + block_slot_[j], block_pairs_[j + 1] - first, partner_.data() + first);
-      // start_[k + 1] held k's count; now its end. Owners are written kOwnerRun
-      // at a time, each run's excess overwritten by the next position's, except
-      // near the block's end (the next block's entries are its own).
-      const Index last = Index(block_pairs_[j + 1]);
-      Index* owner = owner_.data();
-      Index end = first;
-      for (std::size_t k = j * kBlock, e = block_end(j); k < e; ++k) {
-        const Index begin = end;
-        end += start_[k + 1];
-        start_[k + 1] = end;
-        if (begin + kOwnerRun <= last && end <= begin + kOwnerRun) {
-          for (Index q = 0; q < kOwnerRun; ++q) owner[begin + q] = Index(k);
-        } else {
-          std::fill(owner + begin, owner + end, Index(k));
+  // Clusters: each row of cells cut into runs of four, the last padded.
+  const Index nx = grid.cells_x(), ny = grid.cells_y();
+  const Index* cell_start = grid.cell_start().data();
+  auto row_first = [&](Index y) { return cell_start[std::size_t(y) * std::size_t(nx)]; };
+  row_cluster_.resize(std::size_t(ny) + 1);
+  row_cluster_[0] = 0;
+  for (Index y = 0; y < ny; ++y) row_cluster_[std::size_t(y) + 1] = (row_first(y + 1) - row_first(y) + kC - 1) / kC;
+  detail::counts_to_starts(ex, row_cluster_);
+  const std::size_t clusters = std::size_t(row_cluster_[std::size_t(ny)]), slots = kSC * clusters;
+  resize_with_slack(order_, slots);
+  for (auto* v : {&sx_, &sy_, &bx_, &by_, &fx_, &fy_}) resize_with_slack(*v, slots);
+  resize_with_slack(occupied_, clusters);
+  resize_with_slack(box_, 2 * clusters);
+  resize_with_slack(start_, clusters + 1);
+
+  // Each row's particles into its slots, sorted by x (cells are already in x
+  // order, so a sort within each cell does it; stable, so the result is unique),
+  // then each cluster's occupied slots and bounding box. Rows write only their own
+  // slots: the same list for any thread count.
+  const auto order = grid.order();
+  const auto sorted = grid.sorted_x();
+  // A row costs about its particles' worth of a light stage per item (a copy, a
+  // short sort) here, and 16 (a cluster tests ~12 candidates of 16 lanes) below.
+  const std::size_t per_row = n / std::size_t(std::max<Index>(ny, 1)) + 1;
+  const Execution by_row = detail::for_cost(ex, 4 * per_row), by_row_search = detail::for_cost(ex, 16 * per_row);
+  detail::for_ranges(by_row, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+    for (std::size_t y = y0; y < y1; ++y) {
+      const Index k0 = row_first(Index(y)), k1 = row_first(Index(y) + 1);
+      const std::size_t s0 = kSC * std::size_t(row_cluster_[y]), s1 = kSC * std::size_t(row_cluster_[y + 1]);
+      for (Index k = k0; k < k1; ++k) {
+        const std::size_t s = s0 + std::size_t(k - k0);
+        order_[s] = order[std::size_t(k)], bx_[s] = sorted[std::size_t(k)].x(), by_[s] = sorted[std::size_t(k)].y();
+      }
+      for (Index cx = 0; cx < nx; ++cx) {
+        const std::size_t c = y * std::size_t(nx) + std::size_t(cx);
+        const std::size_t b = s0 + std::size_t(cell_start[c] - k0), e = s0 + std::size_t(cell_start[c + 1] - k0);
+        for (std::size_t s = b + 1; s < e; ++s) {
+          const Index p = order_[s];
+          const double px = bx_[s], py = by_[s];
+          const bool pf = finite(px, py);
+          std::size_t u = s;
+          // Before: finite and (the other non-finite or farther left).
+          for (; u > b && pf && (!finite(bx_[u - 1], by_[u - 1]) || px < bx_[u - 1]); --u)
+            order_[u] = order_[u - 1], bx_[u] = bx_[u - 1], by_[u] = by_[u - 1];
+          order_[u] = p, bx_[u] = px, by_[u] = py;
         }
+      }
+      for (std::size_t s = s0 + std::size_t(k1 - k0); s < s1; ++s) order_[s] = -1, bx_[s] = by_[s] = 0.0;
+      double last_x = -std::numeric_limits<double>::infinity();
+      for (std::size_t c = s0 / kSC; c < s1 / kSC; ++c) {
+        unsigned occupied = 0;
+        double x0 = std::numeric_limits<double>::infinity(), x1 = -x0;
+        for (std::size_t a = 0; a < kSC; ++a) {
+          const std::size_t s = kSC * c + a;
+          if (order_[s] < 0) continue;
+          occupied |= 1u << a;
+          if (!finite(bx_[s], by_[s])) continue;
+          x0 = std::min(x0, bx_[s]), x1 = std::max(x1, bx_[s]);
+        }
+        if (x0 > x1) x0 = x1 = last_x;  // no finite position: an empty extent that keeps the row's x order
+        last_x = x1;
+        occupied_[c] = std::uint8_t(occupied);
+        box_[2 * c] = x0, box_[2 * c + 1] = x1;
       }
     }
   });
 
-  const Index bands = grid.bands();
-  band_start_.resize(std::size_t(bands) + 1);
-  for (Index b = 0; b <= bands; ++b) band_start_[std::size_t(b)] = grid.band_begin(b);
-
-  sx_.resize(n), sy_.resize(n), bx_.resize(n), by_.resize(n), fs_.resize(n);
-  const auto sorted = grid.sorted_x();
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) bx_[k] = sorted[k].x(), by_[k] = sorted[k].y();
+  // Cluster pairs: d >= c in c's row and the rows above within reach with a lane
+  // closer than the grid's radius at the build. The candidates in a row are a
+  // window of clusters whose x extents come within Rl of c's; the rows' extents
+  // are in x order (x_min and x_max both non-decreasing), so in each row above
+  // the window starts at or after where it started for the cluster before: one
+  // pointer per row, advanced, no search.
+  const double Rl = grid.radius(), Rl2 = Rl * Rl;
+  const Index reach = grid.reach();
+  if (reach > kMaxReach) throw std::logic_error("neighbour list: grid reach " + std::to_string(reach));
+  const double* box = box_.data();
+  static const LaneTest near_lanes = cpu_has_avx512() ?
+#if defined(__x86_64__)
+                                                      near_lanes_avx512
+#else
+                                                      near_lanes_portable
+#endif
+                                                      : near_lanes_portable;
+  const BuildView view{bx_.data(), by_.data(), occupied_.data()};
+  // fn(c, candidates) for every cluster c of row y, in order.
+  auto for_row = [&](std::size_t y, auto&& fn) {
+    const std::size_t last_row = std::min(y + std::size_t(reach), std::size_t(ny) - 1);
+    Index window[kMaxReach + 1];
+    for (std::size_t u = y + 1; u <= last_row; ++u) window[u - y] = row_cluster_[u];
+    Candidates cand;
+    for (Index c = row_cluster_[y], ce = row_cluster_[y + 1]; c < ce; ++c) {
+      const double X0 = box[2 * c], X1 = box[2 * c + 1];
+      cand.rows = 0;
+      Index d = c + 1;
+      while (d < ce && box[2 * d] - X1 < Rl) ++d;
+      cand.first[0] = c, cand.last[0] = d, cand.rows = 1;  // c itself: the pairs within it
+      for (std::size_t u = y + 1; u <= last_row; ++u) {
+        Index& d0 = window[u - y];
+        const Index e = row_cluster_[u + 1];
+        while (d0 < e && X0 - box[2 * d0 + 1] >= Rl) ++d0;
+        Index d1 = d0;
+        while (d1 < e && box[2 * d1] - X1 < Rl) ++d1;
+        cand.first[cand.rows] = d0, cand.last[cand.rows] = d1, ++cand.rows;
+      }
+      fn(c, cand);
+    }
+  };
+  // The candidates counted per row (windows only), then each row's partners
+  // tested and written compactly into the row's part of the scratch, then copied
+  // into place. A cluster's partners depend on the build positions alone, so the
+  // list is the same for any split.
+  row_candidates_.resize(std::size_t(ny) + 1);
+  row_candidates_[0] = 0;
+  detail::for_ranges(by_row_search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+    for (std::size_t y = y0; y < y1; ++y) {
+      std::int64_t count = 0;
+      for_row(y, [&](Index, const Candidates& cand) {
+        for (int r = 0; r < cand.rows; ++r) count += cand.last[r] - cand.first[r];
+      });
+      row_candidates_[y + 1] = count;
+    }
   });
+  detail::counts_to_starts(ex, row_candidates_);
+  resize_with_slack(scratch_partner_, std::size_t(row_candidates_[std::size_t(ny)]));
+  resize_with_slack(scratch_lanes_, std::size_t(row_candidates_[std::size_t(ny)]));
+  start_[0] = 0;
+  detail::for_ranges(by_row_search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+    for (std::size_t y = y0; y < y1; ++y) {
+      const std::int64_t first = row_candidates_[y], end = row_candidates_[y + 1];
+      std::int64_t at = first;
+      for_row(y, [&](Index c, const Candidates& cand) {
+        const Index kept =
+            near_lanes(view, c, cand, Rl2, scratch_partner_.data() + at, scratch_lanes_.data() + at, Index(end - at));
+        start_[std::size_t(c) + 1] = kept;
+        at += kept;
+      });
+    }
+  });
+  std::int64_t total = 0;
+  for (std::size_t c = 0; c < clusters; ++c) total += start_[c + 1];
+  if (total > std::int64_t(std::numeric_limits<Index>::max()))
+    throw TooManyPairs("repulsion: the neighbour list's " + std::to_string(total) +
+                       " cluster pairs are more than it can index (2^31); lower repulsion_radius or use fewer "
+                       "particles");
+  detail::counts_to_starts(ex, start_);
+  resize_with_slack(partner_, std::size_t(start_[clusters]));
+  resize_with_slack(lanes_, std::size_t(start_[clusters]));
+  detail::for_ranges(by_row, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+    for (std::size_t y = y0; y < y1; ++y) {
+      const std::size_t from = std::size_t(row_candidates_[y]), to = std::size_t(start_[std::size_t(row_cluster_[y])]);
+      const std::size_t count = std::size_t(start_[std::size_t(row_cluster_[y + 1])]) - to;
+      std::copy_n(scratch_partner_.data() + from, count, partner_.data() + to);
+      std::copy_n(scratch_lanes_.data() + from, count, lanes_.data() + to);
+    }
+  });
+
+  const Index bands = grid.bands();
+  band_cluster_.resize(std::size_t(bands) + 1);
+  for (Index b = 0; b <= bands; ++b) band_cluster_[std::size_t(b)] = row_cluster_[std::size_t(std::min(b * reach, ny))];
+  particles_ = Index(n);
   R_ = R, skin_ = skin;
   valid_ = true;
   ++builds_;

@@ -136,30 +136,29 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
                       JacobianMode mode, JacobianBlocks& J, detail::PairScratch& w) {
   const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
   const double R2 = R * R;
-  const std::size_t n = std::size_t(list.particles());
+  const std::size_t n = std::size_t(list.particles()), slots = list.order().size();
   const Index* order = list.order().data();
-  const Index* start = list.start().data();
-  const Index* partner = list.partner().data();
   const double *sx = list.sx(), *sy = list.sy();
   // The oracle's test, on the same numbers: d = x_i - x_j or its negation.
   auto within = [&](Index k, Index m) {
     const double dx = sx[k] - sx[m], dy = sy[k] - sy[m];
     return dx * dx + dy * dy < R2;
   };
-  // The listed pairs within R, band by band as the forces (each writes both sides).
-  auto for_bands = [&](auto&& band) { for_bands_even_then_odd(ex, list.pairs(), list.bands(), band); };
-  // Every particle's partner count (by sorted position), then its partners, sorted by index.
-  w.cursor.assign(n, 0);
+  // The covered pairs within R, band by band as the forces (each writes both sides).
+  auto for_bands = [&](auto&& pair) {
+    for_bands_even_then_odd(ex, list.lanes(), list.bands(), [&](Index b) { list.for_each_slot_pair(b, pair); });
+  };
+  // Every particle's partner count (by slot), then its partners, sorted by index.
+  w.cursor.assign(slots, 0);
   Index* cursor = w.cursor.data();
-  for_bands([&](Index b) {
-    for (Index k = list.band_begin(b), e = list.band_begin(b + 1); k < e; ++k)
-      for (Index q = start[k]; q < start[k + 1]; ++q)
-        if (within(k, partner[q])) ++cursor[k], ++cursor[partner[q]];
+  for_bands([&](Index k, Index m) {
+    if (within(k, m)) ++cursor[k], ++cursor[m];
   });
   J.pair_start.resize(n + 1);
   J.pair_start[0] = 0;
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) J.pair_start[std::size_t(order[k]) + 1] = cursor[k];
+  detail::for_ranges(ex, slots, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k)
+      if (order[k] >= 0) J.pair_start[std::size_t(order[k]) + 1] = cursor[k];
   });
   // The list's offsets are Index (32 bits): refuse a list that would not fit
   // (the candidate guard allows more at n above ~16M).
@@ -173,17 +172,14 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
                        " pairs, more than it can index (2^30); lower repulsion_radius or use fewer particles");
   detail::counts_to_starts(ex, J.pair_start);
   w.partner.resize(std::size_t(J.pair_start[n]));
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) cursor[k] = J.pair_start[std::size_t(order[k])];
+  detail::for_ranges(ex, slots, [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k)
+      if (order[k] >= 0) cursor[k] = J.pair_start[std::size_t(order[k])];
   });
-  for_bands([&](Index b) {
-    for (Index k = list.band_begin(b), e = list.band_begin(b + 1); k < e; ++k)
-      for (Index q = start[k]; q < start[k + 1]; ++q) {
-        const Index m = partner[q];
-        if (!within(k, m)) continue;
-        w.partner[std::size_t(cursor[k]++)] = order[m];
-        w.partner[std::size_t(cursor[m]++)] = order[k];
-      }
+  for_bands([&](Index k, Index m) {
+    if (!within(k, m)) return;
+    w.partner[std::size_t(cursor[k]++)] = order[m];
+    w.partner[std::size_t(cursor[m]++)] = order[k];
   });
   w.lower.resize(n);
   w.upper_start.assign(n + 1, 0);
@@ -226,97 +222,16 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
   });
 }
 
-namespace {
-
-// The pair loop at the compute limit: (g[2q], g[2q + 1]) = the force of list pairs
-// (owner[q], partner[q]), q < count, from the sorted positions sx, sy. No branch:
-// a pair beyond R (the skin's) or at distance 0 gets exactly 0, its square root
-// and division taken at r = R so that nothing is infinite. Compiled for AVX-512 and
-// AVX2 besides the portable build, chosen at run time: with the fused
-// multiply-adds off (-ffp-contract=off) and square root and division correctly
-// rounded, every clone computes the same bits as the scalar loop, and as
-// force_scale (kept in step with it: the same operations in the same order).
-// Not under ThreadSanitizer: the clones' ifunc resolvers run during relocation,
-// before TSan's runtime is up, and crash the program at load.
-#if defined(__SANITIZE_THREAD__)
-#define PSYS_PAIR_LOOP_CLONES
-#elif defined(__has_feature)
-#if __has_feature(thread_sanitizer)
-#define PSYS_PAIR_LOOP_CLONES
-#endif
-#endif
-#ifndef PSYS_PAIR_LOOP_CLONES
-#define PSYS_PAIR_LOOP_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
-#endif
-PSYS_PAIR_LOOP_CLONES void list_forces(const Index* __restrict owner, const Index* __restrict partner,
-                                       const double* __restrict sx, const double* __restrict sy, double* __restrict g,
-                                       int count, double C, double R) {
-  const double R2 = R * R, rmin = kMinFraction * R;
-  for (int q = 0; q < count; ++q) {
-    const Index k = owner[q], m = partner[q];
-    const double dx = sx[k] - sx[m], dy = sy[k] - sy[m];
-    const double r2 = dx * dx + dy * dy;
-    const bool in = r2 < R2 && r2 > 0.0;
-    const double r = std::sqrt(in ? r2 : R2);
-    const double rc = std::max(r, rmin);
-    const double scale = in ? C * (R - rc) / (rc * r) : 0.0;
-    g[2 * q] = scale * dx;  // interleaved: the scatter adds each as one 16-byte vector
-    g[2 * q + 1] = scale * dy;
-  }
-}
-
-}  // namespace
-
 void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& list, Vec2* f) {
   const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
-  const std::size_t n = std::size_t(list.particles());
-  const Index* start = list.start().data();
-  const Index* owner = list.owner().data();
-  const Index* partner = list.partner().data();
-  const double *sx = list.sx(), *sy = list.sy();
-  Vec2* fs = list.sorted_forces();
-  // A band's pairs in chunks: the forces of a chunk's pairs (vectorised), then
-  // each added to both sides in list order. The chunks are fixed by the list, so
-  // the sum order is too.
-  constexpr Index kChunk = 512;
-  // By value: a store to fs[] could alias a captured reference, so each would be
-  // reloaded per pair.
-  auto band = [&list, start, owner, partner, sx, sy, fs, C, R](Index b) {
-    alignas(64) double g[2 * kChunk];
-    const Index k1 = list.band_begin(b + 1), pend = start[k1];
-    Index k = list.band_begin(b);
-    for (Index p = start[k]; p < pend;) {
-      const Index p1 = std::min(pend, p + kChunk);
-      list_forces(owner + p, partner + p, sx, sy, g, int(p1 - p), C, R);
-      const Vec2* gv = reinterpret_cast<const Vec2*>(g);  // gv[q - p]: pair q's force
-      // Particles k with pairs in [p, p1); the last may go on in the next chunk.
-      for (; k < k1; ++k) {
-        const Index qb = std::max(start[k], p), qe = std::min(start[k + 1], p1);
-        Vec2 a0 = Vec2::Zero(), a1 = Vec2::Zero();  // two partial sums: the adds need not wait on each other
-        const Vec2* gq = gv + (qb - p);
-        const Index* mq = partner + qb;
-        const Index count = qe - qb;
-        Index q = 0;
-        for (; q + 1 < count; q += 2) {
-          a0 += gq[q];
-          a1 += gq[q + 1];
-          fs[mq[q]] -= gq[q];
-          fs[mq[q + 1]] -= gq[q + 1];
-        }
-        if (q < count) {
-          a0 += gq[q];
-          fs[mq[q]] -= gq[q];
-        }
-        fs[k] += a0 + a1;
-        if (start[k + 1] > p1) break;
-      }
-      p = p1;
-    }
-  };
-  for_bands_even_then_odd(ex, list.pairs(), list.bands(), band);  // neighbour_list.hpp
+  static const ClusterKernel kernel = cluster_kernel_avx512() ? cluster_kernel_avx512() : cluster_kernel_portable();
+  const ClusterView v = list.view();
+  auto band = [&](Index b) { kernel(v, list.band_begin(b), list.band_begin(b + 1), C, R); };
+  for_bands_even_then_odd(ex, list.lanes(), list.bands(), band);  // neighbour_list.hpp
   const Index* order = list.order().data();
-  detail::for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
-    for (std::size_t k = b; k < e; ++k) f[order[k]] += fs[k];
+  detail::for_ranges(ex, list.order().size(), [&](std::size_t b, std::size_t e) {
+    for (std::size_t s = b; s < e; ++s)
+      if (order[s] >= 0) f[order[s]] += Vec2(v.fx[s], v.fy[s]);
   });
 }
 
