@@ -405,33 +405,39 @@ TEST(NeighbourListClusters, CoverEveryPairWithinReachOnce) {
   }
 }
 
-// The force loop's AVX-512 kernel computes the portable one's bits, over every
-// case above and over a range of clusters alone.
-TEST(NeighbourListClusters, Avx512KernelComputesThePortableBits) {
-  const repulsion::ClusterKernel fast = repulsion::cluster_kernel_avx512();
-  if (!fast) GTEST_SKIP() << "this CPU has no AVX-512";
+// The force loop's AVX2 and AVX-512 kernels compute the portable one's bits,
+// over every case above and over a range of clusters alone.
+TEST(NeighbourListClusters, VectorKernelsComputeThePortableBits) {
   const repulsion::ClusterKernel portable = repulsion::cluster_kernel_portable();
-  for (const ClusterCase& c : cluster_cases()) {
-    repulsion::NeighbourList list;
-    UniformGrid grid;
-    list.update(Execution{}, c.x, c.R, 0.3, grid);
-    const std::size_t slots = list.order().size();
-    auto run = [&](repulsion::ClusterKernel kernel, Index c0, Index c1) {
-      list.update(Execution{}, c.x, c.R, 0.3, grid);  // zeroes the forces (and rebuilds, with a non-finite position)
-      const repulsion::ClusterView v = list.view();
-      kernel(v, c0, c1, 0.7, c.R);
-      std::vector<double> f(v.fx, v.fx + slots);
-      f.insert(f.end(), v.fy, v.fy + slots);
-      return f;
-    };
-    const Index n = list.clusters();
-    const std::vector<double> a = run(portable, 0, n), b = run(fast, 0, n);
-    EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0) << c.what;
-    EXPECT_TRUE(std::any_of(a.begin(), a.end(), [](double v) { return v != 0.0; })) << c.what;
-    EXPECT_TRUE(std::all_of(a.begin(), a.end(), [](double v) { return std::isfinite(v); })) << c.what;
-    const std::vector<double> pa = run(portable, n / 3, n / 2), pb = run(fast, n / 3, n / 2);
-    EXPECT_EQ(std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(double)), 0) << c.what << ", a range";
+  int compared = 0;
+  for (const auto& [fast, name] : {std::pair{repulsion::cluster_kernel_avx2(), "AVX2"},
+                                   std::pair{repulsion::cluster_kernel_avx512(), "AVX-512"}}) {
+    if (!fast) continue;  // this CPU lacks it
+    ++compared;
+    for (const ClusterCase& c : cluster_cases()) {
+      repulsion::NeighbourList list;
+      UniformGrid grid;
+      list.update(Execution{}, c.x, c.R, 0.3, grid);
+      const std::size_t slots = list.order().size();
+      auto run = [&](repulsion::ClusterKernel kernel, Index c0, Index c1) {
+        list.update(Execution{}, c.x, c.R, 0.3, grid);  // zeroes the forces (and rebuilds, with a non-finite position)
+        const repulsion::ClusterView v = list.view();
+        kernel(v, c0, c1, 0.7, c.R);
+        std::vector<double> f(v.fx, v.fx + slots);
+        f.insert(f.end(), v.fy, v.fy + slots);
+        return f;
+      };
+      const Index n = list.clusters();
+      const std::vector<double> a = run(portable, 0, n), b = run(fast, 0, n);
+      EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(double)), 0) << name << ", " << c.what;
+      EXPECT_TRUE(std::any_of(a.begin(), a.end(), [](double v) { return v != 0.0; })) << c.what;
+      EXPECT_TRUE(std::all_of(a.begin(), a.end(), [](double v) { return std::isfinite(v); })) << c.what;
+      const std::vector<double> pa = run(portable, n / 3, n / 2), pb = run(fast, n / 3, n / 2);
+      EXPECT_EQ(std::memcmp(pa.data(), pb.data(), pa.size() * sizeof(double)), 0)
+          << name << ", " << c.what << ", a range";
+    }
   }
+  if (compared == 0) GTEST_SKIP() << "this CPU has neither AVX2 nor AVX-512";
 }
 
 }  // namespace

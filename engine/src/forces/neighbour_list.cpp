@@ -58,6 +58,24 @@ inline unsigned occupied_lanes(unsigned rows_c, unsigned occupied_d, bool self) 
   return rows_c & (occupied_d * 0x1111u) & (self ? kSelfLanes : 0xFFFFu);
 }
 
+// The portable lane test is also compiled for AVX2, chosen at run time (the
+// same decisions: the same distances). Not under ThreadSanitizer: the clones'
+// ifunc resolvers run during relocation, before TSan's runtime is up, and crash
+// the program at load.
+#if defined(__SANITIZE_THREAD__)
+#define PSYS_PORTABLE_CLONES
+#elif defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define PSYS_PORTABLE_CLONES
+#endif
+#endif
+#if !defined(PSYS_PORTABLE_CLONES) && defined(__x86_64__)
+#define PSYS_PORTABLE_CLONES __attribute__((target_clones("avx2", "default")))
+#endif
+#ifndef PSYS_PORTABLE_CLONES
+#define PSYS_PORTABLE_CLONES
+#endif
+
 // What the build's lane test reads: positions by slot at the build, occupancy.
 struct BuildView {
   const double *bx, *by;
@@ -76,8 +94,8 @@ struct Candidates {
 using LaneTest = Index (*)(const BuildView& b, Index c, const Candidates& cand, double reach2, Index* out,
                            std::uint16_t* lanes, Index room);
 
-Index near_lanes_portable(const BuildView& v, Index c, const Candidates& cand, double reach2, Index* out,
-                          std::uint16_t* lanes, Index room) {
+PSYS_PORTABLE_CLONES Index near_lanes_portable(const BuildView& v, Index c, const Candidates& cand, double reach2,
+                                               Index* out, std::uint16_t* lanes, Index room) {
   const std::size_t s = kSC * std::size_t(c);
   const unsigned rows = row_lanes(v.occupied[c]);
   Index count = 0;
@@ -136,6 +154,54 @@ void clusters_portable(const ClusterView v, Index c0, Index c1, double C, double
     }
   }
 }
+
+#if defined(__x86_64__)
+// The force kernel in AVX2 (machines without AVX-512): a cluster pair as four
+// vectors, one per slot of the first cluster against the partner's four, the
+// lane masks as vectors; the portable loop's operations and order.
+__attribute__((target("avx2"))) void clusters_avx2(const ClusterView v, Index c0, Index c1, double C, double R) {
+  const __m256d vR2 = _mm256_set1_pd(R * R), vR = _mm256_set1_pd(R), vC = _mm256_set1_pd(C);
+  const __m256d vmin = _mm256_set1_pd(kMinFraction * R), zero = _mm256_setzero_pd();
+  const __m256i bit = _mm256_setr_epi64x(1, 2, 4, 8);
+  for (Index c = c0; c < c1; ++c) {
+    const std::size_t s = kSC * std::size_t(c);
+    __m256d xi[4], yi[4], ax[4], ay[4];
+    for (std::size_t a = 0; a < kSC; ++a)
+      xi[a] = _mm256_set1_pd(v.sx[s + a]), yi[a] = _mm256_set1_pd(v.sy[s + a]), ax[a] = ay[a] = zero;
+    for (Index q = v.start[c]; q < v.start[c + 1]; ++q) {
+      const std::size_t t = kSC * std::size_t(v.partner[q]);
+      const unsigned lanes = v.lanes[q];
+      const __m256d jx = _mm256_loadu_pd(v.sx + t), jy = _mm256_loadu_pd(v.sy + t);
+      __m256d gx[4], gy[4];
+      for (std::size_t a = 0; a < kSC; ++a) {
+        const __m256i sel = _mm256_and_si256(_mm256_set1_epi64x(static_cast<long long>(lanes >> (4 * a) & 0xFu)), bit);
+        const __m256d listed = _mm256_castsi256_pd(_mm256_cmpeq_epi64(sel, bit));
+        const __m256d dx = _mm256_sub_pd(xi[a], jx), dy = _mm256_sub_pd(yi[a], jy);
+        const __m256d r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+        const __m256d in = _mm256_and_pd(
+            listed, _mm256_and_pd(_mm256_cmp_pd(r2, vR2, _CMP_LT_OQ), _mm256_cmp_pd(r2, zero, _CMP_GT_OQ)));
+        const __m256d r = _mm256_sqrt_pd(_mm256_blendv_pd(vR2, r2, in));
+        const __m256d rc = _mm256_max_pd(r, vmin);
+        const __m256d scale = _mm256_div_pd(_mm256_mul_pd(vC, _mm256_sub_pd(vR, rc)), _mm256_mul_pd(rc, r));
+        gx[a] = _mm256_and_pd(in, _mm256_mul_pd(scale, dx));
+        gy[a] = _mm256_and_pd(in, _mm256_mul_pd(scale, dy));
+        ax[a] = _mm256_add_pd(ax[a], gx[a]), ay[a] = _mm256_add_pd(ay[a], gy[a]);
+      }
+      const __m256d fjx = _mm256_add_pd(_mm256_add_pd(gx[0], gx[2]), _mm256_add_pd(gx[1], gx[3]));
+      const __m256d fjy = _mm256_add_pd(_mm256_add_pd(gy[0], gy[2]), _mm256_add_pd(gy[1], gy[3]));
+      _mm256_storeu_pd(v.fx + t, _mm256_sub_pd(_mm256_loadu_pd(v.fx + t), fjx));
+      _mm256_storeu_pd(v.fy + t, _mm256_sub_pd(_mm256_loadu_pd(v.fy + t), fjy));
+    }
+    for (std::size_t a = 0; a < kSC; ++a) {
+      // (0 + 1) + (2 + 3) of the slot's four lanes.
+      const __m256d px = _mm256_add_pd(ax[a], _mm256_permute_pd(ax[a], 0x5));
+      const __m256d py = _mm256_add_pd(ay[a], _mm256_permute_pd(ay[a], 0x5));
+      v.fx[s + a] += _mm_cvtsd_f64(_mm_add_sd(_mm256_castpd256_pd128(px), _mm256_extractf128_pd(px, 1)));
+      v.fy[s + a] += _mm_cvtsd_f64(_mm_add_sd(_mm256_castpd256_pd128(py), _mm256_extractf128_pd(py, 1)));
+    }
+  }
+}
+#endif
 
 #if defined(__x86_64__)
 // GCC 12's intrinsics start some results from an undefined vector, which
@@ -256,6 +322,14 @@ bool cpu_has_avx512() {
 }  // namespace
 
 ClusterKernel cluster_kernel_portable() { return clusters_portable; }
+
+ClusterKernel cluster_kernel_avx2() {
+#if defined(__x86_64__)
+  __builtin_cpu_init();
+  if (__builtin_cpu_supports("avx2")) return clusters_avx2;
+#endif
+  return nullptr;
+}
 
 ClusterKernel cluster_kernel_avx512() {
 #if defined(__x86_64__)

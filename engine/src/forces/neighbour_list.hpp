@@ -70,12 +70,13 @@ struct ClusterView {
 };
 // The forces of the cluster pairs of clusters [c0, c1), in list order (the view by
 // value: its pointers stay in registers across the stores): the
-// partner's share subtracted in the loop, the cluster's own added at its end. Two
-// versions compute the same bits: a portable loop and one in AVX-512 intrinsics
-// (nullptr where the CPU lacks it), which the engine uses where it can. Exposed
-// for the test that they agree.
+// partner's share subtracted in the loop, the cluster's own added at its end.
+// Three versions compute the same bits: a portable loop, and one in AVX2 and one
+// in AVX-512 intrinsics (nullptr where the CPU lacks it); the engine uses the
+// widest the CPU has. Exposed for the test that they agree.
 using ClusterKernel = void (*)(ClusterView v, Index c0, Index c1, double C, double R);
 ClusterKernel cluster_kernel_portable();
+ClusterKernel cluster_kernel_avx2();
 ClusterKernel cluster_kernel_avx512();
 
 class NeighbourList {
