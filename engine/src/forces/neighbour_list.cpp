@@ -41,7 +41,7 @@ void resize_with_slack(std::vector<T>& v, std::size_t n) {
   v.resize(n);
 }
 
-// Particles with a non-finite coordinate sort last in their cell and stay out of
+// Particles with a non-finite coordinate sort last in their row and stay out of
 // the clusters' x extents (their distances compare false).
 inline bool finite(double x, double y) { return std::isfinite(x) && std::isfinite(y); }
 
@@ -469,19 +469,19 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
         const std::size_t s = s0 + std::size_t(k - k0);
         order_[s] = order[std::size_t(k)], bx_[s] = sorted[std::size_t(k)].x(), by_[s] = sorted[std::size_t(k)].y();
       }
-      for (Index cx = 0; cx < nx; ++cx) {
-        const std::size_t c = y * std::size_t(nx) + std::size_t(cx);
-        const std::size_t b = s0 + std::size_t(cell_start[c] - k0), e = s0 + std::size_t(cell_start[c + 1] - k0);
-        for (std::size_t s = b + 1; s < e; ++s) {
-          const Index p = order_[s];
-          const double px = bx_[s], py = by_[s];
-          const bool pf = finite(px, py);
-          std::size_t u = s;
-          // Before: finite and (the other non-finite or farther left).
-          for (; u > b && pf && (!finite(bx_[u - 1], by_[u - 1]) || px < bx_[u - 1]); --u)
-            order_[u] = order_[u - 1], bx_[u] = bx_[u - 1], by_[u] = by_[u - 1];
-          order_[u] = p, bx_[u] = px, by_[u] = py;
-        }
+      // One insertion sort over the row: the cells are in x order already (a
+      // particle moves only within its cell), except the non-finite ones, which
+      // go to the row's end.
+      const std::size_t b = s0, e = s0 + std::size_t(k1 - k0);
+      for (std::size_t s = b + 1; s < e; ++s) {
+        const Index p = order_[s];
+        const double px = bx_[s], py = by_[s];
+        const bool pf = finite(px, py);
+        std::size_t u = s;
+        // Before: finite and (the other non-finite or farther left).
+        for (; u > b && pf && (!finite(bx_[u - 1], by_[u - 1]) || px < bx_[u - 1]); --u)
+          order_[u] = order_[u - 1], bx_[u] = bx_[u - 1], by_[u] = by_[u - 1];
+        order_[u] = p, bx_[u] = px, by_[u] = py;
       }
       for (std::size_t s = s0 + std::size_t(k1 - k0); s < s1; ++s) order_[s] = -1, bx_[s] = by_[s] = 0.0;
       double last_x = -std::numeric_limits<double>::infinity();
@@ -522,42 +522,47 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
                                                       : near_lanes_portable;
   const BuildView view{bx_.data(), by_.data(), occupied_.data()};
   // fn(c, candidates) for every cluster c of row y, in order.
-  auto for_row = [&](std::size_t y, auto&& fn) {
+  // Each cluster's windows, one per row from its own: [first, last) pairs, kept
+  // between the two passes below. Both ends only move right as c does (x_min and
+  // x_max of c non-decreasing), so each is a pointer advanced, not a search.
+  const std::size_t per_cluster = std::size_t(reach) + 1;
+  resize_with_slack(windows_, 2 * per_cluster * clusters);
+  auto windows_of_row = [&](std::size_t y) {
     const std::size_t last_row = std::min(y + std::size_t(reach), std::size_t(ny) - 1);
-    Index window[kMaxReach + 1];
-    for (std::size_t u = y + 1; u <= last_row; ++u) window[u - y] = row_cluster_[u];
-    Candidates cand;
-    for (Index c = row_cluster_[y], ce = row_cluster_[y + 1]; c < ce; ++c) {
+    Index first[kMaxReach + 1], last[kMaxReach + 1];
+    const Index c0 = row_cluster_[y], ce = row_cluster_[y + 1];
+    last[0] = c0 + 1;
+    for (std::size_t u = y + 1; u <= last_row; ++u) first[u - y] = last[u - y] = row_cluster_[u];
+    std::int64_t count = 0;
+    for (Index c = c0; c < ce; ++c) {
       const double X0 = box[2 * c], X1 = box[2 * c + 1];
-      cand.rows = 0;
-      Index d = c + 1;
-      while (d < ce && box[2 * d] - X1 < Rl) ++d;
-      cand.first[0] = c, cand.last[0] = d, cand.rows = 1;  // c itself: the pairs within it
-      for (std::size_t u = y + 1; u <= last_row; ++u) {
-        Index& d0 = window[u - y];
-        const Index e = row_cluster_[u + 1];
-        while (d0 < e && X0 - box[2 * d0 + 1] >= Rl) ++d0;
-        Index d1 = d0;
-        while (d1 < e && box[2 * d1] - X1 < Rl) ++d1;
-        cand.first[cand.rows] = d0, cand.last[cand.rows] = d1, ++cand.rows;
+      Index* w = windows_.data() + 2 * per_cluster * std::size_t(c);
+      // c itself (the pairs within it) and the clusters after it in its row.
+      Index& e = last[0];
+      e = std::max(e, c + 1);
+      while (e < ce && box[2 * e] - X1 < Rl) ++e;
+      w[0] = c, w[1] = e, count += e - c;
+      std::size_t r = 1;
+      for (std::size_t u = y + 1; u <= last_row; ++u, ++r) {
+        Index &d0 = first[r], &d1 = last[r];
+        const Index end = row_cluster_[u + 1];
+        while (d0 < end && X0 - box[2 * d0 + 1] >= Rl) ++d0;
+        d1 = std::max(d1, d0);
+        while (d1 < end && box[2 * d1] - X1 < Rl) ++d1;
+        w[2 * r] = d0, w[2 * r + 1] = d1, count += d1 - d0;
       }
-      fn(c, cand);
+      for (; r < per_cluster; ++r) w[2 * r] = w[2 * r + 1] = 0;  // rows past the grid's top
     }
+    return count;
   };
-  // The candidates counted per row (windows only), then each row's partners
+  // The windows and their candidates counted per row, then each row's partners
   // tested and written compactly into the row's part of the scratch, then copied
   // into place. A cluster's partners depend on the build positions alone, so the
   // list is the same for any split.
   row_candidates_.resize(std::size_t(ny) + 1);
   row_candidates_[0] = 0;
   detail::for_ranges(by_row_search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
-    for (std::size_t y = y0; y < y1; ++y) {
-      std::int64_t count = 0;
-      for_row(y, [&](Index, const Candidates& cand) {
-        for (int r = 0; r < cand.rows; ++r) count += cand.last[r] - cand.first[r];
-      });
-      row_candidates_[y + 1] = count;
-    }
+    for (std::size_t y = y0; y < y1; ++y) row_candidates_[y + 1] = windows_of_row(y);
   });
   detail::counts_to_starts(ex, row_candidates_);
   resize_with_slack(scratch_partner_, std::size_t(row_candidates_[std::size_t(ny)]));
@@ -565,14 +570,18 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   start_[0] = 0;
   detail::for_ranges(by_row_search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
     for (std::size_t y = y0; y < y1; ++y) {
-      const std::int64_t first = row_candidates_[y], end = row_candidates_[y + 1];
-      std::int64_t at = first;
-      for_row(y, [&](Index c, const Candidates& cand) {
+      std::int64_t at = row_candidates_[y];
+      const std::int64_t end = row_candidates_[y + 1];
+      Candidates cand;
+      cand.rows = int(per_cluster);
+      for (Index c = row_cluster_[y]; c < row_cluster_[y + 1]; ++c) {
+        const Index* w = windows_.data() + 2 * per_cluster * std::size_t(c);
+        for (std::size_t r = 0; r < per_cluster; ++r) cand.first[r] = w[2 * r], cand.last[r] = w[2 * r + 1];
         const Index kept =
             near_lanes(view, c, cand, Rl2, scratch_partner_.data() + at, scratch_lanes_.data() + at, Index(end - at));
         start_[std::size_t(c) + 1] = kept;
         at += kept;
-      });
+      }
     }
   });
   std::int64_t total = 0;

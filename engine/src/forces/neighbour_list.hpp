@@ -152,6 +152,7 @@ class NeighbourList {
   std::vector<Index> order_, start_, partner_, row_cluster_, band_cluster_;
   std::vector<std::uint16_t> lanes_;
   std::vector<std::int64_t> row_candidates_;  // build(): per row, where its candidates start in the scratch
+  std::vector<Index> windows_;                // build(): per cluster and row, its candidates [first, last)
   std::vector<Index> scratch_partner_;        // build(): each row's partners, in its candidates' room
   std::vector<std::uint16_t> scratch_lanes_;
   std::vector<std::uint8_t> occupied_;  // build(): per cluster, bit a set where slot 4c + a holds a particle
