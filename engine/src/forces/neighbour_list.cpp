@@ -114,6 +114,27 @@ PSYS_PORTABLE_CLONES Index near_lanes_portable(const BuildView& v, Index c, cons
   return count;
 }
 
+// within[q] for the cluster pairs of clusters [c0, c1): the listed lanes closer
+// than sqrt(r2) at positions (x, y). Two versions that decide alike.
+using WithinTest = void (*)(const double* x, const double* y, const Index* start, const Index* partner,
+                            const std::uint16_t* lanes, Index c0, Index c1, double r2, std::uint16_t* within);
+PSYS_PORTABLE_CLONES void within_portable(const double* x, const double* y, const Index* start, const Index* partner,
+                                          const std::uint16_t* lanes, Index c0, Index c1, double r2,
+                                          std::uint16_t* within) {
+  for (Index c = c0; c < c1; ++c) {
+    const std::size_t s = kSC * std::size_t(c);
+    for (Index q = start[c]; q < start[c + 1]; ++q) {
+      const std::size_t t = kSC * std::size_t(partner[q]);
+      unsigned near = 0;
+      for (unsigned l = 0; l < 16; ++l) {
+        const double dx = x[s + (l >> 2)] - x[t + (l & 3u)], dy = y[s + (l >> 2)] - y[t + (l & 3u)];
+        near |= unsigned(dx * dx + dy * dy < r2) << l;
+      }
+      within[q] = std::uint16_t(near & lanes[q]);
+    }
+  }
+}
+
 // The portable force kernel, and the reference for the AVX-512 one: the same
 // operations in the same order (no fused multiply-adds in this build, square
 // root and division correctly rounded), so both give the same bits. A lane beyond
@@ -250,6 +271,27 @@ PSYS_AVX512 Index near_lanes_avx512(const BuildView& v, Index c, const Candidate
   return count;
 }
 
+PSYS_AVX512 void within_avx512(const double* x, const double* y, const Index* start, const Index* partner,
+                               const std::uint16_t* lanes, Index c0, Index c1, double r2, std::uint16_t* within) {
+  const __m512d vr2 = _mm512_set1_pd(r2);
+  for (Index c = c0; c < c1; ++c) {
+    const std::size_t s = kSC * std::size_t(c);
+    const ClusterLanes i = cluster_lanes(x + s, y + s);
+    for (Index q = start[c]; q < start[c + 1]; ++q) {
+      const std::size_t t = kSC * std::size_t(partner[q]);
+      const __m512d jx = _mm512_broadcast_f64x4(_mm256_loadu_pd(x + t));
+      const __m512d jy = _mm512_broadcast_f64x4(_mm256_loadu_pd(y + t));
+      const __m512d dxl = _mm512_sub_pd(i.xl, jx), dyl = _mm512_sub_pd(i.yl, jy);
+      const __m512d dxh = _mm512_sub_pd(i.xh, jx), dyh = _mm512_sub_pd(i.yh, jy);
+      const __mmask8 lo =
+          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxl, dxl), _mm512_mul_pd(dyl, dyl)), vr2, _CMP_LT_OQ);
+      const __mmask8 hi =
+          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxh, dxh), _mm512_mul_pd(dyh, dyh)), vr2, _CMP_LT_OQ);
+      within[q] = std::uint16_t((unsigned(lo) | unsigned(hi) << 8) & lanes[q]);
+    }
+  }
+}
+
 // The force kernel.
 struct Constants {
   __m512d R2, R, C, rmin;
@@ -360,6 +402,23 @@ std::int64_t NeighbourList::pairs() const {
   std::int64_t count = 0;
   for (const std::uint16_t m : lanes_) count += std::bitset<16>(m).count();
   return count;
+}
+
+void NeighbourList::lanes_within(const Execution& ex, double radius, std::vector<std::uint16_t>& within) const {
+  static const WithinTest test = cpu_has_avx512() ?
+#if defined(__x86_64__)
+                                                  within_avx512
+#else
+                                                  within_portable
+#endif
+                                                  : within_portable;
+  within.resize(lanes_.size());
+  const std::size_t clusters = occupied_.size();
+  const Execution by_cluster = detail::for_cost(ex, 16 * (lanes_.size() / std::max<std::size_t>(clusters, 1) + 1));
+  detail::for_ranges(by_cluster, clusters, [&](std::size_t c0, std::size_t c1) {
+    test(sx_.data(), sy_.data(), start_.data(), partner_.data(), lanes_.data(), Index(c0), Index(c1), radius * radius,
+         within.data());
+  });
 }
 
 std::vector<Vec2> NeighbourList::build_positions() const {

@@ -122,21 +122,26 @@ class NeighbourList {
   ClusterView view() {
     return {sx_.data(), sy_.data(), fx_.data(), fy_.data(), start_.data(), partner_.data(), lanes_.data()};
   }
+  // within[q] = the listed lanes of cluster pair q closer than `radius` at the
+  // current positions (sx, sy; the test d.x^2 + d.y^2 < radius^2 on d = x_a - x_b).
+  void lanes_within(const Execution& ex, double radius, std::vector<std::uint16_t>& within) const;
   // fn(a, b) for the slots of every listed particle pair of the clusters of band
-  // b, in list order.
+  // b, in list order; with `lanes`, only the lanes it sets (per cluster pair).
   template <class Fn>
   void for_each_slot_pair(Index b, Fn&& fn) const {
+    for_each_slot_pair(b, lanes_.data(), fn);
+  }
+  template <class Fn>
+  void for_each_slot_pair(Index b, const std::uint16_t* lanes, Fn&& fn) const {
     for (Index c = band_begin(b), e = band_begin(b + 1); c < e; ++c)
       for (Index q = start_[std::size_t(c)]; q < start_[std::size_t(c) + 1]; ++q) {
         const Index d = partner_[std::size_t(q)];
-        for (unsigned m = lanes_[std::size_t(q)]; m != 0; m &= m - 1) {
+        for (unsigned m = lanes[std::size_t(q)]; m != 0; m &= m - 1) {
           const int l = __builtin_ctz(m);
           fn(kClusterSize * c + l / kClusterSize, kClusterSize * d + l % kClusterSize);
         }
       }
   }
-  const double* sx() const { return sx_.data(); }
-  const double* sy() const { return sy_.data(); }
 
  private:
   void build(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,

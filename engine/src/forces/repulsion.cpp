@@ -135,25 +135,20 @@ double energy_grid(const Scene& scene, const UniformGrid& grid, Index begin, Ind
 void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState& s, NeighbourList& list,
                       JacobianMode mode, JacobianBlocks& J, detail::PairScratch& w) {
   const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
-  const double R2 = R * R;
   const std::size_t n = std::size_t(list.particles()), slots = list.order().size();
   const Index* order = list.order().data();
-  const double *sx = list.sx(), *sy = list.sy();
-  // The oracle's test, on the same numbers: d = x_i - x_j or its negation.
-  auto within = [&](Index k, Index m) {
-    const double dx = sx[k] - sx[m], dy = sy[k] - sy[m];
-    return dx * dx + dy * dy < R2;
-  };
-  // The covered pairs within R, band by band as the forces (each writes both sides).
+  // The listed pairs within R at the state, by the oracle's test on the same
+  // numbers (d = x_i - x_j or its negation), as lane masks per cluster pair, then
+  // visited band by band as the forces (each writes both sides).
+  list.lanes_within(ex, R, w.within);
   auto for_bands = [&](auto&& pair) {
-    for_bands_even_then_odd(ex, list.lanes(), list.bands(), [&](Index b) { list.for_each_slot_pair(b, pair); });
+    for_bands_even_then_odd(ex, list.lanes(), list.bands(),
+                            [&](Index b) { list.for_each_slot_pair(b, w.within.data(), pair); });
   };
   // Every particle's partner count (by slot), then its partners, sorted by index.
   w.cursor.assign(slots, 0);
   Index* cursor = w.cursor.data();
-  for_bands([&](Index k, Index m) {
-    if (within(k, m)) ++cursor[k], ++cursor[m];
-  });
+  for_bands([&](Index k, Index m) { ++cursor[k], ++cursor[m]; });
   J.pair_start.resize(n + 1);
   J.pair_start[0] = 0;
   detail::for_ranges(ex, slots, [&](std::size_t b, std::size_t e) {
@@ -177,7 +172,6 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
       if (order[k] >= 0) cursor[k] = J.pair_start[std::size_t(order[k])];
   });
   for_bands([&](Index k, Index m) {
-    if (!within(k, m)) return;
     w.partner[std::size_t(cursor[k]++)] = order[m];
     w.partner[std::size_t(cursor[m]++)] = order[k];
   });

@@ -29,10 +29,11 @@ namespace psys::detail {
 
 // Scratch of the repulsion's pair list (repulsion::pair_blocks_list).
 struct PairScratch {
-  std::vector<Index> cursor;       // [particles] per sorted position: partner count, then next slot
-  std::vector<Index> partner;      // [2 pairs] each particle's partners, sorted, CSR by pair_start
-  std::vector<Index> lower;        // [particles] how many of a particle's partners have a lower index
-  std::vector<Index> upper_start;  // [particles + 1] first pair (i, j > i) of each particle i
+  std::vector<std::uint16_t> within;  // [cluster pairs] the neighbour list's lanes within R at the state
+  std::vector<Index> cursor;          // [slots] per list slot: partner count, then next slot
+  std::vector<Index> partner;         // [2 pairs] each particle's partners, sorted, CSR by pair_start
+  std::vector<Index> lower;           // [particles] how many of a particle's partners have a lower index
+  std::vector<Index> upper_start;     // [particles + 1] first pair (i, j > i) of each particle i
 };
 
 enum class Shape { per_particle, element, pairs };
