@@ -76,6 +76,17 @@ inline unsigned occupied_lanes(unsigned rows_c, unsigned occupied_d, bool self) 
 #define PSYS_PORTABLE_CLONES
 #endif
 
+// The 16 lanes of clusters at slots s and t (slot a of the first, b of the
+// second: bit 4 a + b) closer than sqrt(r2), in positions (x, y).
+inline unsigned lanes_closer(const double* x, const double* y, std::size_t s, std::size_t t, double r2) {
+  unsigned near = 0;
+  for (unsigned l = 0; l < 16; ++l) {
+    const double dx = x[s + (l >> 2)] - x[t + (l & 3u)], dy = y[s + (l >> 2)] - y[t + (l & 3u)];
+    near |= unsigned(dx * dx + dy * dy < r2) << l;
+  }
+  return near;
+}
+
 // What the build's lane test reads: positions by slot at the build, occupancy.
 struct BuildView {
   const double *bx, *by;
@@ -102,12 +113,7 @@ PSYS_PORTABLE_CLONES Index near_lanes_portable(const BuildView& v, Index c, cons
   for (int r = 0; r < cand.rows; ++r)
     for (Index d = cand.first[r]; d < cand.last[r]; ++d) {
       const std::size_t t = kSC * std::size_t(d);
-      unsigned near = 0;
-      for (unsigned l = 0; l < 16; ++l) {
-        const double dx = v.bx[s + (l >> 2)] - v.bx[t + (l & 3u)], dy = v.by[s + (l >> 2)] - v.by[t + (l & 3u)];
-        near |= unsigned(dx * dx + dy * dy < reach2) << l;
-      }
-      near &= occupied_lanes(rows, v.occupied[d], d == c);
+      const unsigned near = lanes_closer(v.bx, v.by, s, t, reach2) & occupied_lanes(rows, v.occupied[d], d == c);
       if (count < room) out[count] = d, lanes[count] = std::uint16_t(near);
       count += near != 0;
     }
@@ -125,12 +131,7 @@ PSYS_PORTABLE_CLONES void within_portable(const double* x, const double* y, cons
     const std::size_t s = kSC * std::size_t(c);
     for (Index q = start[c]; q < start[c + 1]; ++q) {
       const std::size_t t = kSC * std::size_t(partner[q]);
-      unsigned near = 0;
-      for (unsigned l = 0; l < 16; ++l) {
-        const double dx = x[s + (l >> 2)] - x[t + (l & 3u)], dy = y[s + (l >> 2)] - y[t + (l & 3u)];
-        near |= unsigned(dx * dx + dy * dy < r2) << l;
-      }
-      within[q] = std::uint16_t(near & lanes[q]);
+      within[q] = std::uint16_t(lanes_closer(x, y, s, t, r2) & lanes[q]);
     }
   }
 }
@@ -246,6 +247,19 @@ PSYS_AVX512_INLINE ClusterLanes cluster_lanes(const double* x, const double* y) 
           _mm512_permutexvar_pd(first_two, yi), _mm512_permutexvar_pd(last_two, yi)};
 }
 
+// The 16 lanes of cluster i (its lanes) against the cluster at (x, y)[0, 4)
+// closer than sqrt(r2): bit 4 a + b.
+PSYS_AVX512_INLINE unsigned lanes_closer(const ClusterLanes& i, const double* x, const double* y, __m512d r2) {
+  const __m512d jx = _mm512_broadcast_f64x4(_mm256_loadu_pd(x)), jy = _mm512_broadcast_f64x4(_mm256_loadu_pd(y));
+  const __m512d dxl = _mm512_sub_pd(i.xl, jx), dyl = _mm512_sub_pd(i.yl, jy);
+  const __m512d dxh = _mm512_sub_pd(i.xh, jx), dyh = _mm512_sub_pd(i.yh, jy);
+  const __mmask8 lo =
+      _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxl, dxl), _mm512_mul_pd(dyl, dyl)), r2, _CMP_LT_OQ);
+  const __mmask8 hi =
+      _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxh, dxh), _mm512_mul_pd(dyh, dyh)), r2, _CMP_LT_OQ);
+  return unsigned(lo) | unsigned(hi) << 8;
+}
+
 PSYS_AVX512 Index near_lanes_avx512(const BuildView& v, Index c, const Candidates& cand, double reach2, Index* out,
                                     std::uint16_t* lanes, Index room) {
   const std::size_t s = kSC * std::size_t(c);
@@ -256,15 +270,7 @@ PSYS_AVX512 Index near_lanes_avx512(const BuildView& v, Index c, const Candidate
   for (int r = 0; r < cand.rows; ++r)
     for (Index d = cand.first[r]; d < cand.last[r]; ++d) {
       const std::size_t t = kSC * std::size_t(d);
-      const __m512d jx = _mm512_broadcast_f64x4(_mm256_loadu_pd(v.bx + t));
-      const __m512d jy = _mm512_broadcast_f64x4(_mm256_loadu_pd(v.by + t));
-      const __m512d dxl = _mm512_sub_pd(i.xl, jx), dyl = _mm512_sub_pd(i.yl, jy);
-      const __m512d dxh = _mm512_sub_pd(i.xh, jx), dyh = _mm512_sub_pd(i.yh, jy);
-      const __mmask8 lo =
-          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxl, dxl), _mm512_mul_pd(dyl, dyl)), r2, _CMP_LT_OQ);
-      const __mmask8 hi =
-          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxh, dxh), _mm512_mul_pd(dyh, dyh)), r2, _CMP_LT_OQ);
-      const unsigned near = (unsigned(lo) | unsigned(hi) << 8) & occupied_lanes(rows, v.occupied[d], d == c);
+      const unsigned near = lanes_closer(i, v.bx + t, v.by + t, r2) & occupied_lanes(rows, v.occupied[d], d == c);
       if (count < room) out[count] = d, lanes[count] = std::uint16_t(near);
       count += near != 0;
     }
@@ -279,15 +285,7 @@ PSYS_AVX512 void within_avx512(const double* x, const double* y, const Index* st
     const ClusterLanes i = cluster_lanes(x + s, y + s);
     for (Index q = start[c]; q < start[c + 1]; ++q) {
       const std::size_t t = kSC * std::size_t(partner[q]);
-      const __m512d jx = _mm512_broadcast_f64x4(_mm256_loadu_pd(x + t));
-      const __m512d jy = _mm512_broadcast_f64x4(_mm256_loadu_pd(y + t));
-      const __m512d dxl = _mm512_sub_pd(i.xl, jx), dyl = _mm512_sub_pd(i.yl, jy);
-      const __m512d dxh = _mm512_sub_pd(i.xh, jx), dyh = _mm512_sub_pd(i.yh, jy);
-      const __mmask8 lo =
-          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxl, dxl), _mm512_mul_pd(dyl, dyl)), vr2, _CMP_LT_OQ);
-      const __mmask8 hi =
-          _mm512_cmp_pd_mask(_mm512_add_pd(_mm512_mul_pd(dxh, dxh), _mm512_mul_pd(dyh, dyh)), vr2, _CMP_LT_OQ);
-      within[q] = std::uint16_t((unsigned(lo) | unsigned(hi) << 8) & lanes[q]);
+      within[q] = std::uint16_t(lanes_closer(i, x + t, y + t, vr2) & lanes[q]);
     }
   }
 }
