@@ -14,6 +14,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -402,6 +403,34 @@ TEST(NeighbourListClusters, CoverEveryPairWithinReachOnce) {
     for (const auto& [i, j] : listed)
       EXPECT_LT((c.x[std::size_t(i)] - c.x[std::size_t(j)]).norm(), reach * (1.0 + 1e-8)) << c.what;
     EXPECT_LE(list.cluster_pairs(), list.pairs()) << c.what;
+  }
+}
+
+// The portable lane tests (the build's and lanes_within's, which CPUs without
+// AVX-512 run) decide as the AVX-512 ones: the same list, pair for pair, and the
+// same pairs within R.
+TEST(NeighbourListClusters, PortableLaneTestsDecideAsTheAvx512Ones) {
+  if (!repulsion::cluster_kernel_avx512()) GTEST_SKIP() << "this CPU has no AVX-512";
+  for (const ClusterCase& c : cluster_cases()) {
+    auto listed = [&](bool portable) {
+      repulsion::NeighbourList list;
+      if (portable) list.use_portable_lane_tests();
+      UniformGrid grid;
+      list.update(Execution{}, c.x, c.R, 0.3, grid);
+      std::vector<std::uint16_t> within;
+      list.lanes_within(Execution{}, c.R, within);
+      std::vector<std::array<Index, 2>> pairs, within_pairs;
+      for (Index b = 0; b < list.bands(); ++b) {
+        list.for_each_slot_pair(b, [&](Index k, Index m) { pairs.push_back({k, m}); });
+        list.for_each_slot_pair(b, within.data(), [&](Index k, Index m) { within_pairs.push_back({k, m}); });
+      }
+      return std::pair{pairs, within_pairs};
+    };
+    const auto fast = listed(false), portable = listed(true);
+    EXPECT_FALSE(fast.first.empty()) << c.what;
+    EXPECT_FALSE(fast.second.empty()) << c.what;
+    EXPECT_EQ(fast.first, portable.first) << c.what << ": the build";
+    EXPECT_EQ(fast.second, portable.second) << c.what << ": lanes_within";
   }
 }
 

@@ -95,13 +95,13 @@ struct BuildView {
 // Candidate partners [first[r], last[r]) of cluster c, r < rows.
 struct Candidates {
   Index first[kMaxReach + 1], last[kMaxReach + 1];
-  int rows = 0;
+  int rows;
 };
 // The candidates d of cluster c with a lane (occupied, b > a on d = c) closer than
 // sqrt(reach2) at the build, in order: the first `room` of them written to
 // out[], with their lanes; returns how many there are. Two versions that decide
 // alike (the same distances, computed the same way): a portable loop and one in
-// AVX-512 (nullptr where the CPU lacks it).
+// AVX-512 (lane_test() chooses).
 using LaneTest = Index (*)(const BuildView& b, Index c, const Candidates& cand, double reach2, Index* out,
                            std::uint16_t* lanes, Index room);
 
@@ -359,6 +359,25 @@ bool cpu_has_avx512() {
 #endif
 }
 
+// The lane tests a list uses: AVX-512 where the CPU has it, unless asked for the
+// portable ones.
+LaneTest lane_test(bool portable) {
+#if defined(__x86_64__)
+  static const bool avx512 = cpu_has_avx512();
+  if (avx512 && !portable) return near_lanes_avx512;
+#endif
+  (void)portable;
+  return near_lanes_portable;
+}
+WithinTest within_test(bool portable) {
+#if defined(__x86_64__)
+  static const bool avx512 = cpu_has_avx512();
+  if (avx512 && !portable) return within_avx512;
+#endif
+  (void)portable;
+  return within_portable;
+}
+
 }  // namespace
 
 ClusterKernel cluster_kernel_portable() { return clusters_portable; }
@@ -376,6 +395,12 @@ ClusterKernel cluster_kernel_avx512() {
   if (cpu_has_avx512()) return clusters_avx512;
 #endif
   return nullptr;
+}
+
+ClusterKernel cluster_kernel() {
+  if (const ClusterKernel k = cluster_kernel_avx512()) return k;
+  if (const ClusterKernel k = cluster_kernel_avx2()) return k;
+  return cluster_kernel_portable();
 }
 
 }  // namespace psys::repulsion
@@ -403,13 +428,7 @@ std::int64_t NeighbourList::pairs() const {
 }
 
 void NeighbourList::lanes_within(const Execution& ex, double radius, std::vector<std::uint16_t>& within) const {
-  static const WithinTest test = cpu_has_avx512() ?
-#if defined(__x86_64__)
-                                                  within_avx512
-#else
-                                                  within_portable
-#endif
-                                                  : within_portable;
+  const WithinTest test = within_test(portable_lane_tests_);
   within.resize(lanes_.size());
   const std::size_t clusters = occupied_.size();
   const Execution by_cluster = detail::for_cost(ex, 16 * (lanes_.size() / std::max<std::size_t>(clusters, 1) + 1));
@@ -508,10 +527,9 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   resize_with_slack(box_, 2 * clusters);
   resize_with_slack(start_, clusters + 1);
 
-  // Each row's particles into its slots, sorted by x (cells are already in x
-  // order, so a sort within each cell does it; stable, so the result is unique),
-  // then each cluster's occupied slots and bounding box. Rows write only their own
-  // slots: the same list for any thread count.
+  // Each row's particles into its slots, sorted by x (stable, so the result is
+  // unique), then each cluster's occupied slots and x extent. Rows write only
+  // their own slots: the same list for any thread count.
   const auto order = grid.order();
   const auto sorted = grid.sorted_x();
   // A row costs about its particles' worth of a light stage per item (a copy, a
@@ -562,23 +580,13 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
 
   // Cluster pairs: d >= c in c's row and the rows above within reach with a lane
   // closer than the grid's radius at the build. The candidates in a row are a
-  // window of clusters whose x extents come within Rl of c's; the rows' extents
-  // are in x order (x_min and x_max both non-decreasing), so in each row above
-  // the window starts at or after where it started for the cluster before: one
-  // pointer per row, advanced, no search.
+  // window of clusters whose x extents come within Rl of c's.
   const double Rl = grid.radius(), Rl2 = Rl * Rl;
   const Index reach = grid.reach();
   if (reach > kMaxReach) throw std::logic_error("neighbour list: grid reach " + std::to_string(reach));
   const double* box = box_.data();
-  static const LaneTest near_lanes = cpu_has_avx512() ?
-#if defined(__x86_64__)
-                                                      near_lanes_avx512
-#else
-                                                      near_lanes_portable
-#endif
-                                                      : near_lanes_portable;
+  const LaneTest near_lanes = lane_test(portable_lane_tests_);
   const BuildView view{bx_.data(), by_.data(), occupied_.data()};
-  // fn(c, candidates) for every cluster c of row y, in order.
   // Each cluster's windows, one per row from its own: [first, last) pairs, kept
   // between the two passes below. Both ends only move right as c does (x_min and
   // x_max of c non-decreasing), so each is a pointer advanced, not a search.

@@ -72,12 +72,13 @@ struct ClusterView {
 // value: its pointers stay in registers across the stores): the
 // partner's share subtracted in the loop, the cluster's own added at its end.
 // Three versions compute the same bits: a portable loop, and one in AVX2 and one
-// in AVX-512 intrinsics (nullptr where the CPU lacks it); the engine uses the
-// widest the CPU has. Exposed for the test that they agree.
+// in AVX-512 intrinsics (nullptr where the CPU lacks it). Exposed for the test
+// that they agree; cluster_kernel() is the widest the CPU has, the engine's.
 using ClusterKernel = void (*)(ClusterView v, Index c0, Index c1, double C, double R);
 ClusterKernel cluster_kernel_portable();
 ClusterKernel cluster_kernel_avx2();
 ClusterKernel cluster_kernel_avx512();
+ClusterKernel cluster_kernel();
 
 class NeighbourList {
  public:
@@ -93,6 +94,9 @@ class NeighbourList {
               Profiler* profiler = nullptr);
   // The next update() rebuilds.
   void invalidate() { valid_ = false, pending_.clear(); }
+  // For the test that the portable lane tests (the build's and lanes_within's,
+  // which CPUs without AVX-512 run) decide as the AVX-512 ones: use them here.
+  void use_portable_lane_tests() { portable_lane_tests_ = true; }
   // The next update() builds the list at `x_build` (the build positions of a list
   // saved with state()), then checks the positions at hand against them.
   void restore(std::span<const Vec2> x_build);
@@ -149,7 +153,7 @@ class NeighbourList {
   // sx, sy = x by slot, forces zeroed; returns max |x - x_build|^2 (+inf for a non-finite one).
   double refresh(const Execution& ex, std::span<const Vec2> x);
 
-  bool valid_ = false;
+  bool valid_ = false, portable_lane_tests_ = false;
   double R_ = 0.0, skin_ = 0.0;
   double reach_ = 0.0;  // the skin the list was built with: skin_, or 0 where the skin's candidates exceed the guard
   Index particles_ = 0;

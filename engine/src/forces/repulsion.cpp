@@ -218,9 +218,7 @@ void pair_blocks_list(const Execution& ex, const Scene& scene, const ForceState&
 
 void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& list, Vec2* f) {
   const double C = scene.params.repulsion_strength, R = scene.params.repulsion_radius;
-  static const ClusterKernel kernel = cluster_kernel_avx512() ? cluster_kernel_avx512()
-                                      : cluster_kernel_avx2() ? cluster_kernel_avx2()
-                                                              : cluster_kernel_portable();
+  static const ClusterKernel kernel = cluster_kernel();  // the widest the CPU has
   const ClusterView v = list.view();
   auto band = [&](Index b) { kernel(v, list.band_begin(b), list.band_begin(b + 1), C, R); };
   for_bands_even_then_odd(ex, list.lanes(), list.bands(), band);  // neighbour_list.hpp
