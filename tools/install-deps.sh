@@ -9,7 +9,7 @@ packages=(cmake g++ ninja-build pkg-config
           libgtest-dev libbenchmark-dev libnanoflann-dev libcairo2-dev zlib1g-dev
           python3 python3-matplotlib python3-scipy libbenchmark-tools
           libglfw3-dev libimgui-dev libgl-dev xvfb xauth xdotool
-          pybind11-dev python3-dev python3-numpy python3-pytest python3-distributed)
+          pybind11-dev python3-dev python3-numpy python3-pytest python3-distributed python3-hypothesis)
 # Opt-in: PETSc for psys_bench_implicit's PETSc baseline (bench/bench_petsc.hpp).
 # Nothing else needs it, and with Open MPI and its solvers it is ~120 packages, 280 MB.
 if [ "${PSYS_WITH_PETSC:-0}" = 1 ]; then

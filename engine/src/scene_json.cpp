@@ -26,7 +26,7 @@ namespace psys {
 using json = nlohmann::ordered_json;
 
 SceneError::SceneError(std::string source, std::string where, std::string what)
-    : std::runtime_error(source + ": " + (where.empty() ? "" : where + ": ") + what),
+    : std::runtime_error(printable_text(source + ": " + (where.empty() ? "" : where + ": ") + what)),
       source_(std::move(source)),
       where_(std::move(where)),
       what_(std::move(what)) {}
@@ -519,6 +519,11 @@ std::uint64_t scene_parse_bytes(std::string_view text) {
 }
 
 Scene scene_from_json(std::string_view text, const std::string& source, const ParameterOverrides& overrides) {
+  // The JSON parser takes a NUL byte for the end of the input: what follows one
+  // would go unread.
+  if (const std::size_t nul = text.find('\0'); nul != std::string_view::npos)
+    throw SceneError(source, "",
+                     "byte " + std::to_string(nul) + " is a NUL character: a scene file is JSON text, which has none");
   json doc;
   TreeBuilder builder(doc, source);
   json::sax_parse(text.begin(), text.end(), &builder);

@@ -1,5 +1,6 @@
 // validate_scene: the values a scene may hold, one rule per declared field
 // (scene_fields.hpp), checked the same way for scene files and checkpoints.
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <limits>
@@ -176,15 +177,89 @@ std::string number_text(double v) {
   return std::string(buf, r.ptr);
 }
 
+namespace {
+// The length of the UTF-8 sequence at text[i] (lead byte, continuation bytes
+// 10xxxxxx, no overlong form, no surrogate, at most U+10FFFF), 0 if it is none.
+std::size_t utf8_sequence(std::string_view text, std::size_t i) {
+  const auto byte = [&](std::size_t k) { return static_cast<unsigned char>(text[k]); };
+  const unsigned char c = byte(i);
+  if (c < 0x80) return 1;
+  const std::size_t len = c >= 0xc2 && c <= 0xdf ? 2 : c >= 0xe0 && c <= 0xef ? 3 : c >= 0xf0 && c <= 0xf4 ? 4 : 0;
+  if (len == 0 || i + len > text.size()) return 0;
+  for (std::size_t k = 1; k < len; ++k)
+    if ((byte(i + k) & 0xc0) != 0x80) return 0;
+  const unsigned char c1 = byte(i + 1);
+  if ((c == 0xe0 && c1 < 0xa0) || (c == 0xed && c1 >= 0xa0) || (c == 0xf0 && c1 < 0x90) || (c == 0xf4 && c1 >= 0x90))
+    return 0;
+  return len;
+}
+}  // namespace
+
+bool valid_utf8(std::string_view text) {
+  for (std::size_t i = 0; i < text.size();) {
+    const std::size_t len = utf8_sequence(text, i);
+    if (len == 0) return false;
+    i += len;
+  }
+  return true;
+}
+
+std::string printable_text(std::string_view text) {
+  std::string out;
+  out.reserve(text.size());
+  const auto escape = [&out](unsigned char c) {
+    static constexpr char kHex[] = "0123456789abcdef";
+    out += "\\x";
+    out += kHex[c >> 4];
+    out += kHex[c & 15];
+  };
+  for (std::size_t i = 0; i < text.size();) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    const std::size_t len = utf8_sequence(text, i);
+    // Control characters (C0, DEL and C1: U+0080..U+009F) act on terminals.
+    const bool control =
+        c < 0x20 || c == 0x7f || (c == 0xc2 && len == 2 && static_cast<unsigned char>(text[i + 1]) < 0xa0);
+    if (len == 0 || control) {
+      for (std::size_t k = 0; k < std::max<std::size_t>(len, 1); ++k) escape(static_cast<unsigned char>(text[i + k]));
+      i += std::max<std::size_t>(len, 1);
+      continue;
+    }
+    out.append(text.substr(i, len));
+    i += len;
+  }
+  return out;
+}
+
 std::string no_such_particle(std::int64_t i, std::int64_t particles) {
   return "particle " + std::to_string(i) + " does not exist (the scene has " + std::to_string(particles) +
          " particles)";
 }
 
 void validate_scene(const Scene& scene, const std::string& source) {
+  // Scene files are JSON text: a name that is not UTF-8 could not be written back.
+  if (!valid_utf8(scene.name)) throw SceneError(source, "name", "not valid UTF-8 text");
   for (const auto& p : parameter_table())
     check_parameter(p, scene.params.*(p.member), source, "parameters." + std::string(p.name));
+  // Values the kernels compute from several parameters: each valid alone, their
+  // product could still overflow (the neighbour list squares its reach).
+  const Parameters& p = scene.params;
+  const double reach = p.repulsion_radius * (1.0 + p.repulsion_skin);
+  if (!std::isfinite(reach * reach))
+    throw SceneError(source, "parameters.repulsion_radius",
+                     "the neighbour list's reach repulsion_radius (1 + repulsion_skin) = " + fmt(reach) +
+                         " m overflows when squared (repulsion_radius " + fmt(p.repulsion_radius) +
+                         ", repulsion_skin " + fmt(p.repulsion_skin) + "): at most about 1e150 m");
+  if (!std::isfinite(p.escape_radius * p.escape_radius))
+    throw SceneError(source, "parameters.escape_radius",
+                     fmt(p.escape_radius) + " m overflows when squared (the escape test): at most about 1e150 m");
   fields::for_each_array([&](const auto& d) { validate_array(scene, d, source); });
+  // A locked particle never moves; a velocity on one would still enter the damping
+  // forces, and a scene file's reader sets it to zero.
+  for (std::size_t k = 0; k < scene.particles.v.size(); ++k)
+    if (scene.particles.locked[k] && scene.particles.v[k] != Vec2::Zero())
+      throw SceneError(source, "particles[" + std::to_string(k) + "].v",
+                       "particle " + std::to_string(k) + " is locked: its velocity must be zero, got (" +
+                           fmt(scene.particles.v[k].x()) + ", " + fmt(scene.particles.v[k].y()) + ")");
   // A particle that starts beyond escape_radius would be a blow-up at the first step.
   const double R = scene.params.escape_radius;
   for (std::size_t k = 0; k < scene.particles.x.size(); ++k)

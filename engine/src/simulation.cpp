@@ -213,9 +213,13 @@ std::string describe(const BlowUp& b) {
   o << "blow-up at step " << b.step << " (t = " << b.time << "): ";
   if (b.particle_id >= 0) o << "particle " << b.particle_id << ": ";
   o << b.reason;
-  if (b.force)
-    o << "; largest force on it at the last good step: " << to_string(*b.force) << " (|f| = " << b.force_magnitude
-      << " N)";
+  if (b.force) {
+    o << "; largest force on it at the last good step: " << to_string(*b.force);
+    if (std::isfinite(b.force_magnitude))
+      o << " (|f| = " << number_text(b.force_magnitude) << " N)";
+    else
+      o << " (|f| not finite)";
+  }
   return o.str();
 }
 

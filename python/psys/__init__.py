@@ -18,11 +18,11 @@ Simulation.step raises psys.BlowUp. See docs/python.md.
 from . import _psys
 from ._psys import (BlowUp, Scene, Simulation, __version__, integrators, load_scene, parameters, preset, presets,
                     resume, scene_from_json)
-from ._sweep import sweep
+from ._sweep import TaskError, sweep
 from ._tables import frame, rows_to_array
 from . import _tables
 
-__all__ = ["BlowUp", "Scene", "Simulation", "frame", "integrators", "load_scene", "parameters", "preset", "presets",
+__all__ = ["BlowUp", "Scene", "Simulation", "TaskError", "frame", "integrators", "load_scene", "parameters", "preset", "presets",
            "resume", "run", "scale", "scene_from_json", "sweep"]
 
 

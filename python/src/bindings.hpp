@@ -5,6 +5,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <chrono>
+#include <cstdint>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <stdexcept>
@@ -61,10 +63,57 @@ py::object get_toggle(const Toggles& t, const std::string& name);
 // Checked as the command line checks --external, --collisions, --area, --repulsion.
 void set_toggle(Toggles& t, const std::string& name, const py::object& value);
 
-// {"kinetic", "potential", "total", "potential_by_force": {...}} as in summary.json.
+// An object of a bound class made by T.__new__(T) without __init__ holds no T:
+// pybind11 would hand its methods uninitialised memory. Every argument of type T
+// (self included) goes through this check first: TypeError naming the class.
+template <class T>
+void require_constructed(py::handle src) {
+  const py::detail::type_info* info = py::detail::get_type_info(typeid(T));
+  if (info == nullptr || !PyObject_TypeCheck(src.ptr(), info->type)) return;  // not a T: the caster refuses it
+  auto* inst = reinterpret_cast<py::detail::instance*>(src.ptr());
+  const py::detail::value_and_holder vh = inst->get_value_and_holder(info, false);
+  if (!vh || !vh.holder_constructed())
+    throw py::type_error(std::string(info->type->tp_name) +
+                         " object was never initialised (made by __new__ without __init__); make one with its "
+                         "constructor or factory functions");
+}
+template <class T>
+class ConstructedCaster : public py::detail::type_caster_base<T> {
+ public:
+  bool load(py::handle src, bool convert) {
+    require_constructed<T>(src);
+    return py::detail::type_caster_base<T>::load(src, convert);
+  }
+};
+
+// Ctrl-C and psys.interrupt() for loops that run without the GIL: `due()` is
+// cheap enough to call every step; at most every kInterruptLatency seconds it
+// takes the GIL and checks for signals (the main thread's Ctrl-C) and for
+// interrupt_all(); `raise_if_interrupted()` then throws KeyboardInterrupt (or
+// the signal handler's exception).
+inline constexpr double kInterruptLatency = 0.05;  // seconds
+class InterruptCheck {
+ public:
+  InterruptCheck();
+  // Call without the GIL. True if the loop must stop (an exception is pending: throw
+  // py::error_already_set once the GIL is back).
+  bool interrupted();
+
+ private:
+  std::chrono::steady_clock::time_point next_;
+  std::uint64_t generation_;
+};
+// Makes every InterruptCheck of the process stop its loop (psys.sweep calls it on
+// KeyboardInterrupt, so worker threads, which never see signals, stop too).
+void interrupt_all();
 
 void bind_scene(py::module_& m);
 void bind_simulation(py::module_& m);
 void bind_run(py::module_& m);
 
 }  // namespace psys::python
+
+namespace pybind11::detail {
+template <>
+class type_caster<psys::Scene> : public psys::python::ConstructedCaster<psys::Scene> {};
+}  // namespace pybind11::detail

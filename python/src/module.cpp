@@ -2,8 +2,11 @@
 // is the other). Errors cross into Python as:
 //   psys::SceneError, std::invalid_argument -> ValueError (the message the CLI prints after "psys: error: ")
 //   BlowUpError                             -> psys.BlowUp (step, time, particle, particle_id, reason, force, ...)
-//   psys::TooManyPairs                      -> RuntimeError
+//   psys::TooManyPairs, other std::exception -> RuntimeError; std::bad_alloc -> MemoryError
+// Every message goes through printable_text (no control characters, valid UTF-8).
 #include <pybind11/pybind11.h>
+
+#include <atomic>
 
 #include "bindings.hpp"
 #include "psys/forces.hpp"
@@ -31,6 +34,30 @@ py::object to_python(const nlohmann::ordered_json& j) {
     }
     default: return py::none();
   }
+}
+
+namespace {
+std::atomic<std::uint64_t> interrupt_generation{0};
+const auto interrupt_latency =
+    std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(kInterruptLatency));
+}  // namespace
+
+void interrupt_all() { interrupt_generation.fetch_add(1); }
+
+InterruptCheck::InterruptCheck()
+    : next_(std::chrono::steady_clock::now() + interrupt_latency), generation_(interrupt_generation.load()) {}
+
+bool InterruptCheck::interrupted() {
+  if (interrupt_generation.load(std::memory_order_relaxed) != generation_) {
+    py::gil_scoped_acquire acquire;
+    PyErr_SetString(PyExc_KeyboardInterrupt, "interrupted (psys.sweep was interrupted)");
+    return true;
+  }
+  const auto now = std::chrono::steady_clock::now();
+  if (now < next_) return false;
+  next_ = now + interrupt_latency;
+  py::gil_scoped_acquire acquire;
+  return PyErr_CheckSignals() != 0;
 }
 
 }  // namespace psys::python
@@ -68,11 +95,24 @@ PYBIND11_MODULE(_psys, m) {
       ex.attr("last_good_step") = b.step - 1;
       PyErr_SetObject(blow_up_type.ptr(), ex.ptr());
     } catch (const psys::SceneError& e) {
-      PyErr_SetString(PyExc_ValueError, e.what());
+      PyErr_SetString(PyExc_ValueError, psys::printable_text(e.what()).c_str());
     } catch (const psys::TooManyPairs& e) {
-      PyErr_SetString(PyExc_RuntimeError, e.what());
+      PyErr_SetString(PyExc_RuntimeError, psys::printable_text(e.what()).c_str());
+    } catch (const py::builtin_exception&) {
+      throw;  // pybind11's own (TypeError, ...): its translator sets them
+    } catch (const std::invalid_argument& e) {
+      PyErr_SetString(PyExc_ValueError, psys::printable_text(e.what()).c_str());
+    } catch (const std::bad_alloc&) {
+      PyErr_SetString(PyExc_MemoryError, "psys: not enough memory");
+    } catch (const std::exception& e) {
+      // Messages that carry a path or a name: never bytes Python cannot decode.
+      PyErr_SetString(PyExc_RuntimeError, psys::printable_text(e.what()).c_str());
     }
   });
+
+  m.def("_interrupt_all", &interrupt_all,
+        "Stops every step loop of the process running without the GIL (they raise KeyboardInterrupt within "
+        "about 0.05 s); psys.sweep calls it when it is interrupted.");
 
   bind_scene(m);
   bind_simulation(m);

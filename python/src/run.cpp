@@ -86,30 +86,30 @@ cli::EngineArgs engine_args(Options& o) {
   return a;
 }
 
-// Steps of a loop without the GIL, taking it back every so often for Ctrl-C
-// (KeyboardInterrupt, no result).
-constexpr std::int64_t kSignalCheck = 1024;
-void check_signals_every(std::int64_t k) {
-  if (k % kSignalCheck != 0) return;
+// Steps of a loop without the GIL, checked for Ctrl-C (KeyboardInterrupt, no result).
+void stop_if_interrupted(InterruptCheck& check) {
+  if (!check.interrupted()) return;
   py::gil_scoped_acquire acquire;
-  if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+  throw py::error_already_set();
 }
 
 // psys.run's StepHooks: energy.csv's rows kept in memory, Ctrl-C checked.
 class EnergyRows final : public cli::StepHooks {
  public:
+  explicit EnergyRows(std::int64_t expected) { rows_.reserve(std::size_t(expected) * 5); }
   void add(std::int64_t k, double t, const EnergyBreakdown& e) {
     rows_.insert(rows_.end(), {double(k), t, e.kinetic, e.potential_total(), e.total()});
   }
   void energy_row(std::int64_t k, double t, const EnergyBreakdown& e) override { add(k, t, e); }
-  bool after_step(Simulation& sim, cli::EnergyTrack&) override {
-    check_signals_every(sim.steps_taken());
+  bool after_step(Simulation&, cli::EnergyTrack&) override {
+    stop_if_interrupted(check_);
     return true;
   }
   const std::vector<double>& rows() const { return rows_; }  // step, time, kinetic, potential, total
 
  private:
   std::vector<double> rows_;
+  InterruptCheck check_;
 };
 
 py::tuple run(const py::object& scene_arg, py::kwargs kw) {
@@ -148,6 +148,7 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   if (py::isinstance<Scene>(scene_arg)) {
     scene = scene_arg.cast<Scene>();
     source = scene.name;
+    validate_scene(scene, source);  // what was written into its views since it was made
     if (n) throw SceneError("--n", "", "sizes a preset, not a Scene (" + scene.name + ")");
     if (!overrides.empty()) {
       const std::string name = scene.name;
@@ -155,7 +156,13 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
       scene.name = name;
     }
   } else {
-    source = py::str(scene_arg);  // a str or a pathlib.Path
+    // A str or an os.PathLike (pathlib.Path); anything else is no scene.
+    py::object text = scene_arg;
+    if (!py::isinstance<py::str>(text) && py::hasattr(text, "__fspath__")) text = text.attr("__fspath__")();
+    if (!py::isinstance<py::str>(text))
+      throw py::type_error("run(): scene=" + std::string(py::repr(scene_arg)) +
+                           " must be a preset name, a scene file's path or a psys.Scene");
+    source = text.cast<std::string>();
     if (source.empty()) cli::bad_option("SCENE", "empty value (give a value, or leave the option out)");
     scene = cli::load_scene_argument(source, overrides, PresetOptions{n}, engine.max_memory_gib);
   }
@@ -169,6 +176,19 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   if (steps_opt) steps = *steps_opt;
   if (duration) steps = cli::duration_steps("--duration", *duration, h);
   cli::check_run_size(scene, opts.integrator, steps, engine.max_memory_gib, source);
+  // The energy rows stay in memory (energy.csv's would be on disk): three copies of
+  // 5 doubles a row (the rows, the array, the structured array psys.run returns).
+  const std::int64_t energy_rows = (energy_every > 0 ? steps / energy_every : 0) + 2;
+  const double rows_bytes = double(energy_rows) * 3.0 * 5.0 * sizeof(double);
+  const double have = double(cli::memory_limit_bytes(engine.max_memory_gib));
+  if (double(cli::estimated_run_bytes(scene, opts.integrator)) + rows_bytes > have)
+    cli::bad_option("energy_every", std::to_string(energy_rows) + " energy rows (steps " + std::to_string(steps) +
+                                        ", energy_every " + std::to_string(energy_every) + ") need about " +
+                                        cli::measured(rows_bytes / double(1 << 30), 3) +
+                                        " GiB beside the simulation, more than the " +
+                                        cli::measured(have / double(1 << 30), 3) +
+                                        (engine.max_memory_gib > 0 ? " GiB of max_memory" : " GiB available") +
+                                        ": write fewer (a larger energy_every)");
   opts.threads = threads;
 
   Simulation sim(std::move(scene), opts);
@@ -183,7 +203,7 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
 
   // energy.csv's rows (step 0, every energy_every steps, the last step), from psys
   // run's step loop.
-  EnergyRows rows;
+  EnergyRows rows(energy_rows);
   rows.add(0, 0.0, energy.e0);
   std::optional<Profiler> profiler;
   if (profile) profiler.emplace(false);
@@ -287,8 +307,9 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
         cli::TimedRun r;
         {
           py::gil_scoped_release release;
+          InterruptCheck check;
           r = cli::time_steps(std::move(scene), opts, warmup, steps,
-                              [](const Simulation& sim) { check_signals_every(sim.steps_taken()); });
+                              [&check](const Simulation&) { stop_if_interrupted(check); });
         }
         // The CSV's columns (scale_command.cpp's csv_header), numbers at full precision;
         // a run that blew up has NaN timings.

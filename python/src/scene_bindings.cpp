@@ -53,8 +53,20 @@ ParameterOverrides parse_overrides(const py::object& set) {
   if (set.is_none()) return o;
   if (py::isinstance<py::dict>(set)) {
     for (const auto& [k, v] : set.cast<py::dict>()) {
+      if (!py::isinstance<py::str>(k))
+        throw py::type_error("set: the parameter names are strings, found " + std::string(py::repr(k)));
       const std::string key = py::str(k);
-      const double value = py::float_(py::reinterpret_borrow<py::object>(v));  // TypeError for a non-number
+      const auto not_a_number = [&] {
+        return py::type_error("set: " + key + "=" + std::string(py::repr(v)) + " is not a number");
+      };
+      if (py::isinstance<py::bool_>(v) || py::isinstance<py::str>(v) || !py::hasattr(v, "__float__"))
+        throw not_a_number();
+      double value = 0.0;
+      try {
+        value = py::float_(py::reinterpret_borrow<py::object>(v));
+      } catch (const py::error_already_set&) {
+        throw not_a_number();
+      }
       if (!std::isfinite(value))
         throw SceneError("--set", key, "expected a finite number, got \"" + std::string(py::str(v)) + "\"");
       o.emplace_back(key, value);
@@ -62,7 +74,16 @@ ParameterOverrides parse_overrides(const py::object& set) {
     return o;
   }
   if (py::isinstance<py::str>(set)) return {cli::parse_override(set.cast<std::string>())};
-  for (const auto& item : set) o.push_back(cli::parse_override(item.cast<std::string>()));
+  const auto wrong = [&set](const py::handle& item) {
+    return py::type_error("set=" + std::string(py::repr(set)) + ": expected {name: number} or [\"name=value\", ...], " +
+                          "found " + std::string(py::repr(item)) + " (" +
+                          std::string(py::str(item.get_type().attr("__name__"))) + ")");
+  };
+  if (!py::isinstance<py::iterable>(set)) throw wrong(set);
+  for (const auto& item : set) {
+    if (!py::isinstance<py::str>(item)) throw wrong(item);
+    o.push_back(cli::parse_override(item.cast<std::string>()));
+  }
   return o;
 }
 
@@ -143,7 +164,13 @@ Scenes pickle (as their scene-file JSON), so they can be sent to Dask workers.)"
 void bind_scene(py::module_& m) {
   py::class_<Scene> scene(m, "Scene", kSceneDoc);
   scene.attr("__module__") = "psys";  // as users name it (and pickle finds it)
-  scene.def_readwrite("name", &Scene::name)
+  scene
+      .def_property(
+          "name", [](const Scene& s) { return s.name; },
+          [](Scene& s, const py::str& name) {
+            s.name = std::string(name);  // a str is UTF-8 (a lone surrogate raises UnicodeEncodeError)
+          },
+          "The scene's name (a str).")
       .def_property_readonly("num_particles", [](const Scene& s) { return s.particles.size(); })
       .def_property_readonly("num_springs", [](const Scene& s) { return s.springs.size(); })
       .def_property_readonly("num_triangles", [](const Scene& s) { return s.triangles.size(); })
@@ -177,6 +204,9 @@ void bind_scene(py::module_& m) {
           "save",
           [](const Scene& s, const std::filesystem::path& path) {
             cli::check_output_file("save", path, true);  // ValueError for a path that cannot take the file
+            // What load_scene would refuse (a NaN written into x, a velocity on a
+            // locked particle) is refused here, before the file is touched.
+            validate_scene(s, "save " + path.string());
             save_scene_file(s, path);
           },
           py::arg("path"), "Writes the scene file (atomically).")
@@ -189,12 +219,16 @@ void bind_scene(py::module_& m) {
                     std::to_string(s.springs.size()) + " springs, " + std::to_string(s.triangles.size()) +
                     " triangles>";
            })
-      .def(py::pickle([](const Scene& s) { return py::make_tuple(s.name, scene_to_json(s)); },
-                      [](const py::tuple& t) {
-                        Scene s = scene_from_json(t[1].cast<std::string>(), t[0].cast<std::string>());
-                        s.name = t[0].cast<std::string>();
-                        return s;
-                      }))
+      .def(py::pickle(
+          [](const Scene& s) {
+            validate_scene(s, "pickle " + s.name);  // what unpickling would refuse or change
+            return py::make_tuple(s.name, scene_to_json(s));
+          },
+          [](const py::tuple& t) {
+            Scene s = scene_from_json(t[1].cast<std::string>(), t[0].cast<std::string>());
+            s.name = t[0].cast<std::string>();
+            return s;
+          }))
       .def_property(
           "x", [](py::object self) { return vec2_view(self.cast<Scene&>().particles.x, self, true); },
           [](Scene& s, const py::array_t<double>& a) { assign_vec2(s.particles.x, a, "x"); },
@@ -230,7 +264,9 @@ void bind_scene(py::module_& m) {
         "['name=value']) changes parameters before the elements are resolved. ValueError for an unknown name or size.");
   m.def(
       "load_scene",
-      [](const std::string& path, const py::object& set, double max_memory) {
+      [](const std::filesystem::path& file, const py::object& set, double max_memory) {
+        const std::string path = file.string();
+        cli::check_max_memory_option("max_memory", max_memory);
         const ParameterOverrides o = parse_overrides(set);
         // As psys run reads a SCENE that names a file (its limits, its messages).
         if (!cli::names_a_file(path)) throw SceneError(path, "", "no such file");

@@ -8,8 +8,8 @@
 // the simulation's life; after a reorder its rows hold other particles (sim.ids
 // says which).
 //
-// step(k) releases the GIL for the k steps (taking it back every kSignalCheck
-// steps to let Ctrl-C through). A Simulation is used by one thread at a time: a
+// step(k) releases the GIL for the k steps (taking it back every
+// kInterruptLatency seconds to let Ctrl-C through). A Simulation is used by one thread at a time: a
 // second call while a step runs raises RuntimeError (the views are not guarded:
 // writing them while another thread steps is a data race).
 #include <pybind11/stl.h>
@@ -40,10 +40,6 @@ std::string newton_arg(const py::object& newton, const std::string& function) {
 
 namespace {
 
-// Steps between the GIL re-takes of a long step(k) that check for Ctrl-C: about
-// a millisecond on the smallest scenes, so an interrupt is prompt and the cost nil.
-constexpr std::int64_t kSignalCheck = 1024;
-
 class PySimulation {
  public:
   PySimulation(Scene scene, const SimulationOptions& opts, bool profile) : sim(std::move(scene), opts) {
@@ -56,13 +52,13 @@ class PySimulation {
   std::optional<Profiler> profiler;
   double profiled_wall = 0.0;  // seconds inside step() since profiling started
   std::int64_t profiled_steps = 0;
-  std::atomic<bool> busy{false};
+  mutable std::atomic<bool> busy{false};
 };
 
 // One thread at a time in a simulation's methods.
 class Exclusive {
  public:
-  explicit Exclusive(PySimulation& s) : s_(s) {
+  explicit Exclusive(const PySimulation& s) : s_(s) {
     if (s_.busy.exchange(true))
       throw std::runtime_error("the simulation is in use by another thread (a step() running without the GIL)");
   }
@@ -71,7 +67,7 @@ class Exclusive {
   Exclusive& operator=(const Exclusive&) = delete;
 
  private:
-  PySimulation& s_;
+  const PySimulation& s_;
 };
 
 SimulationOptions options_from(const std::optional<std::string>& preconditioner, const py::object& newton,
@@ -103,6 +99,7 @@ std::unique_ptr<PySimulation> make_simulation(Scene scene, const std::optional<s
                                               bool require_convergence, int reorder_every, bool pin_threads,
                                               std::size_t grain, std::size_t serial_below, bool profile) {
   cli::check_dt_option(dt);
+  validate_scene(scene, scene.name);  // what was written into its views since it was made
   SimulationOptions opts = options_from(preconditioner, newton, newton_tolerance, matrix_precision, warm_start,
                                         require_convergence, reorder_every, pin_threads, grain, serial_below, threads);
   const std::optional<IntegratorKind> requested = cli::requested_integrator("--integrator", integrator);
@@ -148,18 +145,6 @@ py::object blow_up_dict(const Simulation& sim) {
   return d;
 }
 
-// A whole file into memory (a checkpoint); SceneError naming it otherwise.
-std::string read_file(const std::string& path, const std::string& what) {
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) throw SceneError(path, "", "is a directory, not a " + what);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw SceneError(path, "", "cannot read the " + what + ": " + std::strerror(errno));
-  std::ostringstream text;
-  text << in.rdbuf();
-  if (in.bad()) throw SceneError(path, "", "cannot read the " + what + ": " + std::strerror(errno));
-  return std::move(text).str();
-}
-
 constexpr const char* kSimulationDoc = R"(A running simulation of a copy of `scene`.
 
 Simulation(scene, integrator=None, dt=None, threads=0, *, preconditioner=None,
@@ -183,6 +168,15 @@ which particle each row holds.)";
 
 }  // namespace
 
+}  // namespace psys::python
+
+namespace pybind11::detail {
+template <>
+class type_caster<psys::python::PySimulation> : public psys::python::ConstructedCaster<psys::python::PySimulation> {};
+}  // namespace pybind11::detail
+
+namespace psys::python {
+
 void bind_simulation(py::module_& m) {
   py::class_<PySimulation> c(m, "Simulation", kSimulationDoc);
   c.attr("__module__") = "psys";
@@ -203,16 +197,12 @@ void bind_simulation(py::module_& m) {
         const std::int64_t before = s.sim.steps_taken();
         {
           py::gil_scoped_release release;
-          std::int64_t done = 0;
-          while (done < k && ok) {
-            const std::int64_t chunk = std::min(k - done, kSignalCheck);
-            for (std::int64_t i = 0; i < chunk && ok; ++i, ++done) ok = s.sim.step();
-            if (ok && done < k) {
-              py::gil_scoped_acquire acquire;
-              if (PyErr_CheckSignals() != 0) {
-                interrupted = true;
-                break;
-              }
+          InterruptCheck check;
+          for (std::int64_t done = 0; done < k && ok; ++done) {
+            ok = s.sim.step();
+            if (ok && done + 1 < k && check.interrupted()) {
+              interrupted = true;
+              break;
             }
           }
         }
@@ -227,28 +217,62 @@ void bind_simulation(py::module_& m) {
       "Advances k steps (the GIL released meanwhile). Raises psys.BlowUp if one blows up: the state is then "
       "that of the last good step.");
   c.def_property_readonly(
-      "time", [](const PySimulation& s) { return s.sim.time(); }, "Simulated time [s].");
+      "time",
+      [](const PySimulation& s) {
+        Exclusive one(s);
+        return s.sim.time();
+      },
+      "Simulated time [s].");
   c.def_property_readonly(
-      "steps", [](const PySimulation& s) { return s.sim.steps_taken(); }, "Steps taken.");
+      "steps",
+      [](const PySimulation& s) {
+        Exclusive one(s);
+        return s.sim.steps_taken();
+      },
+      "Steps taken.");
   c.def_property(
-      "dt", [](const PySimulation& s) { return s.sim.scene().params.time_step; },
+      "dt",
+      [](const PySimulation& s) {
+        Exclusive one(s);
+        return s.sim.scene().params.time_step;
+      },
       [](PySimulation& s, double dt) {
+        Exclusive one(s);
         cli::check_dt_option(dt);
         cli::check_time_step(dt, s.sim.scene().name);  // check_run_size's range of h
-        Exclusive one(s);
         s.sim.mutable_scene().params.time_step = dt;
       },
       "The time step h [s]; may be changed between steps (the clock stays exact).");
-  c.def_property_readonly("integrator",
-                          [](const PySimulation& s) { return std::string(to_string(s.sim.integrator())); });
-  c.def_property_readonly("threads", [](const PySimulation& s) { return s.sim.threads(); });
-  c.def_property_readonly("reorders", [](const PySimulation& s) { return s.sim.reorders(); });
-  c.def("__len__", [](const PySimulation& s) { return s.sim.scene().particles.size(); });
+  c.def_property_readonly("integrator", [](const PySimulation& s) {
+    Exclusive one(s);
+    return std::string(to_string(s.sim.integrator()));
+  });
+  c.def_property_readonly("threads", [](const PySimulation& s) {
+    Exclusive one(s);
+    return s.sim.threads();
+  });
+  c.def_property_readonly("reorders", [](const PySimulation& s) {
+    Exclusive one(s);
+    return s.sim.reorders();
+  });
+  c.def("__len__", [](const PySimulation& s) {
+    Exclusive one(s);
+    return s.sim.scene().particles.size();
+  });
   c.def_property_readonly(
-      "scene", [](const PySimulation& s) { return s.sim.scene(); }, "A copy of the scene in its current state.");
+      "scene",
+      [](const PySimulation& s) {
+        Exclusive one(s);
+        return s.sim.scene();
+      },
+      "A copy of the scene in its current state.");
   for (const char* name : {"external", "collisions", "area", "repulsion"})
     c.def_property(
-        name, [n = std::string(name)](const PySimulation& s) { return get_toggle(s.sim.scene().toggles, n); },
+        name,
+        [n = std::string(name)](const PySimulation& s) {
+          Exclusive one(s);
+          return get_toggle(s.sim.scene().toggles, n);
+        },
         [n = std::string(name)](PySimulation& s, const py::object& v) {
           Exclusive one(s);
           Toggles t = s.sim.scene().toggles;
@@ -276,15 +300,25 @@ void bind_simulation(py::module_& m) {
   c.def(
       "profile",
       [](PySimulation& s) -> py::object {
+        Exclusive one(s);
         if (!s.profiler) throw std::invalid_argument("profile: the simulation was made without profile=True");
         return to_python(cli::profile_json(*s.profiler, cli::ProfiledRun{s.profiled_wall, s.profiled_steps}));
       },
       "The phase table of the steps so far (as summary.json's \"profile\"); needs profile=True.");
   c.def_property_readonly(
-      "solver", [](const PySimulation& s) { return solver_dict(s.sim); },
+      "solver",
+      [](const PySimulation& s) {
+        Exclusive one(s);
+        return solver_dict(s.sim);
+      },
       "The linear solves so far (implicit-euler; zeros otherwise).");
   c.def_property_readonly(
-      "blow_up", [](const PySimulation& s) { return blow_up_dict(s.sim); }, "The blow-up that stopped it, or None.");
+      "blow_up",
+      [](const PySimulation& s) {
+        Exclusive one(s);
+        return blow_up_dict(s.sim);
+      },
+      "The blow-up that stopped it, or None.");
   c.def(
       "reorder",
       [](PySimulation& s) {
@@ -300,12 +334,21 @@ void bind_simulation(py::module_& m) {
         // before the state is encoded; the write itself is atomic and fsynced
         // (a reader never sees half a checkpoint, no temporary is left behind).
         cli::check_output_file("checkpoint", path, true);
-        write_file_atomically(path, encode_checkpoint(s.sim, R"({"format":"psys python"})"), true);
+        // A state written into the views that resume would refuse (a NaN, a particle
+        // beyond escape_radius, a velocity on a locked particle) is refused here:
+        // the bytes are decoded as resume decodes them before they are written.
+        const std::string bytes = encode_checkpoint(s.sim, R"({"format":"psys python"})");
+        (void)decode_checkpoint(bytes, "checkpoint " + path.string());
+        write_file_atomically(path, bytes, true);
       },
       py::arg("path"), "Writes the whole state (psys.resume continues from it bit-identically).");
   c.def_property(
       "x",
-      [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.x, self, true); },
+      [](py::object self) {
+        PySimulation& s = self.cast<PySimulation&>();
+        Exclusive one(s);
+        return vec2_view(s.sim.mutable_scene().particles.x, self, true);
+      },
       [](PySimulation& s, const py::array_t<double>& a) {
         Exclusive one(s);
         assign_vec2(s.sim.mutable_scene().particles.x, a, "x");
@@ -313,7 +356,11 @@ void bind_simulation(py::module_& m) {
       "Positions [m]: an (n, 2) float64 view of the engine's array (writeable).");
   c.def_property(
       "v",
-      [](py::object self) { return vec2_view(self.cast<PySimulation&>().sim.mutable_scene().particles.v, self, true); },
+      [](py::object self) {
+        PySimulation& s = self.cast<PySimulation&>();
+        Exclusive one(s);
+        return vec2_view(s.sim.mutable_scene().particles.v, self, true);
+      },
       [](PySimulation& s, const py::array_t<double>& a) {
         Exclusive one(s);
         assign_vec2(s.sim.mutable_scene().particles.v, a, "v");
@@ -321,9 +368,14 @@ void bind_simulation(py::module_& m) {
       "Velocities [m/s]: an (n, 2) float64 view of the engine's array (writeable).");
   for (const char* name : {"ids", "mass", "radius", "locked", "springs", "triangles"})
     c.def_property_readonly(name, [n = std::string(name)](py::object self) {
-      return scene_array(self.cast<PySimulation&>().sim.mutable_scene(), n, self);
+      PySimulation& s = self.cast<PySimulation&>();
+      Exclusive one(s);
+      return scene_array(s.sim.mutable_scene(), n, self);
     });
-  c.def("__repr__", [](const PySimulation& s) {
+  c.def("__repr__", [](const PySimulation& s) -> std::string {
+    // repr is what a debugger shows: it says so rather than raise during a step.
+    if (s.busy.load()) return "<psys.Simulation: stepping in another thread>";
+    Exclusive one(s);
     return "<psys.Simulation '" + s.sim.scene().name + "': " + std::string(to_string(s.sim.integrator())) + ", " +
            std::to_string(s.sim.scene().particles.size()) + " particles, step " + std::to_string(s.sim.steps_taken()) +
            ", t = " + std::to_string(s.sim.time()) + ">";
@@ -331,21 +383,33 @@ void bind_simulation(py::module_& m) {
 
   m.def(
       "resume",
-      [](const std::string& path, int threads, bool pin_threads, bool profile) {
+      [](const std::filesystem::path& file, int threads, bool pin_threads, bool profile, double max_memory) {
+        const std::string path = file.string();
         cli::check_threads_option("--threads", threads);
-        Checkpoint ck = decode_checkpoint(read_file(path, "checkpoint"), path);
+        cli::check_max_memory_option("max_memory", max_memory);
+        // As psys run --resume reads and checks one: bounded by the memory limit,
+        // the scene's size checked before the simulation is built.
+        Checkpoint ck =
+            decode_checkpoint(cli::read_input_file(path, "checkpoint", max_memory, cli::kCheckpointReadFactor), path);
         SimulationOptions opts = ck.options;
         opts.threads = threads;
         opts.pin_threads = pin_threads;
+        cli::check_run_size(ck.scene, opts.integrator, 0, max_memory, path);
         auto s = std::make_unique<PySimulation>(std::move(ck.scene), opts, profile);
         try {
           s->sim.restore(ck.state);
         } catch (const std::invalid_argument& e) {
           throw SceneError(path, "state", e.what());
         }
+        if (s->sim.scene().toggles.repulsion) {
+          cli::refuse_too_dense(s->sim.scene(), path);
+          if (!ck.state.neighbour_list_x.empty())
+            cli::refuse_too_dense(s->sim.scene(), path, &ck.state.neighbour_list_x, "neighbour_list");
+        }
         return s;
       },
       py::arg("path"), py::arg("threads") = 0, py::arg("pin_threads") = false, py::arg("profile") = false,
+      py::arg("max_memory") = 0.0,
       "A Simulation continuing from a checkpoint (Simulation.checkpoint's, or psys run's).");
 }
 

@@ -73,3 +73,15 @@ def test_task_errors_are_raised(client):
         psys.sweep([dict(scene="octagon", dt=-1.0)], client=client)
     with pytest.raises(ValueError, match="needs a 'scene'"):
         psys.sweep([dict(steps=10)])
+
+
+def test_a_failing_task_on_dask_is_named_and_the_others_kept(client):
+    good = dict(scene="octagon", steps=5, threads=1)
+    tasks = [good, dict(scene="octagon", dt=-1.0), good]
+    with pytest.raises(ValueError, match=r"sweep task 1 .*--dt") as e:
+        psys.sweep(tasks, client=client)
+    assert e.value.index == 1 and e.value.task == tasks[1]
+    results = psys.sweep(tasks, client=client, errors="return")
+    assert isinstance(results[1], ValueError) and "sweep task 1" in str(results[1])
+    same(results[0], results[2])
+    assert results[0]["steps"] == 5

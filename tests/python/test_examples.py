@@ -34,3 +34,31 @@ def test_example_runs(tmp_path, script):
     assert p.returncode == 0, p.stderr
     if "--out" in args:
         assert (tmp_path / "plot.png").stat().st_size > 0
+
+
+def _python_snippets(doc):
+    text = open(os.path.join(os.path.dirname(__file__), "..", "..", "docs", doc)).read()
+    blocks, inside = [], None
+    for line in text.splitlines():
+        if inside is None and line.strip() == "```python":
+            inside = []
+        elif inside is not None and line.strip() == "```":
+            blocks.append("\n".join(inside) + "\n")
+            inside = None
+        elif inside is not None:
+            inside.append(line)
+    return blocks
+
+
+@pytest.mark.parametrize("index", range(len(_python_snippets("python.md"))))
+def test_the_python_docs_snippets_run_as_scripts(tmp_path, index):
+    """Each ```python block of docs/python.md, saved as a script and run as a
+    user would (a Dask LocalCluster's workers re-import it: the main guard)."""
+    pytest.importorskip("distributed")
+    script = tmp_path / f"snippet{index}.py"
+    script.write_text(_python_snippets("python.md")[index])
+    path = os.path.dirname(os.path.dirname(os.path.abspath(psys.__file__)))
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": path}
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path, env=env,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr

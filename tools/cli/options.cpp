@@ -161,11 +161,15 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
   sub.add_option("--serial-below", a.serial_below, "Stages with fewer items run serially")->capture_default_str();
 }
 
+void check_max_memory_option(const std::string& option, double gib) {
+  if (!(std::isfinite(gib) && gib >= 0 && gib <= kMaxMemoryGiB))
+    bad_option(option, "must be a number of GiB in [0, 2^20] (0: the memory available now), got " + number_text(gib));
+}
+
 SimulationOptions engine_options(const EngineArgs& a) {
   if (a.grain < 1 || a.grain > (std::size_t(1) << 30)) bad_option("--grain", "must be in [1, 2^30]");
   if (a.serial_below > (std::size_t(1) << 40)) bad_option("--serial-below", "must be in [0, 2^40]");
-  if (!(std::isfinite(a.max_memory_gib) && a.max_memory_gib >= 0 && a.max_memory_gib <= kMaxMemoryGiB))
-    bad_option("--max-memory", "must be a number of GiB in [0, 2^20] (0: the memory available now)");
+  check_max_memory_option("--max-memory", a.max_memory_gib);
   check_int_option("--reorder-every", a.reorder_every, 0, std::numeric_limits<int>::max(), "0: never");
   const int newton = parse_newton("--newton", a.newton);
   if (!(a.newton_tolerance >= 1e-12 && a.newton_tolerance <= 0.5))

@@ -68,6 +68,8 @@ bool parse_on_off(const std::string& option, const std::string& value);
 // anything runs; SceneError naming the option outside them.
 inline constexpr int kMaxThreads = 1024;          // --threads: [0, 1024]
 inline constexpr double kMaxMemoryGiB = 1 << 20;  // --max-memory: [0, 2^20] GiB (1 PiB)
+// --max-memory (or Python's max_memory): a finite number of GiB in [0, kMaxMemoryGiB].
+void check_max_memory_option(const std::string& option, double gib);
 // --threads: [0, kMaxThreads] (0: all cores).
 void check_threads_option(const std::string& option, std::int64_t threads);
 // An integer option in [min, max]; `meaning` says what its bounds mean ("0: never").

@@ -347,6 +347,7 @@ void probe_replace(const std::string& option, const std::filesystem::path& path)
 }  // namespace
 
 void check_output_file(const std::string& option, const std::filesystem::path& path, bool parent_must_exist) {
+  if (path.empty()) bad_option(option, "empty path (give a file name)");
   check_ancestors(option, path, parent_must_exist);
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) bad_option(option, path.string() + " is a directory (give a file name)");

@@ -1,5 +1,6 @@
 // summary.json and psys run's closing line (run_summary.hpp).
 #include "cli/run_summary.hpp"
+#include "psys/scene_io.hpp"
 
 #include <cstdio>
 #include <iostream>
@@ -134,7 +135,7 @@ int close_run(const Simulation& sim, const RunSummary& r, const RunEnd& end) {
     return kBlowUp;
   }
   if (!end.quiet)
-    std::cerr << sc.name << ": " << sim.steps_taken() << " steps of " << to_string(sim.integrator())
+    std::cerr << printable_text(sc.name) << ": " << sim.steps_taken() << " steps of " << to_string(sim.integrator())
               << (r.integrator_source == IntegratorSource::scene ? " (the scene's integrator)" : "") << " (h = " << r.dt
               << ", " << sc.particles.size() << " particles, " << sim.threads() << " threads) in " << r.wall_seconds
               << " s; energy " << r.initial_energy.total() << " -> " << r.final_energy.total()

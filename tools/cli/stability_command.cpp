@@ -9,6 +9,7 @@
 // stdout. Every option and the output directory are checked before anything runs
 // or is written.
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -94,8 +95,14 @@ int stability(const StabilityArgs& a) {
   } catch (const TooManyPairs& e) {
     throw SceneError(a.scene, "", e.what());
   }
+  // The default directory is named after the scene, kept to one safe path
+  // component (a scene named "../x" or with a slash writes under out/ all the same).
+  std::string safe_name;
+  for (const char c : scene.name)
+    safe_name += std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.' ? c : '_';
+  if (safe_name.empty() || safe_name.find_first_not_of('.') == std::string::npos) safe_name = "scene";
   const std::filesystem::path dir =
-      a.out.empty() ? std::filesystem::path("out") / ("stability-" + scene.name) : std::filesystem::path(a.out);
+      a.out.empty() ? std::filesystem::path("out") / ("stability-" + safe_name) : std::filesystem::path(a.out);
   const std::vector<std::string_view> files = {"stability.csv", "energy.csv"};
   check_output_dir("--out", dir, files);
   OutputPaths paths;

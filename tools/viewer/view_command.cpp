@@ -127,7 +127,7 @@ int view(const ViewArgs& a) {
     std::cerr << "psys: error: " << report.error << "\n";
     return kInternalError;
   }
-  std::cerr << sc.name << ": viewed " << report.wall_seconds << " s, " << report.frames << " frames ("
+  std::cerr << printable_text(sc.name) << ": viewed " << report.wall_seconds << " s, " << report.frames << " frames ("
             << report.frame_seconds_mean * 1e3 << " ms of work each), " << s.steps << " steps"
             << (a.out.empty() ? "" : "; wrote " + a.out) << "\n";
   return kOk;

@@ -63,6 +63,12 @@ std::string no_such_particle(std::int64_t i, std::int64_t particles);
 // A number as messages print it: the shortest text that reads back as the same
 // double (10.000001, 1e-300, 1e+300), never std::to_string's fixed 6 decimals.
 std::string number_text(double v);
+// `text` safe to print on a terminal and to hand to Python: valid UTF-8 kept,
+// control characters (an escape sequence, a NUL) and bytes that are not UTF-8
+// written as \xNN. Messages quote names and paths through it.
+std::string printable_text(std::string_view text);
+// Whether `text` is well-formed UTF-8 (what JSON text holds).
+bool valid_utf8(std::string_view text);
 
 using ParameterOverrides = std::vector<std::pair<std::string, double>>;
 
