@@ -108,6 +108,7 @@ TEST(Checkpoint, EveryFieldSurvives) {
   s.planes.add(0.3, -1.0, 0.7);
   s.particles.locked[3] = 1;
   s.particles.inv_mass[3] = 0.0;
+  s.particles.v[3] = Vec2::Zero();                  // a locked particle is at rest (checkpoints refuse one that is not)
   std::swap(s.particles.id[4], s.particles.id[5]);  // ids: any order of the indices (a reorder's)
   s.springs.stiffness[2] = 12.5;
   s.triangles.stiffness[1] = 7.0;
@@ -224,6 +225,15 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
       {"particles[5].mass: must be > 0, got -1", [](Checkpoint& c) { c.scene.particles.mass[5] = -1.0; }},
       {"particles[2].x[0]: not a finite number", [](Checkpoint& c) { c.scene.particles.x[2].x() = NAN; }},
       {"particles[0].locked: must be 0 or 1", [](Checkpoint& c) { c.scene.particles.locked[0] = 7; }},
+      {"particles[4].v: particle 4 is locked: its velocity must be zero, got (0.5, 0)",
+       [](Checkpoint& c) {
+         c.scene.particles.locked[4] = 1;
+         c.scene.particles.inv_mass[4] = 0.0;
+         c.scene.particles.v[4] = Vec2(0.5, 0.0);
+       }},
+      {"name: not valid UTF-8 text", [](Checkpoint& c) { c.scene.name = "bad \xff name"; }},
+      {"parameters.repulsion_radius: the neighbour list's reach",
+       [](Checkpoint& c) { c.scene.params.repulsion_radius = 1e300; }},
       {"particles[1].inv_mass: does not match the mass and the lock",
        [](Checkpoint& c) { c.scene.particles.inv_mass[1] = 3.0; }},
       {"particles: 3 entries where there are", [](Checkpoint& c) { c.scene.particles.radius.resize(3); }},

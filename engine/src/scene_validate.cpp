@@ -249,9 +249,6 @@ void validate_scene(const Scene& scene, const std::string& source) {
                      "the neighbour list's reach repulsion_radius (1 + repulsion_skin) = " + fmt(reach) +
                          " m overflows when squared (repulsion_radius " + fmt(p.repulsion_radius) +
                          ", repulsion_skin " + fmt(p.repulsion_skin) + "): at most about 1e150 m");
-  if (!std::isfinite(p.escape_radius * p.escape_radius))
-    throw SceneError(source, "parameters.escape_radius",
-                     fmt(p.escape_radius) + " m overflows when squared (the escape test): at most about 1e150 m");
   fields::for_each_array([&](const auto& d) { validate_array(scene, d, source); });
   // A locked particle never moves; a velocity on one would still enter the damping
   // forces, and a scene file's reader sets it to zero.

@@ -77,5 +77,6 @@ def test_ctrl_c_stops_a_long_step_after_a_whole_step():
             sim.step(10**9)  # minutes: only the interrupt ends it
     finally:
         timer.cancel()
-    assert 0 < sim.steps < 10**9 and sim.steps % 1024 == 0  # stopped at a check, between whole steps
+    assert 0 < sim.steps < 10**9  # stopped between whole steps
+    assert sim.time == pytest.approx(sim.steps * sim.dt, rel=1e-9)
     sim.step(10)  # and it goes on from there

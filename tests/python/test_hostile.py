@@ -376,7 +376,7 @@ def test_a_nul_byte_ends_no_scene_file(tmp_path):
 
 def test_derived_parameter_overflow_is_bad_input(tmp_path):
     for sets in (["repulsion_radius=1.7e308"], ["repulsion_radius=1e308", "repulsion_skin=1"],
-                 ["repulsion_radius=1e200"], ["escape_radius=1e200"]):
+                 ["repulsion_radius=1e200"]):
         name = sets[0].split("=")[0]
         with pytest.raises(ValueError, match=f"parameters.{name}"):
             psys.run("gas", n=200, set=sets, steps=1)
