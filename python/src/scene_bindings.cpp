@@ -129,12 +129,7 @@ std::string preset_names() {
 
 Scene preset_scene(const std::string& name, std::optional<Index> n, const py::object& set) {
   const ParameterOverrides overrides = parse_overrides(set);
-  std::optional<Scene> s;
-  try {
-    s = make_preset(name, PresetOptions{n});
-  } catch (const std::invalid_argument& e) {
-    throw SceneError("--n", "", e.what());
-  }
+  const std::optional<Scene> s = cli::build_preset(name, PresetOptions{n});  // as psys run builds one
   if (!s) throw SceneError(name, "", "no such preset (presets: " + preset_names() + ")");
   if (overrides.empty()) return *s;
   return scene_from_json(scene_to_json(*s), "preset " + name, overrides);
