@@ -173,10 +173,16 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
   using std::numbers::pi;
   const auto info = std::find_if(kPresets.begin(), kPresets.end(), [&](const PresetInfo& p) { return p.name == name; });
   if (info == kPresets.end()) return std::nullopt;
-  if (options.n && !info->sized)
-    throw std::invalid_argument("preset " + std::string(name) + " has a fixed size (--n is for sized presets)");
+  // The messages name neither the command line's --n nor Python's n: each caller says which it was.
+  if (options.n && !info->sized) {
+    std::string sized;
+    for (const PresetInfo& p : kPresets)
+      if (p.sized) sized += (sized.empty() ? "" : ", ") + std::string(p.name);
+    throw std::invalid_argument("preset " + std::string(name) + " has a fixed size (a particle count is for " + sized +
+                                ")");
+  }
   if (options.n && (*options.n < 4 || *options.n > kMaxPresetParticles))
-    throw std::invalid_argument("--n must be in [4, " + std::to_string(kMaxPresetParticles) + "], got " +
+    throw std::invalid_argument("must be in [4, " + std::to_string(kMaxPresetParticles) + "], got " +
                                 std::to_string(*options.n));
   if (name == "jelly") return make_jelly(options.n.value_or(kDefaultJellyParticles));
   if (name == "gas") return make_gas(options.n.value_or(kDefaultGasParticles));
