@@ -189,6 +189,17 @@ struct ImplicitLinearisation {
 // method whose running average cost is lower; while on AMG, block-Jacobi is tried
 // again every kAutoProbeEvery solves or up to four times as rarely.
 inline constexpr int kAutoProbeEvery = 25;
+// Its cost model, in block-Jacobi iterations (measured on the jelly at 50k, 2
+// threads: one block-Jacobi iteration 0.56 ms, an AMG refresh 10 ms, a V-cycle
+// 1.5 ms): an AMG solve of k iterations costs kAmgRefreshCost + kAmgIterationCost
+// k, plus kAmgSetupCost when the matrix has repulsion pairs (a new pattern each
+// solve, so AMG also sets up its hierarchy: gas at 20k, 100k and 200k, h =
+// 0.05-0.1, 2 threads: 49, 24 and 37 block-Jacobi iterations); before any AMG
+// solve, k is taken as kAmgIterationsGuess.
+inline constexpr double kAmgRefreshCost = 18.0;
+inline constexpr double kAmgSetupCost = 36.0;
+inline constexpr double kAmgIterationCost = 3.7;
+inline constexpr double kAmgIterationsGuess = 10.0;
 
 // Preconditioned CG with the given preconditioner (automatic included).
 std::unique_ptr<LinearSolver> make_linear_solver(Preconditioner pc);

@@ -12,17 +12,6 @@ namespace psys {
 
 namespace {
 
-// The automatic choice's cost model, in block-Jacobi iterations (measured on the
-// jelly at 50k, 2 threads: one block-Jacobi iteration 0.56 ms, an AMG refresh
-// 10 ms, a V-cycle 1.5 ms), and AMG's count before one was seen. A matrix with
-// repulsion pairs changes its pattern every step, so AMG also sets up its
-// hierarchy every solve (gas at 20k, 100k and 200k, h = 0.05-0.1, 2 threads: 49,
-// 24 and 37 block-Jacobi iterations).
-constexpr double kAmgRefreshCost = 18.0;
-constexpr double kAmgSetupCost = 36.0;
-constexpr double kAmgIterationCost = 3.7;
-constexpr double kAmgIterationsGuess = 10.0;
-
 class PcgSolver final : public LinearSolver {
  public:
   explicit PcgSolver(Preconditioner pc) : pc_(pc) {}
