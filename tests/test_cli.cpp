@@ -21,6 +21,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <string>
@@ -1830,12 +1831,12 @@ TEST_F(CliHostile, EveryCommandRefusesWhatPsysRunRefuses) {
                   {"stability octagon --ratio 1.0000000001 --out " + out("st"), {"--ratio", "(1 + 1e-9, 2]"}},
                   {"stability octagon --ratio 1 --out " + out("st"), {"--ratio"}},
                   {"stability octagon --duration 1e300 --out " + out("st"), {"--duration", "10^8"}},
-                  {"scene --list --n 3", {"--list", "takes no NAME"}},
+                  {"scene --list --n 30", {"--list", "takes no NAME"}},
                   {"scene --list -o " + out("list.txt") + " octagon", {"--list"}},
                   {"scene", {"NAME", "preset name is required"}},
                   {"bogus", {"unknown subcommand 'bogus'"}},
                   {"run octagon --steps 99999999999999999999 --out " + out("o"),
-                   {"--steps", "\"99999999999999999999\" is out of range"}},
+                   {"--steps: must be in [0, 10^12], got 99999999999999999999"}},
                   {"run octagon --steps 5 --set time_step=10.000001 --out " + out("o"),
                    {"time step 10.000001 s is outside [1e-9, 10] s"}},
                   {"run octagon --steps 5 --set escape_radius=0.1 --out " + out("o"),
@@ -1869,4 +1870,213 @@ TEST_F(CliHostile, TheMemoryLimitHoldsWhileParsing) {
                  true);
   const auto r = psys("run " + scene + " --steps 1 -q --max-memory 0.05 --out " + out("fits"));
   EXPECT_EQ(r.code, 0) << r.err;
+}
+
+// ---------------------------------------------------------------------------
+// The options as `psys SUB --help` lists them and as docs/cli.md's tables do.
+
+// One option of a help text: its names ("-q", "--quiet"; a positional's
+// "SCENE"), its type (TEXT, INT, UINT, FLOAT; empty for a flag), its default
+// (after '=') and whether it is required.
+struct HelpOption {
+  std::vector<std::string> names;
+  std::string type;
+  std::optional<std::string> def;
+  bool required = false;
+  std::string help;  // the description
+  bool named(const std::string& n) const { return std::find(names.begin(), names.end(), n) != names.end(); }
+  // The name messages give it: the first long name, else the first.
+  std::string name() const {
+    for (const auto& n : names)
+      if (n.rfind("--", 0) == 0) return n;
+    return names.front();
+  }
+};
+
+std::vector<HelpOption> help_options(const std::string& help) {
+  std::vector<HelpOption> out;
+  std::vector<std::string> lines;
+  for (std::stringstream in(help); std::getline(in, lines.emplace_back());) {
+  }
+  for (std::size_t k = 0; k < lines.size(); ++k) {
+    const std::string& line = lines[k];
+    // "  --steps INT Excludes: --duration" / "  -q,--quiet   No progress ...": two spaces, then the names.
+    if (line.size() < 3 || line.compare(0, 2, "  ") != 0 || line[2] == ' ') continue;
+    const std::size_t gap = line.find("  ", 2);
+    const std::string head = line.substr(2, gap == std::string::npos ? std::string::npos : gap - 2);
+    HelpOption o;
+    std::stringstream words(head);
+    std::string names;
+    words >> names;
+    for (std::stringstream ns(names); std::getline(ns, o.names.emplace_back(), ',');) {
+    }
+    o.names.pop_back();
+    for (std::string w; words >> w;) {
+      if (w == "Excludes:") break;
+      if (w == "REQUIRED") o.required = true;
+      for (const char* t : {"TEXT", "INT", "UINT", "FLOAT"})
+        if (w == t || w.rfind(std::string(t) + "=", 0) == 0) {
+          o.type = t;
+          if (w.size() > std::string(t).size()) o.def = w.substr(std::string(t).size() + 1);
+        }
+    }
+    if (gap != std::string::npos) {
+      o.help = line.substr(line.find_first_not_of(' ', gap));
+    } else if (k + 1 < lines.size()) {
+      const std::string& next = lines[k + 1];
+      o.help = next.substr(std::min(next.find_first_not_of(' '), next.size()));
+    }
+    if (!o.named("--help")) out.push_back(o);
+  }
+  return out;
+}
+
+const std::vector<std::string> kSubcommands = {"run", "scale", "stability", "view", "scene"};
+
+class CliDocs : public CliHostile {
+ protected:
+  // `psys SUB --help`'s options; view's are empty in a build without the viewer.
+  std::vector<HelpOption> options_of(const std::string& sub) {
+    const auto r = psys(sub + " --help");
+    EXPECT_EQ(r.code, 0) << r.err;
+    return help_options(read(dir_ / "stdout.txt"));
+  }
+  bool viewer_built() {
+    return psys("view --help").code == 0 && read(dir_ / "stdout.txt").find("--size") != std::string::npos;
+  }
+  // Runs psys with dir_ as the working directory: an output left at its default
+  // (out/scale-jelly.csv, ...) lands there too, where files_below sees it.
+  Result psys_here(const std::string& args) const { return psys_in(dir_, args); }
+  Result psys_in(const fs::path& cwd, const std::string& args) const {
+    const fs::path err = dir_ / "stderr.txt";
+    const std::string cmd = "cd " + cwd.string() + " && " + std::string(PSYS_BINARY) + " " + args + " > " +
+                            (dir_ / "stdout.txt").string() + " 2> " + err.string();
+    const int status = std::system(cmd.c_str());
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read(err)};
+  }
+  // What a subcommand needs before the option under test, and a flag it has.
+  static std::string base_of(const std::string& sub) {
+    if (sub == "run") return "run octagon";
+    if (sub == "scale") return "scale jelly";
+    if (sub == "scene") return "scene jelly";
+    return sub + " octagon";  // stability, view
+  }
+  static std::string flag_of(const std::string& sub) {
+    if (sub == "scene") return "--list";
+    if (sub == "view") return "--paused";
+    return "-q";
+  }
+  // The one line of a refusal: exit 2, nothing written below dir_, nothing on
+  // stdout, and a line "psys: error: OPTION: ..." that names the option once.
+  std::string expect_refusal_naming(const std::string& args, const std::string& option) {
+    SCOPED_TRACE(args);
+    const auto before = files_below(dir_);
+    const auto r = psys_here(args);
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_EQ(files_below(dir_), before) << "something was written";
+    EXPECT_EQ(read(dir_ / "stdout.txt"), "");
+    const std::string prefix = "psys: error: " + option + ": ";
+    EXPECT_EQ(r.err.rfind(prefix, 0), 0u) << r.err;
+    if (r.err.rfind(prefix, 0) != 0) return r.err;
+    const std::string rest = r.err.substr(prefix.size());
+    for (std::size_t at = rest.find(option); at != std::string::npos; at = rest.find(option, at + 1)) {
+      const char after = at + option.size() < rest.size() ? rest[at + option.size()] : ' ';
+      EXPECT_FALSE(std::isalnum(static_cast<unsigned char>(after)) || after == '-')
+          << "names " << option << " twice: " << r.err;
+    }
+    return rest;
+  }
+};
+
+// Class: every option that takes a value, of every subcommand, refuses an empty
+// value (`--opt=`, `--opt ''`), a missing one (last on the line) and the next
+// option taken as its value (`--out= -q`, `--dt --steps 5`), naming the option,
+// with nothing written.
+TEST_F(CliDocs, EveryValueOptionRefusesAnEmptyOrMissingValue) {
+  int checked = 0;
+  for (const std::string& sub : kSubcommands) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub)) {
+      if (o.type.empty() || o.names.front()[0] != '-') continue;  // a flag, a positional
+      const std::string name = o.name(), base = base_of(sub), flag = flag_of(sub);
+      for (const std::string& given : o.names) {
+        const bool long_form = given.rfind("--", 0) == 0;
+        if (long_form) {
+          EXPECT_NE(expect_refusal_naming(base + " " + given + "= " + flag, name).find("empty value"),
+                    std::string::npos);
+          EXPECT_NE(expect_refusal_naming(base + " " + given + "=", name).find("empty value"), std::string::npos);
+        }
+        EXPECT_NE(expect_refusal_naming(base + " " + given + " ''", name).find("empty value"), std::string::npos);
+        EXPECT_NE(expect_refusal_naming(base + " " + given, name).find("missing value"), std::string::npos);
+        const std::string next = expect_refusal_naming(base + " " + given + " " + flag + " x", name);
+        EXPECT_NE(next.find("missing value: the next word, " + flag + ", is an option"), std::string::npos) << next;
+      }
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 50);  // run alone has 34
+  // The cases users met: the next option taken as --out's or --dt's value.
+  for (const char* args : {"run octagon --steps 5 --out= --profile", "run octagon --out= --steps 5"})
+    expect_refusal_naming(args, "--out");
+  expect_refusal_naming("run octagon --dt= --steps 5", "--dt");
+  expect_refusal_naming("run octagon --dt --steps 5", "--dt");
+  // A value after '=' may begin with '-'; a negative number is a value.
+  EXPECT_NE(expect_refusal_naming("run octagon --steps 1 --set=-x=1", "--set").find("-x: unknown parameter"),
+            std::string::npos);
+  EXPECT_NE(expect_refusal_naming("run octagon --threads -1", "--threads").find("[0, 1024]"), std::string::npos);
+}
+
+// Class: every integer option, of every subcommand, takes a whole number in
+// decimal within its range, and refuses anything else naming the option and its
+// range: past 64 bits, past 32 bits (where the range ends below), negative, not
+// a whole number.
+TEST_F(CliDocs, IntegerOptionsRefuseValuesOutsideTheirRangeSayingIt) {
+  int checked = 0;
+  for (const std::string& sub : kSubcommands) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub)) {
+      if (o.type != "INT" && o.type != "UINT") continue;
+      const std::string name = o.name(), base = base_of(sub);
+      // The range, as the refusal of a word states it: "[a, b]" (then what its bounds mean).
+      const std::string words = expect_refusal_naming(base + " " + name + " abc", name);
+      const std::string lead = "expected a whole number in [";
+      ASSERT_EQ(words.rfind(lead, 0), 0u) << words;
+      const std::string range = words.substr(lead.size() - 1, words.find(']') - lead.size() + 2);
+      const std::int64_t lo = std::stoll(range.substr(1));
+      EXPECT_GE(lo, 0) << name;  // so that -1 is outside every range below
+      std::vector<std::string> bad = {
+          "99999999999999999999", "-99999999999999999999", "-1", "1.5", "1e3", "0x10", "12abc", "+"};
+      const std::string past = range.substr(range.find(", ") + 2);
+      if (past.find('^') == std::string::npos && std::stoll(past) < 2147483648LL) bad.push_back("2147483648");
+      for (const std::string& v : bad) {
+        const std::string m = expect_refusal_naming(base + " " + name + " " + v, name);
+        EXPECT_NE(m.find(range), std::string::npos) << sub << " " << name << " " << v << ": " << m;
+      }
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 20);
+  // The documented cases, word for word.
+  EXPECT_EQ(expect_refusal_naming("run octagon --steps 5 --reorder-every 2147483648", "--reorder-every"),
+            "must be in [0, 2^31 - 1] (0: never), got 2147483648\n");
+  EXPECT_EQ(expect_refusal_naming("run jelly --n 3 --steps 1", "--n"), "must be in [4, 20000000], got 3\n");
+  EXPECT_EQ(expect_refusal_naming("run octagon --steps 1.5", "--steps"),
+            "expected a whole number in [0, 10^12], got \"1.5\"\n");
+  EXPECT_EQ(expect_refusal_naming("run octagon --steps 5 --grain -1", "--grain"), "must be in [1, 2^30], got -1\n");
+  EXPECT_EQ(expect_refusal_naming("run octagon --dt abc", "--dt"), "expected a number, got \"abc\"\n");
+  // Lists of integers (psys scale) say their range too.
+  for (const char* v : {"-1", "2000", "99999999999999999999"})
+    EXPECT_NE(expect_refusal_naming(std::string("scale jelly --n 100 --threads ") + v, "--threads").find("[0, 1024]"),
+              std::string::npos);
+  for (const char* v : {"3", "100,3e7", "99999999999999999999"})
+    EXPECT_NE(expect_refusal_naming(std::string("scale jelly --n ") + v, "--n").find("[4, 20000000]"),
+              std::string::npos);
+  // A fixed-size preset given --n says which presets take one, naming --n once.
+  EXPECT_NE(expect_refusal_naming("run octagon --n 100 --steps 1", "--n").find("jelly, gas, bodies"),
+            std::string::npos);
+  // Decimal: 010 is ten steps (CLI11 alone would read octal 8), +5 five.
+  ASSERT_EQ(psys_here("run octagon --steps 010 -q --out o").code, 0);
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "o" / "summary.json"))["steps"], 10);
+  ASSERT_EQ(psys_here("run octagon --steps +5 -q --out p").code, 0);
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "p" / "summary.json"))["steps"], 5);
 }

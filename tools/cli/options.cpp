@@ -22,18 +22,39 @@ namespace psys::cli {
 
 void refuse_empty_values(const CLI::App& sub) {
   for (const CLI::Option* o : sub.get_options()) {
-    if (o->get_type_size_max() == 0) continue;  // a flag: takes no value
-    for (const std::string& value : o->results()) {
-      if (value.empty()) bad_option(o->get_name(), "empty value (give a value, or leave the option out)");
-      // CLI11 clamps a whole number past 64 bits to the largest one: refused as the user wrote it.
-      std::int64_t v = 0;
-      const bool digits = value.find_first_not_of("+-0123456789") == std::string::npos;
-      if (digits && o->get_type_name().find("INT") != std::string::npos &&
-          std::from_chars(value.data() + (value[0] == '+'), value.data() + value.size(), v).ec ==
-              std::errc::result_out_of_range)
-        bad_option(o->get_name(), "\"" + value + "\" is out of range (not a 64-bit whole number)");
-    }
+    if (o->get_expected_max() == 0) continue;  // a flag: takes no value
+    for (const std::string& value : o->results())
+      if (value.empty()) bad_option(o->get_name(), kEmptyValue);
   }
+}
+
+namespace {
+std::string bound_text(std::int64_t v) {
+  if (v == kMaxSteps) return "10^12";
+  for (int k = 20; k < 63; ++k) {
+    if (v == std::int64_t(1) << k) return "2^" + std::to_string(k);
+    if (v == (std::int64_t(1) << k) - 1) return "2^" + std::to_string(k) + " - 1";
+  }
+  return std::to_string(v);
+}
+}  // namespace
+
+std::string range_text(const IntRange& range) {
+  return "[" + bound_text(range.min) + ", " + bound_text(range.max) + "]" +
+         (range.meaning.empty() ? "" : " (" + range.meaning + ")");
+}
+
+std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range) {
+  if (text.empty()) bad_option(option, kEmptyValue);
+  const std::size_t digits = text[0] == '+' || text[0] == '-' ? 1 : 0;
+  if (text.size() == digits || text.find_first_not_of("0123456789", digits) != std::string::npos)
+    bad_option(option, "expected a whole number in " + range_text(range) + ", got \"" + text + "\"");
+  std::int64_t v = 0;
+  // from_chars takes a minus sign but no plus sign.
+  const auto [end, ec] = std::from_chars(text.data() + (text[0] == '+'), text.data() + text.size(), v);
+  if (ec == std::errc::result_out_of_range) bad_option(option, "must be in " + range_text(range) + ", got " + text);
+  check_int_option(option, v, range.min, range.max, range.meaning);
+  return v;
 }
 
 void add_scene_options(CLI::App& sub, SceneArgs& a) {
@@ -65,7 +86,7 @@ bool parse_on_off(const std::string& option, const std::string& value) {
 }
 
 void check_threads_option(const std::string& option, std::int64_t threads) {
-  check_int_option(option, threads, 0, kMaxThreads, "0: all cores");
+  check_int_option(option, threads, kThreadsRange.min, kThreadsRange.max, kThreadsRange.meaning);
 }
 
 int parse_newton(const std::string& option, const std::string& value) {
@@ -81,11 +102,8 @@ int parse_newton(const std::string& option, const std::string& value) {
 
 void check_int_option(const std::string& option, std::int64_t value, std::int64_t min, std::int64_t max,
                       const std::string& meaning) {
-  if (value < min || value > max) {
-    auto text = [](std::int64_t v) { return v == kMaxSteps ? std::string("10^12") : std::to_string(v); };
-    bad_option(option, "must be in [" + text(min) + ", " + text(max) + "]" +
-                           (meaning.empty() ? "" : " (" + meaning + ")") + ", got " + std::to_string(value));
-  }
+  if (value < min || value > max)
+    bad_option(option, "must be in " + range_text({min, max, meaning}) + ", got " + std::to_string(value));
 }
 
 std::int64_t duration_steps(const std::string& option, double duration, double h) {
@@ -162,11 +180,14 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
 }
 
 SimulationOptions engine_options(const EngineArgs& a) {
-  if (a.grain < 1 || a.grain > (std::size_t(1) << 30)) bad_option("--grain", "must be in [1, 2^30]");
-  if (a.serial_below > (std::size_t(1) << 40)) bad_option("--serial-below", "must be in [0, 2^40]");
+  if (a.grain < std::size_t(kGrainRange.min) || a.grain > std::size_t(kGrainRange.max))
+    bad_option("--grain", "must be in " + range_text(kGrainRange));
+  if (a.serial_below > std::size_t(kSerialBelowRange.max))
+    bad_option("--serial-below", "must be in " + range_text(kSerialBelowRange));
   if (!(std::isfinite(a.max_memory_gib) && a.max_memory_gib >= 0 && a.max_memory_gib <= kMaxMemoryGiB))
     bad_option("--max-memory", "must be a number of GiB in [0, 2^20] (0: the memory available now)");
-  check_int_option("--reorder-every", a.reorder_every, 0, std::numeric_limits<int>::max(), "0: never");
+  check_int_option("--reorder-every", a.reorder_every, kReorderEveryRange.min, kReorderEveryRange.max,
+                   kReorderEveryRange.meaning);
   const int newton = parse_newton("--newton", a.newton);
   if (!(a.newton_tolerance >= 1e-12 && a.newton_tolerance <= 0.5))
     bad_option("--newton-tolerance", "must be a number in [1e-12, 0.5], got " + number_text(a.newton_tolerance));
@@ -333,14 +354,34 @@ std::vector<std::string> split_list(const std::string& option, const std::string
   }
 }
 
+namespace {
+// An item of an integer list: a whole number, also written as 1e5; not one: SceneError.
+double list_item(const std::string& option, const std::string& item) {
+  char* end = nullptr;
+  const double v = std::strtod(item.c_str(), &end);  // accepts 1e5 as well as 100000
+  if (end == item.c_str() || *end != '\0' || !std::isfinite(v) || v != std::floor(v))
+    bad_option(option, "\"" + item + "\" is not an integer");
+  return v;
+}
+}  // namespace
+
 std::vector<std::int64_t> parse_int_list(const std::string& option, const std::string& text, std::int64_t min) {
   std::vector<std::int64_t> out;
   for (const std::string& item : split_list(option, text)) {
-    char* end = nullptr;
-    const double v = std::strtod(item.c_str(), &end);  // accepts 1e5 as well as 100000
-    if (end == item.c_str() || *end != '\0' || !std::isfinite(v) || v != std::floor(v) || std::abs(v) > 9e15)
-      bad_option(option, "\"" + item + "\" is not an integer");
+    const double v = list_item(option, item);
+    if (std::abs(v) > 9e15) bad_option(option, "\"" + item + "\" is not an integer");
     if (v < double(min)) bad_option(option, "\"" + item + "\" must be >= " + std::to_string(min));
+    out.push_back(std::int64_t(v));
+  }
+  return out;
+}
+
+std::vector<std::int64_t> parse_int_list(const std::string& option, const std::string& text, const IntRange& range) {
+  std::vector<std::int64_t> out;
+  for (const std::string& item : split_list(option, text)) {
+    const double v = list_item(option, item);
+    if (v < double(range.min) || v > double(range.max))
+      bad_option(option, "\"" + item + "\" must be in " + range_text(range));
     out.push_back(std::int64_t(v));
   }
   return out;

@@ -4,11 +4,13 @@
 
 #include <CLI/CLI.hpp>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "psys/integrator.hpp"
+#include "psys/presets.hpp"
 #include "psys/scene_io.hpp"
 #include "psys/simulation.hpp"
 
@@ -18,12 +20,28 @@ namespace psys::cli {
   throw SceneError(option, "", what);
 }
 
+// What an empty value (`--dt ''`, `--out=`) is told.
+inline constexpr const char* kEmptyValue = "empty value (give a value, or leave the option out)";
+
 // An option given an empty value (`--dt ''`, `--out=`, an empty SCENE) is bad
 // input, whatever the option: CLI11 would take "" as the type's default (0, an
 // empty path) and the command would go on as if it had not been given. main()
 // checks every option of the subcommand that was given before it runs (a
 // subcommand's parse callback may call it earlier). SceneError naming the option.
 void refuse_empty_values(const CLI::App& sub);
+
+// An integer option's range [min, max]; `meaning` says what its bounds mean ("0: never").
+struct IntRange {
+  std::int64_t min, max;
+  std::string meaning;
+};
+// "[0, 10^12] (0: never)": the bounds as the documentation writes them (10^12,
+// 2^30, 2^31 - 1; others in full).
+std::string range_text(const IntRange& range);
+// `text` as an integer option's value: a whole number in decimal (an optional
+// sign, then digits), in `range`. SceneError naming the option otherwise, with the
+// range: for a value that is no whole number, one past 64 bits and one outside it.
+std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range);
 
 // The value of `values` whose to_string is `value`; otherwise an error listing them.
 template <class E, class Values>
@@ -68,11 +86,28 @@ bool parse_on_off(const std::string& option, const std::string& value);
 // anything runs; SceneError naming the option outside them.
 inline constexpr int kMaxThreads = 1024;          // --threads: [0, 1024]
 inline constexpr double kMaxMemoryGiB = 1 << 20;  // --max-memory: [0, 2^20] GiB (1 PiB)
+// The integer options' ranges (app.cpp checks every integer option's value
+// against its range as it is parsed).
+inline const IntRange kThreadsRange{0, kMaxThreads, "0: all cores"};
+inline const IntRange kPresetSizeRange{4, kMaxPresetParticles, ""};  // --n
+inline const IntRange kReorderEveryRange{0, std::numeric_limits<int>::max(), "0: never"};
+inline const IntRange kGrainRange{1, std::int64_t(1) << 30, ""};
+inline const IntRange kSerialBelowRange{0, std::int64_t(1) << 40, ""};
+// psys run.
+inline const IntRange kRunStepsRange{0, kMaxSteps, ""};
+inline const IntRange kEveryRange{0, kMaxSteps, "0: no trajectory"};
+inline const IntRange kEnergyEveryRange{0, kMaxSteps, "0: first and last step only"};
+inline const IntRange kCheckpointEveryRange{0, kMaxSteps, "0: only at a signal or a blow-up"};
+inline const IntRange kFrameEveryRange{0, kMaxSteps, "0: every 1/30 s of simulated time"};
+inline const IntRange kFpsRange{1, 240, ""};
+// psys scale.
+inline const IntRange kScaleStepsRange{1, kMaxSteps, ""};
+inline const IntRange kWarmupRange{0, kMaxSteps, ""};
 // --threads: [0, kMaxThreads] (0: all cores).
 void check_threads_option(const std::string& option, std::int64_t threads);
-// An integer option in [min, max]; `meaning` says what its bounds mean ("0: never").
 // --newton: "auto" (kNewtonAuto) or a count in [1, 100].
 int parse_newton(const std::string& option, const std::string& value);
+// An integer option in [min, max]; `meaning` says what its bounds mean ("0: never").
 void check_int_option(const std::string& option, std::int64_t value, std::int64_t min, std::int64_t max,
                       const std::string& meaning = "");
 // --duration: finite, >= 0, and at most kMaxSteps steps of h (rounded); the steps.
@@ -153,5 +188,7 @@ bool names_a_file(const std::string& path);
 std::vector<std::string> split_list(const std::string& option, const std::string& text);
 // "1000,1e4,100000" -> integers >= `min`, each an exact integer.
 std::vector<std::int64_t> parse_int_list(const std::string& option, const std::string& text, std::int64_t min);
+// The same, each in `range` (SceneError naming the option and the range otherwise).
+std::vector<std::int64_t> parse_int_list(const std::string& option, const std::string& text, const IntRange& range);
 
 }  // namespace psys::cli

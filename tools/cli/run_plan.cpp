@@ -180,18 +180,23 @@ void check_options(const RunArgs& a, OutputPlan& plan) {
   const bool resuming = !a.resume.empty();
   // Options first.
   if (resuming) refuse_with_resume(a);
+  // The integer options were checked against these ranges as they were parsed
+  // (app.cpp); checked again here for a RunArgs made otherwise.
+  auto check = [](const char* option, std::int64_t v, const IntRange& r) {
+    check_int_option(option, v, r.min, r.max, r.meaning);
+  };
   check_dt_option(a.s.dt);
-  if (a.steps) check_int_option("--steps", *a.steps, 0, kMaxSteps);
+  if (a.steps) check("--steps", *a.steps, kRunStepsRange);
   if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
     bad_option("--duration", "must be a non-negative finite number");
   check_threads_option("--threads", a.threads);
-  check_int_option("--every", a.every, 0, kMaxSteps, "0: no trajectory");
-  check_int_option("--energy-every", a.energy_every, 0, kMaxSteps, "0: first and last step only");
-  check_int_option("--checkpoint-every", a.checkpoint_every, 0, kMaxSteps, "0: only at a signal or a blow-up");
+  check("--every", a.every, kEveryRange);
+  check("--energy-every", a.energy_every, kEnergyEveryRange);
+  check("--checkpoint-every", a.checkpoint_every, kCheckpointEveryRange);
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.checkpoint_every > 0 && a.out.empty() && !resuming) bad_option("--checkpoint-every", "needs --out DIR");
-  check_int_option("--frame-every", a.frame_every, 0, kMaxSteps, "0: every 1/30 s of simulated time");
-  if (a.fps < 1 || a.fps > 240) bad_option("--fps", "must be in [1, 240]");
+  check("--frame-every", a.frame_every, kFrameEveryRange);
+  check("--fps", a.fps, kFpsRange);
   std::tie(plan.render_w, plan.render_h) = parse_size("--render-size", a.render_size, 16, 16);
   if (!a.video.empty()) {
     const std::string ext = std::filesystem::path(a.video).extension().string();

@@ -82,14 +82,11 @@ int scale(const ScaleArgs& a) {
       integrators.push_back(parse_integrator_option("--integrator", name));
   else
     integrators.push_back(std::nullopt);
-  const std::vector<std::int64_t> sizes = parse_int_list("--n", a.sizes, 1);
+  const std::vector<std::int64_t> sizes = parse_int_list("--n", a.sizes, kPresetSizeRange);
   std::vector<int> threads;
-  for (std::int64_t t : parse_int_list("--threads", a.threads, 0)) {
-    check_threads_option("--threads", t);
-    threads.push_back(int(t));
-  }
-  check_int_option("--steps", a.steps, 1, kMaxSteps);
-  check_int_option("--warmup", a.warmup, 0, kMaxSteps);
+  for (std::int64_t t : parse_int_list("--threads", a.threads, kThreadsRange)) threads.push_back(int(t));
+  check_int_option("--steps", a.steps, kScaleStepsRange.min, kScaleStepsRange.max);
+  check_int_option("--warmup", a.warmup, kWarmupRange.min, kWarmupRange.max);
   const SimulationOptions engine = engine_options(a.engine);
   if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
   const auto preset =
@@ -104,11 +101,6 @@ int scale(const ScaleArgs& a) {
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
   if (a.dt) overrides.emplace_back("time_step", *a.dt);
-  // The sizes the presets accept (make_preset), checked before the first run.
-  for (std::int64_t n : sizes)
-    if (n < 4 || n > kMaxPresetParticles)
-      bad_option("--n",
-                 std::to_string(n) + " is outside the presets' sizes [4, " + std::to_string(kMaxPresetParticles) + "]");
   // Every size is built once before the first run: the --set values are checked,
   // and a size packed too densely for the pair sweep is refused (as psys run does)
   // instead of being recorded as a blow-up.
