@@ -29,6 +29,9 @@
 #include <vector>
 
 #include "psys/checkpoint.hpp"
+#include "psys/implicit.hpp"
+#include "psys/presets.hpp"
+#include "psys/scene_io.hpp"
 
 namespace fs = std::filesystem;
 
@@ -1875,6 +1878,15 @@ TEST_F(CliHostile, TheMemoryLimitHoldsWhileParsing) {
 // ---------------------------------------------------------------------------
 // The options as `psys SUB --help` lists them and as docs/cli.md's tables do.
 
+using psys::kAmgIterationCost;
+using psys::kAmgIterationsGuess;
+using psys::kAmgRefreshCost;
+using psys::kAmgSetupCost;
+using psys::kAutoProbeEvery;
+using psys::ParameterInfo;
+using psys::Parameters;
+using psys::PresetInfo;
+
 // One option of a help text: its names ("-q", "--quiet"; a positional's
 // "SCENE"), its type (TEXT, INT, UINT, FLOAT; empty for a flag), its default
 // (after '=') and whether it is required.
@@ -1929,6 +1941,79 @@ std::vector<HelpOption> help_options(const std::string& help) {
     if (!o.named("--help")) out.push_back(o);
   }
   return out;
+}
+
+// A row of one of docs/cli.md's option tables: the names in its first cell (the
+// first word of each `code` span that is an option or a positional), its default
+// and range cells (backticks removed).
+struct DocRow {
+  std::vector<std::string> names;
+  std::string meaning, def, range;
+};
+
+std::string strip_backticks(std::string s) {
+  s.erase(std::remove(s.begin(), s.end(), '`'), s.end());
+  return s;
+}
+
+// The table under "## `psys SUB` options".
+std::vector<DocRow> doc_table(const std::string& sub) {
+  std::ifstream in(fs::path(PSYS_SOURCE_DIR) / "docs" / "cli.md");
+  const std::string heading = "## `psys " + sub + "` options";
+  std::vector<DocRow> rows;
+  bool in_section = false;
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("## ", 0) == 0) in_section = line == heading;
+    if (!in_section || line.rfind("| ", 0) != 0 || line.rfind("| option", 0) == 0 || line.rfind("| ---", 0) == 0)
+      continue;
+    std::vector<std::string> cells;  // split at '|' not escaped as "\|"
+    std::string cell;
+    for (std::size_t i = 1; i < line.size(); ++i) {
+      if (line[i] == '|' && line[i - 1] != '\\') {
+        cells.push_back(
+            cell.substr(cell.find_first_not_of(' ') == std::string::npos ? 0 : cell.find_first_not_of(' ')));
+        while (!cells.back().empty() && cells.back().back() == ' ') cells.back().pop_back();
+        cell.clear();
+      } else {
+        cell += line[i];
+      }
+    }
+    if (cells.size() != 4) {
+      ADD_FAILURE() << "docs/cli.md: a row of " << heading << " without 4 cells: " << line;
+      continue;
+    }
+    DocRow r{{}, cells[1], strip_backticks(cells[2]), strip_backticks(cells[3])};
+    for (std::size_t b = cells[0].find('`'); b != std::string::npos; b = cells[0].find('`', b + 1)) {
+      const std::size_t e = cells[0].find('`', b + 1);
+      const std::string code = cells[0].substr(b + 1, e - b - 1), word = code.substr(0, code.find(' '));
+      if (!word.empty() && (word[0] == '-' || std::all_of(word.begin(), word.end(), ::isupper)))
+        r.names.push_back(word);
+      b = e;
+    }
+    rows.push_back(r);
+  }
+  EXPECT_FALSE(rows.empty()) << "docs/cli.md has no table under " << heading;
+  return rows;
+}
+
+// The row naming `name`, and the part of a cell that is its own: "4096, 16384"
+// is --grain's and --serial-below's; a cell that does not split into one part
+// per name is every name's. "as for `psys run`" is psys run's row.
+const DocRow* doc_row(const std::vector<DocRow>& rows, const std::string& name) {
+  for (const DocRow& r : rows)
+    if (std::find(r.names.begin(), r.names.end(), name) != r.names.end()) return &r;
+  return nullptr;
+}
+std::string own_part(const DocRow& r, const std::string& name, const std::string& cell) {
+  std::vector<std::string> parts;
+  for (std::size_t at = 0;;) {
+    const std::size_t comma = cell.find(", ", at);
+    parts.push_back(cell.substr(at, comma == std::string::npos ? std::string::npos : comma - at));
+    if (comma == std::string::npos) break;
+    at = comma + 2;
+  }
+  if (parts.size() != r.names.size()) return cell;
+  return parts[std::size_t(std::find(r.names.begin(), r.names.end(), name) - r.names.begin())];
 }
 
 const std::vector<std::string> kSubcommands = {"run", "scale", "stability", "view", "scene"};
@@ -2079,4 +2164,61 @@ TEST_F(CliDocs, IntegerOptionsRefuseValuesOutsideTheirRangeSayingIt) {
   EXPECT_EQ(nlohmann::json::parse(read(dir_ / "o" / "summary.json"))["steps"], 10);
   ASSERT_EQ(psys_here("run octagon --steps +5 -q --out p").code, 0);
   EXPECT_EQ(nlohmann::json::parse(read(dir_ / "p" / "summary.json"))["steps"], 5);
+}
+
+// The help and the docs say how --preconditioner auto chooses with the numbers
+// the solver uses (psys/implicit.hpp); every --n says which presets it sizes,
+// from the presets table.
+TEST_F(CliDocs, HelpTextsSayWhatTheCodeDoes) {
+  auto num = [](double v) {
+    std::ostringstream s;
+    s << v;
+    return s.str();
+  };
+  const std::string cost = num(kAmgRefreshCost) + " + " + num(kAmgIterationCost) + " k";
+  std::string rule;
+  for (const std::string sub : {"run", "scale", "view"}) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub))
+      if (o.named("--preconditioner")) {
+        const std::size_t at = o.help.find("(auto: ");
+        ASSERT_NE(at, std::string::npos) << o.help;
+        const std::string text = o.help.substr(at + 7, o.help.size() - at - 8);
+        if (rule.empty()) rule = text;
+        EXPECT_EQ(text, rule) << sub;
+      }
+  }
+  for (const std::string& piece : std::vector<std::string>{
+           cost, "(" + num(kAmgIterationsGuess) + " before its first solve)", num(kAmgSetupCost) + " more",
+           "every " + std::to_string(kAutoProbeEvery) + " to " + std::to_string(4 * kAutoProbeEvery) + " solves",
+           "twice that cost"})
+    EXPECT_NE(rule.find(piece), std::string::npos) << piece << " in: " << rule;
+  const DocRow* row = doc_row(doc_table("run"), "--preconditioner");
+  ASSERT_NE(row, nullptr);
+  EXPECT_NE(strip_backticks(row->meaning).find(rule), std::string::npos)
+      << "docs/cli.md's --preconditioner is not the help's:\n"
+      << row->meaning << "\n"
+      << rule;
+  const std::string implicit = read(fs::path(PSYS_SOURCE_DIR) / "docs" / "implicit.md");
+  std::string flat;  // the paragraphs as one line
+  for (char c : implicit) flat += c == '\n' ? ' ' : c;
+  for (std::size_t at; (at = flat.find("  ")) != std::string::npos;) flat.erase(at, 1);
+  for (const std::string& piece : std::vector<std::string>{
+           "costs about " + cost, num(kAmgSetupCost) + " more with repulsion pairs",
+           "taken as " + num(kAmgIterationsGuess), "every " + std::to_string(kAutoProbeEvery) + " solves",
+           "every " + std::to_string(kAutoProbeEvery) + " to " + std::to_string(4 * kAutoProbeEvery) + " solves",
+           "capped at twice that cost"})
+    EXPECT_NE(flat.find(piece), std::string::npos) << "docs/implicit.md does not say: " << piece;
+
+  std::vector<std::string> sized, fixed;
+  for (const PresetInfo& p : psys::presets()) (p.sized ? sized : fixed).emplace_back(p.name);
+  ASSERT_FALSE(sized.empty());
+  for (const std::string sub : {"run", "scene", "stability", "view"}) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub))
+      if (o.named("--n")) {
+        for (const auto& n : sized) EXPECT_NE(o.help.find(n), std::string::npos) << sub << ": " << o.help;
+        for (const auto& n : fixed) EXPECT_EQ(o.help.find(n), std::string::npos) << sub << ": " << o.help;
+      }
+  }
 }

@@ -17,6 +17,7 @@
 
 #include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
+#include "psys/implicit.hpp"
 
 namespace psys::cli {
 
@@ -57,8 +58,15 @@ std::int64_t parse_int_option(const std::string& option, const std::string& text
   return v;
 }
 
+std::string sized_preset_names(const std::string& separator) {
+  std::string names;
+  for (const PresetInfo& p : presets())
+    if (p.sized) names += (names.empty() ? "" : separator) + std::string(p.name);
+  return names;
+}
+
 void add_scene_options(CLI::App& sub, SceneArgs& a) {
-  sub.add_option("--n", a.n, "Particle count of a sized preset (jelly, gas, bodies)");
+  sub.add_option("--n", a.n, "Particle count of a sized preset (" + sized_preset_names() + ")");
   sub.add_option("--dt", a.dt, "Time step h [s] (default: the scene's time_step)");
   sub.add_option("--external", a.external, "External force: none|center|gravity (default: the scene's)");
   sub.add_option("--collisions", a.collisions, "Plane collisions: none|force|impulse (default: the scene's)");
@@ -146,6 +154,17 @@ Scene load_scene_args(const SceneArgs& a, double max_memory_gib) {
   return scene;
 }
 
+std::string auto_preconditioner_rule() {
+  const std::string cost = number_text(kAmgRefreshCost) + " + " + number_text(kAmgIterationCost) + " k";
+  return "each solve takes block-Jacobi while its running average of iterations is at most an AMG solve's cost, " +
+         cost + " block-Jacobi iterations for AMG's average k (" + number_text(kAmgIterationsGuess) +
+         " before its first solve), " + number_text(kAmgSetupCost) +
+         " more with repulsion pairs; a block-Jacobi solve that reaches twice that cost goes on with AMG, which "
+         "stays chosen; on AMG, block-Jacobi is tried again every " +
+         std::to_string(kAutoProbeEvery) + " to " + std::to_string(4 * kAutoProbeEvery) +
+         " solves, capped at one AMG solve's cost";
+}
+
 void add_engine_options(CLI::App& sub, EngineArgs& a) {
   sub.add_flag("--pin-threads", a.pin_threads, "Pin each worker thread to its own CPU");
   sub.add_option("--reorder-every", a.reorder_every,
@@ -153,8 +172,7 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
                  "outputs keep the ids")
       ->capture_default_str();
   sub.add_option("--preconditioner", a.preconditioner,
-                 "Implicit step: none|jacobi|block-jacobi|amg|auto (auto: block-Jacobi while it needs few "
-                 "iterations, algebraic multigrid from the first solve that block-Jacobi does not finish in 40)")
+                 "Implicit step: none|jacobi|block-jacobi|amg|auto (auto: " + auto_preconditioner_rule() + ")")
       ->capture_default_str();
   sub.add_option("--newton", a.newton,
                  "Implicit step: auto (Newton iterations until converged), or K linear solves per step "

@@ -43,6 +43,10 @@ std::string range_text(const IntRange& range);
 // range: for a value that is no whole number, one past 64 bits and one outside it.
 std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range);
 
+// The sized presets (those that take --n), from the presets table: "jelly, gas,
+// bodies" with `separator` ", ".
+std::string sized_preset_names(const std::string& separator = ", ");
+
 // The value of `values` whose to_string is `value`; otherwise an error listing them.
 template <class E, class Values>
 E parse_choice(const std::string& option, const std::string& value, const Values& values) {
@@ -134,6 +138,9 @@ struct EngineArgs {
   double max_memory_gib = 0.0;  // 0: the memory the machine has available
 };
 void add_engine_options(CLI::App& sub, EngineArgs& a);
+// How --preconditioner auto chooses (linear_solver.cpp), with the cost model's
+// numbers (implicit.hpp): the end of the option's help.
+std::string auto_preconditioner_rule();
 // Checks the values (SceneError naming the option) and returns the simulation
 // options they make (integrator and threads left at their defaults).
 SimulationOptions engine_options(const EngineArgs& a);

@@ -91,12 +91,8 @@ int scale(const ScaleArgs& a) {
   if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
   const auto preset =
       std::find_if(presets().begin(), presets().end(), [&](const PresetInfo& p) { return p.name == a.scene; });
-  if (preset == presets().end() || !preset->sized) {
-    std::string sized;
-    for (const PresetInfo& p : presets())
-      if (p.sized) sized += (sized.empty() ? "" : "|") + std::string(p.name);
-    bad_option(a.scene, "psys scale runs a sized preset (" + sized + ") at each --n");
-  }
+  if (preset == presets().end() || !preset->sized)
+    bad_option(a.scene, "psys scale runs a sized preset (" + sized_preset_names("|") + ") at each --n");
   if (sizes.empty()) bad_option("--n", "give at least one size");
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
@@ -175,7 +171,7 @@ int scale(const ScaleArgs& a) {
 Command add_scale_command(CLI::App& app) {
   auto a = std::make_shared<ScaleArgs>();
   CLI::App* sub = app.add_subcommand("scale", "Time a sized preset at several sizes, integrators and thread counts");
-  sub->add_option("SCENE", a->scene, "A sized preset: jelly, gas or bodies")->required();
+  sub->add_option("SCENE", a->scene, "A sized preset: " + sized_preset_names())->required();
   sub->add_option("--n", a->sizes, "Particle counts, comma-separated (1000,10000,1e5)")->required();
   sub->add_option("--integrator", a->integrators,
                   "Integrators, comma-separated (default: the preset's \"integrator\", else " +

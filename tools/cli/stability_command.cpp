@@ -219,7 +219,7 @@ Command add_stability_command(CLI::App& app) {
   CLI::App* sub = app.add_subcommand(
       "stability", "Largest stable time step of each integrator on a scene (bisection), and their energy at one step");
   sub->add_option("SCENE", a->scene, "Preset name or scene file")->required();
-  sub->add_option("--n", a->n, "Particle count of a sized preset");
+  sub->add_option("--n", a->n, "Particle count of a sized preset (" + sized_preset_names() + ")");
   sub->add_option("--integrators", a->integrators, "Integrators, comma-separated")->capture_default_str();
   sub->add_option("--dt-range", a->dt_range,
                   "A:B, the steps [s] searched (log-scale bisection; B at most 10 s, as psys run)")
