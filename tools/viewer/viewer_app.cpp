@@ -285,12 +285,24 @@ void App::energy_plot() {
                       p0.y + size.y * (1.0f - (energy[j][std::size_t(k)] - lo) / (hi - lo)));
     dl->AddPolyline(pts.data(), int(pts.size()), colours[k - 1], 0, 1.5f);
   }
+  // The legend: each entry on the line of the one before if it fits in the panel, else on the next.
   const auto& e = energy.back();
-  ImGui::TextColored(ImColor(colours[0]), "kinetic %.4g", double(e[1]));
-  ImGui::SameLine();
-  ImGui::TextColored(ImColor(colours[1]), "potential %.4g", double(e[2]));
-  ImGui::SameLine();
-  ImGui::TextColored(ImColor(colours[2]), "total %.4g J", double(e[3]));
+  char legend[3][64];
+  std::snprintf(legend[0], sizeof legend[0], "kinetic %.4g", double(e[1]));
+  std::snprintf(legend[1], sizeof legend[1], "potential %.4g", double(e[2]));
+  std::snprintf(legend[2], sizeof legend[2], "total %.4g J", double(e[3]));
+  float used = 0.0f;
+  for (int k = 0; k < 3; ++k) {
+    const float width = ImGui::CalcTextSize(legend[k]).x;
+    if (k > 0 && used + ImGui::GetStyle().ItemSpacing.x + width <= ImGui::GetContentRegionAvail().x) {
+      ImGui::SameLine();
+      used += ImGui::GetStyle().ItemSpacing.x;
+    } else {
+      used = 0.0f;
+    }
+    ImGui::TextColored(ImColor(colours[k]), "%s", legend[k]);
+    used += width;
+  }
   ImGui::Text("range [%.4g, %.4g] J over t = %.3g .. %.3g s", double(lo), double(hi), double(t0), double(t1));
 }
 
@@ -339,6 +351,10 @@ void App::panel() {
   ImGui::Begin("psys view", nullptr,
                ImGuiWindowFlags_NoMove | ImGuiWindowFlags_NoResize | ImGuiWindowFlags_NoCollapse |
                    ImGuiWindowFlags_NoSavedSettings);
+  // Every text wraps at the panel's right edge instead of running past it (a
+  // 10k jelly's counts, "cannot keep up", a blow-up's message are wider than the
+  // panel's 380 px).
+  ImGui::PushTextWrapPos(0.0f);
   const Stats& s = frame->stats;
   ImGui::Text("%s: %lld particles, %lld springs, %lld triangles", s.scene.c_str(), (long long)s.particles,
               (long long)s.springs, (long long)s.triangles);
@@ -443,6 +459,7 @@ void App::panel() {
         "left drag: pull the nearest particle\n"
         "right/middle drag: pan   wheel: zoom");
   }
+  ImGui::PopTextWrapPos();
   ImGui::End();
 }
 
