@@ -2166,6 +2166,59 @@ TEST_F(CliDocs, IntegerOptionsRefuseValuesOutsideTheirRangeSayingIt) {
   EXPECT_EQ(nlohmann::json::parse(read(dir_ / "p" / "summary.json"))["steps"], 5);
 }
 
+// docs/cli.md's option tables are the help's: every option `psys SUB --help`
+// lists is in SUB's table and every option of the table is in the help, with
+// the same default (a flag's is "off", a required option's "required"), and
+// every integer option's documented range is the one the program refuses
+// values outside of.
+TEST_F(CliDocs, DocsTablesListTheHelpsOptionsDefaultsAndRanges) {
+  const std::vector<DocRow> run_rows = doc_table("run");
+  for (const std::string& sub : kSubcommands) {
+    SCOPED_TRACE(sub);
+    if (sub == "view" && !viewer_built()) continue;
+    const std::vector<HelpOption> help = options_of(sub);
+    const std::vector<DocRow> rows = doc_table(sub);
+    ASSERT_GE(help.size(), 4u);
+    for (const HelpOption& o : help) {
+      const std::string name = o.name();
+      const DocRow* row = nullptr;
+      std::string doc_name;
+      for (const std::string& n : o.names)
+        if ((row = doc_row(rows, n))) {
+          doc_name = n;
+          break;
+        }
+      ASSERT_NE(row, nullptr) << name << " (psys " << sub << " --help) is not in docs/cli.md's table";
+      // "as for `psys run`": psys run's row says.
+      const bool as_run = row->def == "as for psys run";
+      const DocRow* own = as_run ? doc_row(run_rows, doc_name) : row;
+      ASSERT_NE(own, nullptr) << name << ": as for psys run, but psys run's table does not have it";
+      const std::string def = own_part(*own, doc_name, own->def);
+      if (o.type.empty()) {
+        EXPECT_EQ(def, "off") << name << " is a flag";
+      } else if (o.required) {
+        EXPECT_EQ(def.rfind("required", 0), 0u) << name << ": required, docs say " << def;
+      } else if (o.def) {
+        EXPECT_TRUE(def == *o.def || def.rfind(*o.def + " ", 0) == 0)
+            << name << ": help says the default is " << *o.def << ", docs/cli.md " << def;
+      }
+      if (o.type == "INT" || o.type == "UINT") {
+        const auto r = psys_here(base_of(sub) + " " + name + " abc");
+        const std::size_t a = r.err.find('['), b = r.err.find(']');
+        ASSERT_TRUE(a != std::string::npos && b != std::string::npos) << r.err;
+        const std::string range = r.err.substr(a, b - a + 1);
+        EXPECT_NE(own->range.find(range), std::string::npos)
+            << name << ": the program's range is " << range << ", docs/cli.md says " << own->range;
+      }
+    }
+    for (const DocRow& r : rows)
+      for (const std::string& n : r.names) {
+        const bool in_help = std::any_of(help.begin(), help.end(), [&](const HelpOption& o) { return o.named(n); });
+        EXPECT_TRUE(in_help) << n << " is in docs/cli.md's table of psys " << sub << " but not in its --help";
+      }
+  }
+}
+
 // The help and the docs say how --preconditioner auto chooses with the numbers
 // the solver uses (psys/implicit.hpp); every --n says which presets it sizes,
 // from the presets table.
@@ -2221,4 +2274,67 @@ TEST_F(CliDocs, HelpTextsSayWhatTheCodeDoes) {
         for (const auto& n : fixed) EXPECT_EQ(o.help.find(n), std::string::npos) << sub << ": " << o.help;
       }
   }
+}
+
+// --help-parameters lists every parameter of the engine's table, each with the
+// unit and default docs/scene-format.md's table gives it (and that table lists
+// no other).
+TEST_F(CliDocs, HelpParametersIsTheSceneFormatsTable) {
+  ASSERT_EQ(psys("run --help-parameters").code, 0);
+  const std::string listed = read(dir_ / "stdout.txt");
+  struct Doc {
+    std::string unit;
+    double def;
+    std::string range;
+  };
+  std::map<std::string, Doc> docs;
+  std::ifstream in(fs::path(PSYS_SOURCE_DIR) / "docs" / "scene-format.md");
+  bool in_section = false;
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("## ", 0) == 0) in_section = line == "## Parameters";
+    if (!in_section || line.rfind("| `", 0) != 0) continue;
+    std::vector<std::string> cells;
+    std::string cell;
+    for (std::size_t i = 1; i < line.size(); ++i)
+      if (line[i] == '|' && line[i - 1] != '\\') {
+        cells.push_back(strip_backticks(cell));
+        cell.clear();
+      } else {
+        cell += line[i];
+      }
+    for (auto& c : cells) {
+      c.erase(0, c.find_first_not_of(' '));
+      while (!c.empty() && c.back() == ' ') c.pop_back();
+    }
+    // | key | unit | meaning | default | range |
+    ASSERT_EQ(cells.size(), 5u) << line;
+    docs[cells[0]] = {cells[1], std::strtod(cells[3].c_str(), nullptr), cells[4]};
+  }
+  // The ranges the scene reader checks (scene_json.cpp), as the table writes them.
+  auto range_text = [](ParameterInfo::Range r) -> std::string {
+    using R = ParameterInfo::Range;
+    switch (r) {
+      case R::any: return "any";
+      case R::positive: return "> 0";
+      case R::non_negative: return ">= 0";
+      case R::unit_interval: return "[0, 1]";
+      case R::tolerance: return "[1e-15, 1)";
+      case R::positive_integer: return "whole number in [1, 10^9]";
+    }
+    return "?";
+  };
+  const Parameters defaults;
+  std::set<std::string> names;
+  for (const ParameterInfo& p : psys::parameter_table()) {
+    const std::string name(p.name);
+    names.insert(name);
+    std::ostringstream line;
+    line << "  " << name << " [" << p.unit << "] default " << defaults.*(p.member) << ": ";
+    EXPECT_NE(listed.find(line.str()), std::string::npos) << line.str() << "\n" << listed;
+    ASSERT_TRUE(docs.count(name)) << name << " is not in docs/scene-format.md's parameters";
+    EXPECT_EQ(docs[name].unit, std::string(p.unit)) << name;
+    EXPECT_EQ(docs[name].def, defaults.*(p.member)) << name;
+    EXPECT_EQ(docs[name].range.rfind(range_text(p.range), 0), 0u) << name << ": " << docs[name].range;
+  }
+  for (const auto& [name, _] : docs) EXPECT_TRUE(names.count(name)) << name << " is documented but no parameter";
 }
