@@ -10,8 +10,8 @@
 // Thread count, pinning and task sizes are not kept: results do not depend on
 // them.
 //
-// Format, version 2 (version 1 had no recommended integrator), the machine's
-// byte order (a marker refuses the other):
+// Format, version kCheckpointFormatVersion, in the machine's byte order (a
+// marker refuses the other):
 //   "PSYSCKPT"  u32 version  u32 byte-order marker  u64 payload bytes
 //   payload (length-prefixed sections)  u32 CRC-32 of everything before it
 // Decoding checks the framing and the checksum first, then every count, index
