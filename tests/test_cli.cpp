@@ -21,6 +21,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <string>
@@ -28,6 +29,9 @@
 #include <vector>
 
 #include "psys/checkpoint.hpp"
+#include "psys/implicit.hpp"
+#include "psys/presets.hpp"
+#include "psys/scene_io.hpp"
 
 namespace fs = std::filesystem;
 
@@ -1830,12 +1834,12 @@ TEST_F(CliHostile, EveryCommandRefusesWhatPsysRunRefuses) {
                   {"stability octagon --ratio 1.0000000001 --out " + out("st"), {"--ratio", "(1 + 1e-9, 2]"}},
                   {"stability octagon --ratio 1 --out " + out("st"), {"--ratio"}},
                   {"stability octagon --duration 1e300 --out " + out("st"), {"--duration", "10^8"}},
-                  {"scene --list --n 3", {"--list", "takes no NAME"}},
+                  {"scene --list --n 30", {"--list", "takes no NAME"}},
                   {"scene --list -o " + out("list.txt") + " octagon", {"--list"}},
                   {"scene", {"NAME", "preset name is required"}},
                   {"bogus", {"unknown subcommand 'bogus'"}},
                   {"run octagon --steps 99999999999999999999 --out " + out("o"),
-                   {"--steps", "\"99999999999999999999\" is out of range"}},
+                   {"--steps: must be in [0, 10^12], got 99999999999999999999"}},
                   {"run octagon --steps 5 --set time_step=10.000001 --out " + out("o"),
                    {"time step 10.000001 s is outside [1e-9, 10] s"}},
                   {"run octagon --steps 5 --set escape_radius=0.1 --out " + out("o"),
@@ -1871,4 +1875,468 @@ TEST_F(CliHostile, TheMemoryLimitHoldsWhileParsing) {
                  true);
   const auto r = psys("run " + scene + " --steps 1 -q --max-memory 0.05 --out " + out("fits"));
   EXPECT_EQ(r.code, 0) << r.err;
+}
+
+// ---------------------------------------------------------------------------
+// The options as `psys SUB --help` lists them and as docs/cli.md's tables do.
+
+using psys::kAmgIterationCost;
+using psys::kAmgIterationsGuess;
+using psys::kAmgRefreshCost;
+using psys::kAmgSetupCost;
+using psys::kAutoProbeEvery;
+using psys::ParameterInfo;
+using psys::Parameters;
+using psys::PresetInfo;
+
+// One option of a help text: its names ("-q", "--quiet"; a positional's
+// "SCENE"), its type (TEXT, INT, UINT, FLOAT; empty for a flag), its default
+// (after '=') and whether it is required.
+struct HelpOption {
+  std::vector<std::string> names;
+  std::string type;
+  std::optional<std::string> def;
+  bool required = false;
+  std::string help;  // the description
+  bool named(const std::string& n) const { return std::find(names.begin(), names.end(), n) != names.end(); }
+  // The name messages give it: the first long name, else the first.
+  std::string name() const {
+    for (const auto& n : names)
+      if (n.rfind("--", 0) == 0) return n;
+    return names.front();
+  }
+};
+
+std::vector<HelpOption> help_options(const std::string& help) {
+  std::vector<HelpOption> out;
+  std::vector<std::string> lines;
+  for (std::stringstream in(help); std::getline(in, lines.emplace_back());) {
+  }
+  for (std::size_t k = 0; k < lines.size(); ++k) {
+    const std::string& line = lines[k];
+    // "  --steps INT Excludes: --duration" / "  -q,--quiet   No progress ...": two spaces, then the names.
+    if (line.size() < 3 || line.compare(0, 2, "  ") != 0 || line[2] == ' ') continue;
+    const std::size_t gap = line.find("  ", 2);
+    const std::string head = line.substr(2, gap == std::string::npos ? std::string::npos : gap - 2);
+    HelpOption o;
+    std::stringstream words(head);
+    std::string names;
+    words >> names;
+    for (std::stringstream ns(names); std::getline(ns, o.names.emplace_back(), ',');) {
+    }
+    o.names.pop_back();
+    for (std::string w; words >> w;) {
+      if (w == "Excludes:") break;
+      if (w == "REQUIRED") o.required = true;
+      for (const char* t : {"TEXT", "INT", "UINT", "FLOAT"})
+        if (w == t || w.rfind(std::string(t) + "=", 0) == 0) {
+          o.type = t;
+          if (w.size() > std::string(t).size()) o.def = w.substr(std::string(t).size() + 1);
+        }
+    }
+    if (gap != std::string::npos) {
+      o.help = line.substr(line.find_first_not_of(' ', gap));
+    } else if (k + 1 < lines.size()) {
+      const std::string& next = lines[k + 1];
+      o.help = next.substr(std::min(next.find_first_not_of(' '), next.size()));
+    }
+    if (!o.named("--help")) out.push_back(o);
+  }
+  return out;
+}
+
+// A row of one of docs/cli.md's option tables: the names in its first cell (the
+// first word of each `code` span that is an option or a positional), its default
+// and range cells (backticks removed).
+struct DocRow {
+  std::vector<std::string> names;
+  std::string meaning, def, range;
+};
+
+std::string strip_backticks(std::string s) {
+  s.erase(std::remove(s.begin(), s.end(), '`'), s.end());
+  return s;
+}
+
+// The table under "## `psys SUB` options".
+std::vector<DocRow> doc_table(const std::string& sub) {
+  std::ifstream in(fs::path(PSYS_SOURCE_DIR) / "docs" / "cli.md");
+  const std::string heading = "## `psys " + sub + "` options";
+  std::vector<DocRow> rows;
+  bool in_section = false;
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("## ", 0) == 0) in_section = line == heading;
+    if (!in_section || line.rfind("| ", 0) != 0 || line.rfind("| option", 0) == 0 || line.rfind("| ---", 0) == 0)
+      continue;
+    std::vector<std::string> cells;  // split at '|' not escaped as "\|"
+    std::string cell;
+    for (std::size_t i = 1; i < line.size(); ++i) {
+      if (line[i] == '|' && line[i - 1] != '\\') {
+        cells.push_back(
+            cell.substr(cell.find_first_not_of(' ') == std::string::npos ? 0 : cell.find_first_not_of(' ')));
+        while (!cells.back().empty() && cells.back().back() == ' ') cells.back().pop_back();
+        cell.clear();
+      } else {
+        cell += line[i];
+      }
+    }
+    if (cells.size() != 4) {
+      ADD_FAILURE() << "docs/cli.md: a row of " << heading << " without 4 cells: " << line;
+      continue;
+    }
+    DocRow r{{}, cells[1], strip_backticks(cells[2]), strip_backticks(cells[3])};
+    for (std::size_t b = cells[0].find('`'); b != std::string::npos; b = cells[0].find('`', b + 1)) {
+      const std::size_t e = cells[0].find('`', b + 1);
+      const std::string code = cells[0].substr(b + 1, e - b - 1), word = code.substr(0, code.find(' '));
+      if (!word.empty() && (word[0] == '-' || std::all_of(word.begin(), word.end(), ::isupper)))
+        r.names.push_back(word);
+      b = e;
+    }
+    rows.push_back(r);
+  }
+  EXPECT_FALSE(rows.empty()) << "docs/cli.md has no table under " << heading;
+  return rows;
+}
+
+// The row naming `name`, and the part of a cell that is its own: "4096, 16384"
+// is --grain's and --serial-below's; a cell that does not split into one part
+// per name is every name's. "as for `psys run`" is psys run's row.
+const DocRow* doc_row(const std::vector<DocRow>& rows, const std::string& name) {
+  for (const DocRow& r : rows)
+    if (std::find(r.names.begin(), r.names.end(), name) != r.names.end()) return &r;
+  return nullptr;
+}
+std::string own_part(const DocRow& r, const std::string& name, const std::string& cell) {
+  std::vector<std::string> parts;
+  for (std::size_t at = 0;;) {
+    const std::size_t comma = cell.find(", ", at);
+    parts.push_back(cell.substr(at, comma == std::string::npos ? std::string::npos : comma - at));
+    if (comma == std::string::npos) break;
+    at = comma + 2;
+  }
+  if (parts.size() != r.names.size()) return cell;
+  return parts[std::size_t(std::find(r.names.begin(), r.names.end(), name) - r.names.begin())];
+}
+
+const std::vector<std::string> kSubcommands = {"run", "scale", "stability", "view", "scene"};
+
+class CliDocs : public CliHostile {
+ protected:
+  // `psys SUB --help`'s options; view's are empty in a build without the viewer.
+  std::vector<HelpOption> options_of(const std::string& sub) {
+    const auto r = psys(sub + " --help");
+    EXPECT_EQ(r.code, 0) << r.err;
+    return help_options(read(dir_ / "stdout.txt"));
+  }
+  bool viewer_built() {
+    return psys("view --help").code == 0 && read(dir_ / "stdout.txt").find("--size") != std::string::npos;
+  }
+  // Runs psys with dir_ as the working directory: an output left at its default
+  // (out/scale-jelly.csv, ...) lands there too, where files_below sees it.
+  Result psys_here(const std::string& args) const { return psys_in(dir_, args); }
+  Result psys_in(const fs::path& cwd, const std::string& args) const {
+    const fs::path err = dir_ / "stderr.txt";
+    const std::string cmd = "cd " + cwd.string() + " && " + std::string(PSYS_BINARY) + " " + args + " > " +
+                            (dir_ / "stdout.txt").string() + " 2> " + err.string();
+    const int status = std::system(cmd.c_str());
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, read(err)};
+  }
+  // What a subcommand needs before the option under test, and a flag it has.
+  static std::string base_of(const std::string& sub) {
+    if (sub == "run") return "run octagon";
+    if (sub == "scale") return "scale jelly";
+    if (sub == "scene") return "scene jelly";
+    return sub + " octagon";  // stability, view
+  }
+  static std::string flag_of(const std::string& sub) {
+    if (sub == "scene") return "--list";
+    if (sub == "view") return "--paused";
+    return "-q";
+  }
+  // The one line of a refusal: exit 2, nothing written below dir_, nothing on
+  // stdout, and a line "psys: error: OPTION: ..." that names the option once.
+  std::string expect_refusal_naming(const std::string& args, const std::string& option) {
+    SCOPED_TRACE(args);
+    const auto before = files_below(dir_);
+    const auto r = psys_here(args);
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_EQ(files_below(dir_), before) << "something was written";
+    EXPECT_EQ(read(dir_ / "stdout.txt"), "");
+    const std::string prefix = "psys: error: " + option + ": ";
+    EXPECT_EQ(r.err.rfind(prefix, 0), 0u) << r.err;
+    if (r.err.rfind(prefix, 0) != 0) return r.err;
+    const std::string rest = r.err.substr(prefix.size());
+    for (std::size_t at = rest.find(option); at != std::string::npos; at = rest.find(option, at + 1)) {
+      const char after = at + option.size() < rest.size() ? rest[at + option.size()] : ' ';
+      EXPECT_FALSE(std::isalnum(static_cast<unsigned char>(after)) || after == '-')
+          << "names " << option << " twice: " << r.err;
+    }
+    return rest;
+  }
+};
+
+// Class: every option that takes a value, of every subcommand, refuses an empty
+// value (`--opt=`, `--opt ''`), a missing one (last on the line) and the next
+// option taken as its value (`--out= -q`, `--dt --steps 5`), naming the option,
+// with nothing written.
+TEST_F(CliDocs, EveryValueOptionRefusesAnEmptyOrMissingValue) {
+  int checked = 0;
+  for (const std::string& sub : kSubcommands) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub)) {
+      if (o.type.empty() || o.names.front()[0] != '-') continue;  // a flag, a positional
+      const std::string name = o.name(), base = base_of(sub), flag = flag_of(sub);
+      for (const std::string& given : o.names) {
+        const bool long_form = given.rfind("--", 0) == 0;
+        if (long_form) {
+          EXPECT_NE(expect_refusal_naming(base + " " + given + "= " + flag, name).find("empty value"),
+                    std::string::npos);
+          EXPECT_NE(expect_refusal_naming(base + " " + given + "=", name).find("empty value"), std::string::npos);
+        }
+        EXPECT_NE(expect_refusal_naming(base + " " + given + " ''", name).find("empty value"), std::string::npos);
+        EXPECT_NE(expect_refusal_naming(base + " " + given, name).find("missing value"), std::string::npos);
+        const std::string next = expect_refusal_naming(base + " " + given + " " + flag + " x", name);
+        EXPECT_NE(next.find("missing value: the next word, " + flag + ", is an option"), std::string::npos) << next;
+      }
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 50);  // run alone has 34
+  // The cases users met: the next option taken as --out's or --dt's value.
+  for (const char* args : {"run octagon --steps 5 --out= --profile", "run octagon --out= --steps 5"})
+    expect_refusal_naming(args, "--out");
+  expect_refusal_naming("run octagon --dt= --steps 5", "--dt");
+  expect_refusal_naming("run octagon --dt --steps 5", "--dt");
+  // A value after '=' may begin with '-'; a negative number is a value.
+  EXPECT_NE(expect_refusal_naming("run octagon --steps 1 --set=-x=1", "--set").find("-x: unknown parameter"),
+            std::string::npos);
+  EXPECT_NE(expect_refusal_naming("run octagon --threads -1", "--threads").find("[0, 1024]"), std::string::npos);
+}
+
+// Class: every integer option, of every subcommand, takes a whole number in
+// decimal within its range, and refuses anything else naming the option and its
+// range: past 64 bits, past 32 bits (where the range ends below), negative, not
+// a whole number.
+TEST_F(CliDocs, IntegerOptionsRefuseValuesOutsideTheirRangeSayingIt) {
+  int checked = 0;
+  for (const std::string& sub : kSubcommands) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub)) {
+      if (o.type != "INT" && o.type != "UINT") continue;
+      const std::string name = o.name(), base = base_of(sub);
+      // The range, as the refusal of a word states it: "[a, b]" (then what its bounds mean).
+      const std::string words = expect_refusal_naming(base + " " + name + " abc", name);
+      const std::string lead = "expected a whole number in [";
+      ASSERT_EQ(words.rfind(lead, 0), 0u) << words;
+      const std::string range = words.substr(lead.size() - 1, words.find(']') - lead.size() + 2);
+      const std::int64_t lo = std::stoll(range.substr(1));
+      EXPECT_GE(lo, 0) << name;  // so that -1 is outside every range below
+      std::vector<std::string> bad = {
+          "99999999999999999999", "-99999999999999999999", "-1", "1.5", "1e3", "0x10", "12abc", "+"};
+      const std::string past = range.substr(range.find(", ") + 2);
+      if (past.find('^') == std::string::npos && std::stoll(past) < 2147483648LL) bad.push_back("2147483648");
+      for (const std::string& v : bad) {
+        const std::string m = expect_refusal_naming(base + " " + name + " " + v, name);
+        EXPECT_NE(m.find(range), std::string::npos) << sub << " " << name << " " << v << ": " << m;
+      }
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 20);
+  // The documented cases, word for word.
+  EXPECT_EQ(expect_refusal_naming("run octagon --steps 5 --reorder-every 2147483648", "--reorder-every"),
+            "must be in [0, 2^31 - 1] (0: never), got 2147483648\n");
+  EXPECT_EQ(expect_refusal_naming("run jelly --n 3 --steps 1", "--n"), "must be in [4, 20000000], got 3\n");
+  EXPECT_EQ(expect_refusal_naming("run octagon --steps 1.5", "--steps"),
+            "expected a whole number in [0, 10^12], got \"1.5\"\n");
+  EXPECT_EQ(expect_refusal_naming("run octagon --steps 5 --grain -1", "--grain"), "must be in [1, 2^30], got -1\n");
+  EXPECT_EQ(expect_refusal_naming("run octagon --dt abc", "--dt"), "expected a number, got \"abc\"\n");
+  // Lists of integers (psys scale) say their range too.
+  for (const char* v : {"-1", "2000", "99999999999999999999"})
+    EXPECT_NE(expect_refusal_naming(std::string("scale jelly --n 100 --threads ") + v, "--threads").find("[0, 1024]"),
+              std::string::npos);
+  for (const char* v : {"3", "100,3e7", "99999999999999999999"})
+    EXPECT_NE(expect_refusal_naming(std::string("scale jelly --n ") + v, "--n").find("[4, 20000000]"),
+              std::string::npos);
+  // A fixed-size preset given --n says which presets take one, naming --n once.
+  EXPECT_NE(expect_refusal_naming("run octagon --n 100 --steps 1", "--n").find("jelly, gas, bodies"),
+            std::string::npos);
+  // Decimal: 010 is ten steps (CLI11 alone would read octal 8), +5 five.
+  ASSERT_EQ(psys_here("run octagon --steps 010 -q --out o").code, 0);
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "o" / "summary.json"))["steps"], 10);
+  ASSERT_EQ(psys_here("run octagon --steps +5 -q --out p").code, 0);
+  EXPECT_EQ(nlohmann::json::parse(read(dir_ / "p" / "summary.json"))["steps"], 5);
+}
+
+// docs/cli.md's option tables are the help's: every option `psys SUB --help`
+// lists is in SUB's table and every option of the table is in the help, with
+// the same default (a flag's is "off", a required option's "required"), and
+// every integer option's documented range is the one the program refuses
+// values outside of.
+TEST_F(CliDocs, DocsTablesListTheHelpsOptionsDefaultsAndRanges) {
+  const std::vector<DocRow> run_rows = doc_table("run");
+  for (const std::string& sub : kSubcommands) {
+    SCOPED_TRACE(sub);
+    if (sub == "view" && !viewer_built()) continue;
+    const std::vector<HelpOption> help = options_of(sub);
+    const std::vector<DocRow> rows = doc_table(sub);
+    ASSERT_GE(help.size(), 4u);
+    for (const HelpOption& o : help) {
+      const std::string name = o.name();
+      const DocRow* row = nullptr;
+      std::string doc_name;
+      for (const std::string& n : o.names)
+        if ((row = doc_row(rows, n))) {
+          doc_name = n;
+          break;
+        }
+      ASSERT_NE(row, nullptr) << name << " (psys " << sub << " --help) is not in docs/cli.md's table";
+      // "as for `psys run`": psys run's row says.
+      const bool as_run = row->def == "as for psys run";
+      const DocRow* own = as_run ? doc_row(run_rows, doc_name) : row;
+      ASSERT_NE(own, nullptr) << name << ": as for psys run, but psys run's table does not have it";
+      const std::string def = own_part(*own, doc_name, own->def);
+      if (o.type.empty()) {
+        EXPECT_EQ(def, "off") << name << " is a flag";
+      } else if (o.required) {
+        EXPECT_EQ(def.rfind("required", 0), 0u) << name << ": required, docs say " << def;
+      } else if (o.def) {
+        EXPECT_TRUE(def == *o.def || def.rfind(*o.def + " ", 0) == 0)
+            << name << ": help says the default is " << *o.def << ", docs/cli.md " << def;
+      }
+      if (o.type == "INT" || o.type == "UINT") {
+        const auto r = psys_here(base_of(sub) + " " + name + " abc");
+        const std::size_t a = r.err.find('['), b = r.err.find(']');
+        ASSERT_TRUE(a != std::string::npos && b != std::string::npos) << r.err;
+        const std::string range = r.err.substr(a, b - a + 1);
+        EXPECT_NE(own->range.find(range), std::string::npos)
+            << name << ": the program's range is " << range << ", docs/cli.md says " << own->range;
+      }
+    }
+    for (const DocRow& r : rows)
+      for (const std::string& n : r.names) {
+        const bool in_help = std::any_of(help.begin(), help.end(), [&](const HelpOption& o) { return o.named(n); });
+        EXPECT_TRUE(in_help) << n << " is in docs/cli.md's table of psys " << sub << " but not in its --help";
+      }
+  }
+}
+
+// The help and the docs say how --preconditioner auto chooses with the numbers
+// the solver uses (psys/implicit.hpp); every --n says which presets it sizes,
+// from the presets table.
+TEST_F(CliDocs, HelpTextsSayWhatTheCodeDoes) {
+  auto num = [](double v) {
+    std::ostringstream s;
+    s << v;
+    return s.str();
+  };
+  const std::string cost = num(kAmgRefreshCost) + " + " + num(kAmgIterationCost) + " k";
+  std::string rule;
+  for (const std::string sub : {"run", "scale", "view"}) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub))
+      if (o.named("--preconditioner")) {
+        const std::size_t at = o.help.find("(auto: ");
+        ASSERT_NE(at, std::string::npos) << o.help;
+        const std::string text = o.help.substr(at + 7, o.help.size() - at - 8);
+        if (rule.empty()) rule = text;
+        EXPECT_EQ(text, rule) << sub;
+      }
+  }
+  for (const std::string& piece : std::vector<std::string>{
+           cost, "(" + num(kAmgIterationsGuess) + " before its first solve)", num(kAmgSetupCost) + " more",
+           "every " + std::to_string(kAutoProbeEvery) + " to " + std::to_string(4 * kAutoProbeEvery) + " solves",
+           "twice that cost"})
+    EXPECT_NE(rule.find(piece), std::string::npos) << piece << " in: " << rule;
+  const DocRow* row = doc_row(doc_table("run"), "--preconditioner");
+  ASSERT_NE(row, nullptr);
+  EXPECT_NE(strip_backticks(row->meaning).find(rule), std::string::npos)
+      << "docs/cli.md's --preconditioner is not the help's:\n"
+      << row->meaning << "\n"
+      << rule;
+  const std::string implicit = read(fs::path(PSYS_SOURCE_DIR) / "docs" / "implicit.md");
+  std::string flat;  // the paragraphs as one line
+  for (char c : implicit) flat += c == '\n' ? ' ' : c;
+  for (std::size_t at; (at = flat.find("  ")) != std::string::npos;) flat.erase(at, 1);
+  for (const std::string& piece : std::vector<std::string>{
+           "costs about " + cost, num(kAmgSetupCost) + " more with repulsion pairs",
+           "taken as " + num(kAmgIterationsGuess), "every " + std::to_string(kAutoProbeEvery) + " solves",
+           "every " + std::to_string(kAutoProbeEvery) + " to " + std::to_string(4 * kAutoProbeEvery) + " solves",
+           "capped at twice that cost"})
+    EXPECT_NE(flat.find(piece), std::string::npos) << "docs/implicit.md does not say: " << piece;
+
+  std::vector<std::string> sized, fixed;
+  for (const PresetInfo& p : psys::presets()) (p.sized ? sized : fixed).emplace_back(p.name);
+  ASSERT_FALSE(sized.empty());
+  for (const std::string sub : {"run", "scene", "stability", "view"}) {
+    if (sub == "view" && !viewer_built()) continue;
+    for (const HelpOption& o : options_of(sub))
+      if (o.named("--n")) {
+        for (const auto& n : sized) EXPECT_NE(o.help.find(n), std::string::npos) << sub << ": " << o.help;
+        for (const auto& n : fixed) EXPECT_EQ(o.help.find(n), std::string::npos) << sub << ": " << o.help;
+      }
+  }
+}
+
+// --help-parameters lists every parameter of the engine's table, each with the
+// unit and default docs/scene-format.md's table gives it (and that table lists
+// no other).
+TEST_F(CliDocs, HelpParametersIsTheSceneFormatsTable) {
+  ASSERT_EQ(psys("run --help-parameters").code, 0);
+  const std::string listed = read(dir_ / "stdout.txt");
+  struct Doc {
+    std::string unit;
+    double def;
+    std::string range;
+  };
+  std::map<std::string, Doc> docs;
+  std::ifstream in(fs::path(PSYS_SOURCE_DIR) / "docs" / "scene-format.md");
+  bool in_section = false;
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("## ", 0) == 0) in_section = line == "## Parameters";
+    if (!in_section || line.rfind("| `", 0) != 0) continue;
+    std::vector<std::string> cells;
+    std::string cell;
+    for (std::size_t i = 1; i < line.size(); ++i)
+      if (line[i] == '|' && line[i - 1] != '\\') {
+        cells.push_back(strip_backticks(cell));
+        cell.clear();
+      } else {
+        cell += line[i];
+      }
+    for (auto& c : cells) {
+      c.erase(0, c.find_first_not_of(' '));
+      while (!c.empty() && c.back() == ' ') c.pop_back();
+    }
+    // | key | unit | meaning | default | range |
+    ASSERT_EQ(cells.size(), 5u) << line;
+    docs[cells[0]] = {cells[1], std::strtod(cells[3].c_str(), nullptr), cells[4]};
+  }
+  // The ranges the scene reader checks (scene_json.cpp), as the table writes them.
+  auto range_text = [](ParameterInfo::Range r) -> std::string {
+    using R = ParameterInfo::Range;
+    switch (r) {
+      case R::any: return "any";
+      case R::positive: return "> 0";
+      case R::non_negative: return ">= 0";
+      case R::unit_interval: return "[0, 1]";
+      case R::tolerance: return "[1e-15, 1)";
+      case R::positive_integer: return "whole number in [1, 10^9]";
+    }
+    return "?";
+  };
+  const Parameters defaults;
+  std::set<std::string> names;
+  for (const ParameterInfo& p : psys::parameter_table()) {
+    const std::string name(p.name);
+    names.insert(name);
+    std::ostringstream line;
+    line << "  " << name << " [" << p.unit << "] default " << defaults.*(p.member) << ": ";
+    EXPECT_NE(listed.find(line.str()), std::string::npos) << line.str() << "\n" << listed;
+    ASSERT_TRUE(docs.count(name)) << name << " is not in docs/scene-format.md's parameters";
+    EXPECT_EQ(docs[name].unit, std::string(p.unit)) << name;
+    EXPECT_EQ(docs[name].def, defaults.*(p.member)) << name;
+    EXPECT_EQ(docs[name].range.rfind(range_text(p.range), 0), 0u) << name << ": " << docs[name].range;
+  }
+  for (const auto& [name, _] : docs) EXPECT_TRUE(names.count(name)) << name << " is documented but no parameter";
 }

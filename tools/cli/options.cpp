@@ -17,27 +17,56 @@
 
 #include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
+#include "psys/implicit.hpp"
 
 namespace psys::cli {
 
 void refuse_empty_values(const CLI::App& sub) {
   for (const CLI::Option* o : sub.get_options()) {
-    if (o->get_type_size_max() == 0) continue;  // a flag: takes no value
-    for (const std::string& value : o->results()) {
-      if (value.empty()) bad_option(o->get_name(), "empty value (give a value, or leave the option out)");
-      // CLI11 clamps a whole number past 64 bits to the largest one: refused as the user wrote it.
-      std::int64_t v = 0;
-      const bool digits = value.find_first_not_of("+-0123456789") == std::string::npos;
-      if (digits && o->get_type_name().find("INT") != std::string::npos &&
-          std::from_chars(value.data() + (value[0] == '+'), value.data() + value.size(), v).ec ==
-              std::errc::result_out_of_range)
-        bad_option(o->get_name(), "\"" + value + "\" is out of range (not a 64-bit whole number)");
-    }
+    if (o->get_expected_max() == 0) continue;  // a flag: takes no value
+    for (const std::string& value : o->results())
+      if (value.empty()) bad_option(o->get_name(), kEmptyValue);
   }
 }
 
+namespace {
+std::string bound_text(std::int64_t v) {
+  if (v == kMaxSteps) return "10^12";
+  for (int k = 20; k < 63; ++k) {
+    if (v == std::int64_t(1) << k) return "2^" + std::to_string(k);
+    if (v == (std::int64_t(1) << k) - 1) return "2^" + std::to_string(k) + " - 1";
+  }
+  return std::to_string(v);
+}
+}  // namespace
+
+std::string range_text(const IntRange& range) {
+  return "[" + bound_text(range.min) + ", " + bound_text(range.max) + "]" +
+         (range.meaning.empty() ? "" : " (" + range.meaning + ")");
+}
+
+std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range) {
+  if (text.empty()) bad_option(option, kEmptyValue);
+  const std::size_t digits = text[0] == '+' || text[0] == '-' ? 1 : 0;
+  if (text.size() == digits || text.find_first_not_of("0123456789", digits) != std::string::npos)
+    bad_option(option, "expected a whole number in " + range_text(range) + ", got \"" + text + "\"");
+  std::int64_t v = 0;
+  // from_chars takes a minus sign but no plus sign.
+  const auto [end, ec] = std::from_chars(text.data() + (text[0] == '+'), text.data() + text.size(), v);
+  if (ec == std::errc::result_out_of_range) bad_option(option, "must be in " + range_text(range) + ", got " + text);
+  check_int_option(option, v, range.min, range.max, range.meaning);
+  return v;
+}
+
+std::string sized_preset_names(const std::string& separator) {
+  std::string names;
+  for (const PresetInfo& p : presets())
+    if (p.sized) names += (names.empty() ? "" : separator) + std::string(p.name);
+  return names;
+}
+
 void add_scene_options(CLI::App& sub, SceneArgs& a) {
-  sub.add_option("--n", a.n, "Particle count of a sized preset (jelly, gas, bodies)");
+  sub.add_option("--n", a.n, "Particle count of a sized preset (" + sized_preset_names() + ")");
   sub.add_option("--dt", a.dt, "Time step h [s] (default: the scene's time_step)");
   sub.add_option("--external", a.external, "External force: none|center|gravity (default: the scene's)");
   sub.add_option("--collisions", a.collisions, "Plane collisions: none|force|impulse (default: the scene's)");
@@ -65,7 +94,7 @@ bool parse_on_off(const std::string& option, const std::string& value) {
 }
 
 void check_threads_option(const std::string& option, std::int64_t threads) {
-  check_int_option(option, threads, 0, kMaxThreads, "0: all cores");
+  check_int_option(option, threads, kThreadsRange.min, kThreadsRange.max, kThreadsRange.meaning);
 }
 
 int parse_newton(const std::string& option, const std::string& value) {
@@ -81,11 +110,8 @@ int parse_newton(const std::string& option, const std::string& value) {
 
 void check_int_option(const std::string& option, std::int64_t value, std::int64_t min, std::int64_t max,
                       const std::string& meaning) {
-  if (value < min || value > max) {
-    auto text = [](std::int64_t v) { return v == kMaxSteps ? std::string("10^12") : std::to_string(v); };
-    bad_option(option, "must be in [" + text(min) + ", " + text(max) + "]" +
-                           (meaning.empty() ? "" : " (" + meaning + ")") + ", got " + std::to_string(value));
-  }
+  if (value < min || value > max)
+    bad_option(option, "must be in " + range_text({min, max, meaning}) + ", got " + std::to_string(value));
 }
 
 std::int64_t duration_steps(const std::string& option, double duration, double h) {
@@ -128,6 +154,17 @@ Scene load_scene_args(const SceneArgs& a, double max_memory_gib) {
   return scene;
 }
 
+std::string auto_preconditioner_rule() {
+  const std::string cost = number_text(kAmgRefreshCost) + " + " + number_text(kAmgIterationCost) + " k";
+  return "each solve takes block-Jacobi while its running average of iterations is at most an AMG solve's cost, " +
+         cost + " block-Jacobi iterations for AMG's average k (" + number_text(kAmgIterationsGuess) +
+         " before its first solve), " + number_text(kAmgSetupCost) +
+         " more with repulsion pairs; a block-Jacobi solve that reaches twice that cost goes on with AMG, which "
+         "stays chosen; on AMG, block-Jacobi is tried again every " +
+         std::to_string(kAutoProbeEvery) + " to " + std::to_string(4 * kAutoProbeEvery) +
+         " solves, capped at one AMG solve's cost";
+}
+
 void add_engine_options(CLI::App& sub, EngineArgs& a) {
   sub.add_flag("--pin-threads", a.pin_threads, "Pin each worker thread to its own CPU");
   sub.add_option("--reorder-every", a.reorder_every,
@@ -135,8 +172,7 @@ void add_engine_options(CLI::App& sub, EngineArgs& a) {
                  "outputs keep the ids")
       ->capture_default_str();
   sub.add_option("--preconditioner", a.preconditioner,
-                 "Implicit step: none|jacobi|block-jacobi|amg|auto (auto: block-Jacobi while it needs few "
-                 "iterations, algebraic multigrid from the first solve that block-Jacobi does not finish in 40)")
+                 "Implicit step: none|jacobi|block-jacobi|amg|auto (auto: " + auto_preconditioner_rule() + ")")
       ->capture_default_str();
   sub.add_option("--newton", a.newton,
                  "Implicit step: auto (Newton iterations until converged), or K linear solves per step "
@@ -167,10 +203,13 @@ void check_max_memory_option(const std::string& option, double gib) {
 }
 
 SimulationOptions engine_options(const EngineArgs& a) {
-  if (a.grain < 1 || a.grain > (std::size_t(1) << 30)) bad_option("--grain", "must be in [1, 2^30]");
-  if (a.serial_below > (std::size_t(1) << 40)) bad_option("--serial-below", "must be in [0, 2^40]");
+  if (a.grain < std::size_t(kGrainRange.min) || a.grain > std::size_t(kGrainRange.max))
+    bad_option("--grain", "must be in " + range_text(kGrainRange));
+  if (a.serial_below > std::size_t(kSerialBelowRange.max))
+    bad_option("--serial-below", "must be in " + range_text(kSerialBelowRange));
   check_max_memory_option("--max-memory", a.max_memory_gib);
-  check_int_option("--reorder-every", a.reorder_every, 0, std::numeric_limits<int>::max(), "0: never");
+  check_int_option("--reorder-every", a.reorder_every, kReorderEveryRange.min, kReorderEveryRange.max,
+                   kReorderEveryRange.meaning);
   const int newton = parse_newton("--newton", a.newton);
   if (!(a.newton_tolerance >= 1e-12 && a.newton_tolerance <= 0.5))
     bad_option("--newton-tolerance", "must be a number in [1e-12, 0.5], got " + number_text(a.newton_tolerance));
@@ -337,14 +376,34 @@ std::vector<std::string> split_list(const std::string& option, const std::string
   }
 }
 
+namespace {
+// An item of an integer list: a whole number, also written as 1e5; not one: SceneError.
+double list_item(const std::string& option, const std::string& item) {
+  char* end = nullptr;
+  const double v = std::strtod(item.c_str(), &end);  // accepts 1e5 as well as 100000
+  if (end == item.c_str() || *end != '\0' || !std::isfinite(v) || v != std::floor(v))
+    bad_option(option, "\"" + item + "\" is not an integer");
+  return v;
+}
+}  // namespace
+
 std::vector<std::int64_t> parse_int_list(const std::string& option, const std::string& text, std::int64_t min) {
   std::vector<std::int64_t> out;
   for (const std::string& item : split_list(option, text)) {
-    char* end = nullptr;
-    const double v = std::strtod(item.c_str(), &end);  // accepts 1e5 as well as 100000
-    if (end == item.c_str() || *end != '\0' || !std::isfinite(v) || v != std::floor(v) || std::abs(v) > 9e15)
-      bad_option(option, "\"" + item + "\" is not an integer");
+    const double v = list_item(option, item);
+    if (std::abs(v) > 9e15) bad_option(option, "\"" + item + "\" is not an integer");
     if (v < double(min)) bad_option(option, "\"" + item + "\" must be >= " + std::to_string(min));
+    out.push_back(std::int64_t(v));
+  }
+  return out;
+}
+
+std::vector<std::int64_t> parse_int_list(const std::string& option, const std::string& text, const IntRange& range) {
+  std::vector<std::int64_t> out;
+  for (const std::string& item : split_list(option, text)) {
+    const double v = list_item(option, item);
+    if (v < double(range.min) || v > double(range.max))
+      bad_option(option, "\"" + item + "\" must be in " + range_text(range));
     out.push_back(std::int64_t(v));
   }
   return out;
