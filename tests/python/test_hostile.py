@@ -412,3 +412,16 @@ def test_a_failing_task_is_named_and_the_others_kept(workers):
             psys.sweep([good], workers=bad)
     with pytest.raises(ValueError, match="errors"):
         psys.sweep([good], errors="ignore")
+
+
+def test_the_command_line_prints_no_control_characters(tmp_path):
+    from conftest import run_cli
+    s = psys.preset("octagon")
+    s.name = "evil\x1b]0;title\x07\x1b[2J"
+    s.save(tmp_path / "evil.json")
+    for args in (["\x1b[2Jbogus"], ["run", str(tmp_path / "evil.json"), "--steps", "2"],
+                 ["run", "octagon", "--bogus\x1b[2J"], ["run", "gas\x1b[2J", "--steps", "1"],
+                 ["run", "octagon", "--steps", "1", "--set", "gravity\x07=1"]):
+        code, err = run_cli(args, check=False)
+        assert "\x1b" not in err and "\x07" not in err, (args, err)
+        assert "\\x1b" in err or "\\x07" in err, (args, err)

@@ -147,7 +147,7 @@ std::unique_ptr<Program> make_program() {
   for (CLI::App* sub : app.get_subcommands({})) check_values_as_parsed(*sub);
   // CLI11's own refusals (an unknown option, one given twice, a missing SCENE) as psys's.
   app.failure_message(
-      [](const CLI::App*, const CLI::Error& e) { return "psys: error: " + std::string(e.what()) + "\n"; });
+      [](const CLI::App*, const CLI::Error& e) { return "psys: error: " + printable_text(e.what()) + "\n"; });
   return p;
 }
 
@@ -162,7 +162,8 @@ int run_program(Program& program, int argc, const char* const* argv) {
       if (sub->check_name(argv[1])) command = sub;
     }
     if (command == nullptr) {
-      std::cerr << "psys: error: unknown subcommand '" << argv[1] << "' (expected one of: " << names << ")\n";
+      std::cerr << "psys: error: unknown subcommand '" << printable_text(argv[1]) << "' (expected one of: " << names
+                << ")\n";
       return kBadInput;
     }
   }
