@@ -63,7 +63,7 @@ gtest_discover_tests(psys_render_tests DISCOVERY_TIMEOUT 60)
 
 # Command-line tests: run the psys program as a user would.
 if(TARGET psys)
-  add_executable(psys_cli_tests test_cli.cpp)
+  add_executable(psys_cli_tests test_cli.cpp test_cli_failures.cpp)
   psys_target_defaults(psys_cli_tests)
   target_compile_definitions(psys_cli_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>"
                                                     PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1163,10 +1163,10 @@ TEST_F(CliHostile, UnreadableInputsAreRefusedWithTheReason) {
       {"run --resume " + sock, {sock, "not a regular file"}},
       {"stability " + adir, {adir, "is a directory"}},
       {"run " + plain + "/scene.json --steps 5", {"scene.json", "no such file"}},
-      // Unbounded streams: read up to the limit (here 1/8 of --max-memory) and refused.
-      {"run /dev/zero --steps 10 --max-memory 0.01",
-       {"/dev/zero", "not a regular file", "without ending", "--max-memory"}},
-      {"run --resume /dev/zero --max-memory 0.01", {"/dev/zero", "without ending", "--max-memory"}},
+      // Unbounded streams that cannot be a scene or a checkpoint: refused at their
+      // first bytes (test_cli_failures.cpp reads valid starts to the limit).
+      {"run /dev/zero --steps 10 --max-memory 0.01", {"/dev/zero", "not a scene file"}},
+      {"run --resume /dev/zero --max-memory 0.01", {"/dev/zero", "not a psys checkpoint", "PSYSCKPT"}},
       // A regular file past the limit is refused from its size, before it is read.
       {"run " + write("big.json", std::string(6'000'000, ' ')) + " --steps 5 --max-memory 0.01",
        {"big.json", "scene file needs about 2 times that", "--max-memory"}},
@@ -1199,7 +1199,7 @@ TEST_F(CliHostile, PipesAreReadToTheirEndWithinTheLimit) {
   r = bash(psys_bin + " run --resume <(cat " + out("p") + "/checkpoint.bin) --steps 30 --out " + out("q"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(nlohmann::json::parse(read(dir_ / "q" / "summary.json"))["steps"], 30);
-  r = bash(psys_bin + " run <(head -c 8000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
+  r = bash(psys_bin + " run <(printf \"{\"; head -c 8000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
   EXPECT_EQ(r.code, 2) << r.err;
   EXPECT_NE(r.err.find("without ending"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir_ / "z"));

@@ -19,9 +19,9 @@ namespace psys {
 
 namespace {
 
-constexpr char kMagic[8] = {'P', 'S', 'Y', 'S', 'C', 'K', 'P', 'T'};
 constexpr std::uint32_t kByteOrderMarker = 0x01020304;
-constexpr std::size_t kHeaderBytes = 8 + 4 + 4 + 8;
+constexpr std::size_t kHeaderBytes = kCheckpointHeaderBytes;
+static_assert(kCheckpointMagic.size() + 4 + 4 + 8 == kHeaderBytes);
 constexpr std::size_t kTrailerBytes = 4;
 
 // A field the checkpoint does not write would be silently lost on resume: these
@@ -395,7 +395,7 @@ SimulationState read_state(Reader& r, std::int64_t particles) {
 
 // The header with a zero payload size; finish() fills it in and appends the CRC.
 void begin_frame(Writer& w) {
-  w.bytes().append(kMagic, sizeof kMagic);
+  w.bytes().append(kCheckpointMagic);
   w.pod(std::uint32_t(kCheckpointFormatVersion));
   w.pod(kByteOrderMarker);
   w.pod(std::uint64_t(0));
@@ -455,23 +455,33 @@ std::string encode_checkpoint(const Checkpoint& c) {
   return encode_checkpoint(c.scene, c.options, c.state, c.application);
 }
 
-Checkpoint decode_checkpoint(std::string_view bytes, const std::string& source) {
+std::uint64_t checkpoint_length(std::string_view header, const std::string& source) {
   const auto fail = [&](const std::string& what) -> void { throw SceneError(source, "header", what); };
-  if (bytes.size() < sizeof kMagic || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0)
-    fail("not a psys checkpoint (no PSYSCKPT signature)");
-  if (bytes.size() < kHeaderBytes + kTrailerBytes)
-    fail("truncated: " + std::to_string(bytes.size()) + " bytes, shorter than the header");
+  if (!header.starts_with(kCheckpointMagic)) fail("not a psys checkpoint (no PSYSCKPT signature)");
+  if (header.size() < kHeaderBytes)
+    fail("truncated: " + std::to_string(header.size()) + " bytes, shorter than the header");
   std::uint32_t version, marker;
   std::uint64_t payload;
-  std::memcpy(&version, bytes.data() + 8, 4);
-  std::memcpy(&marker, bytes.data() + 12, 4);
-  std::memcpy(&payload, bytes.data() + 16, 8);
+  std::memcpy(&version, header.data() + 8, 4);
+  std::memcpy(&marker, header.data() + 12, 4);
+  std::memcpy(&payload, header.data() + 16, 8);
   if (marker != kByteOrderMarker) fail("written on a machine of the other byte order");
   if (version != std::uint32_t(kCheckpointFormatVersion))
     fail("format version " + std::to_string(version) + ", this psys reads version " +
          std::to_string(kCheckpointFormatVersion));
-  const std::uint64_t expected = kHeaderBytes + payload + kTrailerBytes;
-  if (payload > bytes.size() || bytes.size() != expected)
+  if (payload > std::numeric_limits<std::uint64_t>::max() - kHeaderBytes - kTrailerBytes)
+    fail("its header says " + std::to_string(payload) + " payload bytes, more than any file holds");
+  return kHeaderBytes + payload + kTrailerBytes;
+}
+
+Checkpoint decode_checkpoint(std::string_view bytes, const std::string& source) {
+  const auto fail = [&](const std::string& what) -> void { throw SceneError(source, "header", what); };
+  if (!bytes.starts_with(kCheckpointMagic)) fail("not a psys checkpoint (no PSYSCKPT signature)");
+  if (bytes.size() < kHeaderBytes + kTrailerBytes)
+    fail("truncated: " + std::to_string(bytes.size()) + " bytes, shorter than the header");
+  const std::uint64_t expected = checkpoint_length(bytes.substr(0, kHeaderBytes), source);
+  const std::uint64_t payload = expected - kHeaderBytes - kTrailerBytes;
+  if (bytes.size() != expected)
     fail((bytes.size() < expected ? "truncated: " : "trailing data: ") + std::to_string(bytes.size()) +
          " bytes, the header says " + std::to_string(expected));
   std::uint32_t stored;

@@ -1,8 +1,10 @@
 #include "cli/options.hpp"
 
+#include <algorithm>
 #include <array>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <limits>
@@ -17,6 +19,7 @@
 
 #include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
+#include "psys/checkpoint.hpp"
 
 namespace psys::cli {
 
@@ -235,6 +238,73 @@ bool names_a_file(const std::string& path) {
   return ::stat(path.c_str(), &st) == 0 || (errno != ENOENT && errno != ENOTDIR);
 }
 
+namespace {
+// What an input must start with, known from its first bytes, so that something
+// that cannot be one (/dev/urandom, a binary file, a text that is not JSON) is
+// refused there instead of being read to the memory limit first.
+class InputStart {
+ public:
+  // The format from read_input_file's `what`: "checkpoint", "scene file", else none.
+  explicit InputStart(const std::string& what)
+      : format_(what == "checkpoint"   ? Format::checkpoint
+                : what == "scene file" ? Format::scene
+                                       : Format::any) {}
+
+  // The bytes read so far, `text`, checked as far as they go (SceneError naming
+  // `path` if they cannot start such a file). True once the start is known good.
+  bool check(std::string_view text, const std::string& path) {
+    if (format_ == Format::any) return true;
+    if (format_ == Format::checkpoint) {
+      const std::size_t n = std::min(text.size(), kCheckpointMagic.size());
+      if (text.substr(0, n) != kCheckpointMagic.substr(0, n))
+        throw SceneError(path, "header",
+                         "not a psys checkpoint: it does not start with " + std::string(kCheckpointMagic) +
+                             " (its first bytes: " + shown(text.substr(0, kCheckpointMagic.size())) + ")");
+      if (text.size() < kCheckpointHeaderBytes) return false;
+      length_ = checkpoint_length(text.substr(0, kCheckpointHeaderBytes), path);  // version, byte order
+      return true;
+    }
+    // A scene file is a JSON object. The parser skips a UTF-8 byte-order mark at
+    // the very start and JSON's blanks (space, tab, CR, LF): '{' comes next.
+    constexpr std::string_view bom = "\xEF\xBB\xBF";
+    std::size_t i = 0;
+    if (text.size() < bom.size() && bom.starts_with(text)) return false;
+    if (text.starts_with(bom)) i = bom.size();
+    i = text.find_first_not_of(" \t\r\n", i);
+    if (i == std::string_view::npos) return false;
+    if (text[i] != '{')
+      throw SceneError(path, "",
+                       "not a scene file: a scene file is a JSON object, starting with '{' (after any blanks), and "
+                       "this one starts with " +
+                           shown(text.substr(i, 1)));
+    return true;
+  }
+  // A checkpoint's whole length, from its header (0: not known).
+  std::uint64_t length() const { return length_; }
+
+ private:
+  enum class Format { any, scene, checkpoint };
+  // Bytes as a message shows them: in quotes, printable ASCII as it is and any
+  // other byte (and the quote, the backslash) as \xNN.
+  static std::string shown(std::string_view bytes) {
+    std::string out = "\"";
+    char buf[8];
+    for (char c : bytes) {
+      const auto b = static_cast<unsigned char>(c);
+      if (b >= 0x20 && b < 0x7f && c != '"' && c != '\\') {
+        out += c;
+      } else {
+        std::snprintf(buf, sizeof buf, "\\x%02x", unsigned(b));
+        out += buf;
+      }
+    }
+    return out + "\"";
+  }
+  Format format_;
+  std::uint64_t length_ = 0;
+};
+}  // namespace
+
 std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib,
                             double peak_factor) {
   const std::uint64_t have = memory_limit_bytes(max_memory_gib);
@@ -248,35 +318,48 @@ std::string read_input_file(const std::string& path, const std::string& what, do
   const bool regular = S_ISREG(st.st_mode);
   if (!regular && !S_ISFIFO(st.st_mode) && !S_ISCHR(st.st_mode))
     throw SceneError(path, "", "not a regular file (nor a pipe): cannot be read as a " + what);
-  if (regular && double(st.st_size) * peak_factor > double(have))
+  auto too_large = [&](double bytes, const std::string& said) {
     throw SceneError(path, "",
-                     "a " + gib(double(st.st_size), 4) + " GiB " + what + " needs about " + measured(peak_factor, 2) +
+                     "a " + gib(bytes, 4) + " GiB " + what + said + " needs about " + measured(peak_factor, 2) +
                          " times that to read, more than the " + gib(double(have), 3) + of);
+  };
+  if (regular && double(st.st_size) * peak_factor > double(have)) too_large(double(st.st_size), "");
   const std::uint64_t limit = std::uint64_t(double(have) / peak_factor);
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) throw SceneError(path, "", "cannot open the " + what + ": " + errno_reason(errno));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
   std::string text;
   if (regular) text.reserve(std::size_t(st.st_size));
+  InputStart start(what);
+  bool started = false;  // the first bytes are known to be what `what` starts with
   std::vector<char> chunk(std::size_t(1) << 20);
   while (true) {
     const ssize_t got = ::read(fd, chunk.data(), chunk.size());
     if (got < 0 && errno == EINTR) continue;
-    if (got < 0) {
-      const int err = errno;
-      ::close(fd);
-      throw SceneError(path, "", "cannot read the " + what + ": " + errno_reason(err));
-    }
+    if (got < 0) throw SceneError(path, "", "cannot read the " + what + ": " + errno_reason(errno));
     if (got == 0) break;
-    if (text.size() + std::size_t(got) > limit) {
-      ::close(fd);
+    // The start is checked on what has come before the limit is: what cannot be
+    // such a file is refused after its first bytes, whatever its size.
+    const std::size_t fits = std::size_t(std::min<std::uint64_t>(std::uint64_t(got), limit - text.size()));
+    text.append(chunk.data(), fits);
+    if (!started && (started = start.check(text, path)) && start.length() > 0) {
+      // A checkpoint's header says how long it is: a stream that announces more
+      // than the limit is refused now, one that goes on past its length at once.
+      if (double(start.length()) * peak_factor > double(have)) too_large(double(start.length()), " (its header says)");
+    }
+    if (!regular && start.length() > 0 && text.size() > start.length())
+      throw SceneError(
+          path, "header",
+          "trailing data: the stream goes on past the " + std::to_string(start.length()) + " bytes its header says");
+    if (fits < std::size_t(got))
       throw SceneError(path, "",
                        std::string(regular ? "grew" : "is not a regular file and gave") + " more than " +
                            gib(double(limit), 3) + " GiB without ending; reading it needs about " +
                            measured(peak_factor, 2) + " times that, more than the " + gib(double(have), 3) + of);
-    }
-    text.append(chunk.data(), std::size_t(got));
   }
-  ::close(fd);
   return text;
 }
 

@@ -139,7 +139,12 @@ inline constexpr double kCheckpointReadFactor = 3.0;
 // pipe or a character device, a regular file whose size times `peak_factor`
 // exceeds the memory limit (memory_limit_bytes), and a stream that gives more
 // than that limit / `peak_factor` bytes (a pipe, /dev/zero): it is read in chunks
-// and stopped there, never read without end.
+// and stopped there, never read without end. What `what` names decides what the
+// first bytes must be, so that what cannot be one is refused after them, not at
+// the limit: a "checkpoint" starts with its header (kCheckpointMagic, this
+// version and byte order; a length that fits the limit, and a stream ends
+// there), a "scene file" with '{' (after a UTF-8 byte-order mark and blanks,
+// which the parser skips).
 std::string read_input_file(const std::string& path, const std::string& what, double max_memory_gib,
                             double peak_factor);
 // A scene text whose parse would peak above the memory limit (scene_parse_bytes)

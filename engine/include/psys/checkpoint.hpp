@@ -19,6 +19,8 @@
 // never half-loaded.
 #pragma once
 
+#include <cstddef>
+#include <cstdint>
 #include <string>
 #include <string_view>
 
@@ -28,6 +30,10 @@
 namespace psys {
 
 inline constexpr int kCheckpointFormatVersion = 5;
+// Every checkpoint starts with this signature, and with its header: signature,
+// u32 version, u32 byte-order marker, u64 payload bytes.
+inline constexpr std::string_view kCheckpointMagic{"PSYSCKPT", 8};
+inline constexpr std::size_t kCheckpointHeaderBytes = 8 + 4 + 4 + 8;
 
 struct Checkpoint {
   Scene scene;
@@ -47,5 +53,11 @@ std::string seal_checkpoint(std::string_view payload);
 // Throws SceneError("<source>", "<section>", ...) for anything but a whole, valid
 // checkpoint of this format version.
 Checkpoint decode_checkpoint(std::string_view bytes, const std::string& source);
+// The whole length in bytes (header, payload, CRC) of the checkpoint that begins
+// with `header`, its first kCheckpointHeaderBytes bytes: a reader knows from
+// them how much is to come. SceneError(source, "header", ...) as decode_checkpoint
+// for a header it would refuse (not the signature, another byte order or format
+// version).
+std::uint64_t checkpoint_length(std::string_view header, const std::string& source);
 
 }  // namespace psys

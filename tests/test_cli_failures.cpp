@@ -1,0 +1,338 @@
+// psys run when things fail: inputs that cannot be a scene file or a
+// checkpoint refused at their first bytes.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
+#include <chrono>
+#include <csignal>
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <random>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "psys/checkpoint.hpp"
+#include "psys/presets.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Outcome {
+  int code = -1;         // the exit code (-1: killed by a signal)
+  std::string err;       // stderr
+  long max_rss_kib = 0;  // psys's peak RSS, if measured
+};
+
+// Limits of the child process psys runs in.
+struct Limits {
+  std::optional<rlim_t> file_size;  // RLIMIT_FSIZE in bytes, with SIGXFSZ ignored (writes past it fail with EFBIG)
+};
+
+std::string read_file(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+class CliFailures : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("psys_fail_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "_" +
+            std::to_string(getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    // A FIFO's writer sees EPIPE when psys stops reading (psys itself runs with the default).
+    old_sigpipe_ = std::signal(SIGPIPE, SIG_IGN);
+  }
+  void TearDown() override {
+    std::signal(SIGPIPE, old_sigpipe_);
+    fs::remove_all(dir_);
+  }
+
+  // psys with `args` in dir_, in a child process under `limits`. Its stderr comes
+  // through a pipe (a file would be cut by the file-size limit too), its stdout
+  // goes to /dev/null. With `measure`, psys runs under a python3 that reports its
+  // peak RSS (a child forked from this process would count this one's pages).
+  Outcome psys(const std::vector<std::string>& args, const Limits& limits = {}, bool measure = false) const {
+    // Everything the child needs is made before fork: a FIFO's writer thread may be running.
+    const std::string rss = (dir_ / "rss.txt").string();
+    static const char* const kMeasure =
+        "import resource, signal, subprocess, sys\n"
+        "signal.signal(signal.SIGPIPE, signal.SIG_DFL)\n"
+        "r = subprocess.run(sys.argv[2:], restore_signals=False)\n"
+        "open(sys.argv[1], 'w').write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))\n"
+        "sys.exit(r.returncode if r.returncode >= 0 else 128 - r.returncode)\n";
+    std::vector<std::string> words;
+    if (measure) words = {"python3", "-c", kMeasure, rss};
+    words.push_back(PSYS_BINARY);
+    words.insert(words.end(), args.begin(), args.end());
+    std::vector<char*> argv;
+    for (std::string& w : words) argv.push_back(w.data());
+    argv.push_back(nullptr);
+    const rlimit rl{limits.file_size.value_or(RLIM_INFINITY), limits.file_size.value_or(RLIM_INFINITY)};
+    int pipe_fds[2];
+    if (::pipe(pipe_fds) != 0) throw std::runtime_error("pipe failed");
+    const pid_t pid = ::fork();
+    if (pid == 0) {
+      if (::chdir(dir_.c_str()) != 0) ::_exit(127);
+      const int null_fd = ::open("/dev/null", O_WRONLY);
+      if (null_fd < 0) ::_exit(127);
+      ::dup2(null_fd, 1);
+      ::dup2(pipe_fds[1], 2);
+      ::close(pipe_fds[0]);
+      std::signal(SIGPIPE, SIG_DFL);
+      if (limits.file_size) {
+        std::signal(SIGXFSZ, SIG_IGN);  // inherited by exec: a write past the limit fails instead of killing
+        if (::setrlimit(RLIMIT_FSIZE, &rl) != 0) ::_exit(127);
+      }
+      ::execvp(argv[0], argv.data());
+      ::_exit(127);
+    }
+    ::close(pipe_fds[1]);
+    Outcome r;
+    char buf[4096];
+    for (ssize_t n; (n = ::read(pipe_fds[0], buf, sizeof buf)) != 0;) {
+      if (n < 0 && errno == EINTR) continue;
+      if (n < 0) break;
+      r.err.append(buf, std::size_t(n));
+    }
+    ::close(pipe_fds[0]);
+    int status = 0;
+    while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+    }
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    if (measure) r.max_rss_kib = std::atol(read_file(rss).c_str());
+    return r;
+  }
+  fs::path path(const std::string& name) const { return dir_ / name; }
+  std::string write(const std::string& name, const std::string& bytes) const {
+    std::ofstream(dir_ / name, std::ios::binary) << bytes;
+    return (dir_ / name).string();
+  }
+  // No temporary (NAME.tmp.PID) left anywhere below dir_.
+  void expect_no_temporaries() const {
+    for (const auto& e : fs::recursive_directory_iterator(dir_))
+      EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
+  }
+
+  fs::path dir_;
+  void (*old_sigpipe_)(int) = SIG_DFL;
+};
+
+// A writer on a FIFO: opens it (once psys does), writes `head` then `tail`
+// repeated until the reader closes it or `max_bytes`, with `pause` between the
+// first pieces of `head` (one byte at a time for its first `split` bytes).
+class FifoWriter {
+ public:
+  FifoWriter(const fs::path& fifo, std::string head, std::string tail, std::size_t split = 0,
+             std::uint64_t max_bytes = std::uint64_t(1) << 32)
+      : fifo_(fifo) {
+    if (::mkfifo(fifo.c_str(), 0644) != 0) throw std::runtime_error("mkfifo failed");
+    thread_ = std::thread([this, head = std::move(head), tail = std::move(tail), split, max_bytes] {
+      // Waits for a reader without blocking in open(), so that the destructor can
+      // stop a writer whose reader never came.
+      int fd = -1;
+      while (fd < 0 && !stop_) {
+        fd = ::open(fifo_.c_str(), O_WRONLY | O_NONBLOCK);
+        if (fd < 0) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      }
+      if (fd < 0) return;
+      ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) & ~O_NONBLOCK);
+      auto put = [&](const char* p, std::size_t n) {
+        while (n > 0) {
+          const ssize_t w = ::write(fd, p, n);
+          if (w < 0 && errno == EINTR) continue;
+          if (w <= 0) return false;
+          written_ += std::uint64_t(w);
+          p += w, n -= std::size_t(w);
+        }
+        return true;
+      };
+      bool open = true;
+      for (std::size_t k = 0; open && k < head.size(); ++k) {
+        if (k < split) {
+          open = put(&head[k], 1);
+          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        } else {
+          open = put(head.data() + k, head.size() - k);
+          break;
+        }
+      }
+      while (open && !stop_ && !tail.empty() && written_ < max_bytes) open = put(tail.data(), tail.size());
+      ::close(fd);
+    });
+  }
+  // After the reader (psys) has exited: a writer it left is stopped by EPIPE, one
+  // that never had a reader by stop_.
+  ~FifoWriter() {
+    stop_ = true;
+    thread_.join();
+  }
+  std::uint64_t written() const { return written_.load(); }
+
+ private:
+  fs::path fifo_;
+  std::atomic<std::uint64_t> written_{0};
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
+std::string random_bytes(std::size_t n, unsigned seed) {
+  std::mt19937 gen(seed);
+  std::string s(n, '\0');
+  for (char& c : s) c = char(gen() & 0xff);
+  if (s[0] == '{' || s[0] == 'P' || s[0] == ' ') s[0] = char(0x80);  // not a valid start by chance
+  return s;
+}
+
+// Class: what cannot be a scene file or a checkpoint is refused after its first
+// bytes, naming the file and what was expected, whatever its size and whether or
+// not it ends: devices, FIFOs fed without end, files of random bytes, text that
+// is not JSON. Refused, psys has read at most a chunk and stays near its own size.
+TEST_F(CliFailures, InputsThatCannotBeValidAreRefusedAtTheirFirstBytes) {
+  // A checkpoint's header: signature, version, byte-order marker, payload bytes.
+  auto header = [](std::uint32_t version, std::uint32_t marker, std::uint64_t payload) {
+    std::string h(psys::kCheckpointMagic);
+    h.append(reinterpret_cast<const char*>(&version), 4);
+    h.append(reinterpret_cast<const char*>(&marker), 4);
+    h.append(reinterpret_cast<const char*>(&payload), 8);
+    return h;
+  };
+  const std::uint32_t version = psys::kCheckpointFormatVersion;
+  const std::string random_file = write("random.bin", random_bytes(8 << 20, 1));
+  const std::string text_file = write("notes.txt", "These are notes, not JSON: {\"x\": 1}\n");
+  const std::string json_array = write("array.json", "[{\"version\": 1}]");
+  struct Case {
+    std::vector<std::string> args;
+    std::vector<std::string> expected;
+  };
+  const std::string scene_msg = "not a scene file: a scene file is a JSON object, starting with '{'";
+  const std::string ckpt_msg = "not a psys checkpoint: it does not start with PSYSCKPT";
+  const std::vector<Case> cases = {
+      {{"run", "/dev/urandom", "--steps", "1"}, {"/dev/urandom", scene_msg}},
+      {{"run", "/dev/zero", "--steps", "1"}, {"/dev/zero", scene_msg, "\"\\x00\""}},
+      {{"run", random_file, "--steps", "1"}, {"random.bin", scene_msg}},
+      {{"run", text_file, "--steps", "1"}, {"notes.txt", scene_msg, "starts with \"T\""}},
+      {{"run", json_array, "--steps", "1"}, {"array.json", scene_msg, "starts with \"[\""}},
+      {{"stability", "/dev/urandom"}, {"/dev/urandom", scene_msg}},
+      {{"run", "--resume", "/dev/urandom"}, {"/dev/urandom", ckpt_msg}},
+      {{"run", "--resume", "/dev/zero"}, {"/dev/zero", ckpt_msg, "\"\\x00\\x00"}},
+      {{"run", "--resume", random_file}, {"random.bin", ckpt_msg}},
+      {{"run", "--resume", text_file}, {"notes.txt", ckpt_msg, "\"These ar\""}},
+      // The signature, but another format version or byte order: refused at the header's end.
+      {{"run", "--resume", write("v9.bin", header(9, 0x01020304, 100) + random_bytes(1 << 20, 2))},
+       {"v9.bin", "format version 9"}},
+      {{"run", "--resume", write("swapped.bin", header(version, 0x04030201, 100) + random_bytes(1 << 20, 2))},
+       {"swapped.bin", "other byte order"}},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.args[1] + " " + c.args[2]);
+    const Outcome r = psys(c.args, {}, true);
+    EXPECT_EQ(r.code, 2) << r.err;
+    for (const std::string& e : c.expected) EXPECT_NE(r.err.find(e), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("without ending"), std::string::npos) << r.err;
+    EXPECT_GT(r.max_rss_kib, 0);
+    EXPECT_LT(r.max_rss_kib, 64 * 1024) << r.err;
+  }
+
+  // FIFOs fed garbage without end: psys stops reading after its first chunk.
+  struct FifoCase {
+    bool checkpoint;
+    std::string head, tail, expected;
+  };
+  const std::vector<FifoCase> fifos = {
+      {false, "", random_bytes(1 << 16, 3), scene_msg},
+      {false, "\xEF\xBB\xBF  \n\t", "garbage ", "this one starts with \"g\""},
+      {true, "", random_bytes(1 << 16, 4), ckpt_msg},
+      {true, "PSYSC", "garbage ", ckpt_msg},
+      // A header that announces more than the limit.
+      {true, header(version, 0x01020304, std::uint64_t(1) << 50), std::string(4096, '\0'),
+       "(its header says) needs about 3 times that"},
+  };
+  int k = 0;
+  for (const FifoCase& f : fifos) {
+    SCOPED_TRACE(f.expected);
+    const fs::path fifo = path("fifo" + std::to_string(k++));
+    std::uint64_t written = 0;
+    Outcome r;
+    {
+      FifoWriter writer(fifo, f.head, f.tail, f.head.size());
+      r = f.checkpoint ? psys({"run", "--resume", fifo.string()}) : psys({"run", fifo.string(), "--steps", "1"});
+      written = writer.written();
+    }
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find(fifo.string()), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(f.expected), std::string::npos) << r.err;
+    EXPECT_LT(written, std::uint64_t(8) << 20) << "psys read on after refusing";
+  }
+  EXPECT_FALSE(fs::exists(path("o")));
+}
+
+// What can be a scene file or a checkpoint is read on as before: a scene with a
+// byte-order mark and blanks before its '{' (also when the pipe brings them a
+// byte at a time), a checkpoint through a pipe in small pieces; a valid start
+// that does not end is still read only to the limit.
+TEST_F(CliFailures, ValidStartsAreReadOn) {
+  ASSERT_EQ(psys({"scene", "octagon", "-o", "octagon.json"}).code, 0);
+  const std::string scene = read_file(path("octagon.json"));
+  for (const std::string& prefix :
+       {std::string("\xEF\xBB\xBF"), std::string(" \n\t\r "), std::string("\xEF\xBB\xBF\n  ")}) {
+    const std::string file = write("prefixed.json", prefix + scene);
+    const Outcome r = psys({"run", file, "--steps", "20", "-q", "--out", "p"});
+    EXPECT_EQ(r.code, 0) << r.err;
+    // Through a FIFO, the prefix a byte at a time.
+    fs::remove(path("fifo"));
+    {
+      FifoWriter writer(path("fifo"), prefix + scene, "", prefix.size() + 1, 0);
+      const Outcome piped = psys({"run", path("fifo").string(), "--steps", "20", "-q", "--out", "q"});
+      EXPECT_EQ(piped.code, 0) << piped.err;
+    }
+    EXPECT_EQ(read_file(path("p/final.csv")), read_file(path("q/final.csv")));
+  }
+  // A blank before the byte-order mark is not what the parser takes: refused as before, at once.
+  const Outcome late_bom = psys({"run", write("late.json", " \xEF\xBB\xBF" + scene), "--steps", "1"});
+  EXPECT_EQ(late_bom.code, 2);
+  EXPECT_NE(late_bom.err.find("not a scene file"), std::string::npos) << late_bom.err;
+
+  ASSERT_EQ(psys({"run", "octagon", "--steps", "40", "--checkpoint-every", "20", "-q", "--out", "c"}).code, 0);
+  const std::string checkpoint = read_file(path("c/checkpoint.bin"));
+  {
+    FifoWriter writer(path("ckfifo"), checkpoint, "", psys::kCheckpointHeaderBytes + 2, 0);
+    const Outcome r = psys({"run", "--resume", path("ckfifo").string(), "-q", "--out", "d"});
+    EXPECT_EQ(r.code, 0) << r.err;
+  }
+  EXPECT_EQ(read_file(path("c/final.csv")), read_file(path("d/final.csv")));
+  // A whole checkpoint that a pipe goes on after: refused once it passes the length its header says.
+  {
+    FifoWriter writer(path("trailing"), checkpoint, std::string(4096, 'x'));
+    const Outcome r = psys({"run", "--resume", path("trailing").string(), "-q", "--out", "e"});
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find("trailing data"), std::string::npos) << r.err;
+    EXPECT_LT(writer.written(), checkpoint.size() + (std::uint64_t(8) << 20));
+  }
+  // A scene's '{' followed by blanks without end: read to the limit, no further.
+  {
+    FifoWriter writer(path("endless"), "{", std::string(1 << 16, ' '));
+    const Outcome r = psys({"run", path("endless").string(), "--steps", "1", "--max-memory", "0.01"});
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find("without ending"), std::string::npos) << r.err;
+    EXPECT_LT(writer.written(), std::uint64_t(16) << 20);
+  }
+}
+
+}  // namespace
