@@ -1,5 +1,7 @@
-// psys run when things fail: inputs that cannot be a scene file or a
-// checkpoint refused at their first bytes.
+// psys run when things fail: outputs that cannot be written while it runs (the
+// file-size limit stands in for a full disk), sizes and traces held to the
+// memory limit before they are built, and inputs that cannot be a scene file or
+// a checkpoint refused at their first bytes.
 #include <fcntl.h>
 #include <gtest/gtest.h>
 #include <sys/resource.h>
@@ -133,6 +135,175 @@ class CliFailures : public ::testing::Test {
   fs::path dir_;
   void (*old_sigpipe_)(int) = SIG_DFL;
 };
+
+std::vector<std::string> split_lines(const std::string& text) {
+  std::vector<std::string> lines;
+  std::stringstream in(text);
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  return lines;
+}
+
+// A CSV psys wrote: a header and whole rows, each of `fields` numbers, the last
+// ending in a newline. Returns the rows' first fields (the steps, or the ids).
+std::vector<long long> whole_rows(const fs::path& p, std::size_t fields) {
+  const std::string text = read_file(p);
+  EXPECT_FALSE(text.empty()) << p;
+  if (text.empty()) return {};
+  EXPECT_EQ(text.back(), '\n') << p << " ends inside a row";
+  std::vector<long long> first;
+  const std::vector<std::string> lines = split_lines(text);
+  for (std::size_t k = 1; k < lines.size(); ++k) {
+    std::stringstream row(lines[k]);
+    std::vector<std::string> cells;
+    for (std::string c; std::getline(row, c, ',');) cells.push_back(c);
+    EXPECT_EQ(cells.size(), fields) << p << " row " << k << ": " << lines[k];
+    for (const std::string& c : cells) {
+      char* end = nullptr;
+      std::strtod(c.c_str(), &end);
+      EXPECT_TRUE(!c.empty() && *end == '\0') << p << " row " << k << ": " << lines[k];
+    }
+    if (!cells.empty()) first.push_back(std::atoll(cells[0].c_str()));
+  }
+  return first;
+}
+
+nlohmann::json summary_of(const fs::path& dir) { return nlohmann::json::parse(read_file(dir / "summary.json")); }
+
+// Class: a stream that fails while the run goes on (energy.csv, trajectory.csv)
+// stops the run cleanly: exit 1 with a message naming the file (not an internal
+// error), the failed file cut back to its last whole row, the other stream,
+// final.csv and summary.json (with output_error and the checkpoint to resume
+// from) written, and the checkpoint resumes to the outputs of a run never
+// interrupted.
+TEST_F(CliFailures, AStreamThatFailsStopsTheRunAndTheCheckpointResumes) {
+  struct Case {
+    std::string failing;               // the file that fills up
+    std::vector<std::string> options;  // what makes it the largest
+    rlim_t limit;
+  };
+  const std::vector<Case> cases = {
+      // Limits past the first checkpoint (step 500): 70 bytes an energy row, 9 of 100 a trajectory step.
+      {"energy.csv", {"--energy-every", "1", "--every", "50"}, 100'000},
+      {"trajectory.csv", {"--energy-every", "1", "--every", "1"}, 1'500'000},
+      {"trajectory.csv", {"--energy-every", "0", "--every", "2"}, 600'000},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.failing + " " + c.options[1] + " " + c.options[3]);
+    fs::remove_all(path("o")), fs::remove_all(path("whole"));
+    std::vector<std::string> args = {"run", "octagon", "--steps", "20000", "--checkpoint-every", "500", "-q"};
+    args.insert(args.end(), c.options.begin(), c.options.end());
+    std::vector<std::string> failing = args, whole = args;
+    failing.insert(failing.end(), {"--out", "o"});
+    whole.insert(whole.end(), {"--out", "whole"});
+    const Outcome r = psys(failing, {c.limit});
+    EXPECT_EQ(r.code, 1) << r.err;
+    EXPECT_NE(r.err.find("an output could not be written: o/" + c.failing + ": write failed: File too large"),
+              std::string::npos)
+        << r.err;
+    EXPECT_EQ(r.err.find("internal error"), std::string::npos) << r.err;
+
+    ASSERT_TRUE(fs::exists(path("o/summary.json"))) << r.err;
+    const nlohmann::json s = summary_of(path("o"));
+    const long long stopped = s["steps"];
+    EXPECT_GT(stopped, 0);
+    EXPECT_LT(stopped, 20000);
+    ASSERT_TRUE(s.contains("output_error"));
+    EXPECT_NE(s["output_error"].get<std::string>().find("o/" + c.failing), std::string::npos) << s["output_error"];
+    EXPECT_NE(r.err.find("stopped at step " + std::to_string(stopped) + " of 20000"), std::string::npos) << r.err;
+
+    // Every CSV ends in a whole row; the streams that did not fail, and final.csv,
+    // hold the step the run stopped at.
+    const std::vector<long long> energy = whole_rows(path("o/energy.csv"), 5);
+    const std::vector<long long> trajectory = whole_rows(path("o/trajectory.csv"), 7);
+    const std::vector<long long> final_ids = whole_rows(path("o/final.csv"), 5);
+    EXPECT_EQ(final_ids.size(), 9u);
+    ASSERT_FALSE(energy.empty());
+    ASSERT_FALSE(trajectory.empty());
+    if (c.failing == "energy.csv") {
+      EXPECT_LT(energy.back(), stopped);
+      EXPECT_EQ(trajectory.back(), stopped / 50 * 50);
+      EXPECT_EQ(trajectory.size() % 9, 0u);
+    } else {
+      EXPECT_EQ(energy.back(), stopped);  // the closing row of the step it stopped at
+      EXPECT_LT(trajectory.back(), stopped);
+    }
+
+    // The last checkpoint is where to go on from: the message and summary.json say so.
+    ASSERT_TRUE(s.contains("checkpoint"));
+    EXPECT_EQ(s["checkpoint"], "o/checkpoint.bin");
+    const long long checkpoint_step = stopped / 500 * 500 == stopped ? stopped - 500 : stopped / 500 * 500;
+    EXPECT_NE(r.err.find("continue from step " + std::to_string(checkpoint_step) +
+                         " with psys run --resume o/checkpoint.bin"),
+              std::string::npos)
+        << r.err;
+    expect_no_temporaries();
+
+    // Resumed with room again, the outputs are those of a run never interrupted.
+    const Outcome resumed = psys({"run", "--resume", "o/checkpoint.bin", "-q"});
+    ASSERT_EQ(resumed.code, 0) << resumed.err;
+    ASSERT_EQ(psys(whole).code, 0);
+    for (const char* f : {"energy.csv", "trajectory.csv", "final.csv"})
+      EXPECT_EQ(read_file(path("o") / f), read_file(path("whole") / f)) << f;
+    EXPECT_FALSE(summary_of(path("o")).contains("output_error"));
+  }
+}
+
+// The first write can fail too (a header): an output error (exit 1), not bad input.
+TEST_F(CliFailures, AFailedFirstWriteIsAnOutputError) {
+  const Outcome r = psys({"run", "octagon", "--steps", "100", "--every", "10", "--out", "o"}, {20});
+  EXPECT_EQ(r.code, 1) << r.err;
+  EXPECT_NE(r.err.find("an output could not be written: o/energy.csv"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("stopped at step 0 of 100"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("internal error"), std::string::npos) << r.err;
+  // Cut back to nothing: no partial header.
+  EXPECT_EQ(fs::file_size(path("o/energy.csv")), 0u);
+  EXPECT_FALSE(fs::exists(path("o/summary.json")));  // too large for 20 bytes as well
+  expect_no_temporaries();
+}
+
+// The outputs written at the end: each that fails is the run's output error
+// (exit 1, named on stderr and, but for itself, in summary.json), is absent (no
+// half file, no temporary), and leaves the others written.
+TEST_F(CliFailures, AnOutputThatFailsAtTheEndLeavesTheOthers) {
+  struct Case {
+    std::string failing;  // the file, as psys names it
+    std::vector<std::string> args;
+    rlim_t limit;
+  };
+  const std::vector<Case> cases = {
+      // summary.json (about 1.5 KB) is the largest of the files here.
+      {"o/summary.json", {"run", "octagon", "--steps", "300", "--energy-every", "0", "--out", "o"}, 1024},
+      // final.csv of 400 particles (about 30 KB).
+      {"o/final.csv", {"run", "jelly", "--n", "400", "--steps", "10", "--energy-every", "0", "--out", "o"}, 8192},
+      // The trace of 300 steps (about 600 KB), with --profile in summary.json too.
+      {"t.json",
+       {"run", "octagon", "--steps", "300", "--energy-every", "0", "--trace", "t.json", "--profile", "--out", "o"},
+       100'000},
+      // A trace without --out: the error is on stderr.
+      {"t.json", {"run", "octagon", "--steps", "300", "--trace", "t.json"}, 100'000},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.failing);
+    fs::remove_all(path("o")), fs::remove(path("t.json"));
+    const Outcome r = psys(c.args, {c.limit});
+    EXPECT_EQ(r.code, 1) << r.err;
+    EXPECT_NE(r.err.find("an output could not be written: " + c.failing), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("File too large"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("the run took its"), std::string::npos) << r.err;
+    EXPECT_EQ(r.err.find("internal error"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(path(c.failing))) << "a half " << c.failing;
+    expect_no_temporaries();
+    if (c.failing != "o/summary.json" && fs::exists(path("o"))) {
+      const nlohmann::json s = summary_of(path("o"));
+      ASSERT_TRUE(s.contains("output_error"));
+      EXPECT_NE(s["output_error"].get<std::string>().find(c.failing), std::string::npos) << s["output_error"];
+      EXPECT_FALSE(s.contains("checkpoint"));  // the run was whole: nothing to resume
+    }
+    if (c.failing != "o/final.csv" && fs::exists(path("o"))) {
+      EXPECT_FALSE(whole_rows(path("o/final.csv"), 5).empty());
+    }
+  }
+}
 
 // A writer on a FIFO: opens it (once psys does), writes `head` then `tail`
 // repeated until the reader closes it or `max_bytes`, with `pause` between the

@@ -30,13 +30,17 @@ std::uint32_t crc_update(std::uint32_t crc, std::string_view bytes) {
   throw std::runtime_error(path.string() + ": " + what + ": " + std::strerror(errno));
 }
 
-void write_all(int fd, std::string_view bytes, const std::filesystem::path& path) {
-  while (!bytes.empty()) {
-    const ssize_t n = ::write(fd, bytes.data(), bytes.size());
+// Writes `bytes` whole; on an error, the errno (0: none) and in `done` how many
+// went out before it.
+int write_all(int fd, std::string_view bytes, std::size_t& done) {
+  done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) fail_errno(path, "write failed");
-    bytes.remove_prefix(std::size_t(n));
+    if (n <= 0) return n < 0 ? errno : EIO;
+    done += std::size_t(n);
   }
+  return 0;
 }
 
 constexpr std::size_t kFlushBytes = 1 << 16;
@@ -48,7 +52,12 @@ CsvFile::CsvFile(const std::filesystem::path& path, std::string_view header) : p
   if (fd_ < 0) fail_errno(path, "cannot create the file");
   crc_ = crc_update(0, {});
   append(std::string(header) + "\n");
-  flush();  // a file that exists holds at least its header
+  try {
+    flush();  // a file that exists holds at least its header
+  } catch (...) {
+    ::close(fd_);
+    throw;
+  }
 }
 
 void CsvFile::verify_prefix(const std::filesystem::path& path, std::uint64_t bytes, std::uint32_t crc) {
@@ -95,6 +104,8 @@ CsvFile::CsvFile(CsvFile&& o) noexcept
       buffer_(std::move(o.buffer_)),
       bytes_(o.bytes_),
       crc_(o.crc_),
+      error_(std::move(o.error_)),
+      error_reason_(std::move(o.error_reason_)),
       last_flush_(o.last_flush_) {}
 
 CsvFile& CsvFile::operator=(CsvFile&& o) noexcept {
@@ -106,6 +117,8 @@ CsvFile& CsvFile::operator=(CsvFile&& o) noexcept {
     buffer_ = std::move(o.buffer_);
     bytes_ = o.bytes_;
     crc_ = o.crc_;
+    error_ = std::move(o.error_);
+    error_reason_ = std::move(o.error_reason_);
     last_flush_ = o.last_flush_;
   }
   return *this;
@@ -150,6 +163,10 @@ void CsvFile::append(std::string_view text) {
 }
 
 void CsvFile::end_row() {
+  if (!error_.empty()) {  // a file that failed takes no more rows
+    row_.clear();
+    return;
+  }
   row_ += '\n';
   append(row_);
   row_.clear();
@@ -161,10 +178,28 @@ void CsvFile::end_row() {
 
 void CsvFile::flush(bool durable) {
   if (fd_ < 0) return;
-  write_all(fd_, buffer_, path_);
+  if (!error_.empty()) throw OutputWriteError(error_, error_reason_);
+  std::size_t done = 0;
+  if (const int err = write_all(fd_, buffer_, done); err != 0) fail("write failed", err, done);
   buffer_.clear();
   last_flush_ = std::chrono::steady_clock::now();
-  if (durable && ::fsync(fd_) != 0) fail_errno(path_, "fsync failed");
+  if (durable && ::fsync(fd_) != 0) fail("fsync failed", errno, 0);
+}
+
+void CsvFile::fail(const char* what, int err, std::size_t done) {
+  // The buffer holds whole rows and went out from a row's end: the file is cut
+  // back to the end of the last row that went out whole.
+  const std::uint64_t start = bytes_ - buffer_.size();
+  const std::size_t last_newline = std::string_view(buffer_).substr(0, done).rfind('\n');
+  const std::uint64_t keep = start + (last_newline == std::string_view::npos ? 0 : last_newline + 1);
+  const std::string cut = ::ftruncate(fd_, off_t(keep)) == 0
+                              ? "it ends at its last whole row, byte " + std::to_string(keep)
+                              : std::string("could not cut it back to its last whole row: ") + std::strerror(errno);
+  error_reason_ = std::string(what) + ": " + std::strerror(err);
+  error_ = path_.string() + ": " + error_reason_ + " (" + cut + "; nothing more is written to it)";
+  buffer_.clear();
+  row_.clear();
+  throw OutputWriteError(error_, error_reason_);
 }
 
 void CsvFile::close(bool durable) {
@@ -178,7 +213,11 @@ void CsvFile::close(bool durable) {
     throw;
   }
   fd_ = -1;
-  if (::close(fd) != 0) fail_errno(path_, "write failed");
+  if (::close(fd) != 0) {
+    error_reason_ = std::string("write failed: ") + std::strerror(errno);
+    error_ = path_.string() + ": " + error_reason_;
+    throw OutputWriteError(error_, error_reason_);
+  }
 }
 
 void write_energy_row(CsvFile& f, std::int64_t step, double t, const EnergyBreakdown& e) {
@@ -215,7 +254,9 @@ void write_final_csv(const std::filesystem::path& path, const Particles& p) {
   } catch (const std::exception& e) {
     std::error_code ignored;
     std::filesystem::remove(tmp, ignored);
-    throw std::runtime_error(path.string() + ": cannot write the file (" + e.what() + ")");
+    const auto* w = dynamic_cast<const OutputWriteError*>(&e);
+    const std::string why = w ? w->reason() : e.what();
+    throw OutputWriteError(path.string() + ": cannot write the file (" + why + ")", why);
   }
   sync_directory(path.parent_path());
 }

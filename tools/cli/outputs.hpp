@@ -7,8 +7,10 @@
 #include <cstdint>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "psys/atomic_file.hpp"
@@ -18,14 +20,30 @@
 
 namespace psys::cli {
 
+// A file psys run writes during the run could not be written (disk full, the
+// file-size limit): what the run reports as its output error.
+class OutputWriteError : public std::runtime_error {
+ public:
+  OutputWriteError(const std::string& message, std::string reason)
+      : std::runtime_error(message), reason_(std::move(reason)) {}
+  // What failed, without the file: "write failed: No space left on device".
+  const std::string& reason() const { return reason_; }
+
+ private:
+  std::string reason_;
+};
+
 // A CSV file that grows while a run goes on (energy.csv, trajectory.csv).
 //
 // Rows are buffered and written whole, one write() per flush, so a run killed
 // between flushes leaves whole rows (a SIGKILL inside the write() itself, a few
 // microseconds per flush, can cut it at a page boundary; a resumed run truncates
-// the file back to its checkpoint either way). The file's length and CRC-32 are
-// tracked, so a checkpoint can record them and a resumed run find exactly the
-// rows the checkpoint saw.
+// the file back to its checkpoint either way). A flush that fails (disk full, the
+// file-size limit) cuts the file back to the last row it wrote whole and throws
+// OutputWriteError; the file then takes no more rows, and every later flush or
+// close throws the same error. The file's length and CRC-32 are tracked, so a
+// checkpoint can record them and a resumed run find exactly the rows the
+// checkpoint saw.
 class CsvFile {
  public:
   CsvFile() = default;
@@ -48,10 +66,13 @@ class CsvFile {
   CsvFile& field(double v);
   CsvFile& field(std::int64_t v);
   void end_row();
-  // Writes the buffered rows; with `durable`, also fsyncs. Throws on a write error.
+  // Writes the buffered rows; with `durable`, also fsyncs. Throws OutputWriteError
+  // on a write error (or after one).
   void flush(bool durable = false);
   // Flushes and closes; throws if anything failed to write.
   void close(bool durable = false);
+  // The write error that stopped the file (empty: none).
+  const std::string& error() const { return error_; }
   // The file's length and CRC-32 with every row so far (buffered ones included).
   std::uint64_t bytes() const { return bytes_; }
   std::uint32_t crc() const { return crc_; }
@@ -60,11 +81,15 @@ class CsvFile {
   void separator();
   void append(std::string_view text);
   void release() noexcept;  // flushes what it can and closes (destructor, move-assignment)
+  // After a write error: cuts the file back to its last whole row (`done` bytes of
+  // the buffer went out), keeps the error and throws it.
+  [[noreturn]] void fail(const char* what, int err, std::size_t done);
   std::filesystem::path path_;
   int fd_ = -1;
   std::string row_, buffer_;
   std::uint64_t bytes_ = 0;
   std::uint32_t crc_ = 0;
+  std::string error_, error_reason_;
   std::chrono::steady_clock::time_point last_flush_ = std::chrono::steady_clock::now();
 };
 

@@ -31,7 +31,8 @@ class RunHooks final : public StepHooks {
  public:
   RunHooks(RunOutputs& outputs, const StopOnSignals& signals, Progress& progress)
       : outputs_(outputs), signals_(signals), progress_(progress) {}
-  bool stop_requested() override { return signals_.signal() != 0; }
+  // A signal, or an output that could not be written before the first step.
+  bool stop_requested() override { return signals_.signal() != 0 || outputs_.failed(); }
   void stepped(const Simulation& sim) override { progress_.update(sim.steps_taken(), sim.time()); }
   void energy_row(std::int64_t step, double time, const EnergyBreakdown& e) override {
     outputs_.energy_row(step, time, e);
@@ -92,19 +93,32 @@ int run(const RunArgs& a) {
   r.blow_up = blow;
   if (resume) r.resumed_from = {{"checkpoint", resume->checkpoint}, {"step", resume->step}};
   r.frames = outputs.frames_json();
-  r.checkpoint = stop_checkpoint;
   r.output_error = outputs.output_error();
+  const std::string resume_from = outputs.resume_checkpoint(sim);
+  r.checkpoint = stop_checkpoint.empty() ? resume_from : stop_checkpoint;
   r.signal = signals.signal();
-  if (!plan.outputs.dir.empty()) {
+  // Output errors are reported by close_run (exit 1), a later one after an
+  // earlier rather than instead of it; the trace goes first, so that
+  // summary.json says if it failed.
+  if (!a.trace.empty()) {
     try {
-      write_file_atomically(plan.outputs.dir / "summary.json", summary_json(sim, r).dump(2) + "\n");
-    } catch (const std::exception& e) {  // reported by close_run (exit 1), after an earlier output error
+      write_trace(sim, r, *prof, a.trace);
+    } catch (const std::exception& e) {
       if (r.output_error.empty()) r.output_error = e.what();
     }
   }
-  write_profile_reports(sim, r, prof, a.trace, a.profile);
+  if (!plan.outputs.dir.empty()) {
+    try {
+      write_file_atomically(plan.outputs.dir / "summary.json", summary_json(sim, r).dump(2) + "\n");
+    } catch (const std::exception& e) {
+      if (r.output_error.empty()) r.output_error = e.what();
+    }
+  }
+  if (a.profile) print_profile_report(sim, r, prof);
   r.signal = signals.signal();
-  return close_run(sim, r, RunEnd{plan.steps, plan.outputs.dir, stop_checkpoint, a.quiet});
+  return close_run(sim, r,
+                   RunEnd{plan.steps, plan.outputs.dir, stop_checkpoint, a.quiet, resume_from,
+                          resume_from.empty() ? 0 : outputs.resume_checkpoint_step()});
 }
 
 }  // namespace

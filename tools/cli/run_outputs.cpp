@@ -56,27 +56,49 @@ RunOutputs::RunOutputs(RunPlan& plan, Simulation& sim, const EnergyBreakdown& e0
         energy_csv_ = CsvFile(dir / "energy.csv", "step,time,kinetic,potential,total");
         if (out_.every > 0) trajectory_csv_ = CsvFile(dir / "trajectory.csv", "step,time,id,x,y,vx,vy");
       }
+    } catch (const OutputWriteError& e) {
+      // A header that could not be written: the files could be made, the disk is full.
+      output_failed(e.what());
     } catch (const std::runtime_error& e) {
       // Continuing the checkpoint's own files, the checkpoint's problem; new files, --out's.
       throw SceneError(resume && !resume->fresh_streams ? plan.checkpoint_file : "--out", "", e.what());
     }
   }
-  if (!resume) {
-    if (energy_csv_.is_open()) write_energy_row(energy_csv_, 0, 0.0, e0);
-    if (trajectory_csv_.is_open()) write_trajectory_rows(trajectory_csv_, sim.scene().particles, 0, 0.0);
+  if (!resume && output_error_.empty()) {
+    try {
+      if (energy_csv_.is_open()) write_energy_row(energy_csv_, 0, 0.0, e0);
+      if (trajectory_csv_.is_open()) write_trajectory_rows(trajectory_csv_, sim.scene().particles, 0, 0.0);
+    } catch (const OutputWriteError& e) {
+      output_failed(e.what());
+      return;
+    }
     if (vtk_ || renderer_) write_frame(sim, e0);
   }
 }
 
+void RunOutputs::output_failed(const std::string& what) {
+  if (output_error_.empty()) output_error_ = what;
+}
+
 void RunOutputs::energy_row(std::int64_t step, double time, const EnergyBreakdown& e) {
-  write_energy_row(energy_csv_, step, time, e);
+  try {
+    write_energy_row(energy_csv_, step, time, e);
+  } catch (const OutputWriteError& ex) {
+    output_failed(ex.what());
+  }
 }
 
 bool RunOutputs::after_step(Simulation& sim, EnergyTrack& energy) {
+  if (!output_error_.empty()) return false;  // this step's energy row could not be written
   const std::int64_t k = sim.steps_taken();
   if (trajectory_csv_.is_open() && k % out_.every == 0) {
     const PhaseScope timed(profiler_, Phase::output);
-    write_trajectory_rows(trajectory_csv_, sim.scene().particles, k, sim.time());
+    try {
+      write_trajectory_rows(trajectory_csv_, sim.scene().particles, k, sim.time());
+    } catch (const OutputWriteError& e) {
+      output_failed(e.what());
+      return false;
+    }
   }
   if ((vtk_ || renderer_) && (k % out_.frame_every == 0 || k == plan_.steps)) {
     if (renderer_ && energy.last_step != k && !energy.measure(sim)) return false;
@@ -104,7 +126,7 @@ bool RunOutputs::write_frame(Simulation& sim, const EnergyBreakdown& e) {
     frame_failure_ = BlowUp{k, sim.time(), -1, -1, ex.what(), std::nullopt, 0.0};
     return false;
   } catch (const std::exception& ex) {
-    output_error_ = ex.what();
+    output_failed(ex.what());
     return false;
   }
   if (vtk_) vtk_times_.push_back(sim.time());
@@ -134,9 +156,11 @@ bool RunOutputs::write_checkpoint(const std::filesystem::path& path, const Simul
                      {"last_row", energy.last_row}};
     app["frames"] = {{"count", frames_}, {"last_step", last_frame_step_}, {"vtk_times", vtk_times_}};
     write_file_atomically(path, encode_checkpoint(sim, app.dump()), true);
+    last_checkpoint_ = path.string();
+    last_checkpoint_step_ = sim.steps_taken();
     return true;
   } catch (const std::exception& ex) {
-    output_error_ = ex.what();
+    output_failed(ex.what());
     return false;
   }
 }
@@ -158,15 +182,24 @@ void RunOutputs::finish(Simulation& sim, const EnergyTrack& energy) {
   if (!out_.dir.empty()) {
     // A file that cannot be finished is the run's output error (exit 1, said on
     // stderr and in summary.json), after an earlier one (a failed checkpoint)
-    // rather than instead of it.
+    // rather than instead of it; each is finished whatever became of the others.
+    for (CsvFile* f : {&energy_csv_, &trajectory_csv_}) {
+      try {
+        f->close();
+      } catch (const std::exception& ex) {
+        output_failed(ex.what());
+      }
+    }
     try {
-      energy_csv_.close();
-      trajectory_csv_.close();
       write_final_csv(out_.dir / "final.csv", sim.scene().particles);
     } catch (const std::exception& ex) {
-      if (output_error_.empty()) output_error_ = ex.what();
+      output_failed(ex.what());
     }
   }
+}
+
+std::string RunOutputs::resume_checkpoint(const Simulation& sim) const {
+  return !output_error_.empty() && !last_checkpoint_.empty() && sim.steps_taken() < plan_.steps ? last_checkpoint_ : "";
 }
 
 nlohmann::ordered_json RunOutputs::frames_json() const {

@@ -46,8 +46,17 @@ class RunOutputs {
   // the video, the streams closed and final.csv written.
   void finish(Simulation& sim, const EnergyTrack& energy);
 
-  // The first output that could not be written (empty: none).
+  // The first output that could not be written (empty: none). Such a failure
+  // stops the run: after_step returns false from then on, the failed stream
+  // (energy.csv, trajectory.csv) ends at its last whole row and takes no more,
+  // and no stop checkpoint is taken (the streams no longer match the state);
+  // finish() still finishes the others.
   const std::string& output_error() const { return output_error_; }
+  bool failed() const { return !output_error_.empty(); }
+  // After an output error that stopped the run early: the last checkpoint this
+  // run wrote (--checkpoint-every), which a resume continues from; empty if none.
+  std::string resume_checkpoint(const Simulation& sim) const;
+  std::int64_t resume_checkpoint_step() const { return last_checkpoint_step_; }
   // A frame's force evaluation met a too-dense state.
   const std::optional<BlowUp>& frame_failure() const { return frame_failure_; }
   // summary.json's "frames" (null without frames).
@@ -55,6 +64,7 @@ class RunOutputs {
 
  private:
   bool write_frame(Simulation& sim, const EnergyBreakdown& e);
+  void output_failed(const std::string& what);  // records the first output error
   bool write_checkpoint(const std::filesystem::path& path, const Simulation& sim, const EnergyTrack& energy);
 
   RunPlan& plan_;
@@ -67,9 +77,11 @@ class RunOutputs {
   // at the last step.
   std::int64_t frames_ = 0, last_frame_step_ = -1;
   std::vector<double> vtk_times_;
-  // A frame that cannot be written (disk full) stops the run; the other outputs
+  // An output that cannot be written (disk full) stops the run; the other outputs
   // are still closed and summary.json says why.
   std::string output_error_;
+  std::string last_checkpoint_;  // the last checkpoint written (--checkpoint-every), and its step
+  std::int64_t last_checkpoint_step_ = 0;
   std::optional<BlowUp> frame_failure_;
   std::string video_problem_;
 };

@@ -69,31 +69,30 @@ nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r) 
   return s;
 }
 
-void write_profile_reports(const Simulation& sim, const RunSummary& r, const Profiler* profiler,
-                           const std::string& trace, bool table) {
-  if (!profiler) return;
+void write_trace(const Simulation& sim, const RunSummary& r, const Profiler& profiler, const std::string& trace) {
   const Scene& sc = sim.scene();
-  if (!trace.empty())
-    write_chrome_trace(trace, *profiler,
-                       {{"scene", sc.name},
-                        {"integrator", std::string(to_string(sim.integrator()))},
-                        {"integrator_source", std::string(to_string(r.integrator_source))},
-                        {"particles", sc.particles.size()},
-                        {"threads", sim.threads()},
-                        {"dt", r.dt},
-                        {"steps", sim.steps_taken()}});
-  if (profiler->trace_truncated())
-    std::cerr << "psys: warning: the trace kept only the first " << profiler->trace().size()
+  write_chrome_trace(trace, profiler,
+                     {{"scene", sc.name},
+                      {"integrator", std::string(to_string(sim.integrator()))},
+                      {"integrator_source", std::string(to_string(r.integrator_source))},
+                      {"particles", sc.particles.size()},
+                      {"threads", sim.threads()},
+                      {"dt", r.dt},
+                      {"steps", sim.steps_taken()}});
+  if (profiler.trace_truncated())
+    std::cerr << "psys: warning: the trace kept only the first " << profiler.trace().size()
               << " intervals (trace_truncated in its otherData)\n";
-  if (table) {
-    print_profile_table(std::cout, *profiler, ProfiledRun{r.wall_seconds, steps_timed(sim, r)});
-    if (const SolverSummary& ss = sim.solver_summary(); ss.steps > 0)
-      std::cout << "implicit steps: " << ss.mean_linear_solves() << " linear solves (Newton iterations), "
-                << ss.mean_line_search_evaluations() << " line-search evaluations and " << ss.mean_cg_iterations()
-                << " CG iterations a step (at most " << ss.max_linear_solves << " solves and " << ss.max_cg_iterations
-                << " CG iterations in one)\n";
-    if (sim.neighbour_lists().builds > 0) std::cout << describe(sim.neighbour_lists()) << "\n";
-  }
+}
+
+void print_profile_report(const Simulation& sim, const RunSummary& r, const Profiler* profiler) {
+  if (!profiler) return;
+  print_profile_table(std::cout, *profiler, ProfiledRun{r.wall_seconds, steps_timed(sim, r)});
+  if (const SolverSummary& ss = sim.solver_summary(); ss.steps > 0)
+    std::cout << "implicit steps: " << ss.mean_linear_solves() << " linear solves (Newton iterations), "
+              << ss.mean_line_search_evaluations() << " line-search evaluations and " << ss.mean_cg_iterations()
+              << " CG iterations a step (at most " << ss.max_linear_solves << " solves and " << ss.max_cg_iterations
+              << " CG iterations in one)\n";
+  if (sim.neighbour_lists().builds > 0) std::cout << describe(sim.neighbour_lists()) << "\n";
 }
 
 const char* signal_name(int signal) { return signal == SIGINT ? "SIGINT" : "SIGTERM"; }
@@ -117,9 +116,16 @@ int close_run(const Simulation& sim, const RunSummary& r, const RunEnd& end) {
                  "--require-convergence\n";
   const std::string outputs_note = end.out_dir.empty() ? "" : ", the outputs are complete up to it";
   if (!r.output_error.empty()) {
-    std::cerr << "psys: error: an output could not be written: " << r.output_error << "; stopped at step "
-              << sim.steps_taken() << outputs_note << "\n";
-    return kInternalError;
+    const bool early = sim.steps_taken() < end.steps;
+    std::cerr << "psys: error: an output could not be written: " << r.output_error << "; "
+              << (early ? "stopped at step " + std::to_string(sim.steps_taken()) + " of " + std::to_string(end.steps)
+                        : "the run took its " + std::to_string(end.steps) + " steps")
+              << (end.out_dir.empty() ? "" : ", the other outputs are complete up to it")
+              << (end.resume_checkpoint.empty() ? ""
+                                                : "; continue from step " + std::to_string(end.resume_step) +
+                                                      " with psys run --resume " + end.resume_checkpoint)
+              << "\n";
+    return kOutputError;
   }
   if (r.signal != 0 && !r.blow_up) {
     std::cerr << "psys: stopped by " << signal_name(r.signal) << " after step " << sim.steps_taken() << " of "

@@ -46,10 +46,11 @@ nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r);
 nlohmann::ordered_json neighbour_lists_json(const NeighbourListSummary& l);
 std::string describe(const NeighbourListSummary& l);
 
-// After the loop: the --trace file (if `trace` is not empty) and the --profile
-// table (`table`), from `profiler` (null: neither was asked for).
-void write_profile_reports(const Simulation& sim, const RunSummary& r, const Profiler* profiler,
-                           const std::string& trace, bool table);
+// After the loop: the --trace file, from `profiler` (it traced the run); throws
+// std::runtime_error naming the file if it cannot be written (an output error).
+void write_trace(const Simulation& sim, const RunSummary& r, const Profiler& profiler, const std::string& trace);
+// The --profile table on stdout, from `profiler` (null: not asked for).
+void print_profile_report(const Simulation& sim, const RunSummary& r, const Profiler* profiler);
 
 // SIGINT or SIGTERM.
 const char* signal_name(int signal);
@@ -61,6 +62,10 @@ struct RunEnd {
   std::filesystem::path out_dir;  // empty: no --out
   std::string stop_checkpoint;    // the checkpoint left by an early stop (empty: none)
   bool quiet = false;
+  // After an output error that stopped the run: the last checkpoint it wrote, to
+  // resume from (empty: none), and its step.
+  std::string resume_checkpoint;
+  std::int64_t resume_step = 0;
 };
 int close_run(const Simulation& sim, const RunSummary& r, const RunEnd& end);
 
