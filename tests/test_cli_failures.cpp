@@ -305,6 +305,34 @@ TEST_F(CliFailures, AnOutputThatFailsAtTheEndLeavesTheOthers) {
   }
 }
 
+// --trace holds its events within the memory limit: under --max-memory 0.01 the
+// trace grows the run by at most that, is cut short with a warning and
+// trace_truncated, and is still a whole trace file.
+TEST_F(CliFailures, TheTraceStaysWithinTheMemoryLimit) {
+  const std::vector<std::string> run = {"run", "octagon", "--steps", "200000", "-q", "--max-memory", "0.01"};
+  const Outcome plain = psys(run, {}, true);
+  ASSERT_EQ(plain.code, 0) << plain.err;
+  std::vector<std::string> traced = run;
+  traced.insert(traced.end(), {"--trace", "t.json"});
+  const Outcome r = psys(traced, {}, true);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("the trace kept only the first"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("memory limit"), std::string::npos) << r.err;
+  const long limit_kib = long(0.01 * 1024 * 1024);
+  EXPECT_GT(plain.max_rss_kib, 0);
+  EXPECT_GT(r.max_rss_kib, plain.max_rss_kib);  // the events are there to be measured
+  EXPECT_LT(r.max_rss_kib - plain.max_rss_kib, limit_kib) << r.max_rss_kib << " KiB traced, " << plain.max_rss_kib;
+  const nlohmann::json trace = nlohmann::json::parse(read_file(path("t.json")));
+  EXPECT_EQ(trace["otherData"]["trace_truncated"], true);
+  const std::size_t events = trace["traceEvents"].size();
+  EXPECT_GT(events, 1000u);
+  EXPECT_LT(events, std::size_t(0.01 * double(1 << 30) / 32));
+  // A larger limit keeps more.
+  traced[6] = "0.02";
+  ASSERT_EQ(psys(traced).code, 0);
+  EXPECT_GT(nlohmann::json::parse(read_file(path("t.json")))["traceEvents"].size(), events + events / 2);
+}
+
 // A writer on a FIFO: opens it (once psys does), writes `head` then `tail`
 // repeated until the reader closes it or `max_bytes`, with `pause` between the
 // first pieces of `head` (one byte at a time for its first `split` bytes).

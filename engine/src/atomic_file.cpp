@@ -14,7 +14,7 @@ namespace psys {
 namespace {
 // Large enough that write() calls cost nothing next to formatting, small enough
 // to stay in cache while it is filled.
-constexpr std::size_t kBufferBytes = std::size_t{1} << 22;
+constexpr std::size_t kBufferBytes = kAtomicFileBufferBytes;
 std::string errno_text(int err) { return std::error_code(err, std::generic_category()).message(); }
 }  // namespace
 

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "cli/outputs.hpp"
+#include "psys/atomic_file.hpp"
 
 namespace psys::cli {
 
@@ -63,13 +64,15 @@ std::string category(Phase ph) {
 void write_chrome_trace(const std::filesystem::path& path, const Profiler& p, const nlohmann::ordered_json& metadata) {
   nlohmann::ordered_json other = metadata;
   other["trace_truncated"] = p.trace_truncated();
-  std::string text = "{\"displayTimeUnit\":\"ms\",\"otherData\":" + other.dump() + ",\"traceEvents\":[\n";
-  text +=
+  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
+  // Written by hand rather than through a json tree, and into the file as it is
+  // formatted rather than held whole: traces have up to millions of events.
+  AtomicFile f(path);
+  f.put("{\"displayTimeUnit\":\"ms\",\"otherData\":" + other.dump() + ",\"traceEvents\":[\n");
+  f.put(
       "{\"name\":\"process_name\",\"ph\":\"M\",\"pid\":1,\"tid\":1,\"args\":{\"name\":\"psys\"}},\n"
       "{\"name\":\"thread_name\",\"ph\":\"M\",\"pid\":1,\"tid\":1,\"args\":{\"name\":\"simulation (calling "
-      "thread)\"}}";
-  // Written by hand rather than through a json tree: traces have up to millions of events.
-  text.reserve(text.size() + p.trace().size() * 140);
+      "thread)\"}}");
   char buf[256];
   for (const TraceEvent& e : p.trace()) {
     const bool step = e.kind == TraceEvent::Kind::step;
@@ -77,16 +80,15 @@ void write_chrome_trace(const std::filesystem::path& path, const Profiler& p, co
     const std::string cat = step ? std::string("step") : category(e.phase);
     // A shared loop's slices are its time divided in proportion, not real intervals.
     const char* apportioned = e.kind == TraceEvent::Kind::apportioned ? ",\"apportioned\":true" : "";
-    std::snprintf(buf, sizeof buf,
-                  ",\n{\"name\":\"%s\",\"cat\":\"%s\",\"ph\":\"X\",\"ts\":%.3f,\"dur\":%.3f,\"pid\":1,\"tid\":1,"
-                  "\"args\":{\"step\":%lld%s}}",
-                  name.c_str(), cat.c_str(), double(e.begin_ns) * 1e-3, double(e.duration_ns) * 1e-3,
-                  static_cast<long long>(e.step), apportioned);
-    text += buf;
+    const int n = std::snprintf(buf, sizeof buf,
+                                ",\n{\"name\":\"%s\",\"cat\":\"%s\",\"ph\":\"X\",\"ts\":%.3f,\"dur\":%.3f,\"pid\":1,"
+                                "\"tid\":1,\"args\":{\"step\":%lld%s}}",
+                                name.c_str(), cat.c_str(), double(e.begin_ns) * 1e-3, double(e.duration_ns) * 1e-3,
+                                static_cast<long long>(e.step), apportioned);
+    f.put(buf, std::size_t(std::clamp(n, 0, int(sizeof buf) - 1)));
   }
-  text += "\n]}\n";
-  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
-  write_file_atomically(path, text);
+  f.put("\n]}\n");
+  f.commit();
 }
 
 TimedRun time_steps(Scene scene, const SimulationOptions& opts, std::int64_t warmup, std::int64_t steps,

@@ -4,6 +4,7 @@
 // every option, load and validate the scene (run_plan.cpp), and only then create
 // the outputs (run_outputs.cpp) and start stepping (run_loop.cpp); summary.json
 // and the closing line (run_summary.cpp) at the end.
+#include <algorithm>
 #include <iostream>
 #include <optional>
 
@@ -13,6 +14,7 @@
 #include "cli/run_outputs.hpp"
 #include "cli/run_plan.hpp"
 #include "cli/run_summary.hpp"
+#include "psys/atomic_file.hpp"
 #include "psys/simulation.hpp"
 
 namespace psys::cli {
@@ -24,6 +26,19 @@ void print_parameters() {
   const Parameters defaults;
   for (const auto& p : parameter_table())
     std::cout << "  " << p.name << " [" << p.unit << "] default " << defaults.*(p.member) << ": " << p.meaning << "\n";
+}
+
+// The events a --trace may hold: what the memory limit (--max-memory, else the
+// memory available) leaves beside the run's estimate and the trace file's write
+// buffer, at most kDefaultTraceEvents. The file is written as it is formatted,
+// never held whole, so that the events are what the trace holds in memory.
+std::size_t trace_event_limit(const Simulation& sim, double max_memory_gib) {
+  // An event in the profiler's deque: the event and its share of the deque's map.
+  constexpr std::uint64_t kEventBytes = sizeof(TraceEvent) + 8;
+  const std::uint64_t have = memory_limit_bytes(max_memory_gib);
+  const std::uint64_t other = estimated_run_bytes(sim.scene(), sim.integrator()) + kAtomicFileBufferBytes;
+  const std::uint64_t events = have > other ? (have - other) / kEventBytes : 0;
+  return std::size_t(std::min<std::uint64_t>(events, kDefaultTraceEvents));
 }
 
 // psys run's hooks into the step loop: its outputs, the progress line and the signals.
@@ -59,7 +74,8 @@ int run(const RunArgs& a) {
 
   // Everything is valid: outputs may be created from here on.
   std::optional<Profiler> profiler;
-  if (a.profile || !a.trace.empty()) profiler.emplace(!a.trace.empty());
+  const std::size_t trace_events = trace_event_limit(sim, a.engine.max_memory_gib);
+  if (a.profile || !a.trace.empty()) profiler.emplace(!a.trace.empty(), trace_events);
   Profiler* const prof = profiler ? &*profiler : nullptr;
   RunOutputs outputs(plan, sim, energy.e0, prof);
   const std::optional<ResumePoint>& resume = plan.resume;
@@ -102,7 +118,7 @@ int run(const RunArgs& a) {
   // summary.json says if it failed.
   if (!a.trace.empty()) {
     try {
-      write_trace(sim, r, *prof, a.trace);
+      write_trace(sim, r, *prof, a.trace, trace_events < kDefaultTraceEvents);
     } catch (const std::exception& e) {
       if (r.output_error.empty()) r.output_error = e.what();
     }

@@ -69,7 +69,8 @@ nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r) 
   return s;
 }
 
-void write_trace(const Simulation& sim, const RunSummary& r, const Profiler& profiler, const std::string& trace) {
+void write_trace(const Simulation& sim, const RunSummary& r, const Profiler& profiler, const std::string& trace,
+                 bool memory_bound) {
   const Scene& sc = sim.scene();
   write_chrome_trace(trace, profiler,
                      {{"scene", sc.name},
@@ -81,7 +82,9 @@ void write_trace(const Simulation& sim, const RunSummary& r, const Profiler& pro
                       {"steps", sim.steps_taken()}});
   if (profiler.trace_truncated())
     std::cerr << "psys: warning: the trace kept only the first " << profiler.trace().size()
-              << " intervals (trace_truncated in its otherData)\n";
+              << " intervals (trace_truncated in its otherData)"
+              << (memory_bound ? ": the memory limit (--max-memory, or the memory available) holds no more" : "")
+              << "\n";
 }
 
 void print_profile_report(const Simulation& sim, const RunSummary& r, const Profiler* profiler) {

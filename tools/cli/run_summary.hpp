@@ -48,7 +48,10 @@ std::string describe(const NeighbourListSummary& l);
 
 // After the loop: the --trace file, from `profiler` (it traced the run); throws
 // std::runtime_error naming the file if it cannot be written (an output error).
-void write_trace(const Simulation& sim, const RunSummary& r, const Profiler& profiler, const std::string& trace);
+// `memory_bound`: the profiler's event limit came from the memory limit (the
+// warning of a truncated trace says so).
+void write_trace(const Simulation& sim, const RunSummary& r, const Profiler& profiler, const std::string& trace,
+                 bool memory_bound);
 // The --profile table on stdout, from `profiler` (null: not asked for).
 void print_profile_report(const Simulation& sim, const RunSummary& r, const Profiler* profiler);
 

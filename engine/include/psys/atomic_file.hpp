@@ -4,6 +4,7 @@
 // in the reader's place, nor a temporary beside it.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <filesystem>
 #include <string_view>
@@ -14,6 +15,9 @@ namespace psys {
 // PATH.tmp.PID: where a file is written before it is renamed over PATH. The pid
 // keeps two processes writing the same path from sharing a temporary.
 std::filesystem::path temporary_path(const std::filesystem::path& path);
+
+// AtomicFile's buffer at most (what writing a large file holds besides its data).
+inline constexpr std::size_t kAtomicFileBufferBytes = std::size_t{1} << 22;
 
 // A file written through temporary_path(path) and renamed over `path` by
 // commit(). Destroyed without a successful commit() (an exception, a failed

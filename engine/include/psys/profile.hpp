@@ -67,13 +67,16 @@ struct TraceEvent {
   std::int64_t duration_ns = 0;
 };
 
+// A trace's events at most, by default (64 MB of them; a 280 MB trace file).
+inline constexpr std::size_t kDefaultTraceEvents = 2'000'000;
+
 class Profiler {
  public:
   using Clock = std::chrono::steady_clock;
 
   // trace: also keep every interval (at most max_trace_events; later ones are
   // dropped and trace_truncated() says so).
-  explicit Profiler(bool trace = false, std::size_t max_trace_events = 2'000'000);
+  explicit Profiler(bool trace = false, std::size_t max_trace_events = kDefaultTraceEvents);
 
   double seconds(Phase p) const { return double(ns_[int(p)]) * 1e-9; }
   std::int64_t calls(Phase p) const { return calls_[int(p)]; }
