@@ -305,6 +305,54 @@ TEST_F(CliFailures, AnOutputThatFailsAtTheEndLeavesTheOthers) {
   }
 }
 
+// Class: a sized preset too large for the memory limit is refused from its size
+// before it is built, for every sized preset and with --set; the counts it is
+// estimated from are the built preset's own.
+TEST_F(CliFailures, SizedPresetsAreRefusedBeforeTheyAreBuilt) {
+  for (const char* name : {"jelly", "gas", "bodies"})
+    for (psys::Index n : {4, 5, 17, 100, 1000, 2025, 4097}) {
+      SCOPED_TRACE(std::string(name) + " " + std::to_string(n));
+      const auto size = psys::sized_preset_size(name, n);
+      const auto built = psys::make_preset(name, {.n = n});
+      ASSERT_TRUE(size && built);
+      EXPECT_EQ(size->particles, built->particles.size());
+      EXPECT_EQ(size->springs, built->springs.size());
+      EXPECT_EQ(size->triangles, built->triangles.size());
+    }
+  EXPECT_FALSE(psys::sized_preset_size("octagon", 100));
+
+  // Built, these would peak at 0.6 to 2.4 GB; refused, psys stays near its own size.
+  const std::vector<std::vector<std::string>> refused = {
+      {"run", "jelly", "--n", "5000000", "--max-memory", "0.1"},
+      {"run", "jelly", "--n", "5000000", "--max-memory", "0.1", "--integrator", "verlet", "--set", "gravity=-1"},
+      {"run", "gas", "--n", "5000000", "--max-memory", "0.1", "--repulsion", "off"},
+      {"run", "bodies", "--n", "5000000", "--max-memory", "0.1"},
+  };
+  for (const auto& args : refused) {
+    SCOPED_TRACE(args[1] + " " + args[2]);
+    const Outcome r = psys(args, {}, true);
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find("preset " + args[1]), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("refused before building it"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("--max-memory"), std::string::npos) << r.err;
+    EXPECT_GT(r.max_rss_kib, 0);
+    EXPECT_LT(r.max_rss_kib, 100 * 1024) << r.err;
+  }
+  // --set doubles what building it takes (its scene text): a size that fits without fits not with it.
+  EXPECT_EQ(
+      psys({"run", "jelly", "--n", "160000", "--integrator", "verlet", "--steps", "0", "--max-memory", "0.15"}).code,
+      0);
+  const Outcome with_set = psys({"run", "jelly", "--n", "160000", "--integrator", "verlet", "--steps", "0",
+                                 "--max-memory", "0.15", "--set", "gravity=-1"});
+  EXPECT_EQ(with_set.code, 2);
+  EXPECT_NE(with_set.err.find("with --set"), std::string::npos) << with_set.err;
+  // What passes the least estimate is still checked with its integrator once built.
+  const Outcome implicit = psys({"run", "jelly", "--n", "160000", "--steps", "0", "--max-memory", "0.15"});
+  EXPECT_EQ(implicit.code, 2);
+  EXPECT_NE(implicit.err.find("implicit-euler, more than the 0.15 GiB of --max-memory"), std::string::npos)
+      << implicit.err;
+}
+
 // --trace holds its events within the memory limit: under --max-memory 0.01 the
 // trace grows the run by at most that, is cut short with a warning and
 // trace_truncated, and is still a whole trace file.

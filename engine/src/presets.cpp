@@ -60,12 +60,31 @@ double unit_random(std::uint64_t seed, std::uint64_t k) {
   return double(z >> 11) * 0x1.0p-53;
 }
 
+// jelly's lattice: side x side particles.
+Index jelly_side(Index n) { return std::max<Index>(2, Index(std::lround(std::sqrt(double(n))))); }
+// bodies' octagons, 9 particles each.
+Index bodies_count(Index n) { return std::max<Index>(1, Index(std::lround(double(n) / 9.0))); }
+
 }  // namespace
 
 std::span<const PresetInfo> presets() { return kPresets; }
 
+std::optional<PresetSize> sized_preset_size(std::string_view name, Index n) {
+  if (name == "jelly") {
+    const Index side = jelly_side(n), cells = (side - 1) * (side - 1);
+    // Per row and column side - 1 structural springs; per cell two shear springs and two triangles.
+    return PresetSize{side * side, 2 * side * (side - 1) + 2 * cells, 2 * cells};
+  }
+  if (name == "gas") return PresetSize{n, 0, 0};
+  if (name == "bodies") {
+    const Index bodies = bodies_count(n);
+    return PresetSize{9 * bodies, 16 * bodies, 8 * bodies};
+  }
+  return std::nullopt;
+}
+
 Scene make_jelly(Index n) {
-  const Index side = std::max<Index>(2, Index(std::lround(std::sqrt(double(n)))));
+  const Index side = jelly_side(n);
   const double a = 0.8 / double(side - 1);
   const double m = 1.0 / double(side) / double(side);
   Scene s = base("jelly");
@@ -124,7 +143,7 @@ Scene make_bodies(Index n) {
   // between two of its neighbours; C holds kHold times rows m g
   // (the weight of one particle per row of bodies).
   constexpr double kReach = 0.75, kHold = 50.0;
-  const Index bodies = std::max<Index>(1, Index(std::lround(double(n) / 9.0)));
+  const Index bodies = bodies_count(n);
   const Index cols = std::max<Index>(1, Index(std::ceil(std::sqrt(double(bodies) * kW / kH))));
   const Index rows = (bodies + cols - 1) / cols;
   const double pitch = std::min(kW / double(cols), kH / double(rows));

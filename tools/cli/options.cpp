@@ -20,6 +20,7 @@
 #include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/checkpoint.hpp"
+#include "psys/presets.hpp"
 
 namespace psys::cli {
 
@@ -193,17 +194,22 @@ SimulationOptions engine_options(const EngineArgs& a) {
   return o;
 }
 
-std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator) {
+std::uint64_t estimated_run_bytes(std::uint64_t particles, std::uint64_t springs, std::uint64_t triangles,
+                                  bool repulsion, IntegratorKind integrator) {
   // Bytes per element, fitted to the peak RSS of 100k-particle runs (psys run
   // ... --steps 5 under /usr/bin/time): jelly (4 springs and 2 triangles per
   // particle) 230 MB implicit and 60 MB symplectic, gas (repulsion, about 12
   // partners each) 199 MB implicit and 29 MB verlet. Denser repulsion needs more.
   const bool implicit = integrator == IntegratorKind::implicit_euler;
-  const std::uint64_t per_particle = (implicit ? 600 : 250) + (scene.toggles.repulsion ? (implicit ? 1400 : 50) : 0);
+  const std::uint64_t per_particle = (implicit ? 600 : 250) + (repulsion ? (implicit ? 1400 : 50) : 0);
   const std::uint64_t per_spring = implicit ? 250 : 60;
   const std::uint64_t per_triangle = implicit ? 350 : 50;
-  return std::uint64_t(scene.particles.size()) * per_particle + std::uint64_t(scene.springs.size()) * per_spring +
-         std::uint64_t(scene.triangles.size()) * per_triangle;
+  return particles * per_particle + springs * per_spring + triangles * per_triangle;
+}
+
+std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator) {
+  return estimated_run_bytes(scene.particles.size(), scene.springs.size(), scene.triangles.size(),
+                             scene.toggles.repulsion, integrator);
 }
 
 std::uint64_t available_memory_bytes() {
@@ -385,6 +391,24 @@ void check_time_step(double h, const std::string& source) {
   if (h < kMinTimeStep || h > kMaxTimeStep)
     throw SceneError(source, "parameters.time_step",
                      "time step " + number_text(h) + " s is outside [1e-9, 10] s (a step that size is a typo)");
+}
+
+void check_preset_size(const std::string& name, Index n, bool overrides, double max_memory_gib) {
+  const std::optional<PresetSize> size = sized_preset_size(name, n);
+  if (!size || n < 4 || n > kMaxPresetParticles) return;  // make_preset's own errors
+  // The least any run of it is estimated to need: an explicit integrator, no repulsion.
+  const std::uint64_t least = estimated_run_bytes(std::uint64_t(size->particles), std::uint64_t(size->springs),
+                                                  std::uint64_t(size->triangles), false, IntegratorKind::verlet);
+  const std::uint64_t need = least * (overrides ? 2 : 1), have = memory_limit_bytes(max_memory_gib);
+  if (need > have)
+    throw SceneError("preset " + name, "",
+                     "--n " + std::to_string(n) + " makes " + std::to_string(size->particles) + " particles, " +
+                         std::to_string(size->springs) + " springs and " + std::to_string(size->triangles) +
+                         " triangles, which need at least " + gib(double(need), 3) + " GiB" +
+                         (overrides ? " with --set (the preset goes through its scene file)" : "") +
+                         " whatever the integrator, more than the " + gib(double(have), 3) +
+                         (max_memory_gib > 0 ? " GiB of --max-memory" : " GiB available") +
+                         "; refused before building it");
 }
 
 void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t steps, double max_memory_gib,

@@ -121,6 +121,16 @@ void refuse_too_dense(const Scene& scene, const std::string& source, const std::
                       const std::string& where = "");
 // Bytes a simulation of this scene holds while it runs, roughly (at least).
 std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator);
+// The same from the element counts (a scene not built yet).
+std::uint64_t estimated_run_bytes(std::uint64_t particles, std::uint64_t springs, std::uint64_t triangles,
+                                  bool repulsion, IntegratorKind integrator);
+// A sized preset at size `n` (--n) is refused before it is built (SceneError
+// naming the preset) if the least a run of it is estimated to need (an explicit
+// integrator, no repulsion; more than building it takes) is more than the memory
+// limit; with `overrides` (--set), twice that, since the preset then goes
+// through its scene text, about as large again. check_run_size checks the built
+// scene with its integrator after.
+void check_preset_size(const std::string& name, Index n, bool overrides, double max_memory_gib);
 // MemAvailable of /proc/meminfo, or the physical memory where that is missing.
 std::uint64_t available_memory_bytes();
 

@@ -38,6 +38,7 @@ Command add_scene_command(CLI::App& app) {
       return kOk;
     }
     if (args->name.empty()) bad_option("NAME", "a preset name is required (see `psys scene --list`)");
+    if (args->n) check_preset_size(args->name, *args->n, false, 0.0);  // before it is built
     const std::optional<Scene> scene = build_preset(args->name, PresetOptions{args->n});
     if (!scene) throw SceneError(args->name, "", "no such preset (see `psys scene --list`)");
     // The scene psys run would refuse for its size is refused here too (its text and

@@ -21,6 +21,7 @@ Scene load_scene_argument(const std::string& arg, const ParameterOverrides& over
     check_scene_parse_size(text, arg, max_memory_gib);
     return scene_from_json(text, arg, overrides);
   }
+  if (options.n) check_preset_size(arg, *options.n, !overrides.empty(), max_memory_gib);
   const std::optional<Scene> preset = build_preset(arg, options);
   if (preset) {
     if (overrides.empty()) return *preset;

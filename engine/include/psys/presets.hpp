@@ -79,4 +79,12 @@ inline constexpr Index kDefaultBodiesParticles = 900;
 // Sized presets refuse more particles than this (about 2 GB of scene and scratch).
 inline constexpr Index kMaxPresetParticles = 20'000'000;
 
+// The elements a sized preset has at size n (make_jelly, make_gas, make_bodies),
+// counted without building it, so that what a size would cost can be checked
+// first; nullopt for a name that is not a sized preset.
+struct PresetSize {
+  Index particles = 0, springs = 0, triangles = 0;
+};
+std::optional<PresetSize> sized_preset_size(std::string_view name, Index n);
+
 }  // namespace psys
