@@ -305,6 +305,25 @@ TEST_F(CliFailures, AnOutputThatFailsAtTheEndLeavesTheOthers) {
   }
 }
 
+// psys stability and psys scale: a file that cannot be written is an output
+// error (exit 1, named), not an internal error, and leaves no half file.
+TEST_F(CliFailures, OtherCommandsReportTheirOutputErrors) {
+  const Outcome st =
+      psys({"stability", "octagon", "--integrators", "verlet", "--duration", "0.2", "-q", "--out", "st"}, {100});
+  EXPECT_EQ(st.code, 1) << st.err;
+  EXPECT_NE(st.err.find("an output could not be written: st/stability.csv"), std::string::npos) << st.err;
+  EXPECT_EQ(st.err.find("internal error"), std::string::npos) << st.err;
+  EXPECT_FALSE(fs::exists(path("st/stability.csv")));
+
+  const Outcome sc = psys({"scale", "gas", "--n", "100,200", "--steps", "2", "--warmup", "0", "--out", "s.csv"}, {100});
+  EXPECT_EQ(sc.code, 1) << sc.err;
+  EXPECT_NE(sc.err.find("an output could not be written: s.csv"), std::string::npos) << sc.err;
+  EXPECT_NE(sc.err.find("stopped after run 1 of 2"), std::string::npos) << sc.err;
+  EXPECT_EQ(sc.err.find("internal error"), std::string::npos) << sc.err;
+  EXPECT_FALSE(fs::exists(path("s.csv")));
+  expect_no_temporaries();
+}
+
 // Class: a sized preset too large for the memory limit is refused from its size
 // before it is built, for every sized preset and with --set; the counts it is
 // estimated from are the built preset's own.

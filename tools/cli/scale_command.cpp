@@ -160,7 +160,15 @@ int scale(const ScaleArgs& a) {
         progress.clear();
         any_blew_up = any_blew_up || r.status != "ok";
         csv += csv_row(a.scene, integrator, n, r) + "\n";
-        write_file_atomically(out, csv);
+        try {
+          write_file_atomically(out, csv);
+        } catch (const std::exception& e) {  // disk full: the file keeps the rows before (written whole)
+          // The run's line is open (" ... ") when it was printed before the run.
+          std::cerr << (!a.quiet && !progress.active() ? "\n" : "")
+                    << "psys: error: an output could not be written: " << e.what() << "; stopped after run " << done
+                    << " of " << total << "\n";
+          return kOutputError;
+        }
         if (!a.quiet) {
           if (progress.active()) std::fprintf(stderr, "%s ... ", what);
           const double per_step = r.steps > 0 ? r.wall / double(r.steps) : 0.0;

@@ -205,10 +205,17 @@ int stability(const StabilityArgs& a) {
        << "\n";
 
   progress.clear();
-  std::filesystem::create_directories(dir);
-  write_file_atomically(dir / "stability.csv", table);
-  write_file_atomically(dir / "energy.csv", energy_csv);
-  std::cout << text.str();
+  // The results are printed whatever becomes of the files: a file that cannot be
+  // written (disk full) is an output error (exit 1), said after them.
+  std::cout << text.str() << std::flush;
+  try {
+    std::filesystem::create_directories(dir);
+    write_file_atomically(dir / "stability.csv", table);
+    write_file_atomically(dir / "energy.csv", energy_csv);
+  } catch (const std::exception& e) {
+    std::cerr << "psys: error: an output could not be written: " << e.what() << "\n";
+    return kOutputError;
+  }
   return kOk;
 }
 
