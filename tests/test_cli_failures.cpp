@@ -321,6 +321,12 @@ TEST_F(CliFailures, OtherCommandsReportTheirOutputErrors) {
   EXPECT_NE(sc.err.find("stopped after run 1 of 2"), std::string::npos) << sc.err;
   EXPECT_EQ(sc.err.find("internal error"), std::string::npos) << sc.err;
   EXPECT_FALSE(fs::exists(path("s.csv")));
+
+  const Outcome sn = psys({"scene", "jelly", "--n", "2000", "--output", "jelly.json"}, {100});
+  EXPECT_EQ(sn.code, 1) << sn.err;
+  EXPECT_NE(sn.err.find("--output: "), std::string::npos) << sn.err;
+  EXPECT_EQ(sn.err.find("internal error"), std::string::npos) << sn.err;
+  EXPECT_FALSE(fs::exists(path("jelly.json")));
   expect_no_temporaries();
 }
 
@@ -346,6 +352,7 @@ TEST_F(CliFailures, SizedPresetsAreRefusedBeforeTheyAreBuilt) {
       {"run", "jelly", "--n", "5000000", "--max-memory", "0.1", "--integrator", "verlet", "--set", "gravity=-1"},
       {"run", "gas", "--n", "5000000", "--max-memory", "0.1", "--repulsion", "off"},
       {"run", "bodies", "--n", "5000000", "--max-memory", "0.1"},
+      {"scale", "jelly", "--n", "1000,5000000", "--max-memory", "0.1"},
   };
   for (const auto& args : refused) {
     SCOPED_TRACE(args[1] + " " + args[2]);

@@ -101,7 +101,7 @@ int scale(const ScaleArgs& a) {
   // and a size packed too densely for the pair sweep is refused (as psys run does)
   // instead of being recorded as a blow-up.
   for (std::int64_t n : sizes) {
-    const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
+    const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)}, a.engine.max_memory_gib);
     for (const std::optional<IntegratorKind>& k : integrators)
       check_run_size(scene, resolve_integrator(k, scene).kind, a.steps + a.warmup, a.engine.max_memory_gib,
                      a.scene + " --n " + std::to_string(n));

@@ -10,6 +10,7 @@
 #include "cli/outputs.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/presets.hpp"
+#include "psys/scene_io.hpp"
 
 namespace psys::cli {
 
@@ -51,14 +52,17 @@ Command add_scene_command(CLI::App& app) {
       if (!std::cout) {  // a full disk or a closed pipe: known only now, so not bad input
         std::cerr << "psys: error: cannot write the scene to standard output"
                   << (errno ? std::string(" (") + std::strerror(errno) + ")" : std::string()) << "\n";
-        return kInternalError;
+        return kOutputError;
       }
     } else {
       check_output_file("--output", args->out, true);  // a path that cannot take the file: exit 2 now
       try {
         save_scene_file(*scene, args->out);
       } catch (const std::runtime_error& e) {
-        throw SceneError("--output", "", e.what());  // found only while writing (no space, no permission)
+        // Found only while writing (no space, a file-size limit): an output error,
+        // as psys run's; the file is written atomically, so nothing is left half written.
+        std::cerr << "psys: error: --output: " << printable_text(e.what()) << "\n";
+        return kOutputError;
       }
     }
     return kOk;
