@@ -87,6 +87,57 @@ TEST(IntegratorOrder, ErrorRatioMatchesOrderOfAccuracy) {
   }
 }
 
+// The same oscillator with damping on, of both kinds the default scenes have:
+// viscous (f = -d_v v) and spring damping (along the spring, -k_d v here), so
+// m x'' = -k (x - L) - d x' with d = d_v + k_d. Underdamped (gamma = d / 2m <
+// omega), from rest at L + A:
+//   x - L = A e^(-gamma t) (cos(wd t) + gamma / wd sin(wd t)),
+//   v     = -A omega^2 / wd e^(-gamma t) sin(wd t),  wd = sqrt(omega^2 - gamma^2).
+// A method whose velocity-dependent forces are read at a first-order velocity
+// (Verlet's end with the old v) shows order 1 here although it has order 2 on
+// the undamped one.
+double damped_oscillator_error(const Oscillator& osc, IntegratorKind kind, double h, int steps, double d_v,
+                               double k_d) {
+  Scene s = osc.scene(h);
+  s.params.viscous_damping = d_v;
+  s.springs.damping[0] = k_d;
+  Simulation sim(std::move(s), SimulationOptions{kind});
+  for (int i = 0; i < steps; ++i)
+    if (!sim.step()) {
+      ADD_FAILURE() << name_of(kind) << ": blow-up at step " << i << " with h = " << h;
+      return std::nan("");
+    }
+  const double T = sim.time();
+  const double omega = osc.omega(), gamma = (d_v + k_d) / (2.0 * osc.m);
+  const double wd = std::sqrt(omega * omega - gamma * gamma), decay = std::exp(-gamma * T);
+  const double x_exact = osc.L + osc.A * decay * (std::cos(wd * T) + gamma / wd * std::sin(wd * T));
+  const double v_exact = -osc.A * omega * omega / wd * decay * std::sin(wd * T);
+  const Vec2 x = sim.scene().particles.x[1], v = sim.scene().particles.v[1];
+  return std::hypot(x.x() - x_exact, (v.x() - v_exact) / omega);
+}
+
+TEST(IntegratorOrder, ErrorRatioMatchesOrderWithDampingOn) {
+  const Oscillator osc;
+  const double T = (6.0 * std::numbers::pi + 0.25 * std::numbers::pi) / osc.omega();
+  const int n0 = 2000;
+  // Viscous damping alone, spring damping alone, both: every velocity-dependent kind.
+  for (const auto [d_v, k_d] : {std::pair{0.6, 0.0}, std::pair{0.0, 0.6}, std::pair{0.3, 0.4}})
+    for (IntegratorKind kind : kAllIntegrators) {
+      SCOPED_TRACE(name_of(kind) + " viscous " + std::to_string(d_v) + " spring " + std::to_string(k_d));
+      const double h = T / n0;
+      const double e1 = damped_oscillator_error(osc, kind, h, n0, d_v, k_d);
+      const double e2 = damped_oscillator_error(osc, kind, h / 2, 2 * n0, d_v, k_d);
+      const double e4 = damped_oscillator_error(osc, kind, h / 4, 4 * n0, d_v, k_d);
+      const double r12 = e1 / e2, r24 = e2 / e4;
+      std::printf("[ order    ] damped %-17s e(h)=%.3e e(h/2)=%.3e e(h/4)=%.3e  ratios %.4f %.4f\n",
+                  name_of(kind).c_str(), e1, e2, e4, r12, r24);
+      EXPECT_GT(e4, 1e-9);
+      const double expected = order_of_accuracy(kind) == 1 ? 2.0 : 4.0;
+      EXPECT_NEAR(r12, expected, 0.15 * expected);
+      EXPECT_NEAR(r24, expected, 0.15 * expected);
+    }
+}
+
 // ---------------------------------------------------------------------------------
 // Energy on the undamped oscillator over many periods.
 
@@ -547,7 +598,11 @@ void reference_verlet(Scene& s, int steps) {
     fs.forces(ForceState{t, p.x, p.v}, f0);
     for (Index i = 0; i < p.size(); ++i)
       if (!p.locked[i]) p.x[i] += h * p.v[i] + (0.5 * h * h * p.inv_mass[i]) * f0[i];
-    fs.forces(ForceState{t1, p.x, p.v}, f1);
+    // The end's forces at the predicted velocity v + h a.
+    std::vector<Vec2> vp = p.v;
+    for (Index i = 0; i < p.size(); ++i)
+      if (!p.locked[i]) vp[i] += (h * p.inv_mass[i]) * f0[i];
+    fs.forces(ForceState{t1, p.x, vp}, f1);
     for (Index i = 0; i < p.size(); ++i)
       if (!p.locked[i]) p.v[i] += (0.5 * h * p.inv_mass[i]) * (f0[i] + f1[i]);
   }

@@ -52,6 +52,7 @@ class Verlet final : public Integrator {
 
  private:
   std::vector<Vec2> f0_, f_position_, f_velocity_;
+  std::vector<Vec2> v_predicted_;  // v + h a(t, x, v): where the end's velocity forces are read
   // f_position_ holds the position part at (cached_t_, cached_x_) when cached_.
   bool cached_ = false;
   double cached_t_ = 0.0;

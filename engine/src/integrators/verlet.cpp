@@ -1,8 +1,11 @@
 // Velocity Verlet:
 //   x' = x + h v + h^2/2 a(t, x, v)
-//   v' = v + h/2 [a(t, x, v) + a(t + h, x', v)]
+//   v' = v + h/2 [a(t, x, v) + a(t + h, x', v*)],  v* = v + h a(t, x, v)
+// The end's forces read the predicted velocity v*: with the old velocity v the
+// velocity-dependent forces (every kind of damping) would be first-order
+// accurate there, and the method with them (v* is an O(h^2) estimate of v').
 // The force kinds split into those that read positions only and those that read
-// velocities too (ForcePart). The position part of a(t + h, x', v) is also that of
+// velocities too (ForcePart). The position part of a(t + h, x', v*) is also that of
 // the next step's a(t + h, x', v'), so it is evaluated once and kept: a step costs
 // one evaluation of the position forces (the repulsion, triangles, planes, ...) and
 // two of the velocity forces (damping; springs, drags and bends whole, as their
@@ -39,18 +42,24 @@ void Verlet::step(const StepContext& c) {
   if (!reuse) evaluate_part(c, c.t, p.x, p.v, ForcePart::position, f_position_);
   evaluate_part(c, c.t, p.x, p.v, ForcePart::velocity, f_velocity_);
   f0_.resize(p.x.size());
+  v_predicted_.resize(p.x.size());
   for_ranges(ex, p.x.size(),
              [h, hh2, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(),
-              fp = f_position_.data(), fv = f_velocity_.data(), f0 = f0_.data()](std::size_t b, std::size_t e) {
+              fp = f_position_.data(), fv = f_velocity_.data(), f0 = f0_.data(),
+              vp = v_predicted_.data()](std::size_t b, std::size_t e) {
                for (std::size_t i = b; i < e; ++i) {
                  f0[i] = fp[i] + fv[i];
-                 if (!locked[i]) x[i] += h * v[i] + (hh2 * w[i]) * f0[i];
+                 vp[i] = v[i];
+                 if (!locked[i]) {
+                   x[i] += h * v[i] + (hh2 * w[i]) * f0[i];
+                   vp[i] += (h * w[i]) * f0[i];
+                 }
                }
              });
   cached_ = false;  // f_position_ is overwritten next
   // At t_end, the next step's t exactly (t + h may differ from it in the last bit).
   evaluate_part(c, c.t_end, p.x, p.v, ForcePart::position, f_position_);
-  evaluate_part(c, c.t_end, p.x, p.v, ForcePart::velocity, f_velocity_);
+  evaluate_part(c, c.t_end, p.x, v_predicted_, ForcePart::velocity, f_velocity_);
   // The velocities, and the positions the cache is valid at, in one pass.
   cached_x_.resize(p.x.size());
   for_ranges(
