@@ -12,7 +12,7 @@
 //                      --psys_lifetime evaluations (default 4, about what gas 100k
 //                      lists last in a run, 3.2-3.9 steps, bench/results/README.md):
 //                      the headline number
-//   BM_GridSweepForce  the sweep before the lists: grid build at R and a half
+//   BM_GridSweepForce  no list: grid build at R and a half
 //                      sweep of the cells at every evaluation (add_forces_grid)
 //   BM_SqrtDivLimit    the compute floor: one square root and one division per
 //                      item, vectorised as the pair loop is, over arrays in L1

@@ -1,4 +1,4 @@
-// psys_bench: the engine's benchmark suite (issue 5). Every benchmark times wall
+// psys_bench: the engine's benchmark suite. Every benchmark times wall
 // clock (UseRealTime) in a tbb::task_arena of a fixed thread count whose threads
 // have all joined before timing starts (bench_arena.hpp; for whole steps, which
 // run in Simulation's own arena, see warm_up); scenes are built once per size,

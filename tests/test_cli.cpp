@@ -345,7 +345,7 @@ TEST_F(Cli, SizedPresets) {
   }
 }
 
-// Issue 14, item 4: a scene names the integrator it runs with when --integrator
+// A scene names the integrator it runs with when --integrator
 // is not given (the jelly: implicit Euler, since symplectic Euler blows it up at
 // its h = 0.001); summary.json says which integrator ran and where it came from.
 TEST_F(Cli, PresetsRunAtTheirDefaultsWithTheSceneIntegrator) {

@@ -556,7 +556,7 @@ TEST_F(CliFailures, InputsThatCannotBeValidAreRefusedAtTheirFirstBytes) {
   EXPECT_FALSE(fs::exists(path("o")));
 }
 
-// What can be a scene file or a checkpoint is read on as before: a scene with a
+// What can be a scene file or a checkpoint is read on: a scene with a
 // byte-order mark and blanks before its '{' (also when the pipe brings them a
 // byte at a time), a checkpoint through a pipe in small pieces; a valid start
 // that does not end is still read only to the limit.
@@ -577,7 +577,7 @@ TEST_F(CliFailures, ValidStartsAreReadOn) {
     }
     EXPECT_EQ(read_file(path("p/final.csv")), read_file(path("q/final.csv")));
   }
-  // A blank before the byte-order mark is not what the parser takes: refused as before, at once.
+  // A blank before the byte-order mark is not what the parser takes: refused, at once.
   const Outcome late_bom = psys({"run", write("late.json", " \xEF\xBB\xBF" + scene), "--steps", "1"});
   EXPECT_EQ(late_bom.code, 2);
   EXPECT_NE(late_bom.err.find("not a scene file"), std::string::npos) << late_bom.err;

@@ -40,7 +40,7 @@ TEST(Presets, TheSixCourseScenesExistAndRunWithEveryIntegrator) {
   EXPECT_THROW(make_preset("jelly", {.n = 1}), std::invalid_argument);
 }
 
-// Issue 14, item 4: every preset runs at its defaults. Each preset at its
+// Every preset runs at its defaults. Each preset at its
 // default size, and each sized one at n = 20000, runs 1 s of simulated time
 // (psys run PRESET --duration 1) with the integrator a run told none gets
 // (resolve_integrator: the scene's, else the default) without blowing up: the

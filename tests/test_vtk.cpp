@@ -450,7 +450,7 @@ TEST_F(Vtk, CheckerRejectsBrokenFiles) {
   EXPECT_EQ(run_checker({dir_ / "out" / "missing.pvd"}).code, 1);
 }
 
-// 1M particles, the size the brief asks to be "well under a second"; prints the
+// 1M particles, a frame that should take well under a second; prints the
 // time (not asserted: the machine is shared) and checks the file's exact size.
 TEST_F(Vtk, MillionParticleFrame) {
   const Scene gas = make_gas(1'000'000);

@@ -90,7 +90,7 @@ struct ArrayFields {
   std::string_view element;  // "spring", in messages
   Array Scene::*member;
   bool required;            // particles: a scene needs at least one
-  bool written_when_empty;  // "bends": [] is left out, so that files of scenes without bends did not change
+  bool written_when_empty;  // "bends": [] is left out: a scene without bends writes no such key
   Fields fields;
 };
 

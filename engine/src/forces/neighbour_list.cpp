@@ -503,7 +503,7 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   }
   // A scene the guard lets through at R but not with the skin (the skin adds
   // (1 + skin)^2 candidates) gets a list without one, rebuilt at every
-  // evaluation: the guard stops the same scenes as before the lists.
+  // evaluation: the guard judges the pairs within R, whatever the skin.
   reach_ = skin;
   if (grid.candidate_pairs() > max_candidate_pairs(Index(n)) && skin > 0.0) {
     const PhaseScope timed(profiler, Phase::grid_build);

@@ -37,8 +37,8 @@
 //
 // skin = 0: no reuse, the list is rebuilt at every evaluation (the pairs within R).
 // So is a list whose grid at R (1 + skin) has more candidates than the TooManyPairs
-// guard allows while the grid at R has not: the guard stops the same scenes as
-// before the lists.
+// guard allows while the grid at R has not: the guard judges the pairs within R,
+// whatever the skin.
 #pragma once
 
 #include <cstdint>

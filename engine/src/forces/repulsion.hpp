@@ -76,8 +76,8 @@ double energy_all_pairs(const Scene& scene, const ForceState& s, Index begin, In
 // forces (the table's row).
 void add_forces_list(const Execution& ex, const Scene& scene, NeighbourList& list, Vec2* f);
 
-// The same over a grid built at s.x with radius R (the sweep before the lists; the
-// grid tests and the benchmarks keep it). Forces: f[i] += the repulsion
+// The same over a grid built at s.x with radius R, with no list (a grid sweep at
+// every evaluation: the reference the grid tests and the benchmarks compare with). Forces: f[i] += the repulsion
 // on every particle i, each pair evaluated once (a half sweep) and summed in a
 // fixed order; fs is scratch (forces in sorted order).
 void add_forces_grid(const Execution& ex, const Scene& scene, const UniformGrid& grid, std::vector<Vec2>& fs, Vec2* f);
