@@ -43,19 +43,19 @@ void Verlet::step(const StepContext& c) {
   evaluate_part(c, c.t, p.x, p.v, ForcePart::velocity, f_velocity_);
   f0_.resize(p.x.size());
   v_predicted_.resize(p.x.size());
-  for_ranges(ex, p.x.size(),
-             [h, hh2, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(),
-              fp = f_position_.data(), fv = f_velocity_.data(), f0 = f0_.data(),
-              vp = v_predicted_.data()](std::size_t b, std::size_t e) {
-               for (std::size_t i = b; i < e; ++i) {
-                 f0[i] = fp[i] + fv[i];
-                 vp[i] = v[i];
-                 if (!locked[i]) {
-                   x[i] += h * v[i] + (hh2 * w[i]) * f0[i];
-                   vp[i] += (h * w[i]) * f0[i];
-                 }
-               }
-             });
+  for_ranges(
+      ex, p.x.size(),
+      [h, hh2, x = p.x.data(), v = p.v.data(), w = p.inv_mass.data(), locked = p.locked.data(), fp = f_position_.data(),
+       fv = f_velocity_.data(), f0 = f0_.data(), vp = v_predicted_.data()](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) {
+          f0[i] = fp[i] + fv[i];
+          vp[i] = v[i];
+          if (!locked[i]) {
+            x[i] += h * v[i] + (hh2 * w[i]) * f0[i];
+            vp[i] += (h * w[i]) * f0[i];
+          }
+        }
+      });
   cached_ = false;  // f_position_ is overwritten next
   // At t_end, the next step's t exactly (t + h may differ from it in the last bit).
   evaluate_part(c, c.t_end, p.x, p.v, ForcePart::position, f_position_);
