@@ -41,24 +41,36 @@ endif()
 target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main nlohmann_json::nlohmann_json)
 gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
 
-# VTK export: the writer compiled in directly; tests/check_vtk.py (python3's
-# xml.etree) parses and decodes what it writes.
-add_executable(psys_vtk_tests test_vtk.cpp ${PROJECT_SOURCE_DIR}/tools/cli/vtk_output.cpp)
+# The VTK writer and the frame renderer are the command line's (psys_cli, linked:
+# its objects are not compiled twice); without the tools they are compiled in.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
+if(TARGET psys_cli)
+  set(psys_vtk_sources "")
+  set(psys_render_sources "")
+  set(psys_cli_objects psys_cli)
+else()
+  set(psys_vtk_sources ${PROJECT_SOURCE_DIR}/tools/cli/vtk_output.cpp)
+  set(psys_render_sources ${PROJECT_SOURCE_DIR}/tools/cli/render.cpp ${PROJECT_SOURCE_DIR}/tools/cli/render_layers.cpp
+                          ${PROJECT_SOURCE_DIR}/tools/cli/video.cpp)
+  set(psys_cli_objects "")
+endif()
+
+# VTK export; tests/check_vtk.py (python3's xml.etree) parses and decodes what it writes.
+add_executable(psys_vtk_tests test_vtk.cpp ${psys_vtk_sources})
 psys_target_defaults(psys_vtk_tests)
 target_include_directories(psys_vtk_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_definitions(psys_vtk_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(psys_vtk_tests PRIVATE psys::engine GTest::gtest_main nlohmann_json::nlohmann_json)
+target_link_libraries(psys_vtk_tests PRIVATE ${psys_cli_objects} psys::engine GTest::gtest_main
+                                             nlohmann_json::nlohmann_json)
 gtest_discover_tests(psys_vtk_tests DISCOVERY_TIMEOUT 60)
 
-# Rendering: the frame renderer and the video assembly compiled in directly; the
-# tests read the PNGs back with cairo and check pixel colours.
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-add_executable(psys_render_tests test_render.cpp ${PROJECT_SOURCE_DIR}/tools/cli/render.cpp
-                                 ${PROJECT_SOURCE_DIR}/tools/cli/render_layers.cpp ${PROJECT_SOURCE_DIR}/tools/cli/video.cpp)
+# Rendering: the frame renderer and the video assembly; the tests read the PNGs
+# back with cairo and check pixel colours.
+add_executable(psys_render_tests test_render.cpp ${psys_render_sources})
 psys_target_defaults(psys_render_tests)
 target_include_directories(psys_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
-target_link_libraries(psys_render_tests PRIVATE psys::engine PkgConfig::CAIRO GTest::gtest_main)
+target_link_libraries(psys_render_tests PRIVATE ${psys_cli_objects} psys::engine PkgConfig::CAIRO GTest::gtest_main)
 gtest_discover_tests(psys_render_tests DISCOVERY_TIMEOUT 60)
 
 # Command-line tests: run the psys program as a user would.

@@ -2248,7 +2248,8 @@ TEST_F(CliDocs, HelpTextsSayWhatTheCodeDoes) {
            "every " + std::to_string(kAutoProbeEvery) + " to " + std::to_string(4 * kAutoProbeEvery) + " solves",
            "twice that cost"})
     EXPECT_NE(rule.find(piece), std::string::npos) << piece << " in: " << rule;
-  const DocRow* row = doc_row(doc_table("run"), "--preconditioner");
+  const auto run_table = doc_table("run");  // doc_row points into it
+  const DocRow* row = doc_row(run_table, "--preconditioner");
   ASSERT_NE(row, nullptr);
   EXPECT_NE(strip_backticks(row->meaning).find(rule), std::string::npos)
       << "docs/cli.md's --preconditioner is not the help's:\n"

@@ -32,6 +32,14 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// Peak-memory bounds are for the plain build; a sanitizer's shadow memory and
+// allocator multiply a small process's peak (ASan: 80 MB where it is 10 MB).
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+constexpr long kRssFactor = 4;
+#else
+constexpr long kRssFactor = 1;
+#endif
+
 struct Outcome {
   int code = -1;         // the exit code (-1: killed by a signal)
   std::string err;       // stderr
@@ -362,7 +370,7 @@ TEST_F(CliFailures, SizedPresetsAreRefusedBeforeTheyAreBuilt) {
     EXPECT_NE(r.err.find("refused before building it"), std::string::npos) << r.err;
     EXPECT_NE(r.err.find("--max-memory"), std::string::npos) << r.err;
     EXPECT_GT(r.max_rss_kib, 0);
-    EXPECT_LT(r.max_rss_kib, 100 * 1024) << r.err;
+    EXPECT_LT(r.max_rss_kib, kRssFactor * 100 * 1024) << r.err;
   }
   // --set doubles what building it takes (its scene text): a size that fits without fits not with it.
   EXPECT_EQ(
@@ -514,13 +522,15 @@ TEST_F(CliFailures, InputsThatCannotBeValidAreRefusedAtTheirFirstBytes) {
        {"swapped.bin", "other byte order"}},
   };
   for (const Case& c : cases) {
-    SCOPED_TRACE(c.args[1] + " " + c.args[2]);
+    std::string args;
+    for (const std::string& a : c.args) args += a + " ";
+    SCOPED_TRACE(args);
     const Outcome r = psys(c.args, {}, true);
     EXPECT_EQ(r.code, 2) << r.err;
     for (const std::string& e : c.expected) EXPECT_NE(r.err.find(e), std::string::npos) << r.err;
     EXPECT_EQ(r.err.find("without ending"), std::string::npos) << r.err;
     EXPECT_GT(r.max_rss_kib, 0);
-    EXPECT_LT(r.max_rss_kib, 64 * 1024) << r.err;
+    EXPECT_LT(r.max_rss_kib, kRssFactor * 64 * 1024) << r.err;
   }
 
   // FIFOs fed garbage without end: psys stops reading after its first chunk.
