@@ -3,7 +3,8 @@
 //   psys::SceneError, std::invalid_argument -> ValueError (the message the CLI prints after "psys: error: ")
 //   BlowUpError                             -> psys.BlowUp (step, time, particle, particle_id, reason, force, ...)
 //   psys::TooManyPairs, other std::exception -> RuntimeError; std::bad_alloc -> MemoryError
-// Every message goes through printable_text (no control characters, valid UTF-8).
+// Every message is printable text (no control characters, valid UTF-8): SceneError's
+// by its constructor, the others through printable_text here.
 #include <pybind11/pybind11.h>
 
 #include <atomic>
@@ -95,7 +96,7 @@ PYBIND11_MODULE(_psys, m) {
       ex.attr("last_good_step") = b.step - 1;
       PyErr_SetObject(blow_up_type.ptr(), ex.ptr());
     } catch (const psys::SceneError& e) {
-      PyErr_SetString(PyExc_ValueError, psys::printable_text(e.what()).c_str());
+      PyErr_SetString(PyExc_ValueError, e.what());  // printable already (SceneError's constructor)
     } catch (const psys::TooManyPairs& e) {
       PyErr_SetString(PyExc_RuntimeError, psys::printable_text(e.what()).c_str());
     } catch (const py::builtin_exception&) {
