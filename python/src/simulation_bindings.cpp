@@ -401,11 +401,7 @@ void bind_simulation(py::module_& m) {
         } catch (const std::invalid_argument& e) {
           throw SceneError(path, "state", e.what());
         }
-        if (s->sim.scene().toggles.repulsion) {
-          cli::refuse_too_dense(s->sim.scene(), path);
-          if (!ck.state.neighbour_list_x.empty())
-            cli::refuse_too_dense(s->sim.scene(), path, &ck.state.neighbour_list_x, "neighbour_list");
-        }
+        cli::refuse_too_dense_resumed(s->sim.scene(), ck.state.neighbour_list_x, path);
         return s;
       },
       py::arg("path"), py::arg("threads") = 0, py::arg("pin_threads") = false, py::arg("profile") = false,

@@ -430,6 +430,12 @@ void refuse_too_dense(const Scene& scene, const std::string& source, const std::
   }
 }
 
+void refuse_too_dense_resumed(const Scene& scene, const std::vector<Vec2>& list_x, const std::string& source) {
+  if (!scene.toggles.repulsion) return;
+  refuse_too_dense(scene, source);
+  if (!list_x.empty()) refuse_too_dense(scene, source, &list_x, "neighbour_list");
+}
+
 void check_time_step(double h, const std::string& source) {
   if (h < kMinTimeStep || h > kMaxTimeStep)
     throw SceneError(source, "parameters.time_step",

@@ -163,6 +163,10 @@ void check_run_size(const Scene& scene, IntegratorKind integrator, std::int64_t 
 // sweep starts from (default: the particles'; a checkpoint's neighbour list's).
 void refuse_too_dense(const Scene& scene, const std::string& source, const std::vector<Vec2>* x = nullptr,
                       const std::string& where = "");
+// A resumed run skips the first sweep: the same guard on what its first step will
+// sweep, the positions and (if the checkpoint has one) the neighbour list's build
+// positions `list_x`. Nothing to check with the repulsion off.
+void refuse_too_dense_resumed(const Scene& scene, const std::vector<Vec2>& list_x, const std::string& source);
 // Bytes a simulation of this scene holds while it runs, roughly (at least).
 std::uint64_t estimated_run_bytes(const Scene& scene, IntegratorKind integrator);
 // The same from the element counts (a scene not built yet).

@@ -368,13 +368,9 @@ void restore_state(Simulation& sim, const RunPlan& plan) {
 
 EnergyBreakdown initial_energy(Simulation& sim, const RunPlan& plan) {
   if (plan.resume) {
-    // A resume skips the first sweep: the same guard on what the first step will
-    // sweep (the positions, and the list's build positions), before any output opens.
-    if (sim.scene().toggles.repulsion) {
-      refuse_too_dense(sim.scene(), plan.checkpoint_file);
-      if (plan.state && !plan.state->neighbour_list_x.empty())
-        refuse_too_dense(sim.scene(), plan.checkpoint_file, &plan.state->neighbour_list_x, "neighbour_list");
-    }
+    // Before any output opens.
+    refuse_too_dense_resumed(sim.scene(), plan.state ? plan.state->neighbour_list_x : std::vector<Vec2>{},
+                             plan.checkpoint_file);
     return plan.resume->e0;
   }
   try {
