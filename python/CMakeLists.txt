@@ -40,6 +40,17 @@ if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   target_compile_options(psys_engine PRIVATE -fno-semantic-interposition)
 endif()
 
+# The command line's checks and reports (tools/cli/common.cmake: the same
+# messages, the same summary), linked in: the same objects as the program's,
+# position-independent, and hidden like the module's own code (not exported
+# from it, and called directly, as without -fPIC). Without the program
+# (PSYS_BUILD_TOOLS=OFF) the library is defined here.
+if(NOT TARGET psys_cli_common)
+  include(${PROJECT_SOURCE_DIR}/tools/cli/common.cmake)
+endif()
+set_target_properties(psys_cli_common PROPERTIES POSITION_INDEPENDENT_CODE ON CXX_VISIBILITY_PRESET hidden
+                                                 VISIBILITY_INLINES_HIDDEN ON)
+
 set(psys_python_dir ${PROJECT_BINARY_DIR}/python/psys)
 # NO_EXTRAS: no link-time optimisation and no stripping (the engine is not LTO-built either).
 pybind11_add_module(_psys MODULE NO_EXTRAS
@@ -47,20 +58,13 @@ pybind11_add_module(_psys MODULE NO_EXTRAS
   src/scene_bindings.cpp
   src/simulation_bindings.cpp
   src/run.cpp
-  # The command line's checks and reports, compiled in: the same messages, the same summary.
-  ${PROJECT_SOURCE_DIR}/tools/cli/options.cpp
-  ${PROJECT_SOURCE_DIR}/tools/cli/scene_source.cpp
-  ${PROJECT_SOURCE_DIR}/tools/cli/outputs.cpp
-  ${PROJECT_SOURCE_DIR}/tools/cli/profile_report.cpp
-  ${PROJECT_SOURCE_DIR}/tools/cli/run_loop.cpp
-  ${PROJECT_SOURCE_DIR}/tools/cli/run_summary.cpp
 )
 psys_target_defaults(_psys)
 set_target_properties(_psys PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${psys_python_dir}
                                        CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
-target_include_directories(_psys PRIVATE ${PROJECT_SOURCE_DIR}/tools ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_include_directories(_psys PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_definitions(_psys PRIVATE PSYS_VERSION="${PROJECT_VERSION}")
-target_link_libraries(_psys PRIVATE psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(_psys PRIVATE psys_cli_common psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json ZLIB::ZLIB)
 
 # The Python part, copied beside the extension (a change re-runs the configure step).
 set(psys_python_files __init__.py _sweep.py _tables.py _psys.pyi py.typed)

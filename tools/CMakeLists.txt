@@ -1,3 +1,7 @@
+# The part the Python module shares (psys_cli_common: options, scene sources,
+# outputs, reports).
+include(${CMAKE_CURRENT_SOURCE_DIR}/cli/common.cmake)
+
 # The command line (everything but main() and the viewer): a library, so that
 # the command-line fuzzer (tests/fuzz/fuzz_cli.cpp) and its regression replay
 # run the same parse and checks as the program.
@@ -6,13 +10,7 @@ add_library(psys_cli STATIC
   cli/run_command.cpp
   cli/run_plan.cpp
   cli/run_outputs.cpp
-  cli/run_loop.cpp
-  cli/run_summary.cpp
   cli/scene_command.cpp
-  cli/scene_source.cpp
-  cli/outputs.cpp
-  cli/profile_report.cpp
-  cli/options.cpp
   cli/progress.cpp
   cli/scale_command.cpp
   cli/stability_command.cpp
@@ -23,7 +21,7 @@ add_library(psys_cli STATIC
 )
 psys_target_defaults(psys_cli)
 target_include_directories(psys_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(psys_cli PUBLIC psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(psys_cli PUBLIC psys_cli_common psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json ZLIB::ZLIB)
 # Rendered frames (cli/render.cpp) are drawn with cairo.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
