@@ -121,7 +121,7 @@ TEST(IntegratorOrder, ErrorRatioMatchesOrderWithDampingOn) {
   const double T = (6.0 * std::numbers::pi + 0.25 * std::numbers::pi) / osc.omega();
   const int n0 = 2000;
   // Viscous damping alone, spring damping alone, both: every velocity-dependent kind.
-  for (const auto [d_v, k_d] : {std::pair{0.6, 0.0}, std::pair{0.0, 0.6}, std::pair{0.3, 0.4}})
+  for (const auto& [d_v, k_d] : {std::pair{0.6, 0.0}, std::pair{0.0, 0.6}, std::pair{0.3, 0.4}})
     for (IntegratorKind kind : kAllIntegrators) {
       SCOPED_TRACE(name_of(kind) + " viscous " + std::to_string(d_v) + " spring " + std::to_string(k_d));
       const double h = T / n0;

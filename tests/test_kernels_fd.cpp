@@ -157,7 +157,9 @@ TEST(KernelFdSpring, BlocksMatchFiniteDifferences) {
     // The full spring, and its elastic and damping parts alone (blocks are linear in
     // ks and kd, so each part is checked at its own scale).
     const std::array<std::array<double, 2>, 3> coeffs = {{{s.ks, s.kd}, {s.ks, 0.0}, {0.0, s.kd}}};
-    for (const auto& [ks, kd] : coeffs) {
+    for (const auto& k : coeffs) {
+      // Named, not a structured binding: clang 14 (the asan build) cannot capture those in a lambda.
+      const double ks = k[0], kd = k[1];
       const psys::spring::Blocks b = psys::spring::blocks(s.d, s.w, ks, kd, s.L);
       const Mat2 K = fd_jacobian([&](const Vec2& d) { return psys::spring::force(d, s.w, ks, kd, s.L); }, s.d, hx);
       const Mat2 D = fd_jacobian([&](const Vec2& w) { return psys::spring::force(s.d, w, ks, kd, s.L); }, s.w, hv);

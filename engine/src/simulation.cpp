@@ -272,11 +272,19 @@ std::optional<BlowUp> Simulation::check_state() const {
     const Vec2 *x = p.x.data(), *v = p.v.data();
     // Good: finite x and v (a - a == 0 fails only for inf and NaN) and |x|^2 <=
     // escape^2. Tested without a branch over blocks of 256 (vectorised), and only a
-    // block with a bad particle is searched for the first.
+    // block with a bad particle is searched for the first. The & are meant
+    // (no short circuit, so no branch); clang would suggest &&.
+#if defined(__clang__)
+#pragma clang diagnostic push
+#pragma clang diagnostic ignored "-Wbitwise-instead-of-logical"
+#endif
     auto good = [&](std::size_t i) {
       return ((x[i].x() - x[i].x()) == 0.0) & ((x[i].y() - x[i].y()) == 0.0) & ((v[i].x() - v[i].x()) == 0.0) &
              ((v[i].y() - v[i].y()) == 0.0) & (x[i].squaredNorm() <= escape2);
     };
+#if defined(__clang__)
+#pragma clang diagnostic pop
+#endif
     detail::for_ranges(options_.execution, p.x.size(), [&](std::size_t b, std::size_t e) {
       for (std::size_t b0 = b; b0 < e; b0 += 256) {
         const std::size_t b1 = std::min(e, b0 + 256);

@@ -229,7 +229,9 @@ __attribute__((target("avx2"))) void clusters_avx2(const ClusterView v, Index c0
 // GCC 12's intrinsics start some results from an undefined vector, which
 // -Wmaybe-uninitialized reports as uninitialised.
 #pragma GCC diagnostic push
+#if !defined(__clang__)  // GCC's own warning (clang has no such group)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #pragma GCC diagnostic ignored "-Wuninitialized"
 #define PSYS_AVX512 __attribute__((target("avx512f,avx512vl")))
 #define PSYS_AVX512_INLINE PSYS_AVX512 inline __attribute__((always_inline))
