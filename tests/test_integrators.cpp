@@ -120,7 +120,7 @@ TEST(IntegratorOrder, ErrorRatioMatchesOrderWithDampingOn) {
   const Oscillator osc;
   const double T = (6.0 * std::numbers::pi + 0.25 * std::numbers::pi) / osc.omega();
   // Viscous damping alone, spring damping alone, both: every velocity-dependent kind.
-  for (const auto [d_v, k_d] : {std::pair{0.6, 0.0}, std::pair{0.0, 0.6}, std::pair{0.3, 0.4}})
+  for (const auto& [d_v, k_d] : {std::pair{0.6, 0.0}, std::pair{0.0, 0.6}, std::pair{0.3, 0.4}})
     for (IntegratorKind kind : kAllIntegrators) {
       SCOPED_TRACE(name_of(kind) + " viscous " + std::to_string(d_v) + " spring " + std::to_string(k_d));
       // Fewer steps for a fourth-order method: its error at h / 4 stays far above round-off.
