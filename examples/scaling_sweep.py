@@ -16,8 +16,46 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter
 
 import psys
+
+
+def plain(value, _position=None):
+    """A tick label as a plain number (to 3 significant digits): 20, 0.05 or
+    16,000, never 2x10^1 or 1.6e+04."""
+    value = float(f"{value:.3g}")
+    return f"{value:,.0f}" if value == round(value) else np.format_float_positional(value, trim="-")
+
+
+def figure(rows):
+    """Time per particle-step against size from psys.scale rows; returns the
+    matplotlib Figure. The size axis is logarithmic, ticked at the sizes run.
+    The time axis is logarithmic only where the times span a factor of 10 or
+    more, ticked at powers of 10 and, below a factor of 100, also at 2 and 5
+    times them (at least two ticks in any such range); a narrower range is a
+    linear axis, where a logarithmic one would show at most a tick or two,
+    labelled in scientific notation."""
+    n, ns = rows["particles"], rows["seconds_per_particle_step"] * 1e9
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(n, ns, "o-")
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(FixedLocator(n))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda value, _position: f"{value:,.0f}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    if ns.max() >= 10 * ns.min():
+        ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(subs=(1,) if ns.max() >= 100 * ns.min() else (1, 2, 5)))
+        ax.yaxis.set_major_formatter(FuncFormatter(plain))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+    else:
+        ax.ticklabel_format(axis="y", style="plain", useOffset=False)
+    ax.set_xlabel("particles")
+    ax.set_ylabel("time per particle-step [ns]")
+    threads = rows["threads"][0]
+    ax.set_title(f"{rows['scene'][0]}, {rows['integrator'][0]}, {threads} thread{'' if threads == 1 else 's'}")
+    fig.tight_layout()
+    return fig
 
 
 def main():
@@ -41,13 +79,7 @@ def main():
         print(f"{r['particles']:8d} particles  {r['seconds_per_step'] * 1e3:9.3f} ms/step  "
               f"{r['seconds_per_particle_step'] * 1e9:7.2f} ns/particle-step  {r['status']}")
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.loglog(rows["particles"], rows["seconds_per_particle_step"] * 1e9, "o-")
-    ax.set_xlabel("particles")
-    ax.set_ylabel("time per particle-step [ns]")
-    ax.set_title(f"{args.scene}, {rows['integrator'][0]}, {rows['threads'][0]} threads")
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=120)
+    figure(rows).savefig(args.out, dpi=120)
     print("wrote", args.out)
 
 
