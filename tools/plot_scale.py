@@ -5,13 +5,16 @@
 
 Writes three PNG files into DIR (default: the first CSV's directory), named after
 the first CSV:
-  <stem>-time.png          seconds per step against particles, log-log, one line
-                           per integrator and thread count;
-  <stem>-per-particle.png  seconds per particle-step against particles (flat is
+  <stem>-time.png          time per step against particles, one line per
+                           integrator and thread count;
+  <stem>-per-particle.png  time per particle-step against particles (flat is
                            linear scaling);
   <stem>-phases.png        the phase shares of every run at one thread count
                            (--threads; default: the largest in the data) as
                            stacked bars, one bar per integrator and size.
+The particle axis is ticked at the sizes run; the times are in s, ms, us or ns,
+whichever puts the largest at 1 or more. An axis is logarithmic where its
+values span a factor of 10 or more, else linear; the ticks are plain numbers.
 Rows whose status is not "ok" (runs that blew up) are left out and listed on
 stderr.
 """
@@ -24,6 +27,7 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
+from plot_axes import number_axis  # noqa: E402 (tools/plot_axes.py, beside this script)
 
 REQUIRED = ["scene", "integrator", "particles", "threads", "seconds_per_step", "seconds_per_particle_step", "status"]
 
@@ -69,31 +73,54 @@ def series(rows):
     return out
 
 
-def line_plot(rows, key, ylabel, title, path):
-    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+# The two line plots: the column and the axis label.
+LINE_PLOTS = {
+    "time": ("seconds_per_step", "time per step"),
+    "per-particle": ("seconds_per_particle_step", "time per particle-step"),
+}
+UNITS = [("s", 1.0), ("ms", 1e3), ("us", 1e6), ("ns", 1e9)]
+
+
+def unit(seconds):
+    """The largest unit (of UNITS) in which the largest of `seconds` is at least 1
+    (ns below that): the name and its factor from seconds."""
+    top = max(seconds)
+    return next(((name, f) for name, f in UNITS if top * f >= 1), UNITS[-1])
+
+
+def line_figure(rows, kind, title):
+    """One of LINE_PLOTS against particles, a line per integrator and thread
+    count; returns the matplotlib Figure. The particle axis is ticked at the
+    sizes run (at powers of 10 when there are more than 8); either axis is
+    logarithmic only over a factor of 10 or more (plot_axes.number_axis)."""
+    key, ylabel = LINE_PLOTS[kind]
+    unit_name, factor = unit([r[key] for r in rows])
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
     integrators = sorted({r["integrator"] for r in rows})
     colours = {name: plt.cm.tab10(i % 10) for i, name in enumerate(integrators)}
     styles = ["-", "--", ":", "-."]
     thread_counts = sorted({r["threads"] for r in rows})
     for (integrator, threads), rs in sorted(series(rows).items()):
         xs = [r["particles"] for r in rs]
-        ys = [r[key] for r in rs]
+        ys = [r[key] * factor for r in rs]
         style = styles[thread_counts.index(threads) % len(styles)]
-        ax.plot(xs, ys, style, color=colours[integrator], label=f"{integrator}, {threads} thread{'s' if threads != 1 else ''}")
-        ax.scatter(xs, ys, color=colours[integrator], s=18)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+        ax.plot(xs, ys, style, color=colours[integrator], marker="o", markersize=4,
+                label=f"{integrator}, {threads} thread{'s' if threads != 1 else ''}")
+    sizes = sorted({r["particles"] for r in rows})
+    number_axis(ax, "x", sizes, ticks=sizes if len(sizes) <= 8 else None)
+    number_axis(ax, "y", [r[key] * factor for r in rows])
     ax.set_xlabel("particles")
-    ax.set_ylabel(ylabel)
+    ax.set_ylabel(f"{ylabel} [{unit_name}]")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    return fig
 
 
-def phase_plot(rows, threads, title, path):
+def phase_figure(rows, threads, title):
+    """The phase shares of every run at `threads` threads as stacked bars, one
+    bar per integrator and size; returns the matplotlib Figure."""
     rs = sorted([r for r in rows if r["threads"] == threads], key=lambda r: (r["integrator"], r["particles"]))
     if not rs:
         fail(f"no rows with {threads} threads")
@@ -112,13 +139,12 @@ def phase_plot(rows, threads, title, path):
         bottom = [b + v for b, v in zip(bottom, vals)]
     ax.set_xticks(range(len(rs)))
     ax.set_xticklabels(labels, fontsize=7, rotation=40, ha="right")
+    number_axis(ax, "y", [0.0, *bottom])
     ax.set_ylabel("share of step time")
-    ax.set_ylim(0, 1.05)
     ax.set_title(f"{title}, {threads} thread{'s' if threads != 1 else ''}")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    return fig
 
 
 def main():
@@ -142,13 +168,16 @@ def main():
     stem = os.path.splitext(os.path.basename(a.csv[0]))[0]
     scenes = ", ".join(sorted({r["scene"] for r in rows}))
     threads = a.threads if a.threads is not None else max(r["threads"] for r in rows)
-    paths = [os.path.join(out_dir, f"{stem}-{kind}.png") for kind in ("time", "per-particle", "phases")]
-    line_plot(rows, "seconds_per_step", "seconds per step", f"psys scale: {scenes}", paths[0])
-    line_plot(rows, "seconds_per_particle_step", "seconds per particle-step", f"psys scale: {scenes}, per particle",
-              paths[1])
-    phase_plot(rows, threads, f"psys scale: {scenes}, phases", paths[2])
-    for p in paths:
-        print(p)
+    figures = {
+        "time": line_figure(rows, "time", f"psys scale: {scenes}"),
+        "per-particle": line_figure(rows, "per-particle", f"psys scale: {scenes}, per particle"),
+        "phases": phase_figure(rows, threads, f"psys scale: {scenes}, phases"),
+    }
+    for kind, fig in figures.items():
+        path = os.path.join(out_dir, f"{stem}-{kind}.png")
+        fig.savefig(path)
+        plt.close(fig)
+        print(path)
 
 
 if __name__ == "__main__":
