@@ -53,10 +53,11 @@ struct StepContext {
 // ImplicitSettings::newton_iterations: Newton iterations until converged
 // (kNewtonAuto, at most kAutoNewtonIterations linear solves), or a count of at
 // most kMaxNewtonIterations. Each Newton iteration's line search evaluates the
-// incremental potential at most kMaxLineSearchTrials times.
+// incremental potential at most kMaxLineSearchTrials times. The landing 200k
+// jelly at h = 0.1, started from the linearised step, takes up to 80 solves.
 inline constexpr int kNewtonAuto = 0;
-inline constexpr int kAutoNewtonIterations = 50;
 inline constexpr int kMaxNewtonIterations = 100;
+inline constexpr int kAutoNewtonIterations = kMaxNewtonIterations;
 inline constexpr int kMaxLineSearchTrials = 20;
 inline constexpr double kDefaultNewtonTolerance = 1e-2;
 
