@@ -199,6 +199,28 @@ TEST(IntegratorEnergy, VerletKeepsEnergyOfUndampedOscillator) {
   }
 }
 
+TEST(IntegratorEnergy, ForestRuthKeepsEnergyBoundedAtFourthOrder) {
+  const Oscillator osc;
+  // Symplectic and of order 4: the energy error oscillates with an amplitude of
+  // order (omega h)^4, without drift, so halving h divides it by about 16.
+  const int periods = 200;
+  double dev[2];
+  for (int k = 0; k < 2; ++k) {
+    const int spp = 20 << k;
+    SCOPED_TRACE(std::to_string(spp) + " steps per period");
+    const EnergyRun r = run_energy(osc, IntegratorKind::forest_ruth, spp, periods);
+    ASSERT_TRUE(r.finished);
+    std::printf(
+        "[ energy   ] forest-ruth: %d steps/period, %d periods: max |dE|/E0 = %.3e, first tenth %.3e, "
+        "last tenth %.3e\n",
+        spp, periods, r.max_rel_dev, r.max_rel_dev_first, r.max_rel_dev_last);
+    EXPECT_LT(r.max_rel_dev_last, 1.05 * r.max_rel_dev_first + 1e-12);
+    dev[k] = r.max_rel_dev;
+  }
+  EXPECT_GT(dev[1], 1e-9);  // a real discretisation error
+  EXPECT_NEAR(dev[0] / dev[1], 16.0, 4.0);
+}
+
 TEST(IntegratorEnergy, SymplecticEulerKeepsEnergyBounded) {
   const Oscillator osc;
   // Symplectic Euler conserves v^2 + omega^2 x^2 - omega^2 h x v: a bounded relative

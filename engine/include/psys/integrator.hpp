@@ -25,6 +25,7 @@ namespace psys {
   X(midpoint)               \
   X(verlet)                 \
   X(rk4)                    \
+  X(forest_ruth)            \
   X(implicit_euler)
 #define PSYS_INTEGRATOR_ENUM(kind) kind,
 enum class IntegratorKind { PSYS_INTEGRATORS(PSYS_INTEGRATOR_ENUM) };
