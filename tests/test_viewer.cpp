@@ -408,7 +408,9 @@ class Viewer : public ::testing::Test {
 TEST_F(Viewer, TheJellyStartsWithTheScenesIntegratorAndStaysStable) {
   const fs::path out = dir_ / "jelly";
   fs::create_directories(out);
-  Child viewer({PSYS_BINARY, "view", "jelly", "--size", "900x600", "--threads", "1", "--exit-after-seconds", "4",
+  // Steps are counted in wall time: 8 s give about 150 even under ASan on a loaded
+  // machine (75 in 4 s were measured there), far above the 50 asked.
+  Child viewer({PSYS_BINARY, "view", "jelly", "--size", "900x600", "--threads", "1", "--exit-after-seconds", "8",
                 "--out", out.string()},
                out / "stdout.txt", out / "stderr.txt", -1, {"DISPLAY=" + x_->display(), asan_options()});
   ASSERT_TRUE(viewer.started());
@@ -418,7 +420,7 @@ TEST_F(Viewer, TheJellyStartsWithTheScenesIntegratorAndStaysStable) {
   EXPECT_EQ(j.at("integrator"), "implicit-euler");
   EXPECT_EQ(j.at("integrator_source"), "scene");
   EXPECT_TRUE(j.at("stopped").is_null()) << j.at("stopped");
-  EXPECT_GT(j.at("steps").get<long>(), 100);
+  EXPECT_GT(j.at("steps").get<long>(), 50);
 }
 
 TEST_F(Viewer, MouseDragPullsTheParticleToTheCursorAndKeysChangeTheSettings) {
