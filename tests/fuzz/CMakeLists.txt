@@ -1,20 +1,14 @@
 # The libFuzzer targets (PSYS_FUZZ=ON, clang only): the asan preset builds them
 # beside the suite, in build/asan (tools/fuzz).
 #
-# The code that reads their input carries libFuzzer's coverage counters, so that
-# they are guided by the parser's, the decoder's and the command line's branches,
-# not only by their own few lines: the engine's scene, scene-file and checkpoint
-# sources, the command-line libraries and the command-line target's objects. The
-# rest of the engine (forces, integrators, solvers) is not instrumented: it does
-# not branch on the input's bytes, and the counters and comparison hooks in its
-# loops would slow the ASan suite, which runs the same build, several times over.
-# In the programs linked without libFuzzer (psys, the tests) the counters are
-# updated and read by no one (the sanitizer runtime's empty hooks).
-set(psys_fuzzed_engine_sources scene.cpp scene_json.cpp scene_validate.cpp checkpoint.cpp presets.cpp toggles.cpp)
-list(TRANSFORM psys_fuzzed_engine_sources PREPEND ${PROJECT_SOURCE_DIR}/engine/src/)
-set_property(SOURCE ${psys_fuzzed_engine_sources} TARGET_DIRECTORY psys_engine APPEND PROPERTY COMPILE_OPTIONS
-             -fsanitize=fuzzer-no-link)
-foreach(lib psys_cli_common psys_cli psys_fuzz_cli_target)
+# The code they reach carries libFuzzer's coverage counters, so that they are
+# guided by the parser's, the decoder's and the command line's branches, not only
+# by their own few lines: the libraries they link (the engine, the command line)
+# and the command-line target's objects. Nothing else is instrumented for
+# coverage (the test executables, psys's main() and viewer): in the programs
+# linked without libFuzzer (psys, the tests) the counters are updated and read by
+# no one (the sanitizer runtime's empty hooks).
+foreach(lib psys_engine psys_cli_common psys_cli psys_fuzz_cli_target)
   if(TARGET ${lib})
     target_compile_options(${lib} PRIVATE -fsanitize=fuzzer-no-link)
   endif()
