@@ -152,12 +152,3 @@ if(PSYS_PYTHON_MODULE_BUILT)
     set_tests_properties(python_install PROPERTIES PASS_REGULAR_EXPRESSION "installed psys ok" TIMEOUT 120)
   endif()
 endif()
-# Sanitizer builds: the test executables' own code at -O0 (they spend their time
-# in the engine, which keeps the preset's -O1), which halves their compile time.
-if(PSYS_SANITIZE)
-  foreach(t psys_tests psys_vtk_tests psys_render_tests psys_cli_tests psys_viewer_tests)
-    if(TARGET ${t})
-      target_compile_options(${t} PRIVATE -O0)
-    endif()
-  endforeach()
-endif()
