@@ -14,13 +14,6 @@ option(PSYS_BUILD_TOOLS "Build the psys command-line program" ${PSYS_IS_TOP_LEVE
 option(PSYS_BUILD_TESTS "Build the test suite" ${PSYS_IS_TOP_LEVEL})
 option(PSYS_BUILD_BENCH "Build the benchmarks" ${PSYS_IS_TOP_LEVEL})
 option(PSYS_INSTALL "Generate install rules" ${PSYS_IS_TOP_LEVEL})
-# The libFuzzer targets (tests/fuzz), beside the rest of the build: the asan
-# preset turns it on, so that one sanitizer build serves the suite and the fuzzers.
-option(PSYS_FUZZ "Build the libFuzzer targets (clang)" OFF)
-if(PSYS_FUZZ AND NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
-  message(FATAL_ERROR "psys: PSYS_FUZZ needs clang (libFuzzer), not ${CMAKE_CXX_COMPILER_ID}: "
-                      "configure with -DCMAKE_CXX_COMPILER=clang++ (the asan preset does)")
-endif()
 
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(PsysWarnings)
@@ -55,6 +48,7 @@ if(PSYS_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 
+option(PSYS_FUZZ "Build the libFuzzer targets (clang)" OFF)
 if(PSYS_FUZZ)
   add_subdirectory(tests/fuzz)
 endif()

@@ -18,4 +18,10 @@ function(psys_target_defaults target)
                                              -fno-sanitize-recover=all)
     target_link_options(${target} PRIVATE -fsanitize=${PSYS_SANITIZE})
   endif()
+  # Fuzzing builds: the engine too carries libFuzzer's coverage counters, so that
+  # the fuzzers are guided by the parser's and decoder's branches, not only by
+  # their own few lines.
+  if(PSYS_FUZZ)
+    target_compile_options(${target} PRIVATE -fsanitize=fuzzer-no-link)
+  endif()
 endfunction()

@@ -34,13 +34,3 @@ target_include_directories(psys_engine
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 # zlib: the checkpoints' CRC-32.
 target_link_libraries(psys_engine PUBLIC Eigen3::Eigen TBB::tbb PRIVATE $<BUILD_INTERFACE:nlohmann_json::nlohmann_json> ZLIB::ZLIB)
-
-# Sanitizer builds with clang (the asan preset): UBSan's checks go in before
-# inlining and make Eigen's one-line functions look too big for the -O1
-# inliner. Left as calls, each one instrumented, they made the engine, and with
-# it the suite under ASan, about 1.6 times slower than GCC's -O1 build; with a
-# higher threshold they are inlined again (the suite's slowest engine tests run
-# about 3 times faster) for about 40% more compile time on the engine only.
-if(PSYS_SANITIZE AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
-  target_compile_options(psys_engine PRIVATE "SHELL:-mllvm -inline-threshold=2000")
-endif()

@@ -89,15 +89,11 @@ endif()
 # The command-line fuzzer's seeds and saved crashes (tests/fuzz/corpus_cli,
 # tests/fuzz/regressions_cli), replayed without libFuzzer: each must give a
 # documented exit code (tests/fuzz/fuzz_cli.cpp aborts otherwise).
-# The target's objects are a library of their own: with PSYS_FUZZ the fuzzer
-# (tests/fuzz/CMakeLists.txt) links the same ones instead of compiling them again.
 if(TARGET psys_cli)
-  add_library(psys_fuzz_cli_target OBJECT fuzz/fuzz_cli.cpp ${PROJECT_SOURCE_DIR}/tools/viewer/view_unavailable.cpp)
-  psys_target_defaults(psys_fuzz_cli_target)
-  target_link_libraries(psys_fuzz_cli_target PUBLIC psys_cli)
-  add_executable(psys_cli_fuzz_replay fuzz/replay_main.cpp)
+  add_executable(psys_cli_fuzz_replay fuzz/fuzz_cli.cpp fuzz/replay_main.cpp
+                                      ${PROJECT_SOURCE_DIR}/tools/viewer/view_unavailable.cpp)
   psys_target_defaults(psys_cli_fuzz_replay)
-  target_link_libraries(psys_cli_fuzz_replay PRIVATE psys_fuzz_cli_target)
+  target_link_libraries(psys_cli_fuzz_replay PRIVATE psys_cli)
   add_test(NAME CliFuzzRegressions COMMAND psys_cli_fuzz_replay ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_cli
                                                                ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/regressions_cli)
   set_tests_properties(CliFuzzRegressions PROPERTIES PASS_REGULAR_EXPRESSION "replayed [1-9][0-9]* inputs" TIMEOUT 300)

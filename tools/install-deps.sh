@@ -2,11 +2,6 @@
 # Installs, with apt-get, whatever psys needs to build and test that is missing.
 # Safe to run again: it does nothing when everything is there. PSYS_WITH_PETSC=1
 # adds PETSc (optional, for one benchmark baseline).
-#
-#   tools/install-deps.sh [--clang]
-#
-# --clang adds clang and its sanitizer and libFuzzer runtimes, for the asan
-# build (tools/test-sanitizers, tools/fuzz).
 set -euo pipefail
 
 packages=(cmake g++ ninja-build pkg-config
@@ -15,9 +10,6 @@ packages=(cmake g++ ninja-build pkg-config
           python3 python3-matplotlib python3-scipy libbenchmark-tools
           libglfw3-dev libimgui-dev libgl-dev xvfb xauth xdotool
           pybind11-dev python3-dev python3-numpy python3-pytest python3-distributed python3-hypothesis)
-if [ "${1:-}" = --clang ]; then
-  packages+=(clang libclang-rt-14-dev)
-fi
 # Opt-in: PETSc for psys_bench_implicit's PETSc baseline (bench/bench_petsc.hpp).
 # Nothing else needs it, and with Open MPI and its solvers it is ~120 packages, 280 MB.
 if [ "${PSYS_WITH_PETSC:-0}" = 1 ]; then
