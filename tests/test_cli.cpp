@@ -406,9 +406,9 @@ TEST_F(Cli, ABadSceneIntegratorIsRefused) {
     SCOPED_TRACE(cmd);
     const auto r = psys(cmd);
     EXPECT_EQ(r.code, 2) << r.err;
-    for (const std::string& e :
-         std::vector<std::string>{bad + ": integrator: unknown value \"rk9\"",
-                                  "(expected one of: euler, symplectic-euler, midpoint, verlet, rk4, forest-ruth, implicit-euler)"})
+    for (const std::string& e : std::vector<std::string>{
+             bad + ": integrator: unknown value \"rk9\"",
+             "(expected one of: euler, symplectic-euler, midpoint, verlet, rk4, forest-ruth, implicit-euler)"})
       EXPECT_NE(r.err.find(e), std::string::npos) << r.err;
     EXPECT_FALSE(fs::exists(out("o")));
   }

@@ -206,9 +206,9 @@ INSTANTIATE_TEST_SUITE_P(
                 "unknown value \"wind\""},
         BadCase{"unknown_toggle", doc(R"("toggles": {"show_forces": true})"), "toggles.show_forces", "unknown key"},
         BadCase{"toggle_area_string", doc(R"("toggles": {"area": "on"})"), "toggles.area", "expected true or false"},
-        BadCase{
-            "unknown_integrator", doc(R"("integrator": "rk9")"), "integrator",
-            "unknown value \"rk9\" (expected one of: euler, symplectic-euler, midpoint, verlet, rk4, forest-ruth, implicit-euler)"},
+        BadCase{"unknown_integrator", doc(R"("integrator": "rk9")"), "integrator",
+                "unknown value \"rk9\" (expected one of: euler, symplectic-euler, midpoint, verlet, rk4, forest-ruth, "
+                "implicit-euler)"},
         BadCase{"integrator_not_a_string", doc(R"("integrator": 3)"), "integrator", "expected a string"},
         // Derived values (1/mass, the plane's offset c / |(a, b)|) refused under the keys the file wrote.
         BadCase{"denormal_mass", R"({"version": 1, "particles": [{"x": [0, 0]}, {"x": [0.2, 0.5], "mass": 1e-320}]})",
