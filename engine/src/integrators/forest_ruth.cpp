@@ -47,31 +47,14 @@ class ForestRuth final : public Integrator {
   std::vector<Vec2> cached_x_, cached_v_;
 };
 
-namespace {
-void evaluate_part(const StepContext& c, double t, std::span<const Vec2> x, std::span<const Vec2> v, ForcePart part,
-                   std::vector<Vec2>& f) {
-  f.resize(x.size());
-  c.forces.forces(ForceState{t, x, v, part}, f, c.active);
-}
-}  // namespace
-
 void ForestRuth::step(const StepContext& c) {
   auto& p = c.scene.particles;
   const std::size_t n = p.x.size();
   const double w1 = 1.0 / (2.0 - std::cbrt(2.0)), w0 = 1.0 - 2.0 * w1;
   const double weights[3] = {w1, w0, w1};
-  const Execution& ex = c.forces.execution();
   v_half_.resize(n);
   v_iterate_ = p.v;  // locked particles keep v = 0 in every iterate
-  // Whether (x, v) are still the cache's, bit for bit, compared on all threads (a
-  // maximum of 0 / 1 terms: exact in any split).
-  const bool reuse =
-      cached_ && cached_t_ == c.t && cached_x_.size() == n &&
-      deterministic_max(ex, n,
-                        [x = p.x.data(), v = p.v.data(), cx = cached_x_.data(), cv = cached_v_.data()](std::size_t i) {
-                          return double(x[i].x() != cx[i].x() || x[i].y() != cx[i].y() || v[i].x() != cv[i].x() ||
-                                        v[i].y() != cv[i].y());
-                        }) == 0.0;
+  const bool reuse = cached_ && cached_t_ == c.t && same_bits(c, p.x, cached_x_) && same_bits(c, p.v, cached_v_);
   cached_ = false;
   if (!reuse) {
     evaluate_part(c, c.t, p.x, p.v, ForcePart::position, f_position_);

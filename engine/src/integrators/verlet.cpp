@@ -41,24 +41,11 @@ class Verlet final : public Integrator {
   std::vector<Vec2> cached_x_;
 };
 
-namespace {
-void evaluate_part(const StepContext& c, double t, std::span<const Vec2> x, std::span<const Vec2> v, ForcePart part,
-                   std::vector<Vec2>& f) {
-  f.resize(x.size());
-  c.forces.forces(ForceState{t, x, v, part}, f, c.active);
-}
-}  // namespace
-
 void Verlet::step(const StepContext& c) {
   auto& p = c.scene.particles;
   const double h = c.h, hh2 = 0.5 * h * h;
   const Execution& ex = c.forces.execution();
-  // Whether x is still the cache's, bit for bit, compared on all threads (a
-  // maximum of 0 / 1 terms: exact in any split).
-  const bool reuse = cached_ && cached_t_ == c.t && cached_x_.size() == p.x.size() &&
-                     deterministic_max(ex, p.x.size(), [x = p.x.data(), cx = cached_x_.data()](std::size_t i) {
-                       return double(x[i].x() != cx[i].x() || x[i].y() != cx[i].y());
-                     }) == 0.0;
+  const bool reuse = cached_ && cached_t_ == c.t && same_bits(c, p.x, cached_x_);
   if (!reuse) evaluate_part(c, c.t, p.x, p.v, ForcePart::position, f_position_);
   evaluate_part(c, c.t, p.x, p.v, ForcePart::velocity, f_velocity_);
   f0_.resize(p.x.size());
