@@ -48,6 +48,16 @@ void Simulation::set_profiler(Profiler* p) {
   forces_->set_profiler(p);
 }
 
+// One step is these stages, in order (each a member function below):
+//   1. keep_last_good_state  x and v copied, to roll back to if the step fails
+//   2. end_of_step_time      the clock's time at the end of the step
+//   3. integrate             the integrator's step, then impulse collisions
+//   4. advance_clock         steps and time move to the end of the step
+//   5. count_neighbour_lists how many steps each neighbour list lasted
+//   6. check_step            blow-up checks of the new state
+//   7. account_solve         the implicit solve's counts, and its failures as stops
+//   8. reorder_particles     every reorder_every steps, with repulsion on
+//   or, if the step failed, roll_back to the last good state.
 bool Simulation::step() {
   if (blow_up_) return false;
   // Ends the step's timing on every way out.
@@ -60,21 +70,40 @@ bool Simulation::step() {
       if (p) p->end_step();
     }
   } const step_timing(profiler_, steps_ + 1);
-  auto& p = scene_.particles;
-  if (options_.keep_last_good) {
-    const PhaseScope timed(profiler_, Phase::check);
-    // Copied on both threads: at 100k particles a serial copy is most of the check.
-    last_x_.resize(p.x.size());
-    last_v_.resize(p.v.size());
-    arena_->execute([&] {
-      detail::for_ranges(options_.execution, p.x.size(), [&](std::size_t b, std::size_t e) {
-        std::copy(p.x.begin() + std::ptrdiff_t(b), p.x.begin() + std::ptrdiff_t(e),
-                  last_x_.begin() + std::ptrdiff_t(b));
-        std::copy(p.v.begin() + std::ptrdiff_t(b), p.v.begin() + std::ptrdiff_t(e),
-                  last_v_.begin() + std::ptrdiff_t(b));
-      });
-    });
+  keep_last_good_state();
+  const double t_before = time_;
+  const double t_end = end_of_step_time();
+  const std::optional<std::string> too_dense = integrate(t_end);
+  advance_clock(t_end);
+  count_neighbour_lists();
+  check_step(too_dense);
+  // A step cut short by TooManyPairs stops for that reason: its partial solves are not counted.
+  if (!too_dense) account_solve();
+  if (!blow_up_) {
+    if (options_.reorder_every > 0 && steps_ % options_.reorder_every == 0 && scene_.toggles.repulsion)
+      reorder_particles();
+    return true;
   }
+  roll_back(t_before);
+  return false;
+}
+
+void Simulation::keep_last_good_state() {
+  if (!options_.keep_last_good) return;
+  const PhaseScope timed(profiler_, Phase::check);
+  auto& p = scene_.particles;
+  // Copied on both threads: at 100k particles a serial copy is most of the check.
+  last_x_.resize(p.x.size());
+  last_v_.resize(p.v.size());
+  arena_->execute([&] {
+    detail::for_ranges(options_.execution, p.x.size(), [&](std::size_t b, std::size_t e) {
+      std::copy(p.x.begin() + std::ptrdiff_t(b), p.x.begin() + std::ptrdiff_t(e), last_x_.begin() + std::ptrdiff_t(b));
+      std::copy(p.v.begin() + std::ptrdiff_t(b), p.v.begin() + std::ptrdiff_t(e), last_v_.begin() + std::ptrdiff_t(b));
+    });
+  });
+}
+
+double Simulation::end_of_step_time() {
   const double h = scene_.params.time_step;
   // The clock: t = clock_base + (steps - clock_base_step) h, rebased when h changes.
   if (h != clock_h_) {
@@ -82,93 +111,99 @@ bool Simulation::step() {
     clock_base_step_ = steps_;
     clock_h_ = h;
   }
-  const double t_end = clock_base_ + double(steps_ + 1 - clock_base_step_) * clock_h_;
+  return clock_base_ + double(steps_ + 1 - clock_base_step_) * clock_h_;
+}
+
+std::optional<std::string> Simulation::integrate(double t_end) {
   std::optional<std::string> too_dense;
-  {
-    // Entering the arena is part of integration (the first step starts TBB's threads).
-    const PhaseScope integrating(profiler_, Phase::integration);
-    arena_->execute([&] {
-      try {
-        integrator_->step(StepContext{scene_, *forces_, time_, h, t_end, active_forces(scene_)});
-      } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
-        too_dense = e.what();
-        return;
-      }
-      if (scene_.toggles.collisions == CollisionMode::impulse) {
-        const PhaseScope timed(profiler_, Phase::collisions);
-        apply_impulse_collisions(scene_, options_.execution);
-      }
-    });
-  }
-  const double t_before = time_;
+  // Entering the arena is part of integration (the first step starts TBB's threads).
+  const PhaseScope integrating(profiler_, Phase::integration);
+  arena_->execute([&] {
+    try {
+      integrator_->step(StepContext{scene_, *forces_, time_, scene_.params.time_step, t_end, active_forces(scene_)});
+    } catch (const TooManyPairs& e) {  // stops the run like a blow-up, with the last good state
+      too_dense = e.what();
+      return;
+    }
+    if (scene_.toggles.collisions == CollisionMode::impulse) {
+      const PhaseScope timed(profiler_, Phase::collisions);
+      apply_impulse_collisions(scene_, options_.execution);
+    }
+  });
+  return too_dense;
+}
+
+void Simulation::advance_clock(double t_end) {
   ++steps_;
   time_ = t_end;
-  if (const std::int64_t builds = forces_->neighbour_list_builds(); builds != seen_list_builds_) {
-    lists_.builds += builds - seen_list_builds_;
-    seen_list_builds_ = builds;
-    if (list_built_step_ >= 0) {
-      const std::int64_t lasted = steps_ - list_built_step_;
-      lists_.min_steps = lists_.lists ? std::min(lists_.min_steps, lasted) : lasted;
-      lists_.max_steps = std::max(lists_.max_steps, lasted);
-      lists_.steps += lasted;
-      ++lists_.lists;
-    }
-    list_built_step_ = steps_;
+}
+
+void Simulation::count_neighbour_lists() {
+  const std::int64_t builds = forces_->neighbour_list_builds();
+  if (builds == seen_list_builds_) return;
+  lists_.builds += builds - seen_list_builds_;
+  seen_list_builds_ = builds;
+  if (list_built_step_ >= 0) {
+    const std::int64_t lasted = steps_ - list_built_step_;
+    lists_.min_steps = lists_.lists ? std::min(lists_.min_steps, lasted) : lasted;
+    lists_.max_steps = std::max(lists_.max_steps, lasted);
+    lists_.steps += lasted;
+    ++lists_.lists;
   }
-  // A step cut short by TooManyPairs stops for that reason, whatever it left in x
-  // and v, and its partial solves are not counted.
-  {
-    const PhaseScope timed(profiler_, Phase::check);
-    blow_up_ = too_dense ? stop_without_particle(*too_dense) : check_state();
+  list_built_step_ = steps_;
+}
+
+void Simulation::check_step(const std::optional<std::string>& too_dense) {
+  // A step cut short by TooManyPairs stops for that reason, whatever it left in x and v.
+  const PhaseScope timed(profiler_, Phase::check);
+  blow_up_ = too_dense ? stop_without_particle(*too_dense) : check_state();
+}
+
+void Simulation::account_solve() {
+  const SolveReport* r = integrator_->last_solve();
+  if (r == nullptr) return;
+  ++solver_.steps;
+  solver_.cg_iterations += r->cg_iterations;
+  solver_.max_cg_iterations = std::max(solver_.max_cg_iterations, r->cg_iterations);
+  solver_.newton_iterations += r->newton_iterations;
+  solver_.line_search_evaluations += r->line_search_evaluations;
+  solver_.max_linear_solves = std::max(solver_.max_linear_solves, r->newton_iterations);
+  if (!r->newton_converged) {
+    ++solver_.newton_unconverged_steps;
+    if (options_.require_convergence && !blow_up_)
+      blow_up_ = stop_without_particle("Newton did not converge: acceleration residual " +
+                                       number_text(r->newton_residual) + " m/s^2 after " +
+                                       std::to_string(r->newton_iterations) + " linear solves (newton_tolerance " +
+                                       number_text(options_.implicit.newton_tolerance) + ")");
   }
-  if (const SolveReport* r = too_dense ? nullptr : integrator_->last_solve()) {
-    ++solver_.steps;
-    solver_.cg_iterations += r->cg_iterations;
-    solver_.max_cg_iterations = std::max(solver_.max_cg_iterations, r->cg_iterations);
-    solver_.newton_iterations += r->newton_iterations;
-    solver_.line_search_evaluations += r->line_search_evaluations;
-    solver_.max_linear_solves = std::max(solver_.max_linear_solves, r->newton_iterations);
-    if (!r->newton_converged) {
-      ++solver_.newton_unconverged_steps;
-      if (options_.require_convergence && !blow_up_)
-        blow_up_ = stop_without_particle("Newton did not converge: acceleration residual " +
-                                         number_text(r->newton_residual) + " m/s^2 after " +
-                                         std::to_string(r->newton_iterations) + " linear solves (newton_tolerance " +
-                                         number_text(options_.implicit.newton_tolerance) + ")");
-    }
-    if (!(r->relative_residual <= solver_.worst_residual)) solver_.worst_residual = r->relative_residual;  // NaN too
-    // A solve that ended with a non-finite residual (diverged, or met a NaN) is
-    // what went wrong first, whatever particle the check found.
-    if (!std::isfinite(r->relative_residual)) {
-      const std::string diverged = "CG diverged (relative residual " + number_text(r->relative_residual) + " after " +
-                                   std::to_string(r->cg_iterations) + " iterations)";
-      if (blow_up_)
-        blow_up_->reason += "; " + diverged;
-      else
-        blow_up_ = stop_without_particle(diverged);
-    }
-    if (!r->converged) {
-      ++solver_.unconverged_steps;
-      if (options_.require_convergence && !blow_up_)
-        blow_up_ = stop_without_particle("CG did not converge: relative residual " + number_text(r->relative_residual) +
-                                         " after " + std::to_string(r->cg_iterations) + " iterations (cg_tolerance " +
-                                         number_text(scene_.params.cg_tolerance) + ")");
-    }
+  if (!(r->relative_residual <= solver_.worst_residual)) solver_.worst_residual = r->relative_residual;  // NaN too
+  // A solve that ended with a non-finite residual (diverged, or met a NaN) is
+  // what went wrong first, whatever particle the check found.
+  if (!std::isfinite(r->relative_residual)) {
+    const std::string diverged = "CG diverged (relative residual " + number_text(r->relative_residual) + " after " +
+                                 std::to_string(r->cg_iterations) + " iterations)";
+    if (blow_up_)
+      blow_up_->reason += "; " + diverged;
+    else
+      blow_up_ = stop_without_particle(diverged);
   }
-  if (!blow_up_) {
-    if (options_.reorder_every > 0 && steps_ % options_.reorder_every == 0 && scene_.toggles.repulsion)
-      reorder_particles();
-    return true;
+  if (!r->converged) {
+    ++solver_.unconverged_steps;
+    if (options_.require_convergence && !blow_up_)
+      blow_up_ = stop_without_particle("CG did not converge: relative residual " + number_text(r->relative_residual) +
+                                       " after " + std::to_string(r->cg_iterations) + " iterations (cg_tolerance " +
+                                       number_text(scene_.params.cg_tolerance) + ")");
   }
-  if (options_.keep_last_good) {
-    const PhaseScope timed(profiler_, Phase::check);
-    p.x = last_x_;
-    p.v = last_v_;
-    --steps_;
-    time_ = t_before;
-    name_dominant_force(*blow_up_);
-  }
-  return false;
+}
+
+void Simulation::roll_back(double t_before) {
+  if (!options_.keep_last_good) return;
+  const PhaseScope timed(profiler_, Phase::check);
+  scene_.particles.x = last_x_;
+  scene_.particles.v = last_v_;
+  --steps_;
+  time_ = t_before;
+  name_dominant_force(*blow_up_);
 }
 
 void Simulation::name_dominant_force(BlowUp& b) {

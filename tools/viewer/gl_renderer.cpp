@@ -328,8 +328,25 @@ void GlRenderer::upload(const Frame& f) {
   ++uploads_;  // the arrows are packed from it when drawn
 }
 
+// A frame is drawn in layers, bottom to top, one function each (as the PNG
+// renderer, cli/render_layers.cpp): walls, triangles by strain, springs,
+// particles, the drag spring, force arrows.
 void GlRenderer::draw(const Frame& f, const DrawArea& a, const ViewTransform& v) {
   draw_calls_ = 0;
+  begin_canvas(a);
+  const ColourRanges colour = pack_colour_vertices(f, a, v);
+  draw_walls(colour, a, v);
+  draw_triangles(a, v);
+  draw_springs(a, v);
+  draw_particles(a, v);
+  draw_drag_spring(colour);
+  draw_force_arrows(f, a, v);
+  glBindVertexArray(0);
+  glUseProgram(0);
+  glDisable(GL_SCISSOR_TEST);
+}
+
+void GlRenderer::begin_canvas(const DrawArea& a) {
   glViewport(0, 0, a.fb_width, a.fb_height);
   glEnable(GL_SCISSOR_TEST);
   glScissor(a.x, a.fb_height - a.y - a.height, a.width, a.height);  // GL counts rows from the bottom
@@ -338,7 +355,9 @@ void GlRenderer::draw(const Frame& f, const DrawArea& a, const ViewTransform& v)
   glDisable(GL_DEPTH_TEST);
   glEnable(GL_BLEND);
   glBlendFunc(GL_SRC_ALPHA, GL_ONE_MINUS_SRC_ALPHA);
+}
 
+GlRenderer::ColourRanges GlRenderer::pack_colour_vertices(const Frame& f, const DrawArea& a, const ViewTransform& v) {
   // The canvas in world coordinates.
   const Vec2 lo = v.to_world(a.x, a.y + a.height), hi = v.to_world(a.x + a.width, a.y);
   const Vec2 centre = 0.5 * (lo + hi);
@@ -364,7 +383,8 @@ void GlRenderer::draw(const Frame& f, const DrawArea& a, const ViewTransform& v)
     const Vec2 a0 = l.q + reach * l.t, a1 = l.q - reach * l.t, b0 = a0 - l.depth * l.n, b1 = a1 - l.depth * l.n;
     for (const Vec2& p : {a0, a1, b1, a0, b1, b0}) vertex(p, kWallFill);
   }
-  const std::size_t fill_vertices = colour_vertices_.size() / 5;
+  ColourRanges r;
+  r.fill = colour_vertices_.size() / 5;
   const double spacing = 9.0 / v.scale, tick = 7.0 / v.scale;  // [px] as world lengths
   for (const Line& l : lines) {
     for (double s = -reach; s <= reach; s += spacing) {
@@ -373,125 +393,131 @@ void GlRenderer::draw(const Frame& f, const DrawArea& a, const ViewTransform& v)
       vertex(p + tick * (l.t - l.n), kWallHatch);
     }
   }
-  const std::size_t hatch_vertices = colour_vertices_.size() / 5 - fill_vertices;
+  r.hatch = colour_vertices_.size() / 5 - r.fill;
   for (const Line& l : lines) {
     vertex(l.q + reach * l.t, kWallLine);
     vertex(l.q - reach * l.t, kWallLine);
   }
-  const std::size_t wall_line_vertices = colour_vertices_.size() / 5 - fill_vertices - hatch_vertices;
+  r.wall_line = colour_vertices_.size() / 5 - r.fill - r.hatch;
   // The drag spring: a line from the particle to its target, the target a cross.
-  std::size_t drag_vertices = 0;
   if (f.drag) {
     const Vec2 from(f.drag_from[0], f.drag_from[1]), to(f.drag_to[0], f.drag_to[1]);
     const double c = 6.0 / v.scale;
     for (const Vec2& p :
          {from, to, Vec2(to + Vec2(-c, -c)), Vec2(to + Vec2(c, c)), Vec2(to + Vec2(-c, c)), Vec2(to + Vec2(c, -c))})
       vertex(p, kDrag);
-    drag_vertices = 6;
+    r.drag = 6;
   }
   upload_buffer(GL_ARRAY_BUFFER, colour_vbo_, colour_vertices_);
+  return r;
+}
+
+// Walls: the forbidden side filled, hatched along the line, then the line.
+void GlRenderer::draw_walls(const ColourRanges& r, const DrawArea& a, const ViewTransform& v) {
   glUseProgram(colour_prog_);
   set_view(colour_prog_, a, v);
   glBindVertexArray(colour_vao_);
-  if (fill_vertices > 0) glDrawArrays(GL_TRIANGLES, 0, GLsizei(fill_vertices)), ++draw_calls_;
+  if (r.fill > 0) glDrawArrays(GL_TRIANGLES, 0, GLsizei(r.fill)), ++draw_calls_;
   glLineWidth(1.0f);
-  if (hatch_vertices > 0) glDrawArrays(GL_LINES, GLint(fill_vertices), GLsizei(hatch_vertices)), ++draw_calls_;
+  if (r.hatch > 0) glDrawArrays(GL_LINES, GLint(r.fill), GLsizei(r.hatch)), ++draw_calls_;
   glLineWidth(2.0f);
-  if (wall_line_vertices > 0)
-    glDrawArrays(GL_LINES, GLint(fill_vertices + hatch_vertices), GLsizei(wall_line_vertices)), ++draw_calls_;
+  if (r.wall_line > 0) glDrawArrays(GL_LINES, GLint(r.fill + r.hatch), GLsizei(r.wall_line)), ++draw_calls_;
   glLineWidth(1.0f);
+}
 
-  // Triangles by strain.
-  if (tri_indices_ > 0) {
-    glUseProgram(tri_prog_);
-    set_view(tri_prog_, a, v);
-    glActiveTexture(GL_TEXTURE0);
-    glBindTexture(GL_TEXTURE_BUFFER, strain_tex_);
-    glUniform1i(glGetUniformLocation(tri_prog_, "u_strain"), 0);
-    glUniform1f(glGetUniformLocation(tri_prog_, "u_strain_full"), float(kStrainFull));
-    set_colour(tri_prog_, "u_rest", kBackground);
-    set_colour(tri_prog_, "u_compressed", kCompressed);
-    set_colour(tri_prog_, "u_stretched", kStretched);
-    glBindVertexArray(tri_vao_);
-    glDrawElements(GL_TRIANGLES, GLsizei(tri_indices_), GL_UNSIGNED_INT, nullptr);
-    ++draw_calls_;
+// Triangles coloured by their strain.
+void GlRenderer::draw_triangles(const DrawArea& a, const ViewTransform& v) {
+  if (tri_indices_ == 0) return;
+  glUseProgram(tri_prog_);
+  set_view(tri_prog_, a, v);
+  glActiveTexture(GL_TEXTURE0);
+  glBindTexture(GL_TEXTURE_BUFFER, strain_tex_);
+  glUniform1i(glGetUniformLocation(tri_prog_, "u_strain"), 0);
+  glUniform1f(glGetUniformLocation(tri_prog_, "u_strain_full"), float(kStrainFull));
+  set_colour(tri_prog_, "u_rest", kBackground);
+  set_colour(tri_prog_, "u_compressed", kCompressed);
+  set_colour(tri_prog_, "u_stretched", kStretched);
+  glBindVertexArray(tri_vao_);
+  glDrawElements(GL_TRIANGLES, GLsizei(tri_indices_), GL_UNSIGNED_INT, nullptr);
+  ++draw_calls_;
+}
+
+void GlRenderer::draw_springs(const DrawArea& a, const ViewTransform& v) {
+  if (spring_indices_ == 0) return;
+  glUseProgram(line_prog_);
+  set_view(line_prog_, a, v);
+  set_colour(line_prog_, "u_colour", kSpring);
+  glBindVertexArray(spring_vao_);
+  glDrawElements(GL_LINES, GLsizei(spring_indices_), GL_UNSIGNED_INT, nullptr);
+  ++draw_calls_;
+}
+
+void GlRenderer::draw_particles(const DrawArea& a, const ViewTransform& v) {
+  if (particles_ == 0) return;
+  // Points while the largest disc (and its edge pixel) fits the largest point size.
+  const bool points = 2.0 * (double(max_radius_) * v.scale + 1.5) <= double(max_point_size_);
+  const GLuint prog = points ? point_prog_ : particle_prog_;
+  glUseProgram(prog);
+  set_view(prog, a, v);
+  glUniform1i(glGetUniformLocation(prog, "u_points"), prog == point_prog_ ? 1 : 0);
+  set_colour(prog, "u_fill", kParticle);
+  set_colour(prog, "u_edge", kParticleEdge);
+  set_colour(prog, "u_locked_fill", kLocked);
+  set_colour(prog, "u_locked_edge", kLockedEdge);
+  if (points) {
+    glEnable(GL_PROGRAM_POINT_SIZE);
+    glBindVertexArray(point_vao_);
+    glDrawArrays(GL_POINTS, 0, GLsizei(particles_));
+    glDisable(GL_PROGRAM_POINT_SIZE);
+  } else {
+    glBindVertexArray(particle_vao_);
+    glDrawArraysInstanced(GL_TRIANGLE_STRIP, 0, 4, GLsizei(particles_));
   }
-  // Springs.
-  if (spring_indices_ > 0) {
-    glUseProgram(line_prog_);
-    set_view(line_prog_, a, v);
-    set_colour(line_prog_, "u_colour", kSpring);
-    glBindVertexArray(spring_vao_);
-    glDrawElements(GL_LINES, GLsizei(spring_indices_), GL_UNSIGNED_INT, nullptr);
-    ++draw_calls_;
-  }
-  // Particles.
-  if (particles_ > 0) {
-    // Points while the largest disc (and its edge pixel) fits the largest point size.
-    const bool points = 2.0 * (double(max_radius_) * v.scale + 1.5) <= double(max_point_size_);
-    const GLuint prog = points ? point_prog_ : particle_prog_;
-    glUseProgram(prog);
-    set_view(prog, a, v);
-    glUniform1i(glGetUniformLocation(prog, "u_points"), prog == point_prog_ ? 1 : 0);
-    set_colour(prog, "u_fill", kParticle);
-    set_colour(prog, "u_edge", kParticleEdge);
-    set_colour(prog, "u_locked_fill", kLocked);
-    set_colour(prog, "u_locked_edge", kLockedEdge);
-    if (points) {
-      glEnable(GL_PROGRAM_POINT_SIZE);
-      glBindVertexArray(point_vao_);
-      glDrawArrays(GL_POINTS, 0, GLsizei(particles_));
-      glDisable(GL_PROGRAM_POINT_SIZE);
-    } else {
-      glBindVertexArray(particle_vao_);
-      glDrawArraysInstanced(GL_TRIANGLE_STRIP, 0, 4, GLsizei(particles_));
+  ++draw_calls_;
+}
+
+// The drag spring, over the particles: a line from the particle to its target, the target a cross.
+void GlRenderer::draw_drag_spring(const ColourRanges& r) {
+  if (r.drag == 0) return;
+  glUseProgram(colour_prog_);
+  glBindVertexArray(colour_vao_);
+  glLineWidth(2.0f);
+  glDrawArrays(GL_LINES, GLint(r.fill + r.hatch + r.wall_line), GLsizei(r.drag));
+  glLineWidth(1.0f);
+  ++draw_calls_;
+}
+
+// Force arrows: every k-th particle, so that they do not blur into a crowd;
+// packed here and uploaded alone (a stride of k would pass GL's limit).
+void GlRenderer::draw_force_arrows(const Frame& f, const DrawArea& a, const ViewTransform& v) {
+  if (f.forces.empty() || f.forces.size() != 2 * particles_ || f.x.size() != 2 * particles_) return;
+  const double area_px = double(a.width) * double(a.height);
+  const std::size_t max_arrows = std::max<std::size_t>(1, std::size_t(area_px / kPixelsPerArrow));
+  const std::size_t stride = (particles_ + max_arrows - 1) / max_arrows;
+  if (arrows_upload_ != uploads_ || arrows_stride_ != stride) {  // a new frame or canvas
+    arrows_.clear();
+    arrows_fmax_ = 0.0f;
+    for (std::size_t i = 0; i < particles_; i += stride) {
+      arrows_.insert(arrows_.end(), {f.x[2 * i], f.x[2 * i + 1], f.forces[2 * i], f.forces[2 * i + 1]});
+      arrows_fmax_ = std::max(arrows_fmax_, std::hypot(f.forces[2 * i], f.forces[2 * i + 1]));
     }
-    ++draw_calls_;
+    upload_buffer(GL_ARRAY_BUFFER, force_vbo_, arrows_);
+    arrows_upload_ = uploads_, arrows_stride_ = stride;
   }
-  // The drag spring over the particles.
-  if (drag_vertices > 0) {
-    glUseProgram(colour_prog_);
-    glBindVertexArray(colour_vao_);
-    glLineWidth(2.0f);
-    glDrawArrays(GL_LINES, GLint(fill_vertices + hatch_vertices + wall_line_vertices), GLsizei(drag_vertices));
-    glLineWidth(1.0f);
-    ++draw_calls_;
-  }
-  // Force arrows: every k-th particle, so that they do not blur into a crowd;
-  // packed here and uploaded alone (a stride of k would pass GL's limit).
-  if (!f.forces.empty() && f.forces.size() == 2 * particles_ && f.x.size() == 2 * particles_) {
-    const double area_px = double(a.width) * double(a.height);
-    const std::size_t max_arrows = std::max<std::size_t>(1, std::size_t(area_px / kPixelsPerArrow));
-    const std::size_t stride = (particles_ + max_arrows - 1) / max_arrows;
-    if (arrows_upload_ != uploads_ || arrows_stride_ != stride) {  // a new frame or canvas
-      arrows_.clear();
-      arrows_fmax_ = 0.0f;
-      for (std::size_t i = 0; i < particles_; i += stride) {
-        arrows_.insert(arrows_.end(), {f.x[2 * i], f.x[2 * i + 1], f.forces[2 * i], f.forces[2 * i + 1]});
-        arrows_fmax_ = std::max(arrows_fmax_, std::hypot(f.forces[2 * i], f.forces[2 * i + 1]));
-      }
-      upload_buffer(GL_ARRAY_BUFFER, force_vbo_, arrows_);
-      arrows_upload_ = uploads_, arrows_stride_ = stride;
-    }
-    const float fmax = arrows_fmax_;
-    const std::size_t count = arrows_.size() / 4;
-    if (fmax > 0.0f && std::isfinite(fmax)) {
-      // The largest arrow a tenth of the canvas's smaller side.
-      const double longest = 0.1 * std::min(a.width, a.height) / v.scale;
-      glBindVertexArray(arrow_vao_);
-      glUseProgram(arrow_prog_);
-      set_view(arrow_prog_, a, v);
-      set_colour(arrow_prog_, "u_colour", kForce);
-      glUniform1f(glGetUniformLocation(arrow_prog_, "u_force_scale"), float(longest / fmax));
-      glLineWidth(1.5f);
-      glDrawArraysInstanced(GL_LINES, 0, 6, GLsizei(count));
-      glLineWidth(1.0f);
-      ++draw_calls_;
-    }
-  }
-  glBindVertexArray(0);
-  glUseProgram(0);
-  glDisable(GL_SCISSOR_TEST);
+  const float fmax = arrows_fmax_;
+  const std::size_t count = arrows_.size() / 4;
+  if (!(fmax > 0.0f && std::isfinite(fmax))) return;
+  // The largest arrow a tenth of the canvas's smaller side.
+  const double longest = 0.1 * std::min(a.width, a.height) / v.scale;
+  glBindVertexArray(arrow_vao_);
+  glUseProgram(arrow_prog_);
+  set_view(arrow_prog_, a, v);
+  set_colour(arrow_prog_, "u_colour", kForce);
+  glUniform1f(glGetUniformLocation(arrow_prog_, "u_force_scale"), float(longest / fmax));
+  glLineWidth(1.5f);
+  glDrawArraysInstanced(GL_LINES, 0, 6, GLsizei(count));
+  glLineWidth(1.0f);
+  ++draw_calls_;
 }
 
 void write_screenshot(int width, int height, const std::filesystem::path& png) {

@@ -55,6 +55,19 @@ class GlRenderer {
 
  private:
   unsigned program(const char* vs, const char* fs);
+  // draw()'s layers, in its order. The walls and the drag spring share one vertex
+  // buffer: the ranges of its parts.
+  struct ColourRanges {
+    std::size_t fill = 0, hatch = 0, wall_line = 0, drag = 0;
+  };
+  void begin_canvas(const DrawArea& a);
+  ColourRanges pack_colour_vertices(const Frame& f, const DrawArea& a, const ViewTransform& v);
+  void draw_walls(const ColourRanges& r, const DrawArea& a, const ViewTransform& v);
+  void draw_triangles(const DrawArea& a, const ViewTransform& v);
+  void draw_springs(const DrawArea& a, const ViewTransform& v);
+  void draw_particles(const DrawArea& a, const ViewTransform& v);
+  void draw_drag_spring(const ColourRanges& r);
+  void draw_force_arrows(const Frame& f, const DrawArea& a, const ViewTransform& v);
   unsigned particle_prog_ = 0, point_prog_ = 0, line_prog_ = 0, tri_prog_ = 0, arrow_prog_ = 0, colour_prog_ = 0;
   unsigned particle_vao_ = 0, spring_vao_ = 0, tri_vao_ = 0, arrow_vao_ = 0, colour_vao_ = 0, point_vao_ = 0;
   unsigned pos_vbo_ = 0, attr_vbo_ = 0, force_vbo_ = 0, colour_vbo_ = 0;

@@ -173,6 +173,18 @@ class Simulation {
   Profiler* profiler() const { return profiler_; }
 
  private:
+  // The stages of step(), in its order (simulation.cpp lists them).
+  void keep_last_good_state();
+  double end_of_step_time();
+  // The integrator's step and impulse collisions; the reason if the pair sweep
+  // stopped it (TooManyPairs).
+  std::optional<std::string> integrate(double t_end);
+  void advance_clock(double t_end);
+  void count_neighbour_lists();
+  void check_step(const std::optional<std::string>& too_dense);
+  void account_solve();
+  void roll_back(double t_before);
+
   std::optional<BlowUp> check_state() const;
   // Fills b.force from the forces on b.particle at the current state.
   void name_dominant_force(BlowUp& b);

@@ -495,9 +495,27 @@ bool NeighbourList::update(const Execution& ex, std::span<const Vec2> x, double 
   return true;
 }
 
+// A build is four passes, each over the grid's rows:
+//   build_grid      the grid at R (1 + skin), or at R if the skin's candidates exceed the guard
+//   fill_clusters   each row's particles into slots in x order, in clusters of four
+//   find_partners   each cluster's partner clusters with a lane within the grid's radius
+//   index_bands     the first cluster of each band of rows
 void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,
                           Profiler* profiler) {
   valid_ = false;
+  build_grid(ex, x, R, skin, grid, profiler);
+  const RowCosts costs = row_costs(ex, x.size(), grid.cells_y());
+  fill_clusters(ex, costs, grid);
+  find_partners(ex, costs, grid);
+  index_bands(grid);
+  particles_ = Index(x.size());
+  R_ = R, skin_ = skin;
+  valid_ = true;
+  ++builds_;
+}
+
+void NeighbourList::build_grid(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,
+                               Profiler* profiler) {
   const std::size_t n = x.size();
   {
     const PhaseScope timed(profiler, Phase::grid_build);
@@ -513,7 +531,16 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
     reach_ = 0.0;
   }
   refuse_too_many_candidates(grid, R);
+}
 
+NeighbourList::RowCosts NeighbourList::row_costs(const Execution& ex, std::size_t n, Index rows) {
+  // A row costs about its particles' worth of a light stage per item (a copy, a
+  // short sort), and 16 of them where a cluster tests ~12 candidates of 16 lanes.
+  const std::size_t per_row = n / std::size_t(std::max<Index>(rows, 1)) + 1;
+  return {detail::for_cost(ex, 4 * per_row), detail::for_cost(ex, 16 * per_row)};
+}
+
+void NeighbourList::fill_clusters(const Execution& ex, const RowCosts& costs, const UniformGrid& grid) {
   // Clusters: each row of cells cut into runs of four, the last padded.
   const Index nx = grid.cells_x(), ny = grid.cells_y();
   const Index* cell_start = grid.cell_start().data();
@@ -534,11 +561,7 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   // their own slots: the same list for any thread count.
   const auto order = grid.order();
   const auto sorted = grid.sorted_x();
-  // A row costs about its particles' worth of a light stage per item (a copy, a
-  // short sort) here, and 16 (a cluster tests ~12 candidates of 16 lanes) below.
-  const std::size_t per_row = n / std::size_t(std::max<Index>(ny, 1)) + 1;
-  const Execution by_row = detail::for_cost(ex, 4 * per_row), by_row_search = detail::for_cost(ex, 16 * per_row);
-  detail::for_ranges(by_row, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+  detail::for_ranges(costs.light, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
     for (std::size_t y = y0; y < y1; ++y) {
       const Index k0 = row_first(Index(y)), k1 = row_first(Index(y) + 1);
       const std::size_t s0 = kSC * std::size_t(row_cluster_[y]), s1 = kSC * std::size_t(row_cluster_[y + 1]);
@@ -579,7 +602,11 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
       }
     }
   });
+}
 
+void NeighbourList::find_partners(const Execution& ex, const RowCosts& costs, const UniformGrid& grid) {
+  const Index ny = grid.cells_y();
+  const std::size_t clusters = occupied_.size();
   // Cluster pairs: d >= c in c's row and the rows above within reach with a lane
   // closer than the grid's radius at the build. The candidates in a row are a
   // window of clusters whose x extents come within Rl of c's.
@@ -628,14 +655,14 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   // list is the same for any split.
   row_candidates_.resize(std::size_t(ny) + 1);
   row_candidates_[0] = 0;
-  detail::for_ranges(by_row_search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+  detail::for_ranges(costs.search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
     for (std::size_t y = y0; y < y1; ++y) row_candidates_[y + 1] = windows_of_row(y);
   });
   detail::counts_to_starts(ex, row_candidates_);
   resize_with_slack(scratch_partner_, std::size_t(row_candidates_[std::size_t(ny)]));
   resize_with_slack(scratch_lanes_, std::size_t(row_candidates_[std::size_t(ny)]));
   start_[0] = 0;
-  detail::for_ranges(by_row_search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+  detail::for_ranges(costs.search, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
     for (std::size_t y = y0; y < y1; ++y) {
       std::int64_t at = row_candidates_[y];
       const std::int64_t end = row_candidates_[y + 1];
@@ -660,7 +687,7 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
   detail::counts_to_starts(ex, start_);
   resize_with_slack(partner_, std::size_t(start_[clusters]));
   resize_with_slack(lanes_, std::size_t(start_[clusters]));
-  detail::for_ranges(by_row, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
+  detail::for_ranges(costs.light, std::size_t(ny), [&](std::size_t y0, std::size_t y1) {
     for (std::size_t y = y0; y < y1; ++y) {
       const std::size_t from = std::size_t(row_candidates_[y]), to = std::size_t(start_[std::size_t(row_cluster_[y])]);
       const std::size_t count = std::size_t(start_[std::size_t(row_cluster_[y + 1])]) - to;
@@ -668,14 +695,12 @@ void NeighbourList::build(const Execution& ex, std::span<const Vec2> x, double R
       std::copy_n(scratch_lanes_.data() + from, count, lanes_.data() + to);
     }
   });
+}
 
-  const Index bands = grid.bands();
+void NeighbourList::index_bands(const UniformGrid& grid) {
+  const Index bands = grid.bands(), reach = grid.reach(), ny = grid.cells_y();
   band_cluster_.resize(std::size_t(bands) + 1);
   for (Index b = 0; b <= bands; ++b) band_cluster_[std::size_t(b)] = row_cluster_[std::size_t(std::min(b * reach, ny))];
-  particles_ = Index(n);
-  R_ = R, skin_ = skin;
-  valid_ = true;
-  ++builds_;
 }
 
 }  // namespace psys::repulsion

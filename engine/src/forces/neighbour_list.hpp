@@ -150,6 +150,16 @@ class NeighbourList {
  private:
   void build(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,
              Profiler* profiler);
+  // build()'s passes, in its order.
+  struct RowCosts {
+    Execution light, search;  // a row's cost per item: copies and sorts; the cluster pair tests
+  };
+  static RowCosts row_costs(const Execution& ex, std::size_t n, Index rows);
+  void build_grid(const Execution& ex, std::span<const Vec2> x, double R, double skin, UniformGrid& grid,
+                  Profiler* profiler);
+  void fill_clusters(const Execution& ex, const RowCosts& costs, const UniformGrid& grid);
+  void find_partners(const Execution& ex, const RowCosts& costs, const UniformGrid& grid);
+  void index_bands(const UniformGrid& grid);
   // sx, sy = x by slot, forces zeroed; returns max |x - x_build|^2 (+inf for a non-finite one).
   double refresh(const Execution& ex, std::span<const Vec2> x);
 
