@@ -131,6 +131,7 @@ std::int64_t ForceSystem::neighbour_list_builds() const { return scratch_->list.
 std::vector<Vec2> ForceSystem::neighbour_list_positions() const { return scratch_->list.build_positions(); }
 
 void ForceSystem::forces(const ForceState& s, std::span<Vec2> f, ForceMask mask) {
+  if (s.part != ForcePart::velocity) ++force_evaluations_;
   mask = mask & detail::kinds_in(s.part);
   if (!s.damping) mask = mask.without(ForceKind::damping);
   const Scene& sc = scene_;
@@ -210,6 +211,7 @@ void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, JacobianMo
 }
 
 void ForceSystem::jacobians(const ForceState& s, JacobianBlocks& out, ForceMask mask, JacobianMode mode) {
+  ++jacobian_evaluations_;
   const Scene& sc = scene_;
   const std::size_t n = sc.particles.x.size();
   PSYS_ASSERT(s.x.size() == n && s.v.size() == n, "jacobians(): x and v hold one entry per particle");

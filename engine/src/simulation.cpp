@@ -30,6 +30,8 @@ Simulation::Simulation(Scene scene, SimulationOptions options)
 Simulation::~Simulation() = default;
 
 int Simulation::threads() const { return arena_->max_concurrency(); }
+std::int64_t Simulation::force_evaluations() const { return forces_->force_evaluations(); }
+std::int64_t Simulation::jacobian_evaluations() const { return forces_->jacobian_evaluations(); }
 
 Scene& Simulation::mutable_scene() {
   integrator_->scene_edited();

@@ -47,6 +47,7 @@ nlohmann::ordered_json summary_json(const Simulation& sim, const RunSummary& r) 
   s["threads"] = sim.threads();
   s["reorders"] = sim.reorders();
   s["neighbour_lists"] = neighbour_lists_json(sim.neighbour_lists());
+  s["evaluations"] = {{"forces", sim.force_evaluations()}, {"jacobians", sim.jacobian_evaluations()}};
   if (!r.frames.is_null()) s["frames"] = r.frames;
   if (!r.checkpoint.empty()) s["checkpoint"] = r.checkpoint;
   s["wall_seconds"] = r.wall_seconds;

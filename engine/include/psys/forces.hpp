@@ -234,6 +234,13 @@ class ForceSystem {
   std::int64_t neighbour_list_builds() const;              // since construction
   const repulsion::NeighbourList& neighbour_list() const;  // internal (tests, benchmarks)
 
+  // Evaluations since construction: forces() calls that include the position
+  // forces (ForcePart all or position, what IntegratorInfo::force_evaluations
+  // counts; a velocity-part call is not one), and jacobians() calls. What a run
+  // costs in evaluations (psys accuracy, summary.json's "evaluations").
+  std::int64_t force_evaluations() const { return force_evaluations_; }
+  std::int64_t jacobian_evaluations() const { return jacobian_evaluations_; }
+
   // Phase timings of every evaluation go to `p` (profile.hpp); nullptr: none.
   void set_profiler(Profiler* p) { profiler_ = p; }
   Profiler* profiler() const { return profiler_; }
@@ -257,6 +264,7 @@ class ForceSystem {
   bool list_current_ = false;          // the neighbour list was checked inside it
   Profiler* profiler_ = nullptr;
   std::uint64_t topology_version_ = 0;
+  std::int64_t force_evaluations_ = 0, jacobian_evaluations_ = 0;
 };
 
 }  // namespace psys

@@ -157,6 +157,11 @@ class Simulation {
   void reorder_particles();
   std::int64_t reorders() const { return reorders_; }
   const NeighbourListSummary& neighbour_lists() const { return lists_; }
+  // Force and Jacobian evaluations of this object's force system since it was
+  // built (ForceSystem::force_evaluations; a resumed run counts from its
+  // checkpoint, a blow-up's naming of the force adds its own).
+  std::int64_t force_evaluations() const;
+  std::int64_t jacobian_evaluations() const;
 
   const SimulationOptions& options() const { return options_; }
   // The state a checkpoint needs, and putting it back into a simulation built
