@@ -22,6 +22,7 @@ add_library(psys_engine
   src/simulation.cpp
   src/profile.cpp
   src/stability.cpp
+  src/accuracy.cpp
   src/checkpoint.cpp
   src/thread_pinning.cpp
   src/atomic_file.cpp

@@ -16,6 +16,7 @@ add_executable(psys_tests
   test_neighbour_list.cpp
   test_profile.cpp
   test_stability.cpp
+  test_accuracy.cpp
   test_checkpoint.cpp
   test_bend.cpp
   test_scene_fields.cpp
