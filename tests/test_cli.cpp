@@ -817,6 +817,226 @@ TEST_F(Cli, StabilityWritesTheTableAndTheEnergySeries) {
   }
 }
 
+// psys accuracy's accuracy.csv as rows of named cells.
+std::vector<std::map<std::string, std::string>> read_rows(const fs::path& path) {
+  std::ifstream in(path);
+  std::vector<std::string> header;
+  std::vector<std::map<std::string, std::string>> rows;
+  auto split = [](const std::string& line) {
+    std::vector<std::string> cells;
+    std::stringstream s(line);
+    for (std::string c; std::getline(s, c, ',');) cells.push_back(c);
+    if (!line.empty() && line.back() == ',') cells.emplace_back();
+    return cells;
+  };
+  std::string line;
+  if (!std::getline(in, line)) return rows;
+  header = split(line);
+  while (std::getline(in, line)) {
+    const std::vector<std::string> cells = split(line);
+    EXPECT_EQ(cells.size(), header.size()) << line;
+    std::map<std::string, std::string> row;
+    for (std::size_t i = 0; i < header.size() && i < cells.size(); ++i) row[header[i]] = cells[i];
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+// The circle's motion, exactly: each particle alone under the centre force -C x
+// and the viscous damping -d v, m x'' = -C x - d x' (underdamped), x at time t.
+std::vector<psys::Vec2> circle_exact(double t) {
+  const psys::Scene s = *psys::make_preset("circle");
+  std::vector<psys::Vec2> x;
+  for (psys::Index i = 0; i < s.particles.size(); ++i) {
+    const double m = s.particles.mass[i], C = s.params.center_strength, d = s.params.viscous_damping;
+    const double gamma = d / (2 * m), wd = std::sqrt(C / m - gamma * gamma);
+    const psys::Vec2 x0 = s.particles.x[i], v0 = s.particles.v[i];
+    x.push_back(std::exp(-gamma * t) * (x0 * std::cos(wd * t) + (v0 + gamma * x0) / wd * std::sin(wd * t)));
+  }
+  return x;
+}
+
+// final.csv's positions (psys run writes them by increasing id).
+std::vector<psys::Vec2> final_positions(const fs::path& path) {
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);
+  std::vector<psys::Vec2> x;
+  while (std::getline(in, line)) {
+    double id, px, py, vx, vy;
+    if (std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf,%lf", &id, &px, &py, &vx, &vy) == 5) x.emplace_back(px, py);
+  }
+  return x;
+}
+
+// Max and RMS over particles of |a - b|.
+std::pair<double, double> max_rms(const std::vector<psys::Vec2>& a, const std::vector<psys::Vec2>& b) {
+  double max = 0, sum = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    max = std::max(max, (a[i] - b[i]).norm());
+    sum += (a[i] - b[i]).squaredNorm();
+  }
+  return {max, std::sqrt(sum / double(a.size()))};
+}
+
+// psys accuracy's errors on the circle are the errors of the same runs made by
+// psys run, measured independently against the exact damped oscillator, to 1%:
+// with the default reference (its own error under 1% of the smallest), and with
+// a reference final.csv (the errors against it exactly; against the exact
+// solution to 1%).
+TEST_F(Cli, AccuracyErrorsAreThoseOfPsysRunAgainstTheExactSolution) {
+  const double T = 1.0;
+  const auto r = psys(
+      "accuracy circle --integrators euler,midpoint,rk4 --dt-range 1e-3:4e-3 --points 2 --duration 1 "
+      "-q --out " +
+      out("acc"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::vector<psys::Vec2> exact = circle_exact(T);
+  const auto rows = read_rows(fs::path(out("acc")) / "accuracy.csv");
+  ASSERT_EQ(rows.size(), 6u);
+  EXPECT_EQ(rows[0].at("reference"), "rk4");
+  EXPECT_EQ(rows[0].at("reference_capped"), "0");
+  // The reference for the file test: rk4 at a small step, by psys run.
+  ASSERT_EQ(psys("run circle --integrator rk4 --dt 1e-4 --duration 1 --out " + out("ref")).code, 0);
+  const std::string ref_file = (fs::path(out("ref")) / "final.csv").string();
+  const std::vector<psys::Vec2> ref_x = final_positions(ref_file);
+  ASSERT_EQ(psys("accuracy circle --integrators euler,midpoint,rk4 --dt-range 1e-3:4e-3 --points 2 --duration 1 "
+                 "-q --reference " +
+                 ref_file + " --out " + out("accf"))
+                .code,
+            0);
+  const auto file_rows = read_rows(fs::path(out("accf")) / "accuracy.csv");
+  ASSERT_EQ(file_rows.size(), 6u);
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    const auto& row = rows[k];
+    SCOPED_TRACE(row.at("integrator") + " at dt " + row.at("dt"));
+    EXPECT_EQ(row.at("stable"), "1");
+    const std::string run = "run circle --integrator " + row.at("integrator") + " --dt " + row.at("dt") + " --steps " +
+                            row.at("steps") + " --out " + out("run");
+    ASSERT_EQ(psys(run).code, 0);
+    const std::vector<psys::Vec2> x = final_positions(fs::path(out("run")) / "final.csv");
+    ASSERT_EQ(x.size(), 100u);
+    const auto [max_exact, rms_exact] = max_rms(x, exact);
+    EXPECT_NEAR(std::stod(row.at("max_error")), max_exact, 0.01 * max_exact);
+    EXPECT_NEAR(std::stod(row.at("rms_error")), rms_exact, 0.01 * rms_exact);
+    // Against the file: the same computation on the same states.
+    const auto [max_file, rms_file] = max_rms(x, ref_x);
+    EXPECT_EQ(file_rows[k].at("reference"), ref_file);
+    EXPECT_NEAR(std::stod(file_rows[k].at("max_error")), max_file, 1e-12 * max_file);
+    EXPECT_NEAR(std::stod(file_rows[k].at("rms_error")), rms_file, 1e-12 * rms_file);
+    // The energy error against the file: against the energy of its state, which
+    // is the energy psys run reported at its end.
+    const double e_run = nlohmann::json::parse(read(fs::path(out("run")) / "summary.json"))["final_energy"]["total"];
+    const double e_ref = nlohmann::json::parse(read(fs::path(out("ref")) / "summary.json"))["final_energy"]["total"];
+    EXPECT_NEAR(std::stod(file_rows[k].at("energy_error")), std::abs(e_run - e_ref), 1e-12 * std::abs(e_ref));
+    if (row.at("integrator") != "rk4") EXPECT_NEAR(max_file, max_exact, 0.01 * max_exact);
+  }
+  // A reference of other particles, or no final.csv at all: refused, naming it, nothing written.
+  ASSERT_EQ(psys("run octagon --steps 10 --out " + out("oct")).code, 0);
+  for (const std::string& bad : {(fs::path(out("oct")) / "final.csv").string(),
+                                 (fs::path(out("oct")) / "summary.json").string(), out("missing.csv")}) {
+    const auto b = psys("accuracy circle --integrators euler --reference " + bad + " --out " + out("bad"));
+    EXPECT_EQ(b.code, 2) << b.err;
+    EXPECT_NE(b.err.find("--reference"), std::string::npos) << b.err;
+    EXPECT_NE(b.err.find(bad), std::string::npos) << b.err;
+    EXPECT_FALSE(fs::exists(out("bad")));
+  }
+}
+
+// The observed order of every integrator on the circle (smooth, damped, no
+// contact) is within 0.2 of the table's, over steps where the errors are above
+// round-off and in their asymptotic range.
+TEST_F(Cli, AccuracyObservesEachIntegratorsOrderOnTheCircle) {
+  // First-order methods at smaller steps (explicit Euler grows past 5e-3 s here).
+  const std::vector<std::pair<std::string, std::string>> studies = {
+      {"euler,symplectic-euler,implicit-euler", "2e-4:2e-3"}, {"midpoint,verlet,rk4,forest-ruth", "1e-3:1e-2"}};
+  std::set<std::string> seen;
+  for (const auto& [integrators, range] : studies) {
+    const std::string o = out("ord" + std::to_string(seen.size()));
+    const auto r = psys("accuracy circle --integrators " + integrators + " --dt-range " + range +
+                        " --points 4 --duration 1 -q --out " + o);
+    ASSERT_EQ(r.code, 0) << r.err;
+    for (const auto& row : read_rows(fs::path(o) / "accuracy.csv")) {
+      SCOPED_TRACE(row.at("integrator") + " at dt " + row.at("dt"));
+      seen.insert(row.at("integrator"));
+      EXPECT_EQ(row.at("in_fit"), "1");
+      const int order = psys::order_of_accuracy(*psys::parse_integrator(row.at("integrator")));
+      EXPECT_EQ(std::stoi(row.at("table_order")), order);
+      EXPECT_NEAR(std::stod(row.at("observed_order")), order, 0.2);
+    }
+    const std::string table = read(dir_ / "stdout.txt");
+    EXPECT_NE(table.find("observed order"), std::string::npos) << table;
+  }
+  std::set<std::string> all;
+  for (const psys::IntegratorInfo& i : psys::integrators()) all.insert(std::string(i.name));
+  EXPECT_EQ(seen, all);
+}
+
+// accuracy.csv is the same for 1 and 2 threads but for its timing column; a run
+// that blows up is a row marked unstable, without errors.
+TEST_F(Cli, AccuracyIsTheSameForAnyThreadCountAndMarksBlowUps) {
+  // The gas at 10k particles: its pair sweeps are split over both threads.
+  const std::string study =
+      "accuracy gas --n 10000 --integrators verlet,midpoint --dt-range 2e-3:4e-3 --points 2 "
+      "--duration 0.008 -q ";
+  ASSERT_EQ(psys(study + "--threads 1 --out " + out("t1")).code, 0);
+  ASSERT_EQ(psys(study + "--threads 2 --out " + out("t2")).code, 0);
+  const auto a = read_rows(fs::path(out("t1")) / "accuracy.csv"), b = read_rows(fs::path(out("t2")) / "accuracy.csv");
+  ASSERT_EQ(a.size(), 4u);
+  ASSERT_EQ(b.size(), a.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    auto x = a[i], y = b[i];
+    EXPECT_GT(std::stod(x.at("max_error")), 0.0);
+    x.erase("wall_per_simulated_second");
+    y.erase("wall_per_simulated_second");
+    EXPECT_EQ(x, y);
+  }
+  // Explicit Euler at 0.05 s on the octagon: far past its limit (0.0006 s).
+  const auto r = psys(
+      "accuracy octagon --integrators euler,rk4 --dt-range 2e-4:0.05 --points 2 --duration 1 -q --out " + out("blow"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto rows = read_rows(fs::path(out("blow")) / "accuracy.csv");
+  ASSERT_EQ(rows.size(), 4u);
+  EXPECT_EQ(rows[1].at("integrator"), "euler");
+  EXPECT_EQ(rows[1].at("stable"), "0");
+  EXPECT_EQ(rows[1].at("max_error"), "");
+  EXPECT_EQ(rows[1].at("rms_error"), "");
+  EXPECT_EQ(rows[1].at("energy_error"), "");
+  EXPECT_EQ(rows[1].at("in_fit"), "0");
+  EXPECT_EQ(rows[0].at("stable"), "1");
+  EXPECT_NE(rows[0].at("max_error"), "");
+}
+
+// Bad values: exit 2 naming the option, before anything runs or is written.
+TEST_F(Cli, AccuracyRefusesBadOptionsBeforeWritingAnything) {
+  std::ofstream(out("afile")) << "x";
+  for (const auto& [args, option] :
+       std::vector<std::pair<std::string, std::string>>{{"--dt-range 0.1:0.01", "--dt-range"},
+                                                        {"--dt-range 1e-3", "--dt-range"},
+                                                        {"--dt-range 0:1", "--dt-range"},
+                                                        {"--dt-range 1e-3:20", "--dt-range"},
+                                                        {"--dt-range 1e-9:1e-3", "--dt-range"},
+                                                        {"--integrators rk9", "--integrators"},
+                                                        {"--integrators verlet,verlet", "--integrators"},
+                                                        {"--points 1", "--points"},
+                                                        {"--points 101", "--points"},
+                                                        {"--repeats 0", "--repeats"},
+                                                        {"--duration -1", "--duration"},
+                                                        {"--duration 1e300", "--dt-range"},
+                                                        {"--threads 2000", "--threads"},
+                                                        {"--set nosuch=1", "nosuch"},
+                                                        {"--out " + out("afile"), "--out"},
+                                                        {"--reference " + out("afile"), "--reference"}}) {
+    SCOPED_TRACE(args);
+    const auto b = psys("accuracy octagon " + args + (args.rfind("--out", 0) == 0 ? "" : " --out " + out("bad")));
+    EXPECT_EQ(b.code, 2) << b.err;
+    EXPECT_NE(b.err.find(option), std::string::npos) << b.err;
+    EXPECT_EQ(b.err.find("euler:"), std::string::npos) << "ran before refusing: " << b.err;
+    EXPECT_FALSE(fs::exists(out("bad")));
+    EXPECT_EQ(read(dir_ / "stdout.txt"), "");
+  }
+}
+
 // SIGINT and SIGTERM stop a run after a whole step: every output is complete up
 // to that step, summary.json says so, and the exit code is 128 + the signal.
 TEST_F(Cli, SignalsStopARunCleanly) {
@@ -2019,7 +2239,7 @@ std::string own_part(const DocRow& r, const std::string& name, const std::string
   return parts[std::size_t(std::find(r.names.begin(), r.names.end(), name) - r.names.begin())];
 }
 
-const std::vector<std::string> kSubcommands = {"run", "scale", "stability", "view", "scene"};
+const std::vector<std::string> kSubcommands = {"run", "scale", "stability", "accuracy", "view", "scene"};
 
 class CliDocs : public CliHostile {
  protected:
@@ -2047,7 +2267,7 @@ class CliDocs : public CliHostile {
     if (sub == "run") return "run octagon";
     if (sub == "scale") return "scale jelly";
     if (sub == "scene") return "scene jelly";
-    return sub + " octagon";  // stability, view
+    return sub + " octagon";  // stability, accuracy, view
   }
   static std::string flag_of(const std::string& sub) {
     if (sub == "scene") return "--list";

@@ -14,6 +14,7 @@ add_library(psys_cli STATIC
   cli/progress.cpp
   cli/scale_command.cpp
   cli/stability_command.cpp
+  cli/accuracy_command.cpp
   cli/render.cpp
   cli/render_layers.cpp
   cli/video.cpp

@@ -37,6 +37,8 @@ const std::map<std::pair<std::string, std::string>, IntRange>& int_ranges() {
       {{"run", "--fps"}, kFpsRange},
       {{"scale", "--steps"}, kScaleStepsRange},
       {{"scale", "--warmup"}, kWarmupRange},
+      {{"accuracy", "--points"}, kAccuracyPointsRange},
+      {{"accuracy", "--repeats"}, kAccuracyRepeatsRange},
   };
   return ranges;
 }
@@ -143,6 +145,7 @@ std::unique_ptr<Program> make_program() {
   add(add_scene_command);
   add(add_scale_command);
   add(add_stability_command);
+  add(add_accuracy_command);
   add(add_view_command);
   for (CLI::App* sub : app.get_subcommands({})) check_values_as_parsed(*sub);
   // CLI11's own refusals (an unknown option, one given twice, a missing SCENE) as psys's.

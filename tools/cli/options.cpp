@@ -539,4 +539,21 @@ std::vector<std::int64_t> parse_int_list(const std::string& option, const std::s
   return out;
 }
 
+std::pair<double, double> parse_dt_range(const std::string& option, const std::string& text) {
+  const auto colon = text.find(':');
+  if (colon == std::string::npos) bad_option(option, "expected A:B, got \"" + text + "\"");
+  double a = 0, b = 0;
+  try {
+    std::size_t ea = 0, eb = 0;
+    a = std::stod(text.substr(0, colon), &ea);
+    b = std::stod(text.substr(colon + 1), &eb);
+    if (ea != colon || eb != text.size() - colon - 1) throw std::invalid_argument("trailing");
+  } catch (const std::exception&) {
+    bad_option(option, "expected two numbers A:B, got \"" + text + "\"");
+  }
+  if (!(std::isfinite(a) && std::isfinite(b) && a > 0 && b > a))
+    bad_option(option, "needs 0 < A < B, got \"" + text + "\"");
+  return {a, b};
+}
+
 }  // namespace psys::cli

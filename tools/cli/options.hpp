@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "psys/accuracy.hpp"
 #include "psys/integrator.hpp"
 #include "psys/presets.hpp"
 #include "psys/scene_io.hpp"
@@ -119,6 +120,9 @@ inline const IntRange kFpsRange{1, 240, ""};
 // psys scale.
 inline const IntRange kScaleStepsRange{1, kMaxSteps, ""};
 inline const IntRange kWarmupRange{0, kMaxSteps, ""};
+// psys accuracy.
+inline const IntRange kAccuracyPointsRange{2, kAccuracyMaxPoints, ""};
+inline const IntRange kAccuracyRepeatsRange{1, kAccuracyMaxRepeats, ""};
 // --threads: [0, kMaxThreads] (0: all cores).
 void check_threads_option(const std::string& option, std::int64_t threads);
 // --newton: "auto" (kNewtonAuto) or a count in [1, 100].
@@ -221,6 +225,10 @@ void check_scene_parse_size(std::string_view text, const std::string& source, do
 // Whether `path` names something on disk (or something that exists but cannot be
 // examined): SCENE is then a file, not a preset name.
 bool names_a_file(const std::string& path);
+
+// "A:B", a range of time steps (--dt-range of psys stability and psys accuracy):
+// two finite numbers with 0 < A < B; SceneError naming `option` otherwise.
+std::pair<double, double> parse_dt_range(const std::string& option, const std::string& text);
 
 // "a,b,c" -> {"a", "b", "c"}; empty items are an error.
 std::vector<std::string> split_list(const std::string& option, const std::string& text);

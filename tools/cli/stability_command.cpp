@@ -42,23 +42,6 @@ struct StabilityArgs {
   bool quiet = false;
 };
 
-std::pair<double, double> parse_range(const std::string& text) {
-  const auto colon = text.find(':');
-  if (colon == std::string::npos) bad_option("--dt-range", "expected A:B, got \"" + text + "\"");
-  double a = 0, b = 0;
-  try {
-    std::size_t ea = 0, eb = 0;
-    a = std::stod(text.substr(0, colon), &ea);
-    b = std::stod(text.substr(colon + 1), &eb);
-    if (ea != colon || eb != text.size() - colon - 1) throw std::invalid_argument("trailing");
-  } catch (const std::exception&) {
-    bad_option("--dt-range", "expected two numbers A:B, got \"" + text + "\"");
-  }
-  if (!(std::isfinite(a) && std::isfinite(b) && a > 0 && b > a))
-    bad_option("--dt-range", "needs 0 < A < B, got \"" + text + "\"");
-  return {a, b};
-}
-
 std::string bracket_text(const StabilityLimit& L) {
   switch (L.bracket) {
     case StabilityLimit::Bracket::found: return "found";
@@ -72,7 +55,7 @@ int stability(const StabilityArgs& a) {
   std::vector<IntegratorKind> integrators;
   for (const std::string& name : split_list("--integrators", a.integrators))
     integrators.push_back(parse_integrator_option("--integrators", name));
-  const auto [lo, hi] = parse_range(a.dt_range);
+  const auto [lo, hi] = parse_dt_range("--dt-range", a.dt_range);
   if (!(std::isfinite(a.duration) && a.duration > 0)) bad_option("--duration", "must be a positive number of seconds");
   if (!(std::isfinite(a.max_growth) && a.max_growth >= 0)) bad_option("--max-growth", "must be >= 0");
   if (!(std::isfinite(a.end_growth) && a.end_growth >= 0)) bad_option("--end-growth", "must be >= 0");
