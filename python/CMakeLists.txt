@@ -58,6 +58,7 @@ pybind11_add_module(_psys MODULE NO_EXTRAS
   src/scene_bindings.cpp
   src/simulation_bindings.cpp
   src/run.cpp
+  src/accuracy_bindings.cpp
 )
 psys_target_defaults(_psys)
 set_target_properties(_psys PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${psys_python_dir}

@@ -11,6 +11,7 @@
 
     rows = psys.scale("gas", n=[1000, 4000], steps=20)                 # as `psys scale`
     results = psys.sweep([dict(scene="octagon", dt=h) for h in (1e-3, 2e-3)], client=None)
+    rows = psys.accuracy("circle", dt_range=(1e-3, 1e-2), points=4)  # as `psys accuracy`
 
 Bad values raise ValueError with the message `psys run` prints; a blow-up in
 Simulation.step raises psys.BlowUp. See docs/python.md.
@@ -22,7 +23,7 @@ from ._sweep import TaskError, sweep
 from ._tables import frame, rows_to_array
 from . import _tables
 
-__all__ = ["BlowUp", "Scene", "Simulation", "TaskError", "frame", "integrators", "load_scene", "parameters", "preset", "presets",
+__all__ = ["BlowUp", "Scene", "Simulation", "TaskError", "accuracy", "frame", "integrators", "load_scene", "parameters", "preset", "presets",
            "resume", "run", "scale", "scene_from_json", "sweep"]
 
 
@@ -64,3 +65,45 @@ def scale(scene, n, **options):
     20), warmup (default 2), dt, set, and the engine options of psys.run.
     """
     return rows_to_array(_psys._scale(scene, n=n, **options))
+
+
+def accuracy(scene, integrators=None, dt_range=(1e-4, 1e-2), points=6, duration=1.0, reference=None, repeats=1,
+             client=None, workers=1, **options):
+    """The work-precision study of `psys accuracy SCENE`: for each integrator
+    (default: every one, in the table's order) and each of `points` log-spaced
+    steps in dt_range=(A, B), a run to `duration`; returns accuracy.csv's rows as
+    a list of dicts (the same columns and values; an empty cell is NaN, and
+    wall_per_simulated_second is a timing).
+
+    reference: a final.csv of psys run at the end of `duration` (default: the
+    highest-order integrator at a step refined until its error estimate is under
+    1% of the smallest error measured). repeats: timed runs of each (integrator,
+    step), the median reported. The runs go through psys.sweep (client: a
+    dask.distributed.Client spreads them; else `workers` at a time locally).
+    options: psys.run's for every run (n, set, the toggles, threads (default 1),
+    the engine options). Bad values raise ValueError with psys accuracy's message.
+    """
+    options = dict(options)
+    options.setdefault("threads", 1)
+    for key in ("integrator", "dt", "steps", "duration", "energy_every", "profile"):
+        if key in options:
+            raise TypeError(f"accuracy() sets {key!r} of each run itself")
+    study = _psys._AccuracyStudy(scene, integrators, tuple(dt_range), points, duration, reference, repeats, options)
+    while not study.done():
+        runs = study.next_runs()
+        tasks = [dict(options, scene=scene, integrator=r["integrator"], dt=r["dt"], steps=r["steps"], energy_every=0)
+                 for r in runs]
+        summaries = sweep(tasks, client=client, workers=workers)
+        study.add_results([_accuracy_result(s) for s in summaries])
+    return study.rows()
+
+
+def _accuracy_result(summary):
+    """What the study takes of a run: (x by id, final energy, blew_up, wall, evaluations, CG iterations)."""
+    import numpy as np
+    final = summary["final"]
+    x = np.column_stack([final["x"], final["y"]])
+    evaluations = summary["evaluations"]
+    cg = summary.get("solver", {}).get("cg_iterations_total", 0)
+    return (x, summary["final_energy"]["total"], summary["blew_up"], summary["wall_seconds"], evaluations["forces"],
+            evaluations["jacobians"], cg)

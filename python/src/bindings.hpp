@@ -63,6 +63,14 @@ py::object element_attribute(Scene& s, const std::string& attribute, py::handle 
 // before the elements are resolved (the command line's --set).
 ParameterOverrides parse_overrides(const py::object& set);
 
+// A run's scene as psys.run takes it (`function`, for the messages): a preset
+// name, a scene file's path (str or os.PathLike) or a psys.Scene, with `n`,
+// set={...}, `dt` (the time_step) and the toggles (by toggle_table() row; None:
+// as the scene says) applied. `source` is what the scene is called in messages.
+Scene load_run_scene(const py::object& scene_arg, std::optional<Index> n, const py::object& set,
+                     std::optional<double> dt, const std::vector<py::object>& toggles, double max_memory_gib,
+                     const std::string& function, std::string& source);
+
 // newton="auto" or a whole number, as --newton's text; TypeError for anything else.
 std::string newton_arg(const py::object& newton, const std::string& function);
 
@@ -119,6 +127,7 @@ void interrupt_all();
 void bind_scene(py::module_& m);
 void bind_simulation(py::module_& m);
 void bind_run(py::module_& m);
+void bind_accuracy(py::module_& m);
 
 }  // namespace psys::python
 

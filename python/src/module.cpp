@@ -118,4 +118,5 @@ PYBIND11_MODULE(_psys, m) {
   bind_scene(m);
   bind_simulation(m);
   bind_run(m);
+  bind_accuracy(m);
 }

@@ -112,6 +112,44 @@ class EnergyRows final : public cli::StepHooks {
   InterruptCheck check_;
 };
 
+}  // namespace
+
+Scene load_run_scene(const py::object& scene_arg, std::optional<Index> n, const py::object& set,
+                     std::optional<double> dt, const std::vector<py::object>& toggles, double max_memory_gib,
+                     const std::string& function, std::string& source) {
+  // A preset name or a path (as load_scene_args loads SCENE), or a Scene, with
+  // --set and --dt applied before the elements are resolved, then the toggles.
+  ParameterOverrides overrides = parse_overrides(set);
+  if (dt) overrides.emplace_back("time_step", *dt);
+  Scene scene;
+  if (py::isinstance<Scene>(scene_arg)) {
+    scene = scene_arg.cast<Scene>();
+    source = scene.name;
+    validate_scene(scene, source);  // what was written into its views since it was made
+    if (n) throw SceneError("--n", "", "sizes a preset, not a Scene (" + scene.name + ")");
+    if (!overrides.empty()) {
+      const std::string name = scene.name;
+      scene = scene_from_json(scene_to_json(scene), source, overrides);
+      scene.name = name;
+    }
+  } else {
+    // A str or an os.PathLike (pathlib.Path); anything else is no scene.
+    py::object text = scene_arg;
+    if (!py::isinstance<py::str>(text) && py::hasattr(text, "__fspath__")) text = text.attr("__fspath__")();
+    if (!py::isinstance<py::str>(text))
+      throw py::type_error(function + "(): scene=" + std::string(py::repr(scene_arg)) +
+                           " must be a preset name, a scene file's path or a psys.Scene");
+    source = text.cast<std::string>();
+    if (source.empty()) cli::bad_option("SCENE", "empty value (give a value, or leave the option out)");
+    scene = cli::load_scene_argument(source, overrides, PresetOptions{n}, max_memory_gib);
+  }
+  for (std::size_t k = 0; k < toggles.size(); ++k)
+    if (!toggles[k].is_none()) set_toggle(scene.toggles, toggle_table()[k], toggles[k]);
+  return scene;
+}
+
+namespace {
+
 py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   Options o(py::dict(kw), "run");
   const std::optional<std::string> integrator = o.take<std::string>("integrator");
@@ -139,35 +177,8 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   SimulationOptions opts = cli::engine_options(engine);
   const std::optional<IntegratorKind> requested = cli::requested_integrator("--integrator", integrator);
 
-  // The scene: a preset name or a path (as load_scene_args loads SCENE), or a
-  // Scene, with --set and --dt applied before the elements are resolved, then the toggles.
-  ParameterOverrides overrides = parse_overrides(set);
-  if (dt) overrides.emplace_back("time_step", *dt);
-  Scene scene;
   std::string source;
-  if (py::isinstance<Scene>(scene_arg)) {
-    scene = scene_arg.cast<Scene>();
-    source = scene.name;
-    validate_scene(scene, source);  // what was written into its views since it was made
-    if (n) throw SceneError("--n", "", "sizes a preset, not a Scene (" + scene.name + ")");
-    if (!overrides.empty()) {
-      const std::string name = scene.name;
-      scene = scene_from_json(scene_to_json(scene), source, overrides);
-      scene.name = name;
-    }
-  } else {
-    // A str or an os.PathLike (pathlib.Path); anything else is no scene.
-    py::object text = scene_arg;
-    if (!py::isinstance<py::str>(text) && py::hasattr(text, "__fspath__")) text = text.attr("__fspath__")();
-    if (!py::isinstance<py::str>(text))
-      throw py::type_error("run(): scene=" + std::string(py::repr(scene_arg)) +
-                           " must be a preset name, a scene file's path or a psys.Scene");
-    source = text.cast<std::string>();
-    if (source.empty()) cli::bad_option("SCENE", "empty value (give a value, or leave the option out)");
-    scene = cli::load_scene_argument(source, overrides, PresetOptions{n}, engine.max_memory_gib);
-  }
-  for (std::size_t k = 0; k < toggles.size(); ++k)
-    if (!toggles[k].is_none()) set_toggle(scene.toggles, toggle_table()[k], toggles[k]);
+  Scene scene = load_run_scene(scene_arg, n, set, dt, toggles, engine.max_memory_gib, "run", source);
   const IntegratorChoice choice = resolve_integrator(requested, scene);
   opts.integrator = choice.kind;
   const double h = scene.params.time_step;

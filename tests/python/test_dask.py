@@ -85,3 +85,13 @@ def test_a_failing_task_on_dask_is_named_and_the_others_kept(client):
     assert isinstance(results[1], ValueError) and "sweep task 1" in str(results[1])
     same(results[0], results[2])
     assert results[0]["steps"] == 5
+
+
+def test_dask_accuracy_equals_the_local_study(client):
+    study = dict(integrators=["midpoint", "verlet"], dt_range=(1e-3, 4e-3), points=3, duration=0.5)
+    local = psys.accuracy("circle", **study)
+    remote = psys.accuracy("circle", client=client, **study)
+    timing = set(psys._psys._AccuracyStudy.timing_columns())
+    assert len(local) == len(remote) == 6
+    for a, b in zip(local, remote):
+        assert {k: v for k, v in a.items() if k not in timing} == {k: v for k, v in b.items() if k not in timing}
