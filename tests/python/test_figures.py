@@ -284,11 +284,62 @@ def test_plot_stability_of_a_real_study(tmp_path):
     check(plot.limits_figure(plot.read_csv(str(tmp_path / "stability.csv"), [])), named="y")
 
 
+def accuracy_rows(errors, walls, unstable=()):
+    """accuracy.csv's rows (as the CSV reader gives them: text) for two integrators
+    over the steps 1e-3 .. 1e-2, with these max errors and costs; the steps in
+    `unstable` blew up."""
+    rows = []
+    steps = np.geomspace(1e-3, 1e-2, len(errors))
+    for name, order, scale in (("verlet", 2, 1.0), ("rk4", 4, 0.1)):
+        for h, e, w in zip(steps, errors, walls):
+            blown = name == "verlet" and h in unstable
+            rows.append(dict(integrator=name, table_order=str(order), dt=repr(h), stable="0" if blown else "1",
+                             max_error="" if blown else repr(e * scale), in_fit="0" if blown else "1",
+                             observed_order=repr(float(order)), wall_per_simulated_second=repr(w * (1 + order))))
+    return rows
+
+
+@pytest.mark.parametrize("errors, walls", [
+    ([1e-3, 1e-5, 1e-8, 1e-11], [0.01, 0.003, 0.001, 0.0003]),  # decades of both
+    ([0.002, 0.0025, 0.003, 0.0035], [0.0105, 0.0104, 0.0103, 0.0102]),  # a narrow range of both
+])
+def test_plot_accuracy_of_any_range(errors, walls):
+    plot = tool("plot_accuracy")
+    rows = accuracy_rows(errors, walls)
+    check(plot.work_precision_figure(rows))
+    check(plot.convergence_figure(rows))
+
+
+def test_plot_accuracy_leaves_out_a_blow_up():
+    plot = tool("plot_accuracy")
+    steps = np.geomspace(1e-3, 1e-2, 4)
+    rows = accuracy_rows([1e-3, 1e-5, 1e-8, 1e-11], [0.01, 0.003, 0.001, 0.0003], unstable=(steps[-1],))
+    fig = plot.convergence_figure(rows)
+    ax = fig.axes[0]
+    xs = np.concatenate([line.get_xdata() for line in ax.lines])
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    plt.close(fig)
+    assert np.isclose(xs, steps[-1]).sum() == 2  # rk4's line and marker there; none of verlet's
+    assert any("blew up" in t for t in labels if t.startswith("verlet"))
+    check(plot.work_precision_figure(rows))
+
+
+def test_plot_accuracy_of_a_real_study(tmp_path):
+    # The circle, three integrators over a decade of steps (about a second).
+    subprocess.run([psys_binary(), "accuracy", "circle", "--integrators", "euler,verlet,rk4", "--dt-range",
+                    "1e-3:1e-2", "--points", "3", "--duration", "0.5", "-q", "--out", str(tmp_path)],
+                   check=True, capture_output=True)
+    plot = tool("plot_accuracy")
+    rows = plot.read_csv(str(tmp_path / "accuracy.csv"))
+    check(plot.work_precision_figure(rows))
+    check(plot.convergence_figure(rows))
+
+
 def test_every_tool_that_plots_is_checked():
     plotting = sorted(os.path.relpath(os.path.join(d, f), ROOT) for top in ("tools", "python")
                       for d, _, files in os.walk(os.path.join(ROOT, top)) for f in files
                       if f.endswith(".py") and "savefig" in open(os.path.join(d, f)).read())
-    assert plotting == ["tools/plot_scale.py", "tools/plot_stability.py"]
+    assert plotting == ["tools/plot_accuracy.py", "tools/plot_scale.py", "tools/plot_stability.py"]
 
 
 def test_every_example_that_plots_is_checked():
