@@ -96,7 +96,7 @@ int accuracy(const AccuracyArgs& a) {
   Progress progress(a.quiet);
   progress.clear_on_signals();
   RunProgress hooks(progress);
-  std::int64_t runs_done = 0;
+  std::int64_t runs_done = 0, tested_runs = 0;
   while (!study.done()) {
     const std::vector<AccuracyRun> runs = study.next_runs();
     std::vector<AccuracyResult> results;
@@ -105,9 +105,9 @@ int accuracy(const AccuracyArgs& a) {
       const AccuracyRun& r = runs[i];
       const std::string name(to_string(r.integrator));
       const std::string what = r.reference ? "reference " + name : name;
-      progress.phase((r.reference ? "reference run " + std::to_string(runs_done + 1)
-                                  : "run " + std::to_string(i + 1) + "/" + std::to_string(runs.size())) +
-                     ", " + what + ", h = " + measured(r.h) + " s");
+      progress.phase((r.reference ? "reference run " + std::to_string(runs_done + 1 - tested_runs) + " (" + name + ")"
+                                  : "run " + std::to_string(i + 1) + "/" + std::to_string(runs.size()) + ", " + name) +
+                     ", h = " + measured(r.h) + " s");
       progress.start(r.steps);
       results.push_back(run_for_accuracy(scene, opts, r, hooks));
       ++runs_done;
@@ -120,6 +120,7 @@ int accuracy(const AccuracyArgs& a) {
       if (last) std::cerr << "\n";
     }
     progress.clear();
+    if (!runs.front().reference) tested_runs = runs_done;
     study.add_results(std::move(results));
   }
 
