@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include "psys/accuracy.hpp"
+#include "psys/simulation.hpp"
 
 namespace psys {
 namespace {
@@ -206,6 +207,16 @@ TEST(Accuracy, ARefinementThatNeverConvergesStopsAtItsBoundAndSaysSo) {
   run_study(by_steps, law);
   EXPECT_TRUE(by_steps.reference().capped);
   EXPECT_EQ(by_steps.reference().steps, 16000);  // a run of 32000 would be past the bound
+  // Nor below the least step a run may take.
+  s = settings_of({IntegratorKind::verlet}, 1e-7, 1e-6, 2);
+  s.duration = 1e-5;
+  AccuracyStudy by_step(s, kInitial);
+  run_study(by_step, [](const AccuracyRun& r) {
+    return r.reference ? double(std::lround(std::log2(double(r.steps) / 400)) % 2) * 1e-3 : 0.01 * r.h;
+  });
+  EXPECT_TRUE(by_step.reference().capped);
+  EXPECT_GE(by_step.reference().dt, kMinTimeStep);
+  EXPECT_LT(by_step.reference().dt / 2, kMinTimeStep);
 }
 
 TEST(Accuracy, AGivenReferenceNeedsNoRunsOfItsOwn) {

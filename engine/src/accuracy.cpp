@@ -6,6 +6,9 @@
 #include <cstdio>
 #include <limits>
 #include <stdexcept>
+#include <tuple>
+
+#include "psys/simulation.hpp"
 
 namespace psys {
 
@@ -193,7 +196,8 @@ void AccuracyStudy::add_results(std::vector<AccuracyResult> results) {
   reference_.energy = finest.energy;
   const bool converged = std::isnan(smallest) || reference_.error_estimate < reference_.target;
   const bool too_many_halvings = run.steps >= first_reference_steps_ * (std::int64_t(1) << settings_.max_halvings);
-  const bool too_many_steps = 2 * run.steps > settings_.max_reference_steps;
+  // Nor a step below the least a run may take (kMinTimeStep).
+  const bool too_many_steps = 2 * run.steps > settings_.max_reference_steps || run.h / 2 < kMinTimeStep;
   if (converged || too_many_halvings || too_many_steps) {
     reference_.capped = !converged;
     have_reference_ = true;

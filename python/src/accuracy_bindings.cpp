@@ -9,6 +9,12 @@
 #include "cli/options.hpp"
 #include "psys/accuracy.hpp"
 
+// _AccuracyStudy.__new__ without __init__ holds no study: refused (bindings.hpp).
+namespace pybind11::detail {
+template <>
+class type_caster<psys::AccuracyStudy> : public psys::python::ConstructedCaster<psys::AccuracyStudy> {};
+}  // namespace pybind11::detail
+
 namespace psys::python {
 
 namespace {
@@ -41,6 +47,7 @@ AccuracyStudy make_study(const py::object& scene_arg, const py::object& integrat
   std::string source;
   const Scene scene = load_run_scene(scene_arg, n, get("set"), std::nullopt, toggles, max_memory, "accuracy", source);
   cli::refuse_too_dense(scene, source);
+  cli::check_accuracy_size(scene, settings, source);
   std::optional<AccuracyReference> ref;
   if (!reference.is_none()) {
     py::object path = reference;

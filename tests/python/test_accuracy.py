@@ -86,3 +86,13 @@ def test_bad_values_raise_naming_the_option(bad, option):
 def test_the_study_sets_each_runs_step_itself():
     with pytest.raises(TypeError, match="dt"):
         psys.accuracy("circle", dt=0.01, **STUDY)
+
+
+def test_a_study_made_without_init_is_refused():
+    cls = psys._psys._AccuracyStudy
+    study = cls.__new__(cls)
+    for name in ("done", "next_runs", "rows", "csv"):
+        with pytest.raises(TypeError, match="never initialised"):
+            getattr(study, name)()
+    with pytest.raises(TypeError, match="never initialised"):
+        study.add_results([])

@@ -67,6 +67,7 @@ int accuracy(const AccuracyArgs& a) {
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
   const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
   refuse_too_dense(scene, a.scene);
+  check_accuracy_size(scene, settings, a.scene);
   std::optional<AccuracyReference> reference;
   if (!a.reference.empty()) reference = read_accuracy_reference("--reference", a.reference, scene, a.duration);
   // The default directory is named after the scene, kept to one safe path

@@ -6,6 +6,7 @@
 #include <unordered_map>
 
 #include "cli/options.hpp"
+#include "cli/outputs.hpp"
 #include "psys/scene_io.hpp"
 
 namespace psys::cli {
@@ -49,6 +50,21 @@ AccuracySettings accuracy_settings(const std::string& integrators, double dt_min
   check_int_option("--repeats", repeats, kAccuracyRepeatsRange.min, kAccuracyRepeatsRange.max);
   settings.repeats = int(repeats);
   return settings;
+}
+
+void check_accuracy_size(const Scene& scene, const AccuracySettings& settings, const std::string& source) {
+  const std::int64_t most = std::max<std::int64_t>(1, std::llround(settings.duration / settings.dt_min));
+  for (IntegratorKind k : settings.integrators) check_run_size(scene, k, most, 0.0, source);
+  check_run_size(scene, AccuracyStudy::reference_integrator(), settings.max_reference_steps, 0.0, source);
+  const double runs = double(settings.integrators.empty() ? std::size(kAllIntegrators) : settings.integrators.size()) *
+                          double(settings.points) +
+                      3.0;
+  const double held = runs * double(scene.particles.size()) * double(sizeof(Vec2));
+  const double limit = double(memory_limit_bytes(0.0)) - double(estimated_run_bytes(scene, IntegratorKind::rk4));
+  if (held > limit)
+    bad_option("--points", "the positions of " + std::to_string(std::llround(runs)) + " runs of " +
+                               std::to_string(scene.particles.size()) + " particles need about " +
+                               measured(held / double(1 << 30), 3) + " GiB, more than the memory available");
 }
 
 AccuracyResult run_for_accuracy(const Scene& scene, SimulationOptions options, const AccuracyRun& run,

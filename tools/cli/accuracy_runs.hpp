@@ -21,6 +21,13 @@ namespace psys::cli {
 AccuracySettings accuracy_settings(const std::string& integrators, double dt_min, double dt_max, std::int64_t points,
                                    double duration, std::int64_t repeats);
 
+// The study of `scene` with these settings fits the machine: each run passes
+// check_run_size (the tested ones at their most steps, the reference at its
+// bound), and the positions the study holds until its end (every tested run's
+// and the reference's last two) fit the memory limit. SceneError naming
+// `source` or --points otherwise.
+void check_accuracy_size(const Scene& scene, const AccuracySettings& settings, const std::string& source);
+
 // One run of `scene` as psys run --integrator I --dt H --steps N makes it (the
 // energy measured at the first and last step only): its positions at the end by
 // increasing id, total energy, blow-up, wall time of the step loop and

@@ -35,7 +35,8 @@ namespace psys {
 // Limits of the settings (psys accuracy's options), and the default reference's
 // refinement bounds: it starts at a quarter of the smallest step tested and half
 // that, and halves no further than kAccuracyMaxHalvings times that first step, nor
-// to a run of more than kAccuracyMaxReferenceSteps steps.
+// to a run of more than kAccuracyMaxReferenceSteps steps or a step below
+// kMinTimeStep.
 inline constexpr int kAccuracyMaxPoints = 100, kAccuracyMaxRepeats = 100;
 inline constexpr int kAccuracyMaxHalvings = 12;
 inline constexpr std::int64_t kAccuracyMaxReferenceSteps = std::int64_t(1) << 23;
