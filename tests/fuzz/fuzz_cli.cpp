@@ -567,6 +567,9 @@ extern "C" int psys_fuzz_write_seeds(const char* dir) {
       {"stability", "scene.json", "--max-growth", "1", "--end-growth", "0.1", "--plot-dt", "0.001", "--threads", "1",
        "--set", "damping=0.1"},
       {"stability", "jelly", "--n", "64", "--integrators", "implicit-euler"},
+      {"accuracy", "circle", "--integrators", "euler,rk4", "--dt-range", "1e-3:1e-2", "--points", "3", "--duration",
+       "0.5", "--repeats", "2", "--out", "acc"},
+      {"accuracy", "octagon", "--reference", "scene.json", "--threads", "2", "--set", "damping=0.1", "-q"},
       {"view", "octagon"},
   };
   int n = 0;
