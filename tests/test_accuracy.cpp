@@ -219,6 +219,31 @@ TEST(Accuracy, ARefinementThatNeverConvergesStopsAtItsBoundAndSaysSo) {
   EXPECT_LT(by_step.reference().dt / 2, kMinTimeStep);
 }
 
+TEST(Accuracy, AReferenceThatBlowsUpAtLargeStepsIsRefinedPastThem) {
+  // The reference blows up at 1e-3 / 4 and / 8, not below: the pairs start at / 16.
+  AccuracyStudy study(settings_of({IntegratorKind::verlet}, 1e-3, 1e-2, 3), kInitial);
+  std::vector<AccuracyRun> asked;
+  while (!study.done()) {
+    std::vector<AccuracyResult> results;
+    for (const AccuracyRun& r : study.next_runs()) {
+      asked.push_back(r);
+      AccuracyResult res = result_of(r, power_law);
+      if (r.reference && r.steps <= 8000) {
+        res = AccuracyResult{};
+        res.blew_up = true;
+      }
+      results.push_back(std::move(res));
+    }
+    study.add_results(std::move(results));
+  }
+  const AccuracyReference& ref = study.reference();
+  EXPECT_FALSE(ref.capped);
+  EXPECT_EQ(ref.steps, 32000);  // the first pair that did not blow up: 16000 and 32000
+  EXPECT_NEAR(ref.error_estimate, 300 * std::pow(2 * ref.dt, 4) - 300 * std::pow(ref.dt, 4), 1e-20);
+  EXPECT_EQ(ref.runs, 4);
+  for (const AccuracyRow& r : study.rows()) EXPECT_NEAR(r.observed_order, 2.0, 0.01);
+}
+
 TEST(Accuracy, AGivenReferenceNeedsNoRunsOfItsOwn) {
   AccuracyReference ref;
   ref.source = "final.csv";
@@ -252,14 +277,22 @@ TEST(Accuracy, BadSettingsAndResultsAreRefused) {
   std::vector<AccuracyResult> wrong(3);
   for (AccuracyResult& r : wrong) r.x = {Vec2(0, 0)};  // one particle of two
   EXPECT_THROW(study.add_results(wrong), std::invalid_argument);
-  // A reference run that blows up leaves nothing to measure against.
-  AccuracyStudy blown = make(settings_of({IntegratorKind::verlet}, 1e-3, 1e-2, 3));
+  // Reference runs that blow up at every step down to the bound leave nothing to measure against.
+  AccuracySettings few = settings_of({IntegratorKind::verlet}, 1e-3, 1e-2, 3);
+  few.max_halvings = 4;
+  AccuracyStudy blown(few, kInitial);
   std::vector<AccuracyResult> tested;
   for (const AccuracyRun& r : blown.next_runs()) tested.push_back(result_of(r, power_law));
   blown.add_results(tested);
-  std::vector<AccuracyResult> bad(blown.next_runs().size());
-  for (AccuracyResult& r : bad) r.blew_up = true;
-  EXPECT_THROW(blown.add_results(bad), std::runtime_error);
+  EXPECT_THROW(
+      {
+        for (int round = 0; round < 10 && !blown.done(); ++round) {
+          std::vector<AccuracyResult> bad(blown.next_runs().size());
+          for (AccuracyResult& r : bad) r.blew_up = true;
+          blown.add_results(bad);
+        }
+      },
+      std::runtime_error);
 }
 
 }  // namespace

@@ -174,38 +174,51 @@ void AccuracyStudy::add_results(std::vector<AccuracyResult> results) {
     if (have_reference_) compute_rows();
     return;
   }
-  // The default reference's refinement.
-  for (std::size_t i = 0; i < results.size(); ++i)
-    if (results[i].blew_up)
-      throw std::runtime_error("the reference run (" + std::string(to_string(runs[i].integrator)) +
-                               " at h = " + number(runs[i].h) + " s) blew up: no reference to measure errors against");
+  // The default reference's refinement: each run against the one at twice its
+  // step. A run that blew up (too large a step for a stiff scene) starts the
+  // pairs again at the next halving.
+  if (next_reference_steps_ == 0) first_reference_steps_ = runs.front().steps;
   reference_.runs += int(results.size());
-  if (next_reference_steps_ == 0) {  // the first pair: the coarser run starts the refinement
-    first_reference_steps_ = runs.front().steps;
-    previous_ = std::move(results.front());
-  }
-  AccuracyResult& finest = results.back();
-  const AccuracyRun& run = runs.back();
-  reference_.source = std::string(to_string(run.integrator));
-  reference_.dt = run.h;
-  reference_.steps = run.steps;
-  reference_.error_estimate = position_errors(finest.x, previous_->x).first;
-  const double smallest = smallest_error(finest.x);
-  reference_.target = 0.01 * smallest;
-  reference_.x = finest.x;
-  reference_.energy = finest.energy;
-  const bool converged = std::isnan(smallest) || reference_.error_estimate < reference_.target;
-  const bool too_many_halvings = run.steps >= first_reference_steps_ * (std::int64_t(1) << settings_.max_halvings);
-  // Nor a step below the least a run may take (kMinTimeStep).
-  const bool too_many_steps = 2 * run.steps > settings_.max_reference_steps || run.h / 2 < kMinTimeStep;
-  if (converged || too_many_halvings || too_many_steps) {
-    reference_.capped = !converged;
+  for (std::size_t i = 0; i < results.size(); ++i) {
+    const AccuracyRun& run = runs[i];
+    AccuracyResult& r = results[i];
+    if (r.blew_up) {
+      previous_.reset();
+    } else {
+      if (previous_) {
+        reference_.source = std::string(to_string(run.integrator));
+        reference_.dt = run.h;
+        reference_.steps = run.steps;
+        reference_.error_estimate = position_errors(r.x, previous_->x).first;
+        const double smallest = smallest_error(r.x);
+        reference_.target = 0.01 * smallest;
+        reference_.x = r.x;
+        reference_.energy = r.energy;
+        if (std::isnan(smallest) || reference_.error_estimate < reference_.target) {
+          reference_.capped = false;
+          have_reference_ = true;
+          compute_rows();
+          return;
+        }
+      }
+      previous_ = std::move(r);
+    }
+    if (i + 1 < results.size()) continue;
+    // The bounds: at most max_halvings halvings of the first step, no run of more
+    // than max_reference_steps steps, no step below the least a run may take.
+    const bool at_bound = run.steps >= first_reference_steps_ * (std::int64_t(1) << settings_.max_halvings) ||
+                          2 * run.steps > settings_.max_reference_steps || run.h / 2 < kMinTimeStep;
+    if (!at_bound) break;
+    if (reference_.steps == 0)
+      throw std::runtime_error("the reference runs (" + std::string(to_string(run.integrator)) +
+                               ") blew up at every step tried, down to h = " + number(run.h) +
+                               " s: no reference to measure errors against (give one with a reference file)");
+    reference_.capped = true;
     have_reference_ = true;
     compute_rows();
     return;
   }
-  previous_ = std::move(finest);
-  next_reference_steps_ = 2 * run.steps;
+  next_reference_steps_ = 2 * runs.back().steps;
 }
 
 void AccuracyStudy::compute_rows() {

@@ -130,9 +130,10 @@ class AccuracyStudy {
   // then the default reference's refinement, two runs and then one at a time.
   std::vector<AccuracyRun> next_runs() const;
   // The results of next_runs(), in its order. Throws std::invalid_argument for a
-  // count that does not match, positions of another particle count, and
-  // std::runtime_error if a reference run blew up (no reference: the study
-  // cannot go on).
+  // count that does not match or positions of another particle count. A
+  // reference run that blows up restarts the refinement's pairs at the next
+  // halving; std::runtime_error if every reference run blew up down to the bound
+  // (no reference: the study cannot go on).
   void add_results(std::vector<AccuracyResult> results);
   bool done() const;
 
