@@ -122,7 +122,13 @@ int accuracy(const AccuracyArgs& a) {
     }
     progress.clear();
     if (!runs.front().reference) tested_runs = runs_done;
-    study.add_results(std::move(results));
+    try {
+      study.add_results(std::move(results));
+    } catch (const std::runtime_error& e) {  // every reference run blew up: nothing to measure against
+      progress.clear();
+      std::cerr << "psys: error: " << e.what() << "\n";
+      return kBlowUp;
+    }
   }
 
   // The table.
