@@ -84,6 +84,14 @@ if(TARGET psys)
   # encode); util: openpty, for the progress line's pseudo-terminal tests.
   target_link_libraries(psys_cli_tests PRIVATE psys::engine GTest::gtest_main nlohmann_json::nlohmann_json util)
   add_dependencies(psys_cli_tests psys)
+  # In a sanitizer build, what these tests check is the psys binary they run
+  # (instrumented like every program); their own harness (pipes, pseudo-terminals,
+  # file comparisons) is compiled without the sanitizers, which spares the build
+  # its two largest files (the engine it links stays instrumented).
+  if(PSYS_SANITIZE)
+    set_source_files_properties(test_cli.cpp test_cli_failures.cpp TARGET_DIRECTORY psys_cli_tests
+                                PROPERTIES COMPILE_OPTIONS "-fno-sanitize=all")
+  endif()
   gtest_discover_tests(psys_cli_tests DISCOVERY_TIMEOUT 60)
 endif()
 

@@ -180,7 +180,9 @@ TEST(Accuracy, ABlowUpIsUnstableWithoutErrorsAndNeverTheCheapest) {
   EXPECT_TRUE(study.rows()[*c[0].row].stable);
   // The cheapest of all stable runs: the least wall time per simulated second.
   for (const AccuracyRow& r : study.rows())
-    if (r.stable) EXPECT_LE(study.rows()[*c[0].row].wall_per_simulated_second, r.wall_per_simulated_second);
+    if (r.stable) {
+      EXPECT_LE(study.rows()[*c[0].row].wall_per_simulated_second, r.wall_per_simulated_second);
+    }
   EXPECT_FALSE(c[1].row.has_value());
   // The CSV: an empty cell for each missing error, stable 0.
   const std::string csv = accuracy_csv(study);

@@ -929,7 +929,9 @@ TEST_F(Cli, AccuracyErrorsAreThoseOfPsysRunAgainstTheExactSolution) {
     const double e_run = nlohmann::json::parse(read(fs::path(out("run")) / "summary.json"))["final_energy"]["total"];
     const double e_ref = nlohmann::json::parse(read(fs::path(out("ref")) / "summary.json"))["final_energy"]["total"];
     EXPECT_NEAR(std::stod(file_rows[k].at("energy_error")), std::abs(e_run - e_ref), 1e-12 * std::abs(e_ref));
-    if (row.at("integrator") != "rk4") EXPECT_NEAR(max_file, max_exact, 0.01 * max_exact);
+    if (row.at("integrator") != "rk4") {
+      EXPECT_NEAR(max_file, max_exact, 0.01 * max_exact);
+    }
   }
   // A reference of other particles, or no final.csv at all: refused, naming it, nothing written.
   ASSERT_EQ(psys("run octagon --steps 10 --out " + out("oct")).code, 0);

@@ -173,7 +173,9 @@ TEST(NewtonStep, SolvesBackwardEulerLikeADenseSolve) {
         c.name.c_str(), h, worst_tight, worst_linearised, worst_default);
     EXPECT_LT(worst_tight, 1e-5);
     // What the test tells apart (the triangle's steps are nearly linear: both agree).
-    if (c.name != "triangle") EXPECT_GT(worst_linearised, 100.0 * worst_tight);
+    if (c.name != "triangle") {
+      EXPECT_GT(worst_linearised, 100.0 * worst_tight);
+    }
     EXPECT_EQ(def.solver_summary().newton_unconverged_steps, 0);
   }
 }

@@ -86,9 +86,15 @@ TEST(SceneFields, EveryMemberIsDeclaredOnceWithDistinctKeys) {
     fields::for_each_field(d, [&](const auto& f) {
       EXPECT_TRUE(names.insert(f.name).second) << d.name << "." << f.name;
       for (std::size_t c = 0; c < f.key_count(); ++c) EXPECT_TRUE(keys.insert(f.key(c)).second) << f.key(c);
-      if (f.kind == fields::Kind::derived) EXPECT_NE(f.derive, nullptr) << f.name;
-      if (f.fallback == fields::Default::parameter) EXPECT_NE(f.parameter, nullptr) << f.name;
-      if (f.fallback == fields::Default::computed) EXPECT_NE(f.computed, nullptr) << f.name;
+      if (f.kind == fields::Kind::derived) {
+        EXPECT_NE(f.derive, nullptr) << f.name;
+      }
+      if (f.fallback == fields::Default::parameter) {
+        EXPECT_NE(f.parameter, nullptr) << f.name;
+      }
+      if (f.fallback == fields::Default::computed) {
+        EXPECT_NE(f.computed, nullptr) << f.name;
+      }
     });
   });
   EXPECT_EQ(arrays, 6);
@@ -123,9 +129,10 @@ TEST(SceneFields, EveryParameterIsDeclaredWithAGroupAndAValidSlider) {
     fields::for_each_field(d, [&](const auto& f) {
       if (f.fallback != fields::Default::parameter) return;
       for (const ParameterInfo& p : parameter_table())
-        if (p.member == f.parameter)
+        if (p.member == f.parameter) {
           EXPECT_TRUE(d.name == "particles" ? p.group == "scene" : p.group != "scene")
               << d.name << "." << f.name << ": " << p.name << " in " << p.group;
+        }
     });
   });
 }
@@ -333,7 +340,9 @@ TEST(SceneFields, BothReadersRefuseTheSameBadValues) {
   fields::for_each_array([&](const auto& d) {
     fields::for_each_field(d, [&](const auto& f) {
       const std::string field = std::string(d.name) + "." + std::string(f.name);
-      if (field != "particles.id") EXPECT_GT(per_field[field], 0) << field << " has no refusal case";
+      if (field != "particles.id") {
+        EXPECT_GT(per_field[field], 0) << field << " has no refusal case";
+      }
     });
   });
 }
@@ -406,7 +415,9 @@ TEST(SceneFields, PermutationMovesEveryParticleFieldAndRenumbersEveryIndex) {
   validate_scene(after, "permuted");
   // The geometry the elements see is the same: rest values still match positions.
   for (Index k = 0; k < after.springs.size(); ++k)
-    if (k != 1) EXPECT_EQ(fields::rest_length_of(after, k), after.springs.rest[std::size_t(k)]);
+    if (k != 1) {
+      EXPECT_EQ(fields::rest_length_of(after, k), after.springs.rest[std::size_t(k)]);
+    }
 }
 
 // Bends in scene files: i, j (the hinge), k as triangles spell their corners;
