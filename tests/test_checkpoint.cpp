@@ -215,9 +215,11 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
   const std::string whole = small_checkpoint();
   const Checkpoint good = decode_checkpoint(whole, "ck.bin");
   struct Case {
-    const char* where;
+    std::string where;
     void (*spoil)(Checkpoint&);
   };
+  const std::string newton = "options.newton_iterations: must be 0 (auto) or in [1, " +
+                             std::to_string(kMaxNewtonIterations) + "] (as --newton), got ";
   const Case cases[] = {
       {"springs[1].j: particle 99 does not exist (the scene has 12 particles)",
        [](Checkpoint& c) { c.scene.springs.ij[1][1] = 99; }},
@@ -255,15 +257,12 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
        [](Checkpoint& c) { c.scene.drags.path[0][1].t = c.scene.drags.path[0][0].t; }},
       {"particles: empty (a scene needs at least one particle)",
        [](Checkpoint& c) { c.scene.particles = Particles{}; }},
-      {"options.newton_iterations: must be 0 (auto) or in [1, 100] (as --newton), got -1",
-       [](Checkpoint& c) { c.options.implicit.newton_iterations = -1; }},
+      {newton + "-1", [](Checkpoint& c) { c.options.implicit.newton_iterations = -1; }},
       // Every option and counter past the checksum, in the command line's ranges.
-      {"options.newton_iterations: must be 0 (auto) or in [1, 100] (as --newton), got 101",
-       [](Checkpoint& c) { c.options.implicit.newton_iterations = 101; }},
-      {"options.newton_iterations: must be 0 (auto) or in [1, 100] (as --newton), got 1000000",
-       [](Checkpoint& c) { c.options.implicit.newton_iterations = 1000000; }},
-      {"options.newton_iterations: must be 0 (auto) or in [1, 100] (as --newton), got 2147483647",
-       [](Checkpoint& c) { c.options.implicit.newton_iterations = 2147483647; }},
+      {newton + std::to_string(kMaxNewtonIterations + 1),
+       [](Checkpoint& c) { c.options.implicit.newton_iterations = kMaxNewtonIterations + 1; }},
+      {newton + "1000000", [](Checkpoint& c) { c.options.implicit.newton_iterations = 1000000; }},
+      {newton + "2147483647", [](Checkpoint& c) { c.options.implicit.newton_iterations = 2147483647; }},
       {"options.newton_tolerance: must be in [0, 1], got -1",
        [](Checkpoint& c) { c.options.implicit.newton_tolerance = -1.0; }},
       {"options.newton_tolerance: must be in [0, 1], got nan",
@@ -284,7 +283,8 @@ TEST(CheckpointRefuses, ValuesOutOfRange) {
       {"state.solver.steps: must be in [0, steps + 1 = 4], got -1", [](Checkpoint& c) { c.state.solver.steps = -1; }},
       {"state.solver.unconverged_steps: must be in [0, solver.steps = 3], got -7",
        [](Checkpoint& c) { c.state.solver.unconverged_steps = -7; }},
-      {"state.solver.newton_iterations: must be in [0, 100 solver.steps = 300], got -1",
+      {"state.solver.newton_iterations: must be in [0, " + std::to_string(kMaxNewtonIterations) +
+           " solver.steps = " + std::to_string(3 * kMaxNewtonIterations) + "], got -1",
        [](Checkpoint& c) { c.state.solver.newton_iterations = -1; }},
       {"state.solver.max_cg_iterations: out of range, got -1",
        [](Checkpoint& c) { c.state.solver.max_cg_iterations = -1; }},

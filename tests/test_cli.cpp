@@ -1328,6 +1328,7 @@ TEST_F(CliHostile, EmptyValuesAreRefusedNamingTheOption) {
 // infinities, negative values, values past the cap and values whose derived
 // step count would overflow are refused naming the option.
 TEST_F(CliHostile, NumbersOutsideTheirRangesAreRefused) {
+  const std::string newton_range = "[1, " + std::to_string(psys::kMaxNewtonIterations) + "]";
   expect_refused({{"run octagon --steps 5 --threads 65537", {"--threads", "[0, 1024]"}},
                   {"run octagon --steps 5 --threads 1025", {"--threads", "[0, 1024]"}},
                   {"run octagon --steps 5 --threads 2147483647", {"--threads"}},
@@ -1347,8 +1348,8 @@ TEST_F(CliHostile, NumbersOutsideTheirRangesAreRefused) {
                   {"run octagon --steps 5 --max-memory nan", {"--max-memory"}},
                   {"run octagon --steps 5 --max-memory inf", {"--max-memory"}},
                   {"run octagon --steps 5 --max-memory -1", {"--max-memory"}},
-                  {"run octagon --steps 5 --newton 0", {"--newton", "[1, 100]"}},
-                  {"run octagon --steps 5 --newton 1000000", {"--newton", "[1, 100]"}},
+                  {"run octagon --steps 5 --newton 0", {"--newton", newton_range}},
+                  {"run octagon --steps 5 --newton 1000000", {"--newton", newton_range}},
                   {"run octagon --steps 5 --grain 0", {"--grain"}},
                   {"run octagon --steps 5 --reorder-every -1", {"--reorder-every"}},
                   {"run octagon --steps 5 --fps 0 --render " + out("r"), {"--fps"}},
@@ -1972,6 +1973,7 @@ TEST_F(CliHostile, ForgedCheckpointPlansAreRefused) {
 // ids, the neighbour list's build positions) are checked as strictly as the
 // command line: refused, exit 2, the field named, nothing changed.
 TEST_F(CliHostile, ForgedCheckpointStatesAreRefused) {
+  const std::string newton_range = "[1, " + std::to_string(psys::kMaxNewtonIterations) + "]";
   const fs::path o = out("run");
   ASSERT_EQ(psys("run octagon --steps 300 --every 50 --checkpoint-every 100 -q --out " + o.string()).code, 0);
   const psys::Checkpoint original = psys::decode_checkpoint(bytes_of(o / "checkpoint.bin"), "checkpoint.bin");
@@ -1984,8 +1986,10 @@ TEST_F(CliHostile, ForgedCheckpointStatesAreRefused) {
          c.options.implicit.newton_iterations = 1000000;
          c.options.implicit.newton_tolerance = 0;
        },
-       "options.newton_iterations: must be 0 (auto) or in [1, 100]"},
-      {"newton_101", [](psys::Checkpoint& c) { c.options.implicit.newton_iterations = 101; }, "got 101"},
+       "options.newton_iterations: must be 0 (auto) or in " + newton_range},
+      {"newton_above",
+       [](psys::Checkpoint& c) { c.options.implicit.newton_iterations = psys::kMaxNewtonIterations + 1; },
+       "got " + std::to_string(psys::kMaxNewtonIterations + 1)},
       {"newton_tolerance", [](psys::Checkpoint& c) { c.options.implicit.newton_tolerance = -1e-300; },
        "options.newton_tolerance"},
       {"reorder_every", [](psys::Checkpoint& c) { c.options.reorder_every = -1; }, "options.reorder_every"},

@@ -100,7 +100,7 @@ BAD = [
     (["octagon", "--area", "maybe"], dict(scene="octagon", area="maybe")),
     (["octagon", "--energy-every", "-1"], dict(scene="octagon", energy_every=-1)),
     (["octagon", "--newton", "0"], dict(scene="octagon", newton=0)),
-    (["octagon", "--newton", "101"], dict(scene="octagon", newton=101)),
+    (["octagon", "--newton", "201"], dict(scene="octagon", newton=201)),
     (["octagon", "--newton", "often"], dict(scene="octagon", newton="often")),
     (["octagon", "--newton-tolerance", "0"], dict(scene="octagon", newton_tolerance=0.0)),
     (["octagon", "--newton-tolerance", "nan"], dict(scene="octagon", newton_tolerance=float("nan"))),

@@ -55,9 +55,10 @@ struct StepContext {
 // (kNewtonAuto, at most kAutoNewtonIterations linear solves), or a count of at
 // most kMaxNewtonIterations. Each Newton iteration's line search evaluates the
 // incremental potential at most kMaxLineSearchTrials times. The landing 200k
-// jelly at h = 0.1, started from the linearised step, takes up to 80 solves.
+// jelly, started from the linearised step, takes up to 80 solves at h = 0.1 and
+// 124 at h = 0.05.
 inline constexpr int kNewtonAuto = 0;
-inline constexpr int kMaxNewtonIterations = 100;
+inline constexpr int kMaxNewtonIterations = 200;
 inline constexpr int kAutoNewtonIterations = kMaxNewtonIterations;
 inline constexpr int kMaxLineSearchTrials = 20;
 inline constexpr double kDefaultNewtonTolerance = 1e-2;
