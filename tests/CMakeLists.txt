@@ -91,6 +91,7 @@ if(TARGET psys)
   if(PSYS_SANITIZE)
     set_source_files_properties(test_cli.cpp test_cli_failures.cpp TARGET_DIRECTORY psys_cli_tests
                                 PROPERTIES COMPILE_OPTIONS "-fno-sanitize=all")
+    target_compile_definitions(psys_cli_tests PRIVATE PSYS_SANITIZED=1)
   endif()
   gtest_discover_tests(psys_cli_tests DISCOVERY_TIMEOUT 60)
 endif()

@@ -34,7 +34,9 @@ namespace {
 
 // Peak-memory bounds are for the plain build; a sanitizer's shadow memory and
 // allocator multiply a small process's peak (ASan: 80 MB where it is 10 MB).
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+// PSYS_SANITIZED: the psys binary these tests run is instrumented (the harness
+// itself is not: tests/CMakeLists.txt).
+#ifdef PSYS_SANITIZED
 constexpr long kRssFactor = 4;
 #else
 constexpr long kRssFactor = 1;

@@ -2,7 +2,8 @@
 //
 // Both drive the engine exactly as tools/cli/run_command.cpp and
 // scale_command.cpp do: the same checks in the same order (the command line's
-// own functions, so the same messages), the same scene loading, the same step
+// own functions, so the same messages; psys.scale builds the same ScaleRequest,
+// tools/cli/scale_plan.hpp), the same scene loading, the same step
 // loop (tools/cli/run_loop.hpp: the energy measured at the same steps as
 // energy.csv) and the same summary fields (tools/cli/run_summary.hpp's
 // summary_json; tests/python/test_run.py compares the two, field names and
@@ -21,6 +22,7 @@
 #include "cli/profile_report.hpp"
 #include "cli/run_loop.hpp"
 #include "cli/run_summary.hpp"
+#include "cli/scale_plan.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/presets.hpp"
 
@@ -257,94 +259,42 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
   const py::object n_arg = o.take_object("n");
   const py::object integrator_arg = o.take_object("integrator");
   const py::object threads_arg = o.take_object("threads");
-  const std::int64_t steps = o.take<std::int64_t>("steps").value_or(20);
-  const std::int64_t warmup = o.take<std::int64_t>("warmup").value_or(2);
-  const std::optional<double> dt = o.take<double>("dt");
+  cli::ScaleRequest request;
+  request.scene = scene_name;
+  request.steps = o.take<std::int64_t>("steps").value_or(request.steps);
+  request.warmup = o.take<std::int64_t>("warmup").value_or(request.warmup);
+  request.dt = o.take<double>("dt");
   const py::object set = o.take_object("set");
-  const cli::EngineArgs engine = engine_args(o);
+  request.engine = engine_args(o);
   o.finish();
   if (n_arg.is_none()) cli::bad_option("--n", "give at least one size");
+  request.sizes = list_text(n_arg);
+  if (!integrator_arg.is_none()) request.integrators = list_text(integrator_arg);
+  if (!threads_arg.is_none()) request.threads = list_text(threads_arg);
+  request.overrides = parse_overrides(set);
+  const cli::ScalePlan plan = cli::plan_scale(request);
 
-  // scale_command.cpp's checks, in its order.
-  std::vector<std::optional<IntegratorKind>> integrators;
-  if (!integrator_arg.is_none())
-    for (const std::string& name : cli::split_list("--integrator", list_text(integrator_arg)))
-      integrators.push_back(cli::parse_integrator_option("--integrator", name));
-  else
-    integrators.push_back(std::nullopt);
-  const std::vector<std::int64_t> sizes = cli::parse_int_list("--n", list_text(n_arg), 1);
-  std::vector<int> threads;
-  for (std::int64_t t : cli::parse_int_list("--threads", threads_arg.is_none() ? "0" : list_text(threads_arg), 0)) {
-    cli::check_threads_option("--threads", t);
-    threads.push_back(int(t));
-  }
-  cli::check_int_option("--steps", steps, 1, kMaxSteps);
-  cli::check_int_option("--warmup", warmup, 0, kMaxSteps);
-  const SimulationOptions engine_opts = cli::engine_options(engine);
-  if (dt && !(std::isfinite(*dt) && *dt > 0)) cli::bad_option("--dt", "must be a positive finite number");
-  const auto preset =
-      std::find_if(presets().begin(), presets().end(), [&](const PresetInfo& p) { return p.name == scene_name; });
-  if (preset == presets().end() || !preset->sized) {
-    std::string sized;
-    for (const PresetInfo& p : presets())
-      if (p.sized) sized += (sized.empty() ? "" : "|") + std::string(p.name);
-    cli::bad_option(scene_name, "psys scale runs a sized preset (" + sized + ") at each --n");
-  }
-  if (sizes.empty()) cli::bad_option("--n", "give at least one size");
-  ParameterOverrides overrides = parse_overrides(set);
-  if (dt) overrides.emplace_back("time_step", *dt);
-  for (std::int64_t n : sizes)
-    if (n < 4 || n > kMaxPresetParticles)
-      cli::bad_option(
-          "--n", std::to_string(n) + " is outside the presets' sizes [4, " + std::to_string(kMaxPresetParticles) + "]");
-  for (std::int64_t n : sizes) {
-    const Scene scene = cli::load_scene_argument(scene_name, overrides, PresetOptions{Index(n)});
-    for (const std::optional<IntegratorKind>& k : integrators)
-      cli::check_run_size(scene, resolve_integrator(k, scene).kind, steps + warmup, engine.max_memory_gib,
-                          scene_name + " --n " + std::to_string(n));
-    cli::refuse_too_dense(scene, scene_name + " --n " + std::to_string(n));
-  }
-
+  // The rows as scale_command.cpp's CSV has them; a run that blew up has NaN figures.
   py::list out;
-  for (const std::optional<IntegratorKind>& requested : integrators)
-    for (std::int64_t n : sizes)
-      for (int t : threads) {
-        Scene scene = cli::load_scene_argument(scene_name, overrides, PresetOptions{Index(n)});
-        SimulationOptions opts = engine_opts;
-        opts.integrator = resolve_integrator(requested, scene).kind;
-        opts.threads = t;
-        opts.keep_last_good = false;
-        cli::TimedRun r;
+  for (std::size_t i = 0; i < plan.integrators.size(); ++i)
+    for (std::size_t j = 0; j < plan.sizes.size(); ++j)
+      for (int t : plan.threads) {
+        cli::ScaleRow r;
         {
           py::gil_scoped_release release;
           InterruptCheck check;
-          r = cli::time_steps(std::move(scene), opts, warmup, steps,
-                              [&check](const Simulation&) { stop_if_interrupted(check); });
+          r = cli::run_scale(plan, i, j, t, [&check](const Simulation&) { stop_if_interrupted(check); });
         }
-        // The CSV's columns (scale_command.cpp's csv_header), numbers at full precision;
-        // a run that blew up has NaN timings.
-        const bool ok = r.status == "ok";
-        const double nan = std::nan("");
-        const double particle_steps = double(r.particles) * double(r.steps);
         py::dict row;
-        row["scene"] = scene_name;
-        row["integrator"] = std::string(to_string(opts.integrator));
-        row["n"] = n;
+        row["scene"] = r.scene;
+        row["integrator"] = std::string(to_string(r.integrator));
+        row["n"] = r.n;
         row["particles"] = r.particles;
         row["threads"] = r.threads;
         row["steps"] = r.steps;
-        row["seconds_per_step"] = !ok ? nan : r.steps > 0 ? r.wall / double(r.steps) : 0.0;
-        row["particle_steps_per_second"] = !ok ? nan : r.wall > 0 ? particle_steps / r.wall : 0.0;
-        row["seconds_per_particle_step"] = !ok ? nan : particle_steps > 0 ? r.wall / particle_steps : 0.0;
-        row["cg_iterations_per_step"] = !ok ? nan : r.cg_per_step;
+        for (std::size_t k = 0; k < r.timing.size(); ++k) row[py::str(cli::scale_timing_names()[k])] = r.timing[k];
         row["status"] = r.status;
-        double attributed = 0.0;
-        for (int k = 0; k < kPhaseCount; ++k) {
-          const double share = r.wall > 0 ? r.seconds[k] / r.wall : 0.0;
-          attributed += share;
-          row[py::str("share_" + std::string(to_string(Phase(k))))] = ok ? share : nan;
-        }
-        row["share_unattributed"] = !ok ? nan : r.wall > 0 ? 1.0 - attributed : 0.0;
+        for (std::size_t k = 0; k < r.shares.size(); ++k) row[py::str(cli::scale_share_names()[k])] = r.shares[k];
         out.append(row);
       }
   return out;

@@ -10,7 +10,6 @@
 // option, the reference file and the output directory are checked before anything
 // runs or is written.
 #include <algorithm>
-#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -70,14 +69,8 @@ int accuracy(const AccuracyArgs& a) {
   check_accuracy_size(scene, settings, a.scene);
   std::optional<AccuracyReference> reference;
   if (!a.reference.empty()) reference = read_accuracy_reference("--reference", a.reference, scene, a.duration);
-  // The default directory is named after the scene, kept to one safe path
-  // component (a scene named "../x" or with a slash writes under out/ all the same).
-  std::string safe_name;
-  for (const char c : scene.name)
-    safe_name += std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.' ? c : '_';
-  if (safe_name.empty() || safe_name.find_first_not_of('.') == std::string::npos) safe_name = "scene";
   const std::filesystem::path dir =
-      a.out.empty() ? std::filesystem::path("out") / ("accuracy-" + safe_name) : std::filesystem::path(a.out);
+      a.out.empty() ? default_output_dir("accuracy", scene.name) : std::filesystem::path(a.out);
   const std::vector<std::string_view> files = {"accuracy.csv"};
   check_output_dir("--out", dir, files);
   OutputPaths paths;

@@ -10,6 +10,7 @@ add_library(psys_cli_common STATIC
   ${PROJECT_SOURCE_DIR}/tools/cli/profile_report.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/run_loop.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/run_summary.cpp
+  ${PROJECT_SOURCE_DIR}/tools/cli/scale_plan.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/accuracy_runs.cpp
 )
 psys_target_defaults(psys_cli_common)

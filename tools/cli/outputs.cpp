@@ -7,6 +7,7 @@
 #include <unistd.h>
 #include <zlib.h>
 
+#include <cctype>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -400,6 +401,14 @@ void check_output_file(const std::string& option, const std::filesystem::path& p
     probe_replace(option, p);
   else
     probe_create(option, p, false);
+}
+
+std::filesystem::path default_output_dir(const std::string& prefix, const std::string& scene_name) {
+  std::string safe;
+  for (const char c : scene_name)
+    safe += std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.' ? c : '_';
+  if (safe.empty() || safe.find_first_not_of('.') == std::string::npos) safe = "scene";
+  return std::filesystem::path("out") / (prefix + "-" + safe);
 }
 
 void check_output_dir(const std::string& option, const std::filesystem::path& dir,

@@ -124,6 +124,10 @@ std::string csv_quote(const std::string& s);
 // every command goes through these two before anything runs.
 // `parent_must_exist`: the command does not create the file's directory.
 void check_output_file(const std::string& option, const std::filesystem::path& path, bool parent_must_exist = false);
+// A study's default output directory, out/PREFIX-NAME: the scene's name kept to one
+// safe path component (a scene named "../x" or with a slash writes under out/ all
+// the same).
+std::filesystem::path default_output_dir(const std::string& prefix, const std::string& scene_name);
 // A directory output: it is not something else, files can be created in it (or
 // it can be created), and none of `files` (the files the command writes in it)
 // is a directory or a file that cannot be replaced.

@@ -17,6 +17,7 @@
 #include "cli/outputs.hpp"
 #include "cli/profile_report.hpp"
 #include "cli/progress.hpp"
+#include "cli/scale_plan.hpp"
 #include "cli/scene_source.hpp"
 #include "psys/simulation.hpp"
 
@@ -39,74 +40,37 @@ struct ScaleArgs {
 };
 
 std::string csv_header() {
-  std::string h =
-      "scene,integrator,n,particles,threads,steps,seconds_per_step,particle_steps_per_second,"
-      "seconds_per_particle_step,cg_iterations_per_step,status";
-  for (int k = 0; k < kPhaseCount; ++k) h += ",share_" + std::string(to_string(Phase(k)));
-  return h + ",share_unattributed";
+  std::string h = "scene,integrator,n,particles,threads,steps";
+  for (const std::string& name : scale_timing_names()) h += "," + name;
+  h += ",status";
+  for (const std::string& name : scale_share_names()) h += "," + name;
+  return h;
 }
 
-// A run that blew up keeps its counts and status but no timings: they would time
-// a broken simulation.
-std::string csv_row(const std::string& scene, IntegratorKind integrator, std::int64_t n, const TimedRun& r) {
-  if (r.status != "ok") {
-    std::string row = csv_quote(scene) + "," + std::string(to_string(integrator)) + "," + std::to_string(n) + "," +
-                      std::to_string(r.particles) + "," + std::to_string(r.threads) + "," + std::to_string(r.steps) +
-                      ",,,,," + csv_quote(r.status);
-    for (int k = 0; k <= kPhaseCount; ++k) row += ",";
-    return row;
-  }
-  const double per_step = r.steps > 0 ? r.wall / double(r.steps) : 0.0;
-  const double particle_steps = double(r.particles) * double(r.steps);
-  std::string row = csv_quote(scene) + "," + std::string(to_string(integrator)) + "," + std::to_string(n) + "," +
-                    std::to_string(r.particles) + "," + std::to_string(r.threads) + "," + std::to_string(r.steps) +
-                    "," + measured(per_step) + "," + measured(r.wall > 0 ? particle_steps / r.wall : 0.0) + "," +
-                    measured(particle_steps > 0 ? r.wall / particle_steps : 0.0) + "," + measured(r.cg_per_step) + "," +
-                    csv_quote(r.status);
-  double attributed = 0.0;
-  for (int k = 0; k < kPhaseCount; ++k) {
-    const double share = r.wall > 0 ? r.seconds[k] / r.wall : 0.0;
-    attributed += share;
-    row += "," + measured(share);
-  }
-  return row + "," + measured(r.wall > 0 ? 1.0 - attributed : 0.0);
+// A run that blew up keeps its counts and status, its figures empty.
+std::string csv_row(const ScaleRow& r) {
+  auto figure = [&](double v) { return r.ok() ? "," + measured(v) : std::string(","); };
+  std::string row = csv_quote(r.scene) + "," + std::string(to_string(r.integrator)) + "," + std::to_string(r.n) + "," +
+                    std::to_string(r.particles) + "," + std::to_string(r.threads) + "," + std::to_string(r.steps);
+  for (double v : r.timing) row += figure(v);
+  row += "," + csv_quote(r.status);
+  for (double v : r.shares) row += figure(v);
+  return row;
 }
 
 int scale(const ScaleArgs& a) {
   // Options first: nothing runs or is written until all of them are valid.
-  // Each integrator asked for; none asked for: one run per size and thread count
-  // with the preset's own (resolve_integrator).
-  std::vector<std::optional<IntegratorKind>> integrators;
-  if (a.integrators)
-    for (const std::string& name : split_list("--integrator", *a.integrators))
-      integrators.push_back(parse_integrator_option("--integrator", name));
-  else
-    integrators.push_back(std::nullopt);
-  const std::vector<std::int64_t> sizes = parse_int_list("--n", a.sizes, kPresetSizeRange);
-  std::vector<int> threads;
-  for (std::int64_t t : parse_int_list("--threads", a.threads, kThreadsRange)) threads.push_back(int(t));
-  check_int_option("--steps", a.steps, kScaleStepsRange.min, kScaleStepsRange.max);
-  check_int_option("--warmup", a.warmup, kWarmupRange.min, kWarmupRange.max);
-  const SimulationOptions engine = engine_options(a.engine);
-  if (a.dt && !(std::isfinite(*a.dt) && *a.dt > 0)) bad_option("--dt", "must be a positive finite number");
-  const auto preset =
-      std::find_if(presets().begin(), presets().end(), [&](const PresetInfo& p) { return p.name == a.scene; });
-  if (preset == presets().end() || !preset->sized)
-    bad_option(a.scene, "psys scale runs a sized preset (" + sized_preset_names("|") + ") at each --n");
-  if (sizes.empty()) bad_option("--n", "give at least one size");
-  ParameterOverrides overrides;
-  for (const auto& s : a.sets) overrides.push_back(parse_override(s));
-  if (a.dt) overrides.emplace_back("time_step", *a.dt);
-  // Every size is built once before the first run: the --set values are checked,
-  // and a size packed too densely for the pair sweep is refused (as psys run does)
-  // instead of being recorded as a blow-up.
-  for (std::int64_t n : sizes) {
-    const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)}, a.engine.max_memory_gib);
-    for (const std::optional<IntegratorKind>& k : integrators)
-      check_run_size(scene, resolve_integrator(k, scene).kind, a.steps + a.warmup, a.engine.max_memory_gib,
-                     a.scene + " --n " + std::to_string(n));
-    refuse_too_dense(scene, a.scene + " --n " + std::to_string(n));
-  }
+  ScaleRequest request;
+  request.scene = a.scene;
+  request.sizes = a.sizes;
+  request.integrators = a.integrators;
+  request.threads = a.threads;
+  request.steps = a.steps;
+  request.warmup = a.warmup;
+  request.dt = a.dt;
+  request.sets = a.sets;
+  request.engine = a.engine;
+  const ScalePlan plan = plan_scale(request);
   const std::filesystem::path out =
       a.out.empty() ? std::filesystem::path("out") / ("scale-" + a.scene + ".csv") : std::filesystem::path(a.out);
   check_output_file("--out", out);
@@ -115,7 +79,7 @@ int scale(const ScaleArgs& a) {
   if (made) bad_option("--out", "cannot create the directory of " + out.string() + ": " + made.message());
   if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
 
-  const std::size_t total = integrators.size() * sizes.size() * threads.size();
+  const std::size_t total = plan.runs();
   std::size_t done = 0;
   bool any_blew_up = false;
   // On a terminal the run's line is the progress line's phase, and is printed
@@ -123,12 +87,12 @@ int scale(const ScaleArgs& a) {
   Progress progress(a.quiet);
   progress.clear_on_signals();
   std::string csv = csv_header() + "\n";
-  for (const std::optional<IntegratorKind>& requested : integrators)
-    for (std::int64_t n : sizes)
-      for (int t : threads) {
+  for (std::size_t i = 0; i < plan.integrators.size(); ++i)
+    for (std::size_t j = 0; j < plan.sizes.size(); ++j)
+      for (int t : plan.threads) {
         ++done;
-        Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{Index(n)});
-        const IntegratorKind integrator = resolve_integrator(requested, scene).kind;
+        const std::int64_t n = plan.sizes[j];
+        const IntegratorKind integrator = plan.resolved[i][j];
         char what[256];
         std::snprintf(what, sizeof what, "[%zu/%zu] %s n=%lld threads=%d %s", done, total, a.scene.c_str(),
                       static_cast<long long>(n), t, std::string(to_string(integrator)).c_str());
@@ -137,17 +101,12 @@ int scale(const ScaleArgs& a) {
           std::fprintf(stderr, "%s ... ", what);
           std::fflush(stderr);
         }
-        SimulationOptions opts = engine;
-        opts.integrator = integrator;
-        opts.threads = t;
-        opts.keep_last_good = false;  // the state after a blow-up is not used
-        progress.start(a.warmup + a.steps);
-        // A mid-run TooManyPairs is a blow-up.
-        const TimedRun r = time_steps(std::move(scene), opts, a.warmup, a.steps,
-                                      [&](const Simulation& sim) { progress.update(sim.steps_taken(), sim.time()); });
+        progress.start(plan.warmup + plan.steps);
+        const ScaleRow r =
+            run_scale(plan, i, j, t, [&](const Simulation& sim) { progress.update(sim.steps_taken(), sim.time()); });
         progress.clear();
-        any_blew_up = any_blew_up || r.status != "ok";
-        csv += csv_row(a.scene, integrator, n, r) + "\n";
+        any_blew_up = any_blew_up || !r.ok();
+        csv += csv_row(r) + "\n";
         try {
           write_file_atomically(out, csv);
         } catch (const std::exception& e) {  // disk full: the file keeps the rows before (written whole)
@@ -162,8 +121,7 @@ int scale(const ScaleArgs& a) {
           const double per_step = r.steps > 0 ? r.wall / double(r.steps) : 0.0;
           std::fprintf(stderr, "%.4g ms/step, %.3g particle-steps/s (%lld steps)%s%s\n", per_step * 1e3,
                        r.wall > 0 ? double(r.particles) * double(r.steps) / r.wall : 0.0,
-                       static_cast<long long>(r.steps), r.status == "ok" ? "" : ": ",
-                       r.status == "ok" ? "" : r.status.c_str());
+                       static_cast<long long>(r.steps), r.ok() ? "" : ": ", r.ok() ? "" : r.status.c_str());
         }
       }
   if (!a.quiet) std::cerr << "wrote " << out.string() << " (" << total << " rows)\n";

@@ -9,11 +9,11 @@
 // stdout. Every option and the output directory are checked before anything runs
 // or is written.
 #include <algorithm>
-#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <sstream>
+#include <tuple>
 
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
@@ -51,11 +51,29 @@ std::string bracket_text(const StabilityLimit& L) {
   return "?";
 }
 
-int stability(const StabilityArgs& a) {
+// A study, checked whole before anything runs or is written.
+struct StabilityPlan {
   std::vector<IntegratorKind> integrators;
+  double lo = 0, hi = 0;  // --dt-range
+  Scene scene;
+  std::filesystem::path dir;
+  StabilityCriterion criterion;
+  SimulationOptions options;
+};
+
+// What the study found: each integrator's limit, and its run at the shared step.
+struct StabilityResults {
+  std::vector<StabilityLimit> limits;
+  double shared = 0;
+  std::vector<StabilityRun> at_shared;
+};
+
+StabilityPlan plan_stability(const StabilityArgs& a) {
+  StabilityPlan p;
   for (const std::string& name : split_list("--integrators", a.integrators))
-    integrators.push_back(parse_integrator_option("--integrators", name));
-  const auto [lo, hi] = parse_dt_range("--dt-range", a.dt_range);
+    p.integrators.push_back(parse_integrator_option("--integrators", name));
+  std::tie(p.lo, p.hi) = parse_dt_range("--dt-range", a.dt_range);
+  const double lo = p.lo, hi = p.hi;
   if (!(std::isfinite(a.duration) && a.duration > 0)) bad_option("--duration", "must be a positive number of seconds");
   if (!(std::isfinite(a.max_growth) && a.max_growth >= 0)) bad_option("--max-growth", "must be >= 0");
   if (!(std::isfinite(a.end_growth) && a.end_growth >= 0)) bad_option("--end-growth", "must be >= 0");
@@ -72,42 +90,43 @@ int stability(const StabilityArgs& a) {
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
   if (a.plot_dt && a.duration / *a.plot_dt > 1e7) bad_option("--plot-dt", "needs more than 10^7 steps per run");
-  const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
-  try {
-    (void)ForceSystem(scene).energy(ForceState{0.0, scene.particles.x, scene.particles.v});
-  } catch (const TooManyPairs& e) {
-    throw SceneError(a.scene, "", e.what());
-  }
-  // The default directory is named after the scene, kept to one safe path
-  // component (a scene named "../x" or with a slash writes under out/ all the same).
-  std::string safe_name;
-  for (const char c : scene.name)
-    safe_name += std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.' ? c : '_';
-  if (safe_name.empty() || safe_name.find_first_not_of('.') == std::string::npos) safe_name = "scene";
-  const std::filesystem::path dir =
-      a.out.empty() ? std::filesystem::path("out") / ("stability-" + safe_name) : std::filesystem::path(a.out);
+  p.scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
+  refuse_too_dense(p.scene, a.scene);
+  p.dir = a.out.empty() ? default_output_dir("stability", p.scene.name) : std::filesystem::path(a.out);
   const std::vector<std::string_view> files = {"stability.csv", "energy.csv"};
-  check_output_dir("--out", dir, files);
+  check_output_dir("--out", p.dir, files);
   OutputPaths paths;
   if (names_a_file(a.scene)) paths.scene_inputs.push_back({"SCENE", a.scene});
-  paths.dirs.push_back({"--out", dir, files});
+  paths.dirs.push_back({"--out", p.dir, files});
   check_output_conflicts(paths);
-  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
+  p.criterion.duration = a.duration;
+  p.criterion.max_growth = a.max_growth;
+  p.criterion.end_growth = a.end_growth;
+  p.options.threads = a.threads;
+  return p;
+}
 
-  StabilityCriterion c;
-  c.duration = a.duration;
-  c.max_growth = a.max_growth;
-  c.end_growth = a.end_growth;
-  SimulationOptions opts;
-  opts.threads = a.threads;
+// The shared step of the energy plot: the largest stable step of the explicit
+// methods (where the others fail and the implicit one is well inside its range);
+// with only implicit ones, theirs.
+double shared_step(const StabilityArgs& a, const StabilityPlan& p, const std::vector<StabilityLimit>& limits) {
+  if (a.plot_dt) return *a.plot_dt;
+  double shared = 0.0;
+  for (std::size_t i = 0; i < p.integrators.size(); ++i)
+    if (!integrator_info(p.integrators[i]).implicit) shared = std::max(shared, limits[i].stable_h);
+  if (shared == 0.0)
+    for (const StabilityLimit& L : limits) shared = std::max(shared, L.stable_h);
+  return shared == 0.0 ? p.lo : shared;
+}
 
-  // Progress: on a terminal, a line with the integrator, the run (of at most
-  // `total_runs`: every bisection's bound, then one energy run per integrator)
-  // and its steps; each integrator's line of steps tried is printed whole when
-  // it is done. Elsewhere that line is printed as the runs end.
-  Progress progress(a.quiet);
-  progress.clear_on_signals();
-  const int bound = max_stability_runs(lo, hi, a.ratio);
+// The bisections, then the runs at the shared step.
+// Progress: on a terminal, a line with the integrator, the run (of at most
+// `total_runs`: every bisection's bound, then one energy run per integrator)
+// and its steps; each integrator's line of steps tried is printed whole when
+// it is done. Elsewhere that line is printed as the runs end.
+StabilityResults run_stability(const StabilityArgs& a, const StabilityPlan& p, Progress& progress) {
+  const auto& integrators = p.integrators;
+  const int bound = max_stability_runs(p.lo, p.hi, a.ratio);
   std::int64_t total_runs = std::int64_t(integrators.size()) * (bound + 1), runs_done = 0;
   std::string label;  // what the progress line says is running
   const StabilityStepObserver on_step = [&](double h, std::int64_t done, std::int64_t steps, double time) {
@@ -119,89 +138,106 @@ int stability(const StabilityArgs& a) {
     }
     progress.update(done, time);
   };
-  std::vector<StabilityLimit> limits;
+  StabilityResults r;
   for (std::size_t i = 0; i < integrators.size(); ++i) {
     const IntegratorKind k = integrators[i];
     label = std::string(to_string(k)) + " (" + std::to_string(i + 1) + "/" + std::to_string(integrators.size()) + ")";
     std::string tried = std::string(to_string(k)) + ":";
     if (!a.quiet && !progress.active()) std::cerr << tried;
-    limits.push_back(find_stability_limit(
-        scene, k, lo, hi, c, a.ratio, opts,
-        [&](const StabilityRun& r) {
+    r.limits.push_back(find_stability_limit(
+        p.scene, k, p.lo, p.hi, p.criterion, a.ratio, p.options,
+        [&](const StabilityRun& run) {
           ++runs_done;
-          const std::string one = " " + measured(r.h) + (r.stable ? "+" : "-");
+          const std::string one = " " + measured(run.h) + (run.stable ? "+" : "-");
           tried += one;
           if (!a.quiet && !progress.active()) std::cerr << one << std::flush;
         },
         on_step));
-    total_runs -= bound - limits.back().runs;
+    total_runs -= bound - r.limits.back().runs;
     progress.clear();
     if (!a.quiet) std::cerr << (progress.active() ? tried : "") << "\n";
   }
-
-  // The shared step of the energy plot: the largest stable step of the explicit
-  // methods (where the others fail and the implicit one is well inside its range);
-  // with only implicit ones, theirs.
-  double shared = a.plot_dt.value_or(0.0);
-  if (!a.plot_dt) {
-    for (std::size_t i = 0; i < integrators.size(); ++i)
-      if (!integrator_info(integrators[i]).implicit) shared = std::max(shared, limits[i].stable_h);
-    if (shared == 0.0)
-      for (const StabilityLimit& L : limits) shared = std::max(shared, L.stable_h);
-    if (shared == 0.0) shared = lo;
-  }
-  std::string energy_csv = "integrator,dt,time,energy\n";
+  r.shared = shared_step(a, p, r.limits);
   for (IntegratorKind k : integrators) {
     label = "energy at the shared step: " + std::string(to_string(k));
-    const StabilityRun r = run_for_stability(scene, k, shared, c, opts, true, on_step);
+    r.at_shared.push_back(run_for_stability(p.scene, k, r.shared, p.criterion, p.options, true, on_step));
     ++runs_done;
-    energy_csv += std::string(to_string(k)) + "," + measured(shared, 9) + ",0," + measured(r.E0, 9) + "\n";
-    for (const auto& [t, E] : r.energy)
-      energy_csv +=
-          std::string(to_string(k)) + "," + measured(shared, 9) + "," + measured(t, 9) + "," + measured(E, 9) + "\n";
   }
+  return r;
+}
 
+// energy.csv: each integrator's energy against time at the shared step.
+std::string energy_csv(const StabilityPlan& p, const StabilityResults& r) {
+  std::string csv = "integrator,dt,time,energy\n";
+  for (std::size_t i = 0; i < p.integrators.size(); ++i) {
+    const std::string name(to_string(p.integrators[i])), dt = measured(r.shared, 9);
+    csv += name + "," + dt + ",0," + measured(r.at_shared[i].E0, 9) + "\n";
+    for (const auto& [t, E] : r.at_shared[i].energy)
+      csv += name + "," + dt + "," + measured(t, 9) + "," + measured(E, 9) + "\n";
+  }
+  return csv;
+}
+
+// stability.csv: a row per integrator, with the energies of its run at the
+// largest stable step (none if there is none).
+std::string limits_csv(const StabilityPlan& p, const StabilityResults& r) {
   std::string table = "integrator,bracket,stable_dt,unstable_dt,runs,E0,E_end,E_max,unstable_because\n";
+  for (std::size_t i = 0; i < p.integrators.size(); ++i) {
+    const StabilityLimit& L = r.limits[i];
+    const StabilityRun& s = L.at_stable;
+    const bool none = L.bracket == StabilityLimit::Bracket::unstable_at_bottom;
+    table += std::string(to_string(p.integrators[i])) + "," + csv_quote(bracket_text(L)) + "," +
+             (none ? "" : measured(L.stable_h)) + "," +
+             (L.bracket == StabilityLimit::Bracket::stable_at_top ? "" : measured(L.unstable_h)) + "," +
+             std::to_string(L.runs) + "," +
+             (none ? std::string(",,") : measured(s.E0) + "," + measured(s.E_end) + "," + measured(s.E_max)) + "," +
+             csv_quote(L.at_unstable.why) + "\n";
+  }
+  return table;
+}
+
+// The table printed on stdout.
+std::string limits_text(const StabilityArgs& a, const StabilityPlan& p, const StabilityResults& r) {
   std::ostringstream text;
   char line[256];
   const std::string note = "(dt in s; runs of " + measured(a.duration) + " s)";
   std::snprintf(line, sizeof line, "%-18s %14s %14s %6s  %s\n", "integrator", "largest stable", "first unstable",
                 "runs", note.c_str());
   text << line;
-  for (std::size_t i = 0; i < integrators.size(); ++i) {
-    const StabilityLimit& L = limits[i];
-    const std::string name(to_string(integrators[i]));
+  for (std::size_t i = 0; i < p.integrators.size(); ++i) {
+    const StabilityLimit& L = r.limits[i];
+    const std::string name(to_string(p.integrators[i]));
     const std::string stable =
-        L.bracket == StabilityLimit::Bracket::unstable_at_bottom ? "< " + measured(lo) : measured(L.stable_h);
+        L.bracket == StabilityLimit::Bracket::unstable_at_bottom ? "< " + measured(p.lo) : measured(L.stable_h);
     const std::string unstable =
-        L.bracket == StabilityLimit::Bracket::stable_at_top ? "> " + measured(hi) : measured(L.unstable_h);
+        L.bracket == StabilityLimit::Bracket::stable_at_top ? "> " + measured(p.hi) : measured(L.unstable_h);
     std::snprintf(line, sizeof line, "%-18s %14s %14s %6d  %s\n", name.c_str(), stable.c_str(), unstable.c_str(),
                   L.runs, L.bracket == StabilityLimit::Bracket::found ? "" : bracket_text(L).c_str());
     text << line;
-    // The energies of the run at the largest stable step (none if there is none).
-    const StabilityRun& s = L.at_stable;
-    const bool none = L.bracket == StabilityLimit::Bracket::unstable_at_bottom;
-    table += name + "," + csv_quote(bracket_text(L)) + "," + (none ? "" : measured(L.stable_h)) + "," +
-             (L.bracket == StabilityLimit::Bracket::stable_at_top ? "" : measured(L.unstable_h)) + "," +
-             std::to_string(L.runs) + "," +
-             (none ? std::string(",,") : measured(s.E0) + "," + measured(s.E_end) + "," + measured(s.E_max)) + "," +
-             csv_quote(L.at_unstable.why) + "\n";
   }
   // Every integrator is studied whatever the scene recommends; the note says
   // which of them a run told none would use (resolve_integrator).
-  if (const IntegratorChoice run = resolve_integrator(std::nullopt, scene); run.source == IntegratorSource::scene)
+  if (const IntegratorChoice run = resolve_integrator(std::nullopt, p.scene); run.source == IntegratorSource::scene)
     text << "the scene's integrator (psys run without --integrator): " << to_string(run.kind) << "\n";
-  text << "energy against time at the shared dt = " << measured(shared) << " s: " << (dir / "energy.csv").string()
+  text << "energy against time at the shared dt = " << measured(r.shared) << " s: " << (p.dir / "energy.csv").string()
        << "\n";
+  return text.str();
+}
 
+int stability(const StabilityArgs& a) {
+  const StabilityPlan p = plan_stability(a);
+  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
+  Progress progress(a.quiet);
+  progress.clear_on_signals();
+  const StabilityResults r = run_stability(a, p, progress);
   progress.clear();
   // The results are printed whatever becomes of the files: a file that cannot be
   // written (disk full) is an output error (exit 1), said after them.
-  std::cout << text.str() << std::flush;
+  std::cout << limits_text(a, p, r) << std::flush;
   try {
-    std::filesystem::create_directories(dir);
-    write_file_atomically(dir / "stability.csv", table);
-    write_file_atomically(dir / "energy.csv", energy_csv);
+    std::filesystem::create_directories(p.dir);
+    write_file_atomically(p.dir / "stability.csv", limits_csv(p, r));
+    write_file_atomically(p.dir / "energy.csv", energy_csv(p, r));
   } catch (const std::exception& e) {
     std::cerr << "psys: error: an output could not be written: " << e.what() << "\n";
     return kOutputError;
