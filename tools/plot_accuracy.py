@@ -16,7 +16,6 @@ steps. Both axes are logarithmic where the values span a factor of 10 or more,
 and the ticks are plain numbers.
 """
 import argparse
-import csv
 import math
 import os
 import sys
@@ -25,31 +24,20 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
-from plot_axes import number_axis  # noqa: E402 (tools/plot_axes.py, beside this script)
+import plot_axes  # noqa: E402 (tools/plot_axes.py, beside this script)
+from plot_axes import number_axis  # noqa: E402
 
 COLUMNS = ["integrator", "table_order", "dt", "stable", "max_error", "in_fit", "observed_order",
            "wall_per_simulated_second"]
 
 
 def fail(msg):
-    print(f"plot_accuracy.py: error: {msg}", file=sys.stderr)
-    sys.exit(2)
+    plot_axes.fail("plot_accuracy.py", msg)
 
 
 def read_csv(path):
     """accuracy.csv's rows as dicts of str."""
-    try:
-        with open(path, newline="") as f:
-            reader = csv.DictReader(f)
-            missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
-            if missing:
-                fail(f"{path}: not a psys accuracy output (missing column(s) {', '.join(missing)})")
-            rows = list(reader)
-    except OSError as e:
-        fail(f"{path}: {e.strerror}")
-    if not rows:
-        fail(f"{path}: no rows")
-    return rows
+    return plot_axes.read_rows("plot_accuracy.py", path, COLUMNS, "a psys accuracy output")
 
 
 def number(text):

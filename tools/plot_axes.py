@@ -1,5 +1,6 @@
-"""Number axes for the figures tools/plot_scale.py and tools/plot_stability.py
-draw (a module they import, not a tool).
+"""What the plotting tools (tools/plot_scale.py, plot_stability.py,
+plot_accuracy.py) share: number axes, and reading the CSV they plot (a module
+they import, not a tool).
 
 number_axis() sets one axis's scale and ticks from the values plotted on it.
 The axis is logarithmic only where the values are positive and span a factor
@@ -9,8 +10,34 @@ at powers of 10 and, below a factor of 100, also at 2 and 5 times them, so any
 such range has two labelled ticks or more. Every label is a plain number: no
 offset, no multiplier, no 1e+03 or 10^3.
 """
+import csv
+import sys
+
 import numpy as np
 from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter, ScalarFormatter
+
+
+def fail(tool, msg):
+    """Exits 2 with `tool`'s error line."""
+    print(f"{tool}: error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+def read_rows(tool, path, required, what):
+    """The rows of the CSV at `path` as dicts of str; exits 2 (fail) if it cannot
+    be read, lacks a column of `required` (then it is not `what`) or has no rows."""
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            missing = [c for c in required if c not in (reader.fieldnames or [])]
+            if missing:
+                fail(tool, f"{path}: not {what} (missing column(s) {', '.join(missing)})")
+            rows = list(reader)
+    except OSError as e:
+        fail(tool, f"{path}: {e.strerror}")
+    if not rows:
+        fail(tool, f"{path}: no rows")
+    return rows
 
 
 def plain(value, _position=None):

@@ -19,7 +19,6 @@ Rows whose status is not "ok" (runs that blew up) are left out and listed on
 stderr.
 """
 import argparse
-import csv
 import os
 import sys
 
@@ -27,28 +26,18 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
-from plot_axes import number_axis  # noqa: E402 (tools/plot_axes.py, beside this script)
+import plot_axes  # noqa: E402 (tools/plot_axes.py, beside this script)
+from plot_axes import number_axis  # noqa: E402
 
 REQUIRED = ["scene", "integrator", "particles", "threads", "seconds_per_step", "seconds_per_particle_step", "status"]
 
 
 def fail(msg):
-    print(f"plot_scale.py: error: {msg}", file=sys.stderr)
-    sys.exit(2)
+    plot_axes.fail("plot_scale.py", msg)
 
 
 def read_rows(path):
-    try:
-        with open(path, newline="") as f:
-            reader = csv.DictReader(f)
-            missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
-            if missing:
-                fail(f"{path}: not a psys scale CSV (missing column(s) {', '.join(missing)})")
-            rows = list(reader)
-    except OSError as e:
-        fail(f"{path}: {e.strerror}")
-    if not rows:
-        fail(f"{path}: no rows")
+    rows = plot_axes.read_rows("plot_scale.py", path, REQUIRED, "a psys scale CSV")
     for line, r in enumerate(rows, start=2):
         if r["status"] != "ok":  # a run that blew up has no timings
             continue

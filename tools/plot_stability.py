@@ -14,7 +14,6 @@ Reads DIR/stability.csv and DIR/energy.csv and writes, into DIR2 (default DIR):
 The ticks are plain numbers.
 """
 import argparse
-import csv
 import os
 import sys
 
@@ -23,27 +22,16 @@ import matplotlib
 matplotlib.use("Agg")  # files only, no display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from plot_axes import number_axis  # noqa: E402 (tools/plot_axes.py, beside this script)
+import plot_axes  # noqa: E402 (tools/plot_axes.py, beside this script)
+from plot_axes import number_axis  # noqa: E402
 
 
 def fail(msg):
-    print(f"plot_stability.py: error: {msg}", file=sys.stderr)
-    sys.exit(2)
+    plot_axes.fail("plot_stability.py", msg)
 
 
 def read_csv(path, required):
-    try:
-        with open(path, newline="") as f:
-            reader = csv.DictReader(f)
-            missing = [c for c in required if c not in (reader.fieldnames or [])]
-            if missing:
-                fail(f"{path}: not a psys stability output (missing column(s) {', '.join(missing)})")
-            rows = list(reader)
-    except OSError as e:
-        fail(f"{path}: {e.strerror}")
-    if not rows:
-        fail(f"{path}: no rows")
-    return rows
+    return plot_axes.read_rows("plot_stability.py", path, required, "a psys stability output")
 
 
 def energy_series(rows):
