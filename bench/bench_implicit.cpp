@@ -103,6 +103,7 @@
 //   --psys_dts=0.001,0.01,0.05        step sizes h
 //   --psys_threads=1,2                thread counts
 //   --psys_triad_mib=64               size of each triad array
+//   --psys_cg_max_iterations=1000     the timed steps' CG cap (the scene's by default)
 //   --psys_pin                        pin threads to CPUs (TBB arena slot i on the
 //                                     i-th allowed CPU, OpenMP thread i on CPU i
 //                                     mod #CPUs)
@@ -168,7 +169,8 @@ std::vector<double> g_dts = {0.001, 0.01, 0.05};
 std::vector<std::int64_t> g_threads = {1, 2};
 std::size_t g_triad_mib = 64;
 bool g_pin = false;
-double g_prep_time = 0.0;  // --psys_prep_time: prepare to this time instead of kPrepSteps steps
+double g_prep_time = 0.0;   // --psys_prep_time: prepare to this time instead of kPrepSteps steps
+std::int64_t g_cg_cap = 0;  // --psys_cg_max_iterations: the timed steps' CG cap (0: the scene's)
 int g_cpus = 1;
 bool g_verify_failed = false;
 
@@ -388,6 +390,7 @@ const Prepared& prepared(Index n, double h) {
       std::vector<Vec2> dv(v_before.size());
       for (std::size_t i = 0; i < dv.size(); ++i) dv[i] = sim.scene().particles.v[i] - v_before[i];
       p = std::make_unique<Prepared>(Prepared{sim.scene(), std::move(dv), seconds(t0, Clock::now()), ph});
+      if (g_cg_cap > 0) p->scene.params.cg_max_iterations = double(g_cg_cap);
       return *p;
     }
     auto stepper = std::make_unique<PsysStepper>(scene, std::vector<Vec2>{}, Preconditioner::automatic);
@@ -395,6 +398,7 @@ const Prepared& prepared(Index n, double h) {
       for (int s = 0; s < kPrepSteps; ++s) stepper->step(ph);
     });
     p = std::make_unique<Prepared>(Prepared{stepper->scene(), stepper->dv(), seconds(t0, Clock::now()), ph});
+    if (g_cg_cap > 0) p->scene.params.cg_max_iterations = double(g_cg_cap);
   }
   return *p;
 }
@@ -1272,6 +1276,8 @@ constexpr const char* kPsysHelp =
     "  --psys_prep_time=T                benchmark from the jelly at time T (0.4: landing), reached\n"
     "                                    by psys's default (converged) step, instead of after 20\n"
     "                                    linearised steps\n"
+    "  --psys_cg_max_iterations=N        the timed steps' CG iteration cap (default: the scene's,\n"
+    "                                    1000): lets a baseline that stops at 1000 converge\n"
 #ifdef PSYS_HAVE_PETSC
     "PETSc baseline: on (BM_PetscStep; PETSC_OPTIONS reaches KSPSetFromOptions)\n"
 #else
@@ -1288,6 +1294,10 @@ int main(int argc, char** argv) {
     if (auto m = psys::bench::flag_value(a, "--psys_prep_time=")) {
       g_prep_time = std::stod(std::string(*m));
       return true;
+    }
+    if (auto m = psys::bench::flag_value(a, "--psys_cg_max_iterations=")) {
+      g_cg_cap = std::stoll(std::string(*m));
+      return g_cg_cap > 0;
     }
     if (auto m = psys::bench::flag_value(a, "--psys_triad_mib=")) {
       g_triad_mib = std::size_t(std::stoull(std::string(*m)));

@@ -80,6 +80,51 @@ void Amg::multiply_rows(std::size_t l, std::span<const Vec2> x, std::span<Vec2> 
   }
 }
 
+void Amg::multiply_rows_single(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const {
+  if (l == 0) {
+    const BlockCsr &F = fine_->fixed(), &Q = fine_->pairs();
+    const bool pairs = !Q.row_start.empty();
+    for (Index i = b; i < e; ++i) {
+      if (fine_->locked(i)) {
+        y[i].setZero();
+        continue;
+      }
+      Vec2 acc = Vec2::Zero();
+      for (Index k = F.row_start[i]; k < F.row_start[i + 1]; ++k) acc += fine_fixed_f_[k].cast<double>() * x[F.col[k]];
+      if (pairs)
+        for (Index k = Q.row_start[i]; k < Q.row_start[i + 1]; ++k)
+          acc += fine_pairs_f_[k].cast<double>() * x[Q.col[k]];
+      y[i] = acc;
+    }
+    return;
+  }
+  const BlockRows& A = levels_[l].A;
+  for (Index i = b; i < e; ++i) {
+    Vec2 acc = Vec2::Zero();
+    for (Index k = A.start[i]; k < A.start[i + 1]; ++k) acc += A.val_f[k].cast<double>() * x[A.col[k]];
+    y[i] = acc;
+  }
+}
+
+void Amg::round_to_single(const Execution& ex, std::size_t l) {
+  auto round = [&](const std::vector<Mat2>& from, std::vector<Mat2f>& to) {
+    to.resize(from.size());
+    for_ranges(ex, from.size(), [&](std::size_t b, std::size_t e) {
+      for (std::size_t k = b; k < e; ++k) to[k] = from[k].cast<float>();
+    });
+  };
+  if (l == 0) {
+    round(fine_->fixed().val, fine_fixed_f_);
+    round(fine_->pairs().val, fine_pairs_f_);
+  } else {
+    round(levels_[l].A.val, levels_[l].A.val_f);
+  }
+  if (l + 1 < levels_.size()) {
+    round(levels_[l].P.val, levels_[l].P.val_f);
+    round(levels_[l].R.val, levels_[l].R.val_f);
+  }
+}
+
 void Amg::reset() {
   fine_ = nullptr;
   pattern_version_ = ~std::uint64_t{0};
@@ -300,6 +345,7 @@ void Amg::update_finest(const Execution& ex, const SystemMatrix& A, Profiler* pr
     return update(ex, A, profiler);
   const PhaseScope timed(profiler, Phase::amg_refresh);
   refresh_smoother(ex, 0);
+  round_to_single(ex, 0);
 }
 
 double Amg::refresh_smoother(const Execution& ex, std::size_t l) {
@@ -384,6 +430,8 @@ void Amg::refresh(const Execution& ex) {
     });
   }
 
+  for (std::size_t l = 0; l < levels_.size(); ++l) round_to_single(ex, l);
+
   // The coarsest level's Cholesky factor (the filtered operator: identity at locked rows).
   const std::size_t last = levels_.size() - 1;
   const Level& C = levels_[last];
@@ -424,7 +472,7 @@ void Amg::cycle(const Execution& ex, std::size_t l, std::span<const Vec2> b, std
   for_ranges(ex, std::size_t(C.n), [&](std::size_t bg, std::size_t e) {  // b_c = R (b - A x)
     for (Index a = Index(bg); a < Index(e); ++a) {
       Vec2 acc = Vec2::Zero();
-      for (Index k = L.R.start[a]; k < L.R.start[a + 1]; ++k) acc += L.R.val[k] * L.res[L.R.col[k]];
+      for (Index k = L.R.start[a]; k < L.R.start[a + 1]; ++k) acc += L.R.val_f[k].cast<double>() * L.res[L.R.col[k]];
       C.b[a] = acc;
     }
   });
@@ -433,7 +481,7 @@ void Amg::cycle(const Execution& ex, std::size_t l, std::span<const Vec2> b, std
     for (int visit = 1; visit < coarse_visits_; ++visit) {
       // x_c += cycle(b_c - A_c x_c)
       for_ranges(ex, std::size_t(C.n), [&](std::size_t bg, std::size_t e) {
-        multiply_rows(l + 1, C.x, C.again_b, Index(bg), Index(e));
+        multiply_rows_single(l + 1, C.x, C.again_b, Index(bg), Index(e));
         for (std::size_t a = bg; a < e; ++a) C.again_b[a] = C.b[a] - C.again_b[a];
       });
       cycle(ex, l + 1, C.again_b, C.again_x);
@@ -443,7 +491,7 @@ void Amg::cycle(const Execution& ex, std::size_t l, std::span<const Vec2> b, std
     }
   for_ranges(ex, std::size_t(L.n), [&](std::size_t bg, std::size_t e) {  // x += P x_c
     for (Index i = Index(bg); i < Index(e); ++i)
-      for (Index k = L.P.start[i]; k < L.P.start[i + 1]; ++k) x[i] += L.P.val[k] * C.x[L.P.col[k]];
+      for (Index k = L.P.start[i]; k < L.P.start[i + 1]; ++k) x[i] += L.P.val_f[k].cast<double>() * C.x[L.P.col[k]];
   });
   smooth(ex, l, b, x, false, kChebyshevDegree, false);
 }
@@ -461,7 +509,7 @@ void Amg::smooth(const Execution& ex, std::size_t l, std::span<const Vec2> b, st
   std::vector<Vec2>& d = L.d;
   auto residual = [&] {  // res = b - A x
     for_ranges(ex, n, [&](std::size_t bg, std::size_t e) {
-      multiply_rows(l, x, res, Index(bg), Index(e));
+      multiply_rows_single(l, x, res, Index(bg), Index(e));
       for (std::size_t i = bg; i < e; ++i) res[i] = b[i] - res[i];
     });
   };
@@ -548,7 +596,7 @@ double Amg::estimate_lambda(const Execution& ex, std::size_t l) {
 void Amg::subtract_product(const Execution& ex, std::size_t l) {
   Level& L = levels_[l];
   for_ranges(ex, std::size_t(L.n), [&](std::size_t bg, std::size_t e) {
-    multiply_rows(l, L.d, L.q, Index(bg), Index(e));
+    multiply_rows_single(l, L.d, L.q, Index(bg), Index(e));
     for (std::size_t i = bg; i < e; ++i) L.res[i] -= L.q[i];
   });
 }

@@ -47,6 +47,14 @@
 // and a hierarchy that is a function of the current matrix alone keeps a resumed
 // run bit-identical to an uninterrupted one.
 //
+// The cycle reads single-precision copies of every operator it applies (the
+// finest level's values, P, R and the coarse operators, made by refresh() from
+// the double ones; 20 instead of 36 bytes a block) with double vectors and sums:
+// the cycle streams these matrices and is bound by memory bandwidth. Rounding
+// keeps every operator's symmetry (R stays P's transpose, each coarse operator
+// its mirror), so the cycle is still a symmetric positive definite operator;
+// CG's own products and the hierarchy's construction stay in double.
+//
 // Every loop writes disjoint rows with sums in a fixed order, and the cycle has
 // no reductions: the preconditioner is bit-identical for any thread count.
 #pragma once
@@ -61,12 +69,15 @@
 
 namespace psys::detail {
 
+using Mat2f = Eigen::Matrix2f;
+
 // A block CSR matrix that need not be square (prolongators and restrictions).
 struct BlockRows {
   Index rows = 0, cols = 0;
   std::vector<Index> start = {0};  // [rows + 1]
   std::vector<Index> col;          // increasing within a row
   std::vector<Mat2> val;
+  std::vector<Mat2f> val_f;  // val in single precision, for the cycle (Amg::refresh)
   Index blocks() const { return Index(col.size()); }
   // The slot of (r, c), which must be in the pattern.
   Index slot(Index r, Index c) const;
@@ -106,8 +117,8 @@ class Amg {
   // changed). Times setup and refresh into `profiler` (if any).
   void update(const Execution& ex, const SystemMatrix& A, Profiler* profiler);
   // For another matrix of the same pattern (a Newton iteration of the same step):
-  // only the finest level's smoother (D^-1 and its bound) is brought up to A's
-  // values; P and the coarse operators stay those of the last update(), which
+  // only the finest level's smoother (D^-1 and its bound) and single-precision
+  // copy are brought up to A's values; P and the coarse operators stay those of the last update(), which
   // keeps the cycle symmetric positive definite (any SPD coarse operator does).
   // A changed pattern falls back to update().
   void update_finest(const Execution& ex, const SystemMatrix& A, Profiler* profiler);
@@ -161,6 +172,11 @@ class Amg {
   void for_row(std::size_t l, Index i, Fn&& fn) const;
   // y_i = (A_l x)_i over rows [b, e).
   void multiply_rows(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const;
+  // The same with the single-precision operator (the cycle's).
+  void multiply_rows_single(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const;
+  // The single-precision copies of level l's operators: its A (level 0: the
+  // SystemMatrix's values) and, but on the coarsest, its P and R.
+  void round_to_single(const Execution& ex, std::size_t l);
   bool locked(std::size_t l, Index i) const { return l == 0 && fine_->locked(i); }
   const Mat2& diagonal(std::size_t l, Index i) const {
     return l == 0 ? fine_->diagonal(i) : levels_[l].A.val[levels_[l].diag_slot[i]];
@@ -174,6 +190,7 @@ class Amg {
   Eigen::LLT<Eigen::MatrixXd> coarse_factor_;
   bool coarse_factored_ = false;
   Eigen::VectorXd coarse_rhs_;
+  std::vector<Mat2f> fine_fixed_f_, fine_pairs_f_;  // the SystemMatrix's values in single precision
 };
 
 }  // namespace psys::detail
