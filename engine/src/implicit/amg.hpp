@@ -50,7 +50,8 @@
 // The cycle reads single-precision copies of every operator it applies (the
 // finest level's values, P, R and the coarse operators, made by refresh() from
 // the double ones; 20 instead of 36 bytes a block) with double vectors and sums:
-// the cycle streams these matrices and is bound by memory bandwidth. Rounding
+// the cycle streams these matrices, and a float product takes about 60 % of a
+// double one's time (the landing 50k jelly). Rounding
 // keeps every operator's symmetry (R stays P's transpose, each coarse operator
 // its mirror), so the cycle is still a symmetric positive definite operator;
 // CG's own products and the hierarchy's construction stay in double.
