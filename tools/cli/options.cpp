@@ -258,12 +258,12 @@ std::uint64_t estimated_run_bytes(std::uint64_t particles, std::uint64_t springs
                                   bool repulsion, IntegratorKind integrator) {
   // Bytes per element, fitted to the peak RSS of 100k-particle runs (psys run
   // ... --steps 5 under /usr/bin/time): jelly (4 springs and 2 triangles per
-  // particle) 230 MB implicit and 60 MB symplectic, gas (repulsion, about 12
-  // partners each) 199 MB implicit and 29 MB verlet. Denser repulsion needs more.
+  // particle) 344 MB implicit and 63 MB symplectic, gas (repulsion, about 12
+  // partners each) 241 MB implicit and 44 MB verlet. Denser repulsion needs more.
   const bool implicit = integrator_info(integrator).implicit;
-  const std::uint64_t per_particle = (implicit ? 600 : 250) + (repulsion ? (implicit ? 1400 : 50) : 0);
-  const std::uint64_t per_spring = implicit ? 250 : 60;
-  const std::uint64_t per_triangle = implicit ? 350 : 50;
+  const std::uint64_t per_particle = (implicit ? 1000 : 300) + (repulsion ? (implicit ? 1400 : 150) : 0);
+  const std::uint64_t per_spring = implicit ? 400 : 60;
+  const std::uint64_t per_triangle = implicit ? 420 : 50;
   return particles * per_particle + springs * per_spring + triangles * per_triangle;
 }
 
