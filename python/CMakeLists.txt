@@ -17,14 +17,9 @@ find_package(Python 3.8 COMPONENTS Interpreter Development.Module QUIET)
 if(Python_FOUND)
   find_package(pybind11 2.6 CONFIG QUIET)
 endif()
-# The module reuses the command line's option checks (tools/cli/options.cpp),
-# whose header includes CLI11's.
-if(NOT TARGET CLI11::CLI11)
-  find_package(CLI11 2 QUIET)
-endif()
-if(NOT (Python_FOUND AND pybind11_FOUND AND TARGET CLI11::CLI11))
-  message(STATUS "psys: the Python module is not built: pybind11, Python 3's headers or CLI11 not found "
-                 "(Debian: pybind11-dev python3-dev libcli11-dev)")
+if(NOT (Python_FOUND AND pybind11_FOUND))
+  message(STATUS "psys: the Python module is not built: pybind11 or Python 3's headers not found "
+                 "(Debian: pybind11-dev python3-dev)")
   return()
 endif()
 message(STATUS "psys: the Python module is built for ${Python_EXECUTABLE} (Python ${Python_VERSION}, "
@@ -65,7 +60,7 @@ set_target_properties(_psys PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${psys_python_di
                                        CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 target_include_directories(_psys PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_definitions(_psys PRIVATE PSYS_VERSION="${PROJECT_VERSION}")
-target_link_libraries(_psys PRIVATE psys_cli_common psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(_psys PRIVATE psys_cli_common psys::engine nlohmann_json::nlohmann_json ZLIB::ZLIB)
 
 # The Python part, copied beside the extension (a change re-runs the configure step).
 set(psys_python_files __init__.py _sweep.py _tables.py _psys.pyi py.typed)

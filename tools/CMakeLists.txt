@@ -7,6 +7,7 @@ include(${CMAKE_CURRENT_SOURCE_DIR}/cli/common.cmake)
 # run the same parse and checks as the program.
 add_library(psys_cli STATIC
   cli/app.cpp
+  cli/cli_options.cpp
   cli/run_command.cpp
   cli/run_plan.cpp
   cli/run_outputs.cpp

@@ -11,6 +11,7 @@
 #include <utility>
 #include <vector>
 
+#include "cli/cli_options.hpp"
 #include "cli/options.hpp"
 #include "psys/scene_io.hpp"
 

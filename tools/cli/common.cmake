@@ -2,7 +2,8 @@
 # Python module shares with it (psys.run gives the same messages and writes the
 # same summary as `psys run`): a library of their own, linked by psys_cli
 # (tools/CMakeLists.txt) and by the module (python/CMakeLists.txt), so that each
-# file is compiled once. Included by whichever of the two comes first.
+# file is compiled once. Included by whichever of the two comes first. No CLI11:
+# what registers options on the program's app is psys_cli's (cli/cli_options).
 add_library(psys_cli_common STATIC
   ${PROJECT_SOURCE_DIR}/tools/cli/options.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/scene_source.cpp
@@ -15,4 +16,4 @@ add_library(psys_cli_common STATIC
 )
 psys_target_defaults(psys_cli_common)
 target_include_directories(psys_cli_common PUBLIC ${PROJECT_SOURCE_DIR}/tools)
-target_link_libraries(psys_cli_common PUBLIC psys::engine CLI11::CLI11 nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_link_libraries(psys_cli_common PUBLIC psys::engine nlohmann_json::nlohmann_json ZLIB::ZLIB)

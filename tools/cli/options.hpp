@@ -1,8 +1,9 @@
-// Checks of command-line values shared by the subcommands: every rejection is a
-// SceneError naming the option (exit 2, nothing written).
+// The requests the subcommands (and the Python module, python/src) are given and
+// the checks of their values: every rejection is a SceneError naming the option
+// (exit 2, nothing written). Free of CLI11: registering these options on the
+// program's app is cli_options.hpp's.
 #pragma once
 
-#include <CLI/CLI.hpp>
 #include <cstdint>
 #include <limits>
 #include <optional>
@@ -24,13 +25,6 @@ namespace psys::cli {
 
 // What an empty value (`--dt ''`, `--out=`) is told.
 inline constexpr const char* kEmptyValue = "empty value (give a value, or leave the option out)";
-
-// An option given an empty value (`--dt ''`, `--out=`, an empty SCENE) is bad
-// input, whatever the option: CLI11 would take "" as the type's default (0, an
-// empty path) and the command would go on as if it had not been given. main()
-// checks every option of the subcommand that was given before it runs (a
-// subcommand's parse callback may call it earlier). SceneError naming the option.
-void refuse_empty_values(const CLI::App& sub);
 
 // An integer option's range [min, max]; `meaning` says what its bounds mean ("0: never").
 struct IntRange {
@@ -58,7 +52,8 @@ E parse_choice(const std::string& option, const std::string& value, const Values
   std::string list;
   for (E e : values) {
     if (to_string(e) == value) return e;
-    list += (list.empty() ? "" : "|") + std::string(to_string(e));
+    if (!list.empty()) list += '|';
+    list += to_string(e);
   }
   bad_option(option, "unknown value \"" + value + "\" (expected " + list + ")");
 }
@@ -67,10 +62,6 @@ inline IntegratorKind parse_integrator_option(const std::string& option, const s
   return parse_choice<IntegratorKind>(option, name, kAllIntegrators);
 }
 
-// --integrator of psys run and psys view. Not given: the scene's recommended
-// integrator, else kDefaultIntegrator (resolve_integrator, which every command
-// uses to decide).
-void add_integrator_option(CLI::App& sub, std::optional<std::string>& value);
 // The integrator asked for, if any (SceneError naming `option` for an unknown name).
 std::optional<IntegratorKind> requested_integrator(const std::string& option, const std::optional<std::string>& value);
 
@@ -85,8 +76,6 @@ struct SceneArgs {
   // for as the scene says.
   std::vector<std::string> toggles = std::vector<std::string>(toggle_table().size());
 };
-// --n, --dt, --external, --collisions, --area, --repulsion and --set.
-void add_scene_options(CLI::App& sub, SceneArgs& a);
 // SCENE (a preset or a scene file) with --n, --set, --dt and the toggles applied;
 // SceneError naming the file or the option otherwise.
 // `max_memory_gib`: --max-memory (0: the memory available), the limit of the
@@ -153,7 +142,6 @@ struct EngineArgs {
   bool require_convergence = false;
   double max_memory_gib = 0.0;  // 0: the memory the machine has available
 };
-void add_engine_options(CLI::App& sub, EngineArgs& a);
 // How --preconditioner auto chooses (linear_solver.cpp), with the cost model's
 // numbers (implicit.hpp): the end of the option's help.
 std::string auto_preconditioner_rule();

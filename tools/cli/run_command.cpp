@@ -8,6 +8,7 @@
 #include <iostream>
 #include <optional>
 
+#include "cli/cli_options.hpp"
 #include "cli/commands.hpp"
 #include "cli/progress.hpp"
 #include "cli/run_loop.hpp"

@@ -5,7 +5,7 @@
 #include <cstdio>
 #include <iostream>
 
-#include "cli/commands.hpp"
+#include "cli/exit_codes.hpp"
 #include "cli/outputs.hpp"
 #include "cli/profile_report.hpp"
 

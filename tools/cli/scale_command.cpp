@@ -12,6 +12,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "cli/cli_options.hpp"
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"

@@ -1,15 +1,17 @@
 // psys view SCENE [run options]: the simulation live in a window.
 //
 // Takes psys run's scene and engine options (the same parsing: scene_source.hpp,
-// options.hpp); instead of a step count it runs until the window closes. With
-// --out DIR it writes final.csv (as psys run) and view.json (what was viewed and
-// how fast) at exit; --screenshot FILE writes the last frame as a PNG.
+// options.hpp, cli_options.hpp); instead of a step count it runs until the
+// window closes. With --out DIR it writes final.csv (as psys run) and view.json
+// (what was viewed and how fast) at exit; --screenshot FILE writes the last
+// frame as a PNG.
 #include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "cli/cli_options.hpp"
 #include "cli/commands.hpp"
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
