@@ -13,7 +13,7 @@ target_link_options(psys_fuzz_checkpoint PRIVATE -fsanitize=fuzzer)
 target_link_libraries(psys_fuzz_checkpoint PRIVATE psys::engine)
 
 # The command line's fuzzer: argument vectors from the program's option table,
-# parsed and checked in a dry run (fuzz_cli.cpp). It needs the command-line
+# parsed and checked without being run (fuzz_cli.cpp). It needs the command-line
 # library (tools/fuzz configures build/fuzz with PSYS_BUILD_TOOLS=ON).
 if(TARGET psys_cli)
   add_executable(psys_fuzz_cli fuzz_cli.cpp ${PROJECT_SOURCE_DIR}/tools/viewer/view_unavailable.cpp)

@@ -9,18 +9,20 @@
 // hostile ones (empty, huge, negative, NaN, inf, overflowing integers, unicode,
 // bytes that are not UTF-8, files that do not exist, directories, a device, a
 // malformed scene, a real and a truncated checkpoint) or taken raw from the
-// input. The vector is parsed and run with set_dry_run(true): every command
-// checks its options and inputs and returns before it simulates or writes
-// anything (commands.hpp). psys scene writes its small file.
+// input. The vector is parsed and checked (check_command_line, cli/app.hpp):
+// every command makes its plan, checking its options and inputs, and neither
+// simulates nor writes anything (commands.hpp). psys scene, which has no plan
+// of its own, runs and writes its small file.
 //
 // Everything happens in a temporary directory (the working directory, made at
 // start): relative paths land there, raw values never contain '/', and the only
 // absolute paths are the input pool's (read, never written).
 //
 // A crash is anything but an exit code: an exception other than the documented
-// ones (CLI11's parse errors, SceneError: exit 2), which escapes run_program,
-// a sanitizer report, a timeout. Sizes are capped by rejecting the input (--n
-// above 20 000): building a 20-million-particle preset is valid but slow.
+// ones (CLI11's parse errors, SceneError: exit 2), which escapes
+// check_command_line, a sanitizer report, a timeout. Sizes are capped by
+// rejecting the input (--n above 20 000): building a 20-million-particle preset
+// is valid but slow.
 //
 // PSYS_FUZZ_VERBOSE=1 shows every argument vector and psys's own output.
 #include <unistd.h>
@@ -370,6 +372,7 @@ std::vector<Sub>& table() {
 
 bool verbose() { return std::getenv("PSYS_FUZZ_VERBOSE") != nullptr; }
 
+// `args` run as the program runs them (set_up's real run, which writes the checkpoint).
 int run(const std::vector<std::string>& args) {
   std::vector<const char*> argv;
   for (const std::string& a : args) argv.push_back(a.c_str());
@@ -389,8 +392,8 @@ std::vector<std::pair<fs::path, std::string>>& fixture_files() {
 }
 
 // Back to the directory set_up made, after every input: what an input wrote
-// (psys scene's files, psys scale's CSV directory) must not change what the
-// next one meets, or a crash would depend on the inputs before it.
+// (psys scene's files) must not change what the next one meets, or a crash
+// would depend on the inputs before it.
 void reset_directory() {
   std::vector<fs::path> extra;
   std::error_code ec;
@@ -463,7 +466,6 @@ void set_up() {
       fixture_files().emplace_back(e.path(), std::string((std::istreambuf_iterator<char>(in)), {}));
     }
   }
-  psys::cli::set_dry_run(true);
   (void)table();
   if (!verbose()) {
     // psys's messages (and CLI11's help) are not the fuzzer's: discarded, by a
@@ -593,14 +595,14 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     std::fprintf(stderr, "\n");
   }
   const auto start = std::chrono::steady_clock::now();
-  const int code = run(args);
+  const int code = psys::cli::check_command_line(args);
   reset_directory();
   if (verbose())
     std::fprintf(stderr, "psys_fuzz_cli: exit %d (%.3g s)\n", code,
                  std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   // The documented exit codes of a command that stops before it runs: 0 (help,
-  // a dry run, psys scene), 2 (bad input), 1 only from psys view's stub in a
-  // build without the viewer.
+  // a command line that checks, psys scene), 2 (bad input), 1 only from psys
+  // view's stub in a build without the viewer.
   if (code != 0 && code != 2 && !(code == 1 && args.size() > 1 && args[1] == "view")) {
     std::fprintf(stderr, "psys_fuzz_cli: unexpected exit code %d\n", code);
     std::abort();

@@ -58,13 +58,21 @@ class RunProgress final : public StepHooks {
 
 std::string cell(double v) { return std::isnan(v) ? "-" : measured(v, 3); }
 
-int accuracy(const AccuracyArgs& a) {
+// The study, checked whole: its settings, the scene, the reference and the
+// output directory.
+struct AccuracyPlan {
+  Scene scene;
+  std::filesystem::path dir;
+  AccuracyStudy study;
+};
+
+AccuracyPlan plan_accuracy(const AccuracyArgs& a) {
   const auto [lo, hi] = parse_dt_range("--dt-range", a.dt_range);
   const AccuracySettings settings = accuracy_settings(a.integrators, lo, hi, a.points, a.duration, a.repeats);
   check_threads_option("--threads", a.threads);
   ParameterOverrides overrides;
   for (const auto& s : a.sets) overrides.push_back(parse_override(s));
-  const Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
+  Scene scene = load_scene_argument(a.scene, overrides, PresetOptions{a.n});
   refuse_too_dense(scene, a.scene);
   check_accuracy_size(scene, settings, a.scene);
   std::optional<AccuracyReference> reference;
@@ -79,8 +87,14 @@ int accuracy(const AccuracyArgs& a) {
   paths.dirs.push_back({"--out", dir, files});
   check_output_conflicts(paths);
   AccuracyStudy study(settings, positions_by_id(scene.particles), reference);
-  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
+  return AccuracyPlan{std::move(scene), dir, std::move(study)};
+}
 
+// The study's runs, the table on stdout, then accuracy.csv.
+int execute_accuracy(const AccuracyArgs& a, AccuracyPlan& plan) {
+  const Scene& scene = plan.scene;
+  const std::filesystem::path& dir = plan.dir;
+  AccuracyStudy& study = plan.study;
   SimulationOptions opts = engine_options(EngineArgs{});
   opts.threads = a.threads;
 
@@ -230,7 +244,7 @@ Command add_accuracy_command(CLI::App& app) {
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
   sub->add_option("--out", a->out, "Output directory (default out/accuracy-SCENE)");
   sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr (the steps run, and on a terminal the progress line)");
-  return [a] { return accuracy(*a); };
+  return planned_command<AccuracyArgs>(a, plan_accuracy, execute_accuracy);
 }
 
 }  // namespace psys::cli

@@ -18,8 +18,6 @@
 namespace psys::cli {
 
 namespace {
-bool g_dry_run = false;
-
 // The range of every integer option, by subcommand ("" for every subcommand
 // that has the option). make_program refuses to build an integer option that
 // has none here.
@@ -129,9 +127,6 @@ void check_values_given(const CLI::App& sub, const std::vector<std::string>& wor
 
 }  // namespace
 
-bool dry_run() { return g_dry_run; }
-void set_dry_run(bool on) { g_dry_run = on; }
-
 std::unique_ptr<Program> make_program() {
   auto p = std::make_unique<Program>();
   CLI::App& app = p->app;
@@ -155,7 +150,13 @@ std::unique_ptr<Program> make_program() {
   return p;
 }
 
-int run_program(Program& program, int argc, const char* const* argv) {
+namespace {
+
+// What parse_and_call calls of the subcommand's Command.
+enum class Step { run, check };
+
+// run_program and check_command_line: the parse, then the subcommand's `step`.
+int parse_and_call(Program& program, int argc, const char* const* argv, Step step) {
   CLI::App& app = program.app;
   // A first word that is no subcommand is named (CLI11 would only say one is required).
   const CLI::App* command = nullptr;
@@ -186,16 +187,29 @@ int run_program(Program& program, int argc, const char* const* argv) {
     return kBadInput;
   }
   try {
-    for (auto& [sub, run] : program.commands)
+    for (auto& [sub, c] : program.commands)
       if (sub->parsed()) {
         refuse_empty_values(*sub);
-        return run();
+        return step == Step::check && c.check ? c.check() : c.run();
       }
   } catch (const psys::SceneError& e) {
     std::cerr << "psys: error: " << e.what() << "\n";
     return kBadInput;
   }
   return kInternalError;
+}
+
+}  // namespace
+
+int run_program(Program& program, int argc, const char* const* argv) {
+  return parse_and_call(program, argc, argv, Step::run);
+}
+
+int check_command_line(const std::vector<std::string>& argv) {
+  std::vector<const char*> words;
+  for (const std::string& w : argv) words.push_back(w.c_str());
+  const std::unique_ptr<Program> program = make_program();
+  return parse_and_call(*program, int(words.size()), words.data(), Step::check);
 }
 
 }  // namespace psys::cli

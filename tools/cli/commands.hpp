@@ -1,23 +1,41 @@
 // The subcommands of the psys program. Each registers its options on the app and
-// returns the function that runs it; exit codes are those of ExitCode
-// (exit_codes.hpp).
+// returns its Command: the functions that run it and that only check it; exit
+// codes are those of ExitCode (exit_codes.hpp).
 #pragma once
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <memory>
 
 #include "cli/exit_codes.hpp"
 
 namespace psys::cli {
 
-using Command = std::function<int()>;
+// A subcommand's work, in two steps. `check` is its plan alone: every option
+// checked and every input loaded and validated, with the errors `run` gives for
+// them (SceneError: exit 2), nothing simulated and nothing written; kOk when all
+// is well. `run` makes the same plan and then executes it: the exit code.
+// Without a `check` (psys scene, psys view's stub) the command has no plan of its
+// own and checking it runs it.
+struct Command {
+  std::function<int()> run;
+  std::function<int()> check;
+};
 
-// The command-line fuzzer's seam (tests/fuzz/fuzz_cli.cpp sets it; nothing else
-// does): when set, run, scale, stability and accuracy return kOk as soon as every option
-// and input has been checked, before anything is simulated (and, for run,
-// stability and accuracy, before anything is written; scale has created its CSV's directory).
-bool dry_run();
-void set_dry_run(bool on);
+// The Command of a subcommand that is a plan and its execution: `plan(*args)`
+// makes the plan (throwing for bad input), `execute(*args, plan)` carries it out.
+template <class Args, class Plan, class Execute>
+Command planned_command(std::shared_ptr<const Args> args, Plan plan, Execute execute) {
+  const auto run = [args, plan, execute] {
+    auto p = plan(*args);
+    return execute(*args, p);
+  };
+  const auto check = [args, plan] {
+    (void)plan(*args);
+    return int(kOk);
+  };
+  return {run, check};
+}
 
 Command add_run_command(CLI::App& app);
 Command add_scene_command(CLI::App& app);

@@ -1,11 +1,13 @@
 // psys run SCENE [options]: runs a simulation and writes its outputs.
 //
 // Order of work, so that bad input never leaves anything behind: parse and check
-// every option, load and validate the scene (run_plan.cpp), and only then create
-// the outputs (run_outputs.cpp) and start stepping (run_loop.cpp); summary.json
-// and the closing line (run_summary.cpp) at the end.
+// every option, load and validate the scene (run_plan.cpp) and make the
+// Simulation (prepare_run, all that a check of the command line runs), and only
+// then create the outputs (run_outputs.cpp) and start stepping (run_loop.cpp);
+// summary.json and the closing line (run_summary.cpp) at the end.
 #include <algorithm>
 #include <iostream>
+#include <memory>
 #include <optional>
 
 #include "cli/cli_options.hpp"
@@ -71,22 +73,32 @@ class RunHooks final : public StepHooks {
   Progress& progress_;
 };
 
-int run(const RunArgs& a) {
-  if (a.help_parameters) {
-    print_parameters();
-    return kOk;
-  }
-  if (a.help_integrators) {
-    print_integrators();
-    return kOk;
-  }
-  RunPlan plan = make_run_plan(a);
-  Simulation sim(std::move(plan.scene), plan.options);
-  restore_state(sim, plan);
-  EnergyTrack energy;
-  energy.e0 = initial_energy(sim, plan);
-  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
+// --help-parameters and --help-integrators list and exit: there is no run to plan.
+bool lists_only(const RunArgs& a) { return a.help_parameters || a.help_integrators; }
 
+// A run ready to step: its plan, the Simulation made from it (with a resumed
+// run's state) and the energy at its start. Making one checks everything and
+// writes nothing.
+struct ReadyRun {
+  RunPlan plan;
+  std::unique_ptr<Simulation> sim;
+  EnergyTrack energy;
+};
+
+ReadyRun prepare_run(const RunArgs& a) {
+  ReadyRun r;
+  r.plan = make_run_plan(a);
+  r.sim = std::make_unique<Simulation>(std::move(r.plan.scene), r.plan.options);
+  restore_state(*r.sim, r.plan);
+  r.energy.e0 = initial_energy(*r.sim, r.plan);
+  return r;
+}
+
+// The run of a ready one: its outputs, the steps, summary.json and the closing line.
+int execute_run(const RunArgs& a, ReadyRun& ready) {
+  RunPlan& plan = ready.plan;
+  Simulation& sim = *ready.sim;
+  EnergyTrack& energy = ready.energy;
   // Everything is valid: outputs may be created from here on.
   std::optional<Profiler> profiler;
   const std::size_t trace_events = trace_event_limit(sim, a.engine.max_memory_gib);
@@ -152,6 +164,19 @@ int run(const RunArgs& a) {
                           resume_from.empty() ? 0 : outputs.resume_checkpoint_step()});
 }
 
+int run(const RunArgs& a) {
+  if (a.help_parameters) {
+    print_parameters();
+    return kOk;
+  }
+  if (a.help_integrators) {
+    print_integrators();
+    return kOk;
+  }
+  ReadyRun ready = prepare_run(a);
+  return execute_run(a, ready);
+}
+
 }  // namespace
 
 Command add_run_command(CLI::App& app) {
@@ -199,7 +224,11 @@ Command add_run_command(CLI::App& app) {
     for (const CLI::Option* o : sub->get_options())
       if (o->count() > 0) a->given.push_back(o->get_name());
   });
-  return [a] { return run(*a); };
+  const auto check = [a] {
+    if (!lists_only(*a)) (void)prepare_run(*a);
+    return int(kOk);
+  };
+  return {[a] { return run(*a); }, check};
 }
 
 }  // namespace psys::cli

@@ -2,9 +2,10 @@
 // the same sized preset at each size, integrator and thread count; a CSV row per
 // run with the time per step, the throughput and the share of every phase.
 //
-// Every option is checked before anything runs. The CSV is rewritten atomically
-// after each run, so a scaling run stopped at any point leaves the rows it
-// finished.
+// Every option is checked before anything runs or is written (plan, then
+// execute: the CSV's directory is made as the runs start). The CSV is rewritten
+// atomically after each run, so a scaling run stopped at any point leaves the
+// rows it finished.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -59,8 +60,14 @@ std::string csv_row(const ScaleRow& r) {
   return row;
 }
 
-int scale(const ScaleArgs& a) {
-  // Options first: nothing runs or is written until all of them are valid.
+// The runs and the CSV they go to, checked whole: nothing runs or is written
+// until every option is valid.
+struct ScaleCommandPlan {
+  ScalePlan plan;
+  std::filesystem::path out;
+};
+
+ScaleCommandPlan plan_scale_command(const ScaleArgs& a) {
   ScaleRequest request;
   request.scene = a.scene;
   request.sizes = a.sizes;
@@ -71,14 +78,21 @@ int scale(const ScaleArgs& a) {
   request.dt = a.dt;
   request.sets = a.sets;
   request.engine = a.engine;
-  const ScalePlan plan = plan_scale(request);
-  const std::filesystem::path out =
-      a.out.empty() ? std::filesystem::path("out") / ("scale-" + a.scene + ".csv") : std::filesystem::path(a.out);
-  check_output_file("--out", out);
+  ScaleCommandPlan p;
+  p.plan = plan_scale(request);
+  p.out = a.out.empty() ? std::filesystem::path("out") / ("scale-" + a.scene + ".csv") : std::filesystem::path(a.out);
+  check_output_file("--out", p.out);
+  return p;
+}
+
+// The CSV's directory (bad input if it cannot be made, before anything runs),
+// then every run, the CSV rewritten after each.
+int execute_scale(const ScaleArgs& a, const ScaleCommandPlan& p) {
+  const ScalePlan& plan = p.plan;
+  const std::filesystem::path& out = p.out;
   std::error_code made;
   if (out.has_parent_path()) std::filesystem::create_directories(out.parent_path(), made);
   if (made) bad_option("--out", "cannot create the directory of " + out.string() + ": " + made.message());
-  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
 
   const std::size_t total = plan.runs();
   std::size_t done = 0;
@@ -152,7 +166,7 @@ Command add_scale_command(CLI::App& app) {
   add_engine_options(*sub, a->engine);
   sub->add_option("--out", a->out, "CSV file (default: out/scale-SCENE.csv)");
   sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr (the runs' lines, and on a terminal the progress line)");
-  return [a] { return scale(*a); };
+  return planned_command<ScaleArgs>(a, plan_scale_command, execute_scale);
 }
 
 }  // namespace psys::cli

@@ -30,7 +30,7 @@ Command add_scene_command(CLI::App& app) {
   sub->add_option("-o,--output", args->out, "Scene file to write (default: standard output)");
   sub->add_flag("--list", args->list, "List the presets");
   sub->add_option("--n", args->n, "Particle count of a sized preset (" + sized_preset_names() + ")");
-  return [args] {
+  const auto run = [args] {
     if (args->list) {
       // --list takes nothing else: a NAME, -o or --n with it is a mistake, not to be ignored.
       if (!args->name.empty() || !args->out.empty() || args->n)
@@ -67,6 +67,7 @@ Command add_scene_command(CLI::App& app) {
     }
     return kOk;
   };
+  return {run, {}};  // no plan of its own: checking runs it
 }
 
 }  // namespace psys::cli

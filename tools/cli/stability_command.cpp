@@ -224,9 +224,8 @@ std::string limits_text(const StabilityArgs& a, const StabilityPlan& p, const St
   return text.str();
 }
 
-int stability(const StabilityArgs& a) {
-  const StabilityPlan p = plan_stability(a);
-  if (dry_run()) return kOk;  // the fuzzer's seam (commands.hpp)
+// The study, the table on stdout, then its files.
+int execute_stability(const StabilityArgs& a, const StabilityPlan& p) {
   Progress progress(a.quiet);
   progress.clear_on_signals();
   const StabilityResults r = run_stability(a, p, progress);
@@ -269,7 +268,7 @@ Command add_stability_command(CLI::App& app) {
   sub->add_option("--threads", a->threads, "Worker threads (0: all cores)")->capture_default_str();
   sub->add_option("--out", a->out, "Output directory (default out/stability-SCENE)");
   sub->add_flag("-q,--quiet", a->quiet, "No progress on stderr (the steps tried, and on a terminal the progress line)");
-  return [a] { return stability(*a); };
+  return planned_command<StabilityArgs>(a, plan_stability, execute_stability);
 }
 
 }  // namespace psys::cli

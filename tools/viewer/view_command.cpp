@@ -4,7 +4,8 @@
 // options.hpp, cli_options.hpp); instead of a step count it runs until the
 // window closes. With --out DIR it writes final.csv (as psys run) and view.json
 // (what was viewed and how fast) at exit; --screenshot FILE writes the last
-// frame as a PNG.
+// frame as a PNG. Every option and the scene are checked (plan_view) before the
+// window opens or anything is written.
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -37,7 +38,15 @@ struct ViewArgs {
   bool show_forces = false;
 };
 
-int view(const ViewArgs& a) {
+// A session, checked whole: the simulation's options, the scene and the window's size.
+struct ViewPlan {
+  std::optional<IntegratorKind> requested;
+  SimulationOptions opts;
+  Scene scene;
+  int width = 0, height = 0;
+};
+
+ViewPlan plan_view(const ViewArgs& a) {
   const std::optional<IntegratorKind> requested = requested_integrator("--integrator", a.integrator);
   check_threads_option("--threads", a.threads);
   if (!(a.exit_after >= 0) || !std::isfinite(a.exit_after)) bad_option("--exit-after-seconds", "must be >= 0");
@@ -63,7 +72,16 @@ int view(const ViewArgs& a) {
   // h in range, memory (--max-memory) for the running simulation and the copy kept to reset to.
   check_run_size(scene, opts.integrator, 0, a.engine.max_memory_gib, a.s.scene, 2);
   refuse_too_dense(scene, a.s.scene);
-  if (!a.out.empty()) {  // created now, so that a directory that cannot be is refused before the session
+  return ViewPlan{requested, opts, std::move(scene), width, height};
+}
+
+// The window, then --out's files.
+int execute_view(const ViewArgs& a, ViewPlan& plan) {
+  const std::optional<IntegratorKind>& requested = plan.requested;
+  const SimulationOptions& opts = plan.opts;
+  Scene& scene = plan.scene;
+  const int width = plan.width, height = plan.height;
+  if (!a.out.empty()) {  // created first, so that a directory that cannot be is refused before the session
     std::error_code made;
     std::filesystem::create_directories(a.out, made);
     if (made) bad_option("--out", "cannot create " + a.out + ": " + made.message());
@@ -156,7 +174,7 @@ Command add_view_command(CLI::App& app) {
   sub->add_option("--exit-after-seconds", a->exit_after, "Close by itself after this much wall time (0: never)");
   sub->add_option("--screenshot", a->screenshot, "Write the last frame to FILE (PNG) at exit; the p key writes it too");
   sub->add_option("--out", a->out, "Output directory: final.csv and view.json, written at exit");
-  return [a] { return view(*a); };
+  return planned_command<ViewArgs>(a, plan_view, execute_view);
 }
 
 }  // namespace psys::cli
