@@ -14,6 +14,7 @@ option(PSYS_BUILD_TOOLS "Build the psys command-line program" ${PSYS_IS_TOP_LEVE
 option(PSYS_BUILD_TESTS "Build the test suite" ${PSYS_IS_TOP_LEVEL})
 option(PSYS_BUILD_BENCH "Build the benchmarks" ${PSYS_IS_TOP_LEVEL})
 option(PSYS_INSTALL "Generate install rules" ${PSYS_IS_TOP_LEVEL})
+option(PSYS_UNITY_BUILD "Compile the tools', tests' and Python module's sources as a few combined units (psys_unity_build)" ON)
 
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(PsysWarnings)

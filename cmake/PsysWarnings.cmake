@@ -25,3 +25,17 @@ function(psys_target_defaults target)
     target_compile_options(${target} PRIVATE -fsanitize=fuzzer-no-link)
   endif()
 endfunction()
+
+# Unity builds (PSYS_UNITY_BUILD, on by default): a target's sources compiled
+# `batch` at a time (0: all) as one unit. The command line's, the tests' and the
+# Python module's files each include the same heavy headers (CLI11, which
+# compiles its validators and its app anew in every file that includes it,
+# GoogleTest, pybind11, nlohmann_json), which a unit then compiles once. The
+# engine's sources stay units of their own: the code the benchmarks measure is
+# compiled the same way in every configuration. Off, every file is its own unit
+# (quicker to rebuild after editing one file).
+function(psys_unity_build target batch)
+  if(PSYS_UNITY_BUILD)
+    set_target_properties(${target} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE ${batch})
+  endif()
+endfunction()

@@ -56,6 +56,7 @@ pybind11_add_module(_psys MODULE NO_EXTRAS
   src/accuracy_bindings.cpp
 )
 psys_target_defaults(_psys)
+psys_unity_build(_psys 0)
 set_target_properties(_psys PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${psys_python_dir}
                                        CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
 target_include_directories(_psys PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)

@@ -22,6 +22,7 @@ add_executable(psys_tests
   test_scene_fields.cpp
 )
 psys_target_defaults(psys_tests)
+psys_unity_build(psys_tests 6)
 target_include_directories(psys_tests PRIVATE ${PROJECT_SOURCE_DIR}/engine/src ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(psys_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # A step allocates nothing (replaced global operator new and malloc: its own
@@ -42,19 +43,19 @@ endif()
 target_link_libraries(psys_tests PRIVATE psys::engine GTest::gtest_main nlohmann_json::nlohmann_json)
 gtest_discover_tests(psys_tests DISCOVERY_TIMEOUT 60)
 
-# The VTK writer and the frame renderer are the command line's (psys_cli, linked:
-# its objects are not compiled twice); without the tools they are compiled in.
+# The VTK writer and the frame renderer are the command line's (psys_frame_outputs,
+# linked: its objects are not compiled twice); without the tools they are compiled in.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(CAIRO REQUIRED IMPORTED_TARGET cairo)
-if(TARGET psys_cli)
+if(TARGET psys_frame_outputs)
   set(psys_vtk_sources "")
   set(psys_render_sources "")
-  set(psys_cli_objects psys_cli)
+  set(psys_frame_objects psys_frame_outputs)
 else()
   set(psys_vtk_sources ${PROJECT_SOURCE_DIR}/tools/cli/vtk_output.cpp)
   set(psys_render_sources ${PROJECT_SOURCE_DIR}/tools/cli/render.cpp ${PROJECT_SOURCE_DIR}/tools/cli/render_layers.cpp
                           ${PROJECT_SOURCE_DIR}/tools/cli/video.cpp)
-  set(psys_cli_objects "")
+  set(psys_frame_objects "")
 endif()
 
 # VTK export; tests/check_vtk.py (python3's xml.etree) parses and decodes what it writes.
@@ -62,7 +63,7 @@ add_executable(psys_vtk_tests test_vtk.cpp ${psys_vtk_sources})
 psys_target_defaults(psys_vtk_tests)
 target_include_directories(psys_vtk_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
 target_compile_definitions(psys_vtk_tests PRIVATE PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(psys_vtk_tests PRIVATE ${psys_cli_objects} psys::engine GTest::gtest_main
+target_link_libraries(psys_vtk_tests PRIVATE ${psys_frame_objects} psys::engine GTest::gtest_main
                                              nlohmann_json::nlohmann_json)
 gtest_discover_tests(psys_vtk_tests DISCOVERY_TIMEOUT 60)
 
@@ -71,13 +72,14 @@ gtest_discover_tests(psys_vtk_tests DISCOVERY_TIMEOUT 60)
 add_executable(psys_render_tests test_render.cpp ${psys_render_sources})
 psys_target_defaults(psys_render_tests)
 target_include_directories(psys_render_tests PRIVATE ${PROJECT_SOURCE_DIR}/tools)
-target_link_libraries(psys_render_tests PRIVATE ${psys_cli_objects} psys::engine PkgConfig::CAIRO GTest::gtest_main)
+target_link_libraries(psys_render_tests PRIVATE ${psys_frame_objects} psys::engine PkgConfig::CAIRO GTest::gtest_main)
 gtest_discover_tests(psys_render_tests DISCOVERY_TIMEOUT 60)
 
 # Command-line tests: run the psys program as a user would.
 if(TARGET psys)
   add_executable(psys_cli_tests test_cli.cpp test_cli_failures.cpp)
   psys_target_defaults(psys_cli_tests)
+  psys_unity_build(psys_cli_tests 0)
   target_compile_definitions(psys_cli_tests PRIVATE PSYS_BINARY="$<TARGET_FILE:psys>"
                                                     PSYS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   # The engine too: tests forge checkpoints past their checksum (decode, edit,
@@ -103,6 +105,7 @@ if(TARGET psys_cli)
   add_executable(psys_cli_fuzz_replay fuzz/fuzz_cli.cpp fuzz/replay_main.cpp
                                       ${PROJECT_SOURCE_DIR}/tools/viewer/view_unavailable.cpp)
   psys_target_defaults(psys_cli_fuzz_replay)
+  psys_unity_build(psys_cli_fuzz_replay 0)
   target_link_libraries(psys_cli_fuzz_replay PRIVATE psys_cli)
   add_test(NAME CliFuzzRegressions COMMAND psys_cli_fuzz_replay ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_cli
                                                                ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/regressions_cli)

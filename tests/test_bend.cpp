@@ -11,6 +11,7 @@
 #include <numbers>
 #include <random>
 #include <vector>
+#include "test_draws.hpp"
 
 #include "forces/bend.hpp"
 #include "forces/table.hpp"
@@ -24,14 +25,14 @@
 
 namespace {
 
+using psys::test::uni;
+
 using psys::Index;
 using psys::Mat2;
 using psys::Vec2;
 using X3 = std::array<Vec2, 3>;
 constexpr double pi = std::numbers::pi;
 const psys::Execution kSerial{4096, std::numeric_limits<std::size_t>::max()};  // every stage serial
-
-double uni(std::mt19937& g, double a, double b) { return std::uniform_real_distribution<double>(a, b)(g); }
 
 // A random triple with arms in [0.1, 1], at angle theta (given) from arm a to arm b.
 X3 triple(std::mt19937& g, double theta) {

@@ -14,15 +14,14 @@
 #include "psys/checkpoint.hpp"
 #include "psys/scene_io.hpp"
 #include "psys/simulation.hpp"
+#include "test_draws.hpp"
 #include "test_scenes.hpp"
 
 namespace {
 
-using namespace psys;
+using psys::test::same_bits;
 
-bool same_bits(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec2)) == 0;
-}
+using namespace psys;
 
 // The cloth grid with everything on, small enough for every integrator; the
 // repulsion makes the arrays reorder every 5 steps, so a checkpoint falls between

@@ -37,8 +37,15 @@
 #include "psys/forces.hpp"
 #include "psys/scene.hpp"
 #include "psys/scene_fields.hpp"
+#include "test_draws.hpp"
 
 namespace {
+
+using psys::test::box_vec;
+using psys::test::kTol;
+using psys::test::log_uni;
+using psys::test::uni;
+using psys::test::unit_vec;
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
@@ -52,17 +59,9 @@ using psys::Scene;
 using psys::Vec2;
 
 constexpr double kStep = 1e-6;
-constexpr double kTol = 1e-5;
 using psys::repulsion::kMinFraction;  // the repulsion clamp, as a fraction of R
 
-double uni(std::mt19937& g, double a, double b) { return std::uniform_real_distribution<double>(a, b)(g); }
-double log_uni(std::mt19937& g, double a, double b) { return std::exp(uni(g, std::log(a), std::log(b))); }
 int pick(std::mt19937& g, int n) { return std::uniform_int_distribution<int>(0, n - 1)(g); }
-Vec2 unit_vec(std::mt19937& g) {
-  const double t = uni(g, 0.0, 2.0 * std::numbers::pi);
-  return {std::cos(t), std::sin(t)};
-}
-Vec2 box_vec(std::mt19937& g, double a) { return {uni(g, -a, a), uni(g, -a, a)}; }
 
 // --- random scenes ------------------------------------------------------------------
 

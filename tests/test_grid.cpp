@@ -48,8 +48,11 @@
 #include "psys/presets.hpp"
 #include "psys/scene.hpp"
 #include "test_arena.hpp"
+#include "test_draws.hpp"
 
 namespace {
+
+using psys::test::kRepulsion;
 
 using namespace psys;
 using namespace psys::test_support;
@@ -598,8 +601,6 @@ Scene repulsion_scene(const std::vector<Vec2>& x, double R, double C = 1.0) {
   for (const Vec2& p : x) s.particles.add(p, Vec2::Zero(), 0.1, 0.01, false);
   return s;
 }
-
-constexpr ForceMask kRepulsion = ForceMask::only(ForceKind::repulsion);
 
 // The larger of m and d, NaN if either is (std::max would drop a NaN d).
 double nan_max(double m, double d) { return std::isnan(m) || std::isnan(d) ? kNaN : std::max(m, d); }

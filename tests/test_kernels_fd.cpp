@@ -33,8 +33,15 @@
 #include "forces/plane.hpp"
 #include "forces/repulsion.hpp"
 #include "forces/spring.hpp"
+#include "test_draws.hpp"
 
 namespace {
+
+using psys::test::box_vec;
+using psys::test::kTol;
+using psys::test::log_uni;
+using psys::test::uni;
+using psys::test::unit_vec;
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
@@ -43,7 +50,6 @@ using psys::Mat2;
 using psys::Vec2;
 
 constexpr double kRelStep = 1e-6;
-constexpr double kTol = 1e-5;
 
 // --- finite differences -------------------------------------------------------------
 
@@ -93,14 +99,6 @@ double rel_err(const MatrixXd& analytic, const MatrixXd& fd) {
 }
 
 // --- random configurations ----------------------------------------------------------
-
-double uni(std::mt19937& g, double a, double b) { return std::uniform_real_distribution<double>(a, b)(g); }
-double log_uni(std::mt19937& g, double a, double b) { return std::exp(uni(g, std::log(a), std::log(b))); }
-Vec2 unit_vec(std::mt19937& g) {
-  const double t = uni(g, 0.0, 2.0 * std::numbers::pi);
-  return {std::cos(t), std::sin(t)};
-}
-Vec2 box_vec(std::mt19937& g, double a) { return {uni(g, -a, a), uni(g, -a, a)}; }
 
 VectorXd stack(std::initializer_list<Vec2> vs) {
   VectorXd r(2 * static_cast<Eigen::Index>(vs.size()));

@@ -30,13 +30,15 @@
 #include "psys/profile.hpp"
 #include "psys/simulation.hpp"
 #include "test_arena.hpp"
+#include "test_draws.hpp"
 
 namespace {
 
+using psys::test::kRepulsion;
+using psys::test::same_bits;
+
 using namespace psys;
 using test_support::in_arena;
-
-constexpr ForceMask kRepulsion = ForceMask::only(ForceKind::repulsion);
 
 double max_norm(const std::vector<Vec2>& a) {
   double m = 0.0;
@@ -47,9 +49,6 @@ double max_diff(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
   double m = 0.0;
   for (std::size_t i = 0; i < a.size(); ++i) m = std::max(m, (a[i] - b[i]).norm());
   return m;
-}
-bool same_bits(const std::vector<Vec2>& a, const std::vector<Vec2>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(Vec2)) == 0;
 }
 
 // The repulsion of fs at x against the all-pairs oracle, to round-off.

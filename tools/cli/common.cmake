@@ -15,5 +15,6 @@ add_library(psys_cli_common STATIC
   ${PROJECT_SOURCE_DIR}/tools/cli/accuracy_runs.cpp
 )
 psys_target_defaults(psys_cli_common)
+psys_unity_build(psys_cli_common 0)
 target_include_directories(psys_cli_common PUBLIC ${PROJECT_SOURCE_DIR}/tools)
 target_link_libraries(psys_cli_common PUBLIC psys::engine nlohmann_json::nlohmann_json ZLIB::ZLIB)
