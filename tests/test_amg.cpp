@@ -391,7 +391,11 @@ TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
     EXPECT_LT(r.solver.max_cg_iterations, 100);
   }
   {
+#ifdef PSYS_SANITIZED
+    Scene s = make_jelly(4096);  // 10-50x slower there: the 16384 jelly is the release suite's
+#else
     Scene s = make_jelly(16384);
+#endif
     s.params.time_step = 0.01;  // block-Jacobi needs hundreds
     const SimRun a = run_sim(s, Preconditioner::automatic, 5);
     EXPECT_EQ(a.last, Preconditioner::amg);

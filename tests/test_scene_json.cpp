@@ -35,7 +35,12 @@ TEST(SceneJson, EveryPresetRoundTripsAndRunsTheSame) {
     // The jelly is too stiff for explicit steps at its default time step.
     const IntegratorKind kind = info.sized ? IntegratorKind::implicit_euler : IntegratorKind::verlet;
     Simulation a(preset, {kind}), b(loaded, {kind});
-    for (int k = 0; k < 200; ++k) {
+#ifdef PSYS_SANITIZED
+    const int steps = 50;  // 10-50x slower there
+#else
+    const int steps = 200;
+#endif
+    for (int k = 0; k < steps; ++k) {
       ASSERT_TRUE(a.step());
       ASSERT_TRUE(b.step());
     }
