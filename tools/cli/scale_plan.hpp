@@ -47,8 +47,8 @@ struct ScalePlan {
   std::size_t runs() const { return integrators.size() * sizes.size() * threads.size(); }
 };
 
-// Every check (std::invalid_argument naming the option, SceneError naming the
-// scene and size), with every size built once, before anything runs.
+// Every check (SceneError naming the option, or the scene and size), with every
+// size built once, before anything runs.
 ScalePlan plan_scale(const ScaleRequest& r);
 
 // One row of the study: a run and what it measured. A run that blew up keeps
