@@ -1427,9 +1427,16 @@ TEST_F(CliHostile, PipesAreReadToTheirEndWithinTheLimit) {
   r = bash(psys_bin + " run --resume <(cat " + out("p") + "/checkpoint.bin) --steps 30 --out " + out("q"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_EQ(nlohmann::json::parse(read(dir_ / "q" / "summary.json"))["steps"], 30);
-  r = bash(psys_bin + " run <(printf \"{\"; head -c 8000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
+  // JSON that goes on without ending ({"a":[0,0,0,...): read to the limit, then refused.
+  r = bash(psys_bin + " run <(printf \"{\\x22a\\x22:[\"; yes 0, | head -c 8000000) --steps 5 --max-memory 0.01 --out " +
+           out("z"));
   EXPECT_EQ(r.code, 2) << r.err;
   EXPECT_NE(r.err.find("without ending"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "z"));
+  // A '{' and then what JSON never has: refused at that byte, not read on.
+  r = bash(psys_bin + " run <(printf \"{\"; head -c 8000000 /dev/zero) --steps 5 --max-memory 0.01 --out " + out("z"));
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("is not JSON at byte 1 (\"\\x00\")"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir_ / "z"));
 }
 

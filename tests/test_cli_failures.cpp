@@ -543,6 +543,10 @@ TEST_F(CliFailures, InputsThatCannotBeValidAreRefusedAtTheirFirstBytes) {
   const std::vector<FifoCase> fifos = {
       {false, "", random_bytes(1 << 16, 3), scene_msg},
       {false, "\xEF\xBB\xBF  \n\t", "garbage ", "this one starts with \"g\""},
+      // A '{' and then what no JSON document has (as /dev/urandom gives 1 time in 256).
+      {false, "{", random_bytes(1 << 16, 5), "is not JSON at byte 1"},
+      {false, " {\"version\": 1, \"particles\"", ": [x", "is not JSON at byte 30 (\"x\")"},
+      {false, "{\"a\": 1", " 2 3 4 ", "is not JSON at byte 8 (\"2\")"},
       {true, "", random_bytes(1 << 16, 4), ckpt_msg},
       {true, "PSYSC", "garbage ", ckpt_msg},
       // A header that announces more than the limit.

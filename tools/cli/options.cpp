@@ -8,6 +8,8 @@
 #include <cstdlib>
 #include <fstream>
 #include <limits>
+#include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 
 #include <fcntl.h>
@@ -252,16 +254,49 @@ bool names_a_file(const std::string& path) {
 }
 
 namespace {
+// The first byte of `text` that no JSON document starting with it could have,
+// if any: a syntax error before the end (one at the end only means the text is
+// unfinished).
+std::optional<std::size_t> first_invalid_json_byte(std::string_view text) {
+  struct Probe : nlohmann::json_sax<nlohmann::json> {
+    std::size_t at = 0;  // the parser's position of its error: 1 + the byte it stopped at
+    bool null() override { return true; }
+    bool boolean(bool) override { return true; }
+    bool number_integer(number_integer_t) override { return true; }
+    bool number_unsigned(number_unsigned_t) override { return true; }
+    bool number_float(number_float_t, const string_t&) override { return true; }
+    bool string(string_t&) override { return true; }
+    bool binary(binary_t&) override { return true; }
+    bool start_object(std::size_t) override { return true; }
+    bool key(string_t&) override { return true; }
+    bool end_object() override { return true; }
+    bool start_array(std::size_t) override { return true; }
+    bool end_array() override { return true; }
+    bool parse_error(std::size_t position, const std::string&, const nlohmann::detail::exception&) override {
+      at = position;
+      return false;
+    }
+  } probe;
+  nlohmann::json::sax_parse(text.begin(), text.end(), &probe);
+  if (probe.at == 0 || probe.at > text.size()) return std::nullopt;
+  return probe.at - 1;
+}
+
 // What an input must start with, known from its first bytes, so that something
 // that cannot be one (/dev/urandom, a binary file, a text that is not JSON) is
 // refused there instead of being read to the memory limit first.
 class InputStart {
  public:
+  static constexpr std::size_t kJsonProbeBytes = std::size_t(1) << 20;
   // The format from read_input_file's `what`: "checkpoint", "scene file", else none.
-  explicit InputStart(const std::string& what)
+  // `stream`: an input without a size (a pipe, a device), read to the memory
+  // limit if nothing stops it; a regular file's size is checked before it is
+  // read, and the parser reads it whole.
+  InputStart(const std::string& what, bool stream)
       : format_(what == "checkpoint"   ? Format::checkpoint
                 : what == "scene file" ? Format::scene
-                                       : Format::any) {}
+                                       : Format::any),
+        stream_(stream) {}
 
   // The bytes read so far, `text`, checked as far as they go (SceneError naming
   // `path` if they cannot start such a file). True once the start is known good.
@@ -290,8 +325,20 @@ class InputStart {
                        "not a scene file: a scene file is a JSON object, starting with '{' (after any blanks), and "
                        "this one starts with " +
                            shown(text.substr(i, 1)));
+    // A '{' can begin anything (1 in 256 random streams): a stream's JSON so far
+    // must be the start of a document too.
+    if (!stream_) return true;
+    if (const std::optional<std::size_t> bad = first_invalid_json_byte(text))
+      throw SceneError(path, "",
+                       "not a scene file: a scene file is a JSON object, starting with '{' (after any blanks), and "
+                       "this one is not JSON at byte " +
+                           std::to_string(*bad) + " (" + shown(text.substr(*bad, 1)) + ")");
     return true;
   }
+  // Whether check() still reads the JSON of a scene that has `bytes` so far:
+  // over its first kJsonProbeBytes (a document's first bytes decide whether it
+  // can be JSON; past them only its end does).
+  bool probing(std::size_t bytes) const { return stream_ && format_ == Format::scene && bytes <= kJsonProbeBytes; }
   // A checkpoint's whole length, from its header (0: not known).
   std::uint64_t length() const { return length_; }
 
@@ -314,6 +361,7 @@ class InputStart {
     return out + "\"";
   }
   Format format_;
+  bool stream_;
   std::uint64_t length_ = 0;
 };
 }  // namespace
@@ -346,7 +394,7 @@ std::string read_input_file(const std::string& path, const std::string& what, do
   } closer{fd};
   std::string text;
   if (regular) text.reserve(std::size_t(st.st_size));
-  InputStart start(what);
+  InputStart start(what, !regular);
   bool started = false;  // the first bytes are known to be what `what` starts with
   std::vector<char> chunk(std::size_t(1) << 20);
   while (true) {
@@ -358,7 +406,9 @@ std::string read_input_file(const std::string& path, const std::string& what, do
     // such a file is refused after its first bytes, whatever its size.
     const std::size_t fits = std::size_t(std::min<std::uint64_t>(std::uint64_t(got), limit - text.size()));
     text.append(chunk.data(), fits);
-    if (!started && (started = start.check(text, path)) && start.length() > 0) {
+    const bool was_started = started;
+    if (!started || start.probing(text.size())) started = start.check(text, path);
+    if (!was_started && started && start.length() > 0) {
       // A checkpoint's header says how long it is: a stream that announces more
       // than the limit is refused now, one that goes on past its length at once.
       if (double(start.length()) * peak_factor > double(have)) too_large(double(start.length()), " (its header says)");
