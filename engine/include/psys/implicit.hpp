@@ -70,6 +70,10 @@ class SystemMatrix {
   void multiply(const Execution& ex, std::span<const Vec2> x, std::span<Vec2> y) const;
   // y = A x over rows [begin, end) and the sum of x_i . y_i over them (CG's p.Ap).
   double multiply_rows(std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) const;
+  // The same for this pattern with other, single-precision values, one per block
+  // of fixed() and of pairs() (the AMG cycle's copy of A).
+  double multiply_rows(std::span<const Eigen::Matrix2f> fixed_val, std::span<const Eigen::Matrix2f> pairs_val,
+                       std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) const;
 
   const BlockCsr& fixed() const { return fixed_; }
   const BlockCsr& pairs() const { return pairs_; }

@@ -67,62 +67,53 @@ void Amg::for_row(std::size_t l, Index i, Fn&& fn) const {
   }
 }
 
+namespace {
+
+// y_i = (A x)_i over rows [b, e) of a level's operator, with its values `val`
+// (double, or the cycle's single-precision copy).
+template <class Block>
+void multiply_block_rows(const BlockRows& A, const std::vector<Block>& val, std::span<const Vec2> x, std::span<Vec2> y,
+                         Index b, Index e) {
+  for (Index i = b; i < e; ++i) {
+    Vec2 acc = Vec2::Zero();
+    for (Index k = A.start[i]; k < A.start[i + 1]; ++k) acc += val[k].template cast<double>() * x[A.col[k]];
+    y[i] = acc;
+  }
+}
+
+// `to` = `from` rounded to single precision.
+void round_values(const Execution& ex, const std::vector<Mat2>& from, std::vector<Mat2f>& to) {
+  to.resize(from.size());
+  for_ranges(ex, from.size(), [&](std::size_t b, std::size_t e) {
+    for (std::size_t k = b; k < e; ++k) to[k] = from[k].cast<float>();
+  });
+}
+
+}  // namespace
+
 void Amg::multiply_rows(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const {
   if (l == 0) {
     fine_->multiply_rows(x, y, b, e);
     return;
   }
-  const BlockRows& A = levels_[l].A;
-  for (Index i = b; i < e; ++i) {
-    Vec2 acc = Vec2::Zero();
-    for (Index k = A.start[i]; k < A.start[i + 1]; ++k) acc += A.val[k] * x[A.col[k]];
-    y[i] = acc;
-  }
+  multiply_block_rows(levels_[l].A, levels_[l].A.val, x, y, b, e);
 }
 
 void Amg::multiply_rows_single(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const {
   if (l == 0) {
-    const BlockCsr &F = fine_->fixed(), &Q = fine_->pairs();
-    const bool pairs = !Q.row_start.empty();
-    for (Index i = b; i < e; ++i) {
-      if (fine_->locked(i)) {
-        y[i].setZero();
-        continue;
-      }
-      Vec2 acc = Vec2::Zero();
-      for (Index k = F.row_start[i]; k < F.row_start[i + 1]; ++k) acc += fine_fixed_f_[k].cast<double>() * x[F.col[k]];
-      if (pairs)
-        for (Index k = Q.row_start[i]; k < Q.row_start[i + 1]; ++k)
-          acc += fine_pairs_f_[k].cast<double>() * x[Q.col[k]];
-      y[i] = acc;
-    }
+    fine_->multiply_rows(fine_fixed_f_, fine_pairs_f_, x, y, b, e);
     return;
   }
-  const BlockRows& A = levels_[l].A;
-  for (Index i = b; i < e; ++i) {
-    Vec2 acc = Vec2::Zero();
-    for (Index k = A.start[i]; k < A.start[i + 1]; ++k) acc += A.val_f[k].cast<double>() * x[A.col[k]];
-    y[i] = acc;
-  }
+  multiply_block_rows(levels_[l].A, levels_[l].A.val_f, x, y, b, e);
 }
 
-void Amg::round_to_single(const Execution& ex, std::size_t l) {
-  auto round = [&](const std::vector<Mat2>& from, std::vector<Mat2f>& to) {
-    to.resize(from.size());
-    for_ranges(ex, from.size(), [&](std::size_t b, std::size_t e) {
-      for (std::size_t k = b; k < e; ++k) to[k] = from[k].cast<float>();
-    });
-  };
-  if (l == 0) {
-    round(fine_->fixed().val, fine_fixed_f_);
-    round(fine_->pairs().val, fine_pairs_f_);
-  } else {
-    round(levels_[l].A.val, levels_[l].A.val_f);
+void Amg::round_operator(const Execution& ex, std::size_t l) {
+  if (l > 0) {
+    round_values(ex, levels_[l].A.val, levels_[l].A.val_f);
+    return;
   }
-  if (l + 1 < levels_.size()) {
-    round(levels_[l].P.val, levels_[l].P.val_f);
-    round(levels_[l].R.val, levels_[l].R.val_f);
-  }
+  round_values(ex, fine_->fixed().val, fine_fixed_f_);
+  round_values(ex, fine_->pairs().val, fine_pairs_f_);
 }
 
 void Amg::reset() {
@@ -222,7 +213,7 @@ void Amg::setup(const SystemMatrix& A) {
     // The slots that each term of a refresh adds into are recorded here, in the
     // order refresh() visits the terms, so that a refresh never searches.
     BlockRows& P = L.P;
-    P = BlockRows{n, na, {0}, {}, {}};
+    P = BlockRows{n, na, {0}, {}, {}, {}};
     pos.assign(std::size_t(na), -1);
     L.p_diag.assign(std::size_t(n), -1);
     L.p_terms = {0};
@@ -246,7 +237,7 @@ void Amg::setup(const SystemMatrix& A) {
 
     // R = P^T, rows in increasing order of P's rows.
     BlockRows& R = L.R;
-    R = BlockRows{na, n, std::vector<Index>(std::size_t(na) + 1, 0), std::vector<Index>(P.col.size()), {}};
+    R = BlockRows{na, n, std::vector<Index>(std::size_t(na) + 1, 0), std::vector<Index>(P.col.size()), {}, {}};
     for (Index c : P.col) ++R.start[c + 1];
     for (Index a = 0; a < na; ++a) R.start[a + 1] += R.start[a];
     L.r_from_p.resize(P.col.size());
@@ -263,7 +254,7 @@ void Amg::setup(const SystemMatrix& A) {
 
     // A P: row i has the columns of P's rows of i's neighbours (and i).
     BlockRows& AP = L.AP;
-    AP = BlockRows{n, na, {0}, {}, {}};
+    AP = BlockRows{n, na, {0}, {}, {}, {}};
     mark.assign(std::size_t(na), -1);
     L.ap_terms = {0};
     L.ap_slot.clear();
@@ -292,7 +283,7 @@ void Amg::setup(const SystemMatrix& A) {
     F.ac_terms = {0};
     F.ac_slot.clear();
     C.n = na;
-    C.A = BlockRows{na, na, {0}, {}, {}};
+    C.A = BlockRows{na, na, {0}, {}, {}, {}};
     mark.assign(std::size_t(na), -1);
     for (Index a = 0; a < na; ++a) {
       cols.clear();
@@ -345,7 +336,7 @@ void Amg::update_finest(const Execution& ex, const SystemMatrix& A, Profiler* pr
     return update(ex, A, profiler);
   const PhaseScope timed(profiler, Phase::amg_refresh);
   refresh_smoother(ex, 0);
-  round_to_single(ex, 0);
+  round_operator(ex, 0);
 }
 
 double Amg::refresh_smoother(const Execution& ex, std::size_t l) {
@@ -399,6 +390,8 @@ void Amg::refresh(const Execution& ex) {
     for_ranges(ex, R.val.size(), [&](std::size_t b, std::size_t e) {
       for (std::size_t k = b; k < e; ++k) R.val[k] = P.val[L.r_from_p[k]].transpose();
     });
+    round_values(ex, P.val, P.val_f);
+    round_values(ex, R.val, R.val_f);
     BlockRows& AP = L.AP;
     for_ranges(ex, n, [&](std::size_t b, std::size_t e) {
       for (Index i = Index(b); i < Index(e); ++i) {
@@ -430,7 +423,7 @@ void Amg::refresh(const Execution& ex) {
     });
   }
 
-  for (std::size_t l = 0; l < levels_.size(); ++l) round_to_single(ex, l);
+  for (std::size_t l = 0; l < levels_.size(); ++l) round_operator(ex, l);
 
   // The coarsest level's Cholesky factor (the filtered operator: identity at locked rows).
   const std::size_t last = levels_.size() - 1;

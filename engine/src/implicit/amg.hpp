@@ -119,8 +119,9 @@ class Amg {
   void update(const Execution& ex, const SystemMatrix& A, Profiler* profiler);
   // For another matrix of the same pattern (a Newton iteration of the same step):
   // only the finest level's smoother (D^-1 and its bound) and single-precision
-  // copy are brought up to A's values; P and the coarse operators stay those of the last update(), which
-  // keeps the cycle symmetric positive definite (any SPD coarse operator does).
+  // copy are brought up to A's values; P and the coarse operators stay those of
+  // the last update(), which keeps the cycle symmetric positive definite (any
+  // SPD coarse operator does).
   // A changed pattern falls back to update().
   void update_finest(const Execution& ex, const SystemMatrix& A, Profiler* profiler);
   void reset();
@@ -175,9 +176,9 @@ class Amg {
   void multiply_rows(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const;
   // The same with the single-precision operator (the cycle's).
   void multiply_rows_single(std::size_t l, std::span<const Vec2> x, std::span<Vec2> y, Index b, Index e) const;
-  // The single-precision copies of level l's operators: its A (level 0: the
-  // SystemMatrix's values) and, but on the coarsest, its P and R.
-  void round_to_single(const Execution& ex, std::size_t l);
+  // The single-precision copy of level l's operator (level 0: of the
+  // SystemMatrix's values). refresh() rounds P and R where it computes them.
+  void round_operator(const Execution& ex, std::size_t l);
   bool locked(std::size_t l, Index i) const { return l == 0 && fine_->locked(i); }
   const Mat2& diagonal(std::size_t l, Index i) const {
     return l == 0 ? fine_->diagonal(i) : levels_[l].A.val[levels_[l].diag_slot[i]];

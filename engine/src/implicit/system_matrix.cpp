@@ -232,9 +232,8 @@ namespace {
 // locked particles give 0. Returns sum x_i . y_i.
 template <class Block>
 double multiply_rows_with(const std::vector<std::uint8_t>& locked, const BlockCsr& fixed,
-                          const std::vector<Block>& fixed_val, const BlockCsr& pairs,
-                          const std::vector<Block>& pairs_val, std::span<const Vec2> x, std::span<Vec2> y, Index begin,
-                          Index end) {
+                          std::span<const Block> fixed_val, const BlockCsr& pairs, std::span<const Block> pairs_val,
+                          std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) {
   double xy = 0.0;
   for (Index i = begin; i < end; ++i) {
     if (locked[i]) {
@@ -256,8 +255,15 @@ double multiply_rows_with(const std::vector<std::uint8_t>& locked, const BlockCs
 
 double SystemMatrix::multiply_rows(std::span<const Vec2> x, std::span<Vec2> y, Index begin, Index end) const {
   const auto& locked = scene_.particles.locked;
-  return single_ ? multiply_rows_with(locked, fixed_, fixed_f_, pairs_, pairs_f_, x, y, begin, end)
-                 : multiply_rows_with(locked, fixed_, fixed_.val, pairs_, pairs_.val, x, y, begin, end);
+  return single_ ? multiply_rows(fixed_f_, pairs_f_, x, y, begin, end)
+                 : multiply_rows_with<Mat2>(locked, fixed_, fixed_.val, pairs_, pairs_.val, x, y, begin, end);
+}
+
+double SystemMatrix::multiply_rows(std::span<const Eigen::Matrix2f> fixed_val,
+                                   std::span<const Eigen::Matrix2f> pairs_val, std::span<const Vec2> x,
+                                   std::span<Vec2> y, Index begin, Index end) const {
+  return multiply_rows_with<Eigen::Matrix2f>(scene_.particles.locked, fixed_, fixed_val, pairs_, pairs_val, x, y, begin,
+                                             end);
 }
 
 void SystemMatrix::multiply(const Execution& ex, std::span<const Vec2> x, std::span<Vec2> y) const {
