@@ -106,6 +106,9 @@ if(TARGET psys_cli)
                                       ${PROJECT_SOURCE_DIR}/tools/viewer/view_unavailable.cpp)
   psys_target_defaults(psys_cli_fuzz_replay)
   psys_unity_build(psys_cli_fuzz_replay 0)
+  # replay_main.cpp declares the seed writer weak, for the targets that have none:
+  # a unit of its own, where the definition is not seen.
+  set_source_files_properties(fuzz/replay_main.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
   target_link_libraries(psys_cli_fuzz_replay PRIVATE psys_cli)
   add_test(NAME CliFuzzRegressions COMMAND psys_cli_fuzz_replay ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_cli
                                                                ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/regressions_cli)

@@ -1677,8 +1677,6 @@ TEST_F(CliProgress, SignalsEraseTheLine) {
   }
 }
 
-}  // namespace
-
 // Every file below `d` with its bytes: a refused command must leave all of them as
 // they were, not only add none.
 std::map<std::string, std::string> contents_below(const fs::path& d) {
@@ -2615,3 +2613,5 @@ TEST_F(CliDocs, HelpParametersIsTheSceneFormatsTable) {
   }
   for (const auto& [name, _] : docs) EXPECT_TRUE(names.count(name)) << name << " is documented but no parameter";
 }
+
+}  // namespace
