@@ -340,7 +340,10 @@ std::vector<AccuracyCell> accuracy_cells(const AccuracyStudy& study, const Accur
 
 std::string accuracy_csv(const AccuracyStudy& study) {
   std::string out;
-  for (std::size_t i = 0; i < kColumns.size(); ++i) out += (i ? "," : "") + std::string(kColumns[i]);
+  for (std::size_t i = 0; i < kColumns.size(); ++i) {
+    if (i) out += ',';
+    out += kColumns[i];
+  }
   out += "\n";
   for (const AccuracyRow& r : study.rows()) {
     const std::vector<AccuracyCell> cells = accuracy_cells(study, r);

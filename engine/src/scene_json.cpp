@@ -437,7 +437,7 @@ class TreeBuilder final : public nlohmann::json_sax<json> {
       if (f.object)
         p += (p.empty() ? "" : ".") + f.key;
       else
-        p += "[" + std::to_string(f.container->size() - 1) + "]";
+        p.append("[").append(std::to_string(f.container->size() - 1)).append("]");
     }
     return p;
   }
