@@ -2276,7 +2276,7 @@ class CliDocs : public CliHostile {
   // What a subcommand needs before the option under test, and a flag it has.
   static std::string base_of(const std::string& sub) {
     if (sub == "run") return "run octagon";
-    if (sub == "scale") return "scale jelly";
+    if (sub == "scale") return "scale jelly --n 100";  // --n is required
     if (sub == "scene") return "scene jelly";
     return sub + " octagon";  // stability, accuracy, view
   }

@@ -193,6 +193,10 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
   const auto info = std::find_if(kPresets.begin(), kPresets.end(), [&](const PresetInfo& p) { return p.name == name; });
   if (info == kPresets.end()) return std::nullopt;
   // The messages name neither the command line's --n nor Python's n: each caller says which it was.
+  // A count no preset takes first, then one this preset does not take.
+  if (options.n && (*options.n < 4 || *options.n > kMaxPresetParticles))
+    throw std::invalid_argument("must be in [4, " + std::to_string(kMaxPresetParticles) + "], got " +
+                                std::to_string(*options.n));
   if (options.n && !info->sized) {
     std::string sized;
     for (const PresetInfo& p : kPresets)
@@ -200,9 +204,6 @@ std::optional<Scene> make_preset(std::string_view name, const PresetOptions& opt
     throw std::invalid_argument("preset " + std::string(name) + " has a fixed size (a particle count is for " + sized +
                                 ")");
   }
-  if (options.n && (*options.n < 4 || *options.n > kMaxPresetParticles))
-    throw std::invalid_argument("must be in [4, " + std::to_string(kMaxPresetParticles) + "], got " +
-                                std::to_string(*options.n));
   if (name == "jelly") return make_jelly(options.n.value_or(kDefaultJellyParticles));
   if (name == "gas") return make_gas(options.n.value_or(kDefaultGasParticles));
   if (name == "bodies") return make_bodies(options.n.value_or(kDefaultBodiesParticles));

@@ -1,9 +1,9 @@
 // psys._run and psys._scale: `psys run` and `psys scale` without their files.
 //
 // Both drive the engine exactly as tools/cli/run_command.cpp and
-// scale_command.cpp do: the same checks in the same order (the command line's
-// own functions, so the same messages; psys.scale builds the same ScaleRequest,
-// tools/cli/scale_plan.hpp), the same scene loading, the same step
+// scale_command.cpp do: the same checks in the same order (psys.run builds the
+// same RunRequest as psys run, tools/cli/run_request.hpp, and psys.scale the same
+// ScaleRequest, tools/cli/scale_plan.hpp), the same scene loading, the same step
 // loop (tools/cli/run_loop.hpp: the energy measured at the same steps as
 // energy.csv) and the same summary fields (tools/cli/run_summary.hpp's
 // summary_json; tests/python/test_run.py compares the two, field names and
@@ -21,6 +21,7 @@
 #include "cli/outputs.hpp"
 #include "cli/profile_report.hpp"
 #include "cli/run_loop.hpp"
+#include "cli/run_request.hpp"
 #include "cli/run_summary.hpp"
 #include "cli/scale_plan.hpp"
 #include "cli/scene_source.hpp"
@@ -154,63 +155,45 @@ namespace {
 
 py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   Options o(py::dict(kw), "run");
-  const std::optional<std::string> integrator = o.take<std::string>("integrator");
-  const std::optional<double> dt = o.take<double>("dt");
-  const std::optional<std::int64_t> steps_opt = o.take<std::int64_t>("steps");
-  const std::optional<double> duration = o.take<double>("duration");
+  cli::RunRequest request;
+  request.integrator = o.take<std::string>("integrator");
+  request.s.dt = o.take<double>("dt");
+  request.steps = o.take<std::int64_t>("steps");
+  request.duration = o.take<double>("duration");
   const std::optional<Index> n = o.take<Index>("n");
-  const int threads = o.take<int>("threads").value_or(0);
+  request.threads = o.take<int>("threads").value_or(request.threads);
   const py::object set = o.take_object("set");
   std::vector<py::object> toggles;  // by toggle_table() row; None: as the scene says
   for (const ToggleInfo& t : toggle_table()) toggles.push_back(o.take_object(std::string(t.name).c_str()));
-  const std::int64_t energy_every = o.take<std::int64_t>("energy_every").value_or(1);
+  request.energy_every = o.take<std::int64_t>("energy_every").value_or(request.energy_every);
   const bool profile = o.take<bool>("profile").value_or(false);
-  const cli::EngineArgs engine = engine_args(o);
+  request.engine = engine_args(o);
   o.finish();
 
-  // Options first, as psys run checks them.
-  if (steps_opt && duration) cli::bad_option("--duration", "excludes --steps");
-  cli::check_dt_option(dt);
-  if (steps_opt) cli::check_int_option("--steps", *steps_opt, 0, kMaxSteps);
-  if (duration && !(std::isfinite(*duration) && *duration >= 0))
-    cli::bad_option("--duration", "must be a non-negative finite number");
-  cli::check_threads_option("--threads", threads);
-  cli::check_int_option("--energy-every", energy_every, 0, kMaxSteps, "0: first and last step only");
-  SimulationOptions opts = cli::engine_options(engine);
-  const std::optional<IntegratorKind> requested = cli::requested_integrator("--integrator", integrator);
-
+  // The request checked, the scene loaded and the run planned as psys run does.
+  cli::check_run_request(request);
   std::string source;
-  Scene scene = load_run_scene(scene_arg, n, set, dt, toggles, engine.max_memory_gib, "run", source);
-  const IntegratorChoice choice = resolve_integrator(requested, scene);
-  opts.integrator = choice.kind;
-  const double h = scene.params.time_step;
-  std::int64_t steps = 1000;
-  if (steps_opt) steps = *steps_opt;
-  if (duration) steps = cli::duration_steps("--duration", *duration, h);
-  cli::check_run_size(scene, opts.integrator, steps, engine.max_memory_gib, source);
+  Scene loaded = load_run_scene(scene_arg, n, set, request.s.dt, toggles, request.engine.max_memory_gib, "run", source);
+  cli::RunCore run = cli::plan_run_core(request, std::move(loaded), source);
+  const std::int64_t steps = run.steps, energy_every = request.energy_every;
   // The energy rows stay in memory (energy.csv's would be on disk): three copies of
   // 5 doubles a row (the rows, the array, the structured array psys.run returns).
   const std::int64_t energy_rows = (energy_every > 0 ? steps / energy_every : 0) + 2;
   const double rows_bytes = double(energy_rows) * 3.0 * 5.0 * sizeof(double);
-  const double have = double(cli::memory_limit_bytes(engine.max_memory_gib));
-  if (double(cli::estimated_run_bytes(scene, opts.integrator)) + rows_bytes > have)
-    cli::bad_option("energy_every", std::to_string(energy_rows) + " energy rows (steps " + std::to_string(steps) +
-                                        ", energy_every " + std::to_string(energy_every) + ") need about " +
-                                        cli::measured(rows_bytes / double(1 << 30), 3) +
-                                        " GiB beside the simulation, more than the " +
-                                        cli::measured(have / double(1 << 30), 3) +
-                                        (engine.max_memory_gib > 0 ? " GiB of max_memory" : " GiB available") +
-                                        ": write fewer (a larger energy_every)");
-  opts.threads = threads;
+  const double max_memory_gib = request.engine.max_memory_gib;
+  const double have = double(cli::memory_limit_bytes(max_memory_gib));
+  if (double(cli::estimated_run_bytes(run.scene, run.options.integrator)) + rows_bytes > have)
+    cli::bad_option(
+        "energy_every",
+        std::to_string(energy_rows) + " energy rows (steps " + std::to_string(steps) + ", energy_every " +
+            std::to_string(energy_every) + ") need about " + cli::measured(rows_bytes / double(1 << 30), 3) +
+            " GiB beside the simulation, more than the " + cli::measured(have / double(1 << 30), 3) +
+            (max_memory_gib > 0 ? " GiB of max_memory" : " GiB available") + ": write fewer (a larger energy_every)");
 
-  Simulation sim(std::move(scene), opts);
+  Simulation sim(std::move(run.scene), run.options);
   const Scene& sc = sim.scene();
   cli::EnergyTrack energy;
-  try {
-    energy.e0 = sim.energy();
-  } catch (const TooManyPairs& e) {
-    throw SceneError(source, "", e.what());
-  }
+  energy.e0 = cli::measure_initial_energy(sim, source);
   energy.last = energy.e0;
 
   // energy.csv's rows (step 0, every energy_every steps, the last step), from psys
@@ -231,8 +214,8 @@ py::tuple run(const py::object& scene_arg, py::kwargs kw) {
   // summary.json's fields, less those of outputs this run has not.
   cli::RunSummary r;
   r.source = source;
-  r.integrator_source = choice.source;
-  r.dt = h;
+  r.integrator_source = run.integrator_source;
+  r.dt = run.h;
   r.steps_requested = steps;
   r.wall_seconds = wall;
   r.profile = profiler ? &*profiler : nullptr;

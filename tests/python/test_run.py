@@ -105,6 +105,22 @@ BAD = [
     (["octagon", "--newton-tolerance", "0"], dict(scene="octagon", newton_tolerance=0.0)),
     (["octagon", "--newton-tolerance", "nan"], dict(scene="octagon", newton_tolerance=float("nan"))),
     (["octagon", "--duration", "1e12"], dict(scene="octagon", duration=1e12)),
+    (["octagon", "--duration", "nan"], dict(scene="octagon", duration=float("nan"))),
+    (["octagon", "--duration", "-1"], dict(scene="octagon", duration=-1.0)),
+    (["octagon", "--grain", "0"], dict(scene="octagon", grain=0)),
+    (["octagon", "--reorder-every", "-1"], dict(scene="octagon", reorder_every=-1)),
+    (["octagon", "--max-memory", "-1"], dict(scene="octagon", max_memory=-1.0)),
+    (["octagon", "--matrix-precision", "half"], dict(scene="octagon", matrix_precision="half")),
+    (["octagon", "--warm-start", "guess"], dict(scene="octagon", warm_start="guess")),
+    (["jelly", "--n", "1000000", "--max-memory", "0.01"], dict(scene="jelly", n=1000000, max_memory=0.01)),
+    # Several bad values: both front-ends report the same one first (the
+    # request's order: steps, dt, threads, energy, engine, integrator, then the scene).
+    (["octagon", "--dt", "-1", "--steps", "-5"], dict(scene="octagon", dt=-1.0, steps=-5)),
+    (["octagon", "--integrator", "rk9", "--threads", "5000"], dict(scene="octagon", integrator="rk9", threads=5000)),
+    (["nosuch", "--integrator", "rk9"], dict(scene="nosuch", integrator="rk9")),
+    (["nosuch", "--preconditioner", "ilu", "--energy-every", "-1"],
+     dict(scene="nosuch", preconditioner="ilu", energy_every=-1)),
+    (["jelly", "--n", "2", "--newton", "0"], dict(scene="jelly", n=2, newton=0)),
 ]
 
 

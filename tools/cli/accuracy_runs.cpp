@@ -42,12 +42,12 @@ AccuracySettings accuracy_settings(const std::string& integrators, double dt_min
                                  "may be");
   settings.dt_min = dt_min;
   settings.dt_max = dt_max;
-  check_int_option("--points", points, kAccuracyPointsRange.min, kAccuracyPointsRange.max);
+  check_int_option("--points", points, kAccuracyPointsRange);
   settings.points = int(points);
   if (!(std::isfinite(duration) && duration > 0)) bad_option("--duration", "must be a positive number of seconds");
   if (duration / dt_min > 1e8) bad_option("--dt-range", "the smallest step needs more than 10^8 steps per run");
   settings.duration = duration;
-  check_int_option("--repeats", repeats, kAccuracyRepeatsRange.min, kAccuracyRepeatsRange.max);
+  check_int_option("--repeats", repeats, kAccuracyRepeatsRange);
   settings.repeats = int(repeats);
   return settings;
 }

@@ -45,10 +45,14 @@ const std::map<std::pair<std::string, std::string>, IntRange>& int_ranges() {
 bool is_integer_type(const std::string& type) { return type == "INT" || type == "UINT"; }
 
 // Every value is checked as CLI11 takes it, before it is converted: an integer
-// option's against its range (parse_int_option; the value is then handed to CLI11
-// in decimal, which alone would read 010 as octal 8, wrap -1 into an unsigned
-// type and refuse 2^31 for an int without the range), a number option's text as
-// a number. Each is a SceneError naming the option.
+// option's text as a whole number (parse_int_option; the value is then handed to
+// CLI11 in decimal, which alone would read 010 as octal 8, wrap -1 into an
+// unsigned type and refuse 2^31 for an int without the range), a number option's
+// text as a number. Each is a SceneError naming the option. An integer that the
+// option's variable can hold is left to the subcommand's plan to check against
+// its range, so that the first bad value reported is the one the plan meets
+// first, as it is for Python's keyword arguments; one it cannot hold (past
+// 2^31 - 1 or, for an unsigned one, negative) is refused here, with the range.
 void check_values_as_parsed(CLI::App& sub) {
   for (CLI::Option* o : sub.get_options()) {
     if (o->get_expected_max() == 0) continue;  // a flag
@@ -59,9 +63,13 @@ void check_values_as_parsed(CLI::App& sub) {
       if (it == int_ranges().end())
         throw std::logic_error("psys " + sub.get_name() + " " + name + ": an integer option without a range");
       const IntRange range = it->second;
+      // What the variable holds for certain: an int (or wider), or an unsigned one.
+      const IntRange held{type == "UINT" ? 0 : std::min<std::int64_t>(range.min, INT32_MIN),
+                          std::max<std::int64_t>(range.max, INT32_MAX), range.meaning};
       o->transform(CLI::Validator(
-          [name, range](std::string& text) {
-            text = std::to_string(parse_int_option(name, text, range));
+          [name, range, held](std::string& text) {
+            const std::int64_t v = parse_int_option(name, text, range, held);
+            text = std::to_string(v);
             return std::string();
           },
           ""));

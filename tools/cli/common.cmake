@@ -9,6 +9,7 @@ add_library(psys_cli_common STATIC
   ${PROJECT_SOURCE_DIR}/tools/cli/scene_source.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/outputs.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/profile_report.cpp
+  ${PROJECT_SOURCE_DIR}/tools/cli/run_request.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/run_loop.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/run_summary.cpp
   ${PROJECT_SOURCE_DIR}/tools/cli/scale_plan.cpp

@@ -46,6 +46,11 @@ std::string range_text(const IntRange& range) {
 }
 
 std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range) {
+  return parse_int_option(option, text, range, range);
+}
+
+std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range,
+                              const IntRange& accepted) {
   if (text.empty()) bad_option(option, kEmptyValue);
   const std::size_t digits = text[0] == '+' || text[0] == '-' ? 1 : 0;
   if (text.size() == digits || text.find_first_not_of("0123456789", digits) != std::string::npos)
@@ -54,7 +59,7 @@ std::int64_t parse_int_option(const std::string& option, const std::string& text
   // from_chars takes a minus sign but no plus sign.
   const auto [end, ec] = std::from_chars(text.data() + (text[0] == '+'), text.data() + text.size(), v);
   if (ec == std::errc::result_out_of_range) bad_option(option, "must be in " + range_text(range) + ", got " + text);
-  check_int_option(option, v, range.min, range.max, range.meaning);
+  if (v < accepted.min || v > accepted.max) check_int_option(option, v, range);
   return v;
 }
 
@@ -100,7 +105,7 @@ std::string toggle_values_text(const ToggleInfo& t) {
 }
 
 void check_threads_option(const std::string& option, std::int64_t threads) {
-  check_int_option(option, threads, kThreadsRange.min, kThreadsRange.max, kThreadsRange.meaning);
+  check_int_option(option, threads, kThreadsRange);
 }
 
 int parse_newton(const std::string& option, const std::string& value) {
@@ -173,13 +178,11 @@ void check_max_memory_option(const std::string& option, double gib) {
 }
 
 SimulationOptions engine_options(const EngineArgs& a) {
-  if (a.grain < std::size_t(kGrainRange.min) || a.grain > std::size_t(kGrainRange.max))
-    bad_option("--grain", "must be in " + range_text(kGrainRange));
-  if (a.serial_below > std::size_t(kSerialBelowRange.max))
-    bad_option("--serial-below", "must be in " + range_text(kSerialBelowRange));
+  // Both unsigned: past INT64_MAX they are past their ranges too.
+  check_int_option("--grain", std::int64_t(std::min<std::size_t>(a.grain, INT64_MAX)), kGrainRange);
+  check_int_option("--serial-below", std::int64_t(std::min<std::size_t>(a.serial_below, INT64_MAX)), kSerialBelowRange);
   check_max_memory_option("--max-memory", a.max_memory_gib);
-  check_int_option("--reorder-every", a.reorder_every, kReorderEveryRange.min, kReorderEveryRange.max,
-                   kReorderEveryRange.meaning);
+  check_int_option("--reorder-every", a.reorder_every, kReorderEveryRange);
   const int newton = parse_newton("--newton", a.newton);
   if (!(a.newton_tolerance >= 1e-12 && a.newton_tolerance <= 0.5))
     bad_option("--newton-tolerance", "must be a number in [1e-12, 0.5], got " + number_text(a.newton_tolerance));

@@ -38,6 +38,10 @@ std::string range_text(const IntRange& range);
 // sign, then digits), in `range`. SceneError naming the option otherwise, with the
 // range: for a value that is no whole number, one past 64 bits and one outside it.
 std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range);
+// As above, but refusing only values outside `accepted` (a wider interval: what
+// the option's variable can hold), still naming `range` in every message.
+std::int64_t parse_int_option(const std::string& option, const std::string& text, const IntRange& range,
+                              const IntRange& accepted);
 
 // The sized presets (those that take --n), from the presets table: "jelly, gas,
 // bodies" with `separator` ", ".
@@ -119,6 +123,9 @@ int parse_newton(const std::string& option, const std::string& value);
 // An integer option in [min, max]; `meaning` says what its bounds mean ("0: never").
 void check_int_option(const std::string& option, std::int64_t value, std::int64_t min, std::int64_t max,
                       const std::string& meaning = "");
+inline void check_int_option(const std::string& option, std::int64_t value, const IntRange& range) {
+  check_int_option(option, value, range.min, range.max, range.meaning);
+}
 // --duration: finite, >= 0, and at most kMaxSteps steps of h (rounded); the steps.
 std::int64_t duration_steps(const std::string& option, double duration, double h);
 // --dt, if given: a positive finite number.

@@ -170,29 +170,19 @@ void verify_resume_outputs(const OutputPlan& plan, const ResumePoint& r) {
 
 namespace {
 
-// The options' own checks, in the order the command line has always made them
-// (the first problem is the one reported). Sets the frame size.
+// The options' own checks, in the order the command line makes them (the first
+// problem is the one reported): the run's (check_run_request), then its files'.
+// Sets the frame size.
 void check_options(const RunArgs& a, OutputPlan& plan) {
   const bool resuming = !a.resume.empty();
-  // Options first.
   if (resuming) refuse_with_resume(a);
-  // The integer options were checked against these ranges as they were parsed
-  // (app.cpp); checked again here for a RunArgs made otherwise.
-  auto check = [](const char* option, std::int64_t v, const IntRange& r) {
-    check_int_option(option, v, r.min, r.max, r.meaning);
-  };
-  check_dt_option(a.s.dt);
-  if (a.steps) check("--steps", *a.steps, kRunStepsRange);
-  if (a.duration && !(std::isfinite(*a.duration) && *a.duration >= 0))
-    bad_option("--duration", "must be a non-negative finite number");
-  check_threads_option("--threads", a.threads);
-  check("--every", a.every, kEveryRange);
-  check("--energy-every", a.energy_every, kEnergyEveryRange);
-  check("--checkpoint-every", a.checkpoint_every, kCheckpointEveryRange);
+  check_run_request(a);
+  check_int_option("--every", a.every, kEveryRange);
+  check_int_option("--checkpoint-every", a.checkpoint_every, kCheckpointEveryRange);
   if (a.every > 0 && a.out.empty()) bad_option("--every", "needs --out DIR");
   if (a.checkpoint_every > 0 && a.out.empty() && !resuming) bad_option("--checkpoint-every", "needs --out DIR");
-  check("--frame-every", a.frame_every, kFrameEveryRange);
-  check("--fps", a.fps, kFpsRange);
+  check_int_option("--frame-every", a.frame_every, kFrameEveryRange);
+  check_int_option("--fps", a.fps, kFpsRange);
   std::tie(plan.render_w, plan.render_h) = parse_size("--render-size", a.render_size, 16, 16);
   if (!a.video.empty()) {
     const std::string ext = std::filesystem::path(a.video).extension().string();
@@ -208,10 +198,13 @@ void check_options(const RunArgs& a, OutputPlan& plan) {
   if (!a.out.empty()) check_output_dir("--out", a.out, kRunFiles);
 }
 
-// A --resume run: the scene, its settings, its end and its outputs from the checkpoint.
-void plan_from_checkpoint(const RunArgs& a, const std::optional<IntegratorKind>& requested, RunPlan& p) {
+// A --resume run: the scene, its settings, its end and its outputs from the
+// checkpoint; the end and the threads the command line's, if it gives them.
+void plan_from_checkpoint(const RunArgs& a, RunPlan& p) {
   OutputPlan& plan = p.outputs;
   SimulationOptions& opts = p.options;
+  opts = engine_options(a.engine);
+  const std::optional<IntegratorKind> requested = requested_integrator("--integrator", a.integrator);
   Checkpoint c = read_checkpoint_file(a.resume, a.engine.max_memory_gib);
   ResumePoint r;
   r.checkpoint = a.resume;
@@ -271,17 +264,41 @@ void plan_from_checkpoint(const RunArgs& a, const std::optional<IntegratorKind>&
   p.resume = std::move(r);
 }
 
-// A run from a scene at step 0: the command line's outputs.
-void plan_from_scene(const RunArgs& a, const std::optional<IntegratorKind>& requested, RunPlan& p) {
+// The checks of a resume that need its end: the steps (--steps or --duration
+// count from step 0, also when resuming), where it writes and what it continues,
+// all before it changes anything.
+void check_resume(const RunArgs& a, RunPlan& p) {
+  const ResumePoint& resume = *p.resume;
   OutputPlan& plan = p.outputs;
-  p.scene = load_scene_args(a.s, a.engine.max_memory_gib);
-  const IntegratorChoice choice = resolve_integrator(requested, p.scene);
-  p.options.integrator = choice.kind;
-  p.integrator_source = choice.source;
+  p.h = p.scene.params.time_step;
+  p.steps = requested_steps(a, p.h, p.steps);
+  if (p.steps < resume.step)
+    bad_option(a.steps ? "--steps" : "--duration",
+               std::to_string(p.steps) + " steps end before the checkpoint's step " + std::to_string(resume.step) +
+                   " (they count from step 0, not from the checkpoint)");
+  check_output_dir(a.out.empty() ? "--resume" : "--out", plan.dir, kRunFiles);
+  // The frame outputs it continues, the checkpoint's own (none with another --out).
+  if (!plan.vtk.empty()) check_output_dir("--resume", plan.vtk, {"series.pvd"});
+  if (!plan.render.empty()) check_output_dir("--resume", plan.render);
+  if (!plan.video.empty()) check_output_file("--resume", plan.video);
+  try {
+    verify_resume_outputs(plan, resume);
+  } catch (const std::runtime_error& e) {
+    throw SceneError(a.resume, "", std::string("cannot continue its outputs: ") + e.what());
+  }
+  check_run_size(p.scene, p.options.integrator, p.steps, a.engine.max_memory_gib, a.resume);
+  p.options.threads = a.threads;
+}
+
+// A run from a scene at step 0: the run (run_request.hpp) and the command line's outputs.
+void plan_from_scene(const RunArgs& a, RunPlan& p) {
+  static_cast<RunCore&>(p) = plan_run_core(a, load_scene_args(a.s, a.engine.max_memory_gib), a.s.scene);
+  OutputPlan& plan = p.outputs;
   plan.dir = a.out;
   plan.every = a.every;
   plan.energy_every = a.energy_every;
   plan.checkpoint_every = a.checkpoint_every;
+  plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * p.h)));
   plan.vtk = a.vtk.empty() ? "" : std::filesystem::absolute(a.vtk).string();
   plan.render = a.render.empty() ? "" : std::filesystem::absolute(a.render).string();
   plan.video = a.video.empty() ? "" : std::filesystem::absolute(a.video).string();
@@ -296,45 +313,17 @@ RunPlan make_run_plan(const RunArgs& a) {
   RunPlan p;
   p.scene_arg = a.s.scene;
   p.checkpoint_file = a.resume;
-  p.source = a.s.scene;
   check_options(a, p.outputs);
-  p.options = engine_options(a.engine);
-  const std::optional<IntegratorKind> requested = requested_integrator("--integrator", a.integrator);
-
   // The scene and where the run starts: a scene argument at step 0, or a checkpoint.
-  if (resuming)
-    plan_from_checkpoint(a, requested, p);
-  else
-    plan_from_scene(a, requested, p);
-
-  const double h = p.h = p.scene.params.time_step;
-  OutputPlan& plan = p.outputs;
-  std::int64_t& steps = p.steps;
-  const std::optional<ResumePoint>& resume = p.resume;
-  // --steps and --duration count from step 0, also when resuming (the run's end).
-  if (a.steps) steps = *a.steps;
-  if (a.duration) steps = duration_steps("--duration", *a.duration, h);
-  if (!resuming && !a.steps && !a.duration) steps = 1000;
-  if (resume && steps < resume->step)
-    bad_option(a.steps ? "--steps" : "--duration", std::to_string(steps) + " steps end before the checkpoint's step " +
-                                                       std::to_string(resume->step) +
-                                                       " (they count from step 0, not from the checkpoint)");
-  if (resume) {
-    // A resume is refused before it changes anything: where it writes, and what it
-    // continues, are checked first.
-    check_output_dir(a.out.empty() ? "--resume" : "--out", plan.dir, kRunFiles);
-    // The frame outputs it continues, the checkpoint's own (none with another --out).
-    if (!plan.vtk.empty()) check_output_dir("--resume", plan.vtk, {"series.pvd"});
-    if (!plan.render.empty()) check_output_dir("--resume", plan.render);
-    if (!plan.video.empty()) check_output_file("--resume", plan.video);
-    try {
-      verify_resume_outputs(plan, *resume);
-    } catch (const std::runtime_error& e) {
-      throw SceneError(a.resume, "", std::string("cannot continue its outputs: ") + e.what());
-    }
+  if (resuming) {
+    plan_from_checkpoint(a, p);
+    check_resume(a, p);
+  } else {
+    plan_from_scene(a, p);
   }
   // No output may replace an input or another output (the --trace that would
   // become summary.json, the scene file or the checkpoint).
+  const OutputPlan& plan = p.outputs;
   OutputPaths paths;
   if (resuming)
     paths.inputs.push_back({"--resume", a.resume});
@@ -346,10 +335,6 @@ RunPlan make_run_plan(const RunArgs& a) {
   if (!plan.vtk.empty()) paths.dirs.push_back({"--vtk", plan.vtk, {"series.pvd"}});
   if (!plan.render.empty()) paths.dirs.push_back({"--render", plan.render, {}});
   check_output_conflicts(paths);
-  check_run_size(p.scene, p.options.integrator, steps, a.engine.max_memory_gib, resuming ? a.resume : a.s.scene);
-  if (!resuming)
-    plan.frame_every = a.frame_every > 0 ? a.frame_every : std::max<std::int64_t>(1, std::llround(1.0 / (30.0 * h)));
-  p.options.threads = a.threads;
   return p;
 }
 
@@ -369,11 +354,7 @@ EnergyBreakdown initial_energy(Simulation& sim, const RunPlan& plan) {
                              plan.checkpoint_file);
     return plan.resume->e0;
   }
-  try {
-    return sim.energy();  // also the first pair sweep: a scene packed too densely is refused here
-  } catch (const TooManyPairs& e) {
-    throw SceneError(plan.scene_arg, "", e.what());
-  }
+  return measure_initial_energy(sim, plan.scene_arg);
 }
 
 }  // namespace psys::cli

@@ -18,22 +18,17 @@
 
 #include "cli/options.hpp"
 #include "cli/outputs.hpp"
+#include "cli/run_request.hpp"
 #include "psys/checkpoint.hpp"
 #include "psys/simulation.hpp"
 
 namespace psys::cli {
 
-// psys run's command line.
-struct RunArgs {
-  SceneArgs s;
-  std::optional<std::string> integrator;  // none: the scene's, else the default (resolve_integrator)
-  std::optional<std::int64_t> steps;
-  std::optional<double> duration;
-  int threads = 0;
+// psys run's command line: the run (as psys.run asks for one too) and what
+// only the command line has, its files, frames and --resume.
+struct RunArgs : RunRequest {
   std::string out;
   std::int64_t every = 0;
-  std::int64_t energy_every = 1;
-  EngineArgs engine;
   bool quiet = false;
   bool help_parameters = false;
   bool help_integrators = false;
@@ -76,17 +71,13 @@ struct ResumePoint {
   bool fresh_streams = false;  // resumed into another directory: new energy.csv, trajectory.csv
 };
 
-// A run, checked whole: what is simulated, from where, for how long, and what it writes.
-struct RunPlan {
-  Scene scene;                           // moved into the Simulation
-  SimulationOptions options;             // threads included
+// A run, checked whole: what is simulated (the scene is moved into the
+// Simulation; `source` is the scene argument, or the resumed run's), from where,
+// for how long, and what it writes.
+struct RunPlan : RunCore {
   std::optional<SimulationState> state;  // a resumed run's starting state
   std::optional<ResumePoint> resume;
   OutputPlan outputs;
-  std::string source;      // the scene argument, or the resumed run's
-  std::int64_t steps = 0;  // the run's end, counted from step 0
-  IntegratorSource integrator_source = IntegratorSource::default_integrator;
-  double h = 0.0;
   std::string scene_arg, checkpoint_file;  // SCENE and --resume as given (error messages)
 };
 

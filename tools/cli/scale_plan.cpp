@@ -21,8 +21,8 @@ ScalePlan plan_scale(const ScaleRequest& r) {
     p.integrators.push_back(std::nullopt);
   p.sizes = parse_int_list("--n", r.sizes, kPresetSizeRange);
   for (std::int64_t t : parse_int_list("--threads", r.threads, kThreadsRange)) p.threads.push_back(int(t));
-  check_int_option("--steps", r.steps, kScaleStepsRange.min, kScaleStepsRange.max);
-  check_int_option("--warmup", r.warmup, kWarmupRange.min, kWarmupRange.max);
+  check_int_option("--steps", r.steps, kScaleStepsRange);
+  check_int_option("--warmup", r.warmup, kWarmupRange);
   p.steps = r.steps;
   p.warmup = r.warmup;
   p.engine = engine_options(r.engine);
