@@ -2367,6 +2367,10 @@ TEST_F(CliDocs, IntegerOptionsRefuseValuesOutsideTheirRangeSayingIt) {
           "99999999999999999999", "-99999999999999999999", "-1", "1.5", "1e3", "0x10", "12abc", "+"};
       const std::string past = range.substr(range.find(", ") + 2);
       if (past.find('^') == std::string::npos && std::stoll(past) < 2147483648LL) bad.push_back("2147483648");
+      // One past each bound: values the option's variable holds, which its
+      // subcommand's plan refuses (the parser checks only what the variable holds).
+      if (lo > 0) bad.push_back(std::to_string(lo - 1));
+      if (past.find('^') == std::string::npos) bad.push_back(std::to_string(std::stoll(past) + 1));
       for (const std::string& v : bad) {
         const std::string m = expect_refusal_naming(base + " " + name + " " + v, name);
         EXPECT_NE(m.find(range), std::string::npos) << sub << " " << name << " " << v << ": " << m;
