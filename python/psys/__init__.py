@@ -10,6 +10,7 @@
     summary["final_energy"]["total"], summary["energies"]["total"]
 
     rows = psys.scale("gas", n=[1000, 4000], steps=20)                 # as `psys scale`
+    study = psys.stability("octagon", integrators=["verlet", "rk4"])   # as `psys stability`
     results = psys.sweep([dict(scene="octagon", dt=h) for h in (1e-3, 2e-3)], client=None)
     rows = psys.accuracy("circle", dt_range=(1e-3, 1e-2), points=4)  # as `psys accuracy`
 
@@ -24,7 +25,7 @@ from ._tables import frame, rows_to_array
 from . import _tables
 
 __all__ = ["BlowUp", "Scene", "Simulation", "TaskError", "accuracy", "frame", "integrators", "load_scene", "parameters", "preset", "presets",
-           "resume", "run", "scale", "scene_from_json", "sweep"]
+           "resume", "run", "scale", "scene_from_json", "stability", "sweep"]
 
 
 def run(scene, **options):
@@ -65,6 +66,30 @@ def scale(scene, n, **options):
     20), warmup (default 2), dt, set, and the engine options of psys.run.
     """
     return rows_to_array(_psys._scale(scene, n=n, **options))
+
+
+def stability(scene, **options):
+    """The stability study of `psys stability SCENE`: for each integrator, the
+    largest step at which a run of `duration` stays stable, by bisection on a log
+    scale over dt_range; then every integrator at one shared step, its energy
+    recorded.
+
+    scene: a preset name or a scene file's path. options, named as psys
+    stability's with underscores: integrators (a name, a list or "a,b"; default
+    every one), dt_range ((A, B) or "A:B"; default (1e-5, 0.1)), duration
+    (default 2), max_growth (0.5), end_growth (0.01), ratio (1.01), plot_dt (the
+    shared step; default the largest stable explicit step), n, set ({name:
+    value} or ["name=value"]), threads (default 1).
+
+    Returns a dict: 'limits', stability.csv's rows as a list of dicts (the same
+    columns; numbers at full precision, an empty cell NaN); 'shared_dt', the
+    shared step; 'energies', energy.csv (integrator, dt, time, energy) as a
+    NumPy structured array. Bad values raise ValueError with psys stability's
+    message.
+    """
+    limits, shared_dt, names, counts, points = _psys._stability(scene, **options)
+    return {"limits": limits, "shared_dt": shared_dt,
+            "energies": _tables.stability_energies(names, counts, shared_dt, points)}
 
 
 def accuracy(scene, integrators=None, dt_range=(1e-4, 1e-2), points=6, duration=1.0, reference=None, repeats=1,

@@ -1,4 +1,4 @@
-"""Tables returned by psys.run and psys.scale: NumPy structured arrays."""
+"""Tables returned by psys.run, psys.scale and psys.stability: NumPy structured arrays."""
 import numpy as np
 
 ENERGY_DTYPE = np.dtype([("step", np.int64), ("time", np.float64), ("kinetic", np.float64),
@@ -28,6 +28,19 @@ def final(ids, x, v):
     return out
 
 
+def stability_energies(names, counts, dt, points):
+    """energy.csv of psys stability (integrator, dt, time, energy): `counts[i]` rows
+    of integrator `names[i]` in turn, at the shared step `dt`, from a (k, 2) float
+    array of time and energy."""
+    width = max((len(n) for n in names), default=1)
+    out = np.empty(len(points), dtype=[("integrator", f"U{width}"), ("dt", np.float64), ("time", np.float64),
+                                       ("energy", np.float64)])
+    out["integrator"] = np.repeat(np.array(names, dtype=f"U{width}"), counts)
+    out["dt"] = dt
+    out["time"], out["energy"] = points[:, 0], points[:, 1]
+    return out
+
+
 def rows_to_array(rows):
     """A list of dicts with the same keys (psys scale's rows) as a structured array."""
     if not rows:
@@ -50,7 +63,7 @@ def rows_to_array(rows):
 
 
 def frame(table):
-    """A structured array (psys.run's 'energies' or 'final', psys.scale's rows) as a
-    pandas DataFrame. Needs pandas (Debian: python3-pandas)."""
+    """A structured array (psys.run's 'energies' or 'final', psys.scale's rows,
+    psys.stability's 'energies') as a pandas DataFrame. Needs pandas (Debian: python3-pandas)."""
     import pandas as pd  # optional: only this function needs it
     return pd.DataFrame.from_records(table)

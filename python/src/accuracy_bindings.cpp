@@ -57,13 +57,6 @@ AccuracyStudy make_study(const py::object& scene_arg, const py::object& integrat
   return AccuracyStudy(settings, cli::positions_by_id(scene.particles), ref);
 }
 
-py::object cell_object(const AccuracyCell& c) {
-  if (const auto* v = std::get_if<std::int64_t>(&c)) return py::int_(*v);
-  if (const auto* v = std::get_if<double>(&c)) return py::float_(*v);
-  if (const auto* v = std::get_if<std::string>(&c)) return py::str(*v);
-  return py::float_(std::nan(""));  // an empty cell: NaN, as a CSV reader takes it
-}
-
 }  // namespace
 
 void bind_accuracy(py::module_& m) {

@@ -1,5 +1,6 @@
 // The pieces of the Python module psys._psys (python/CMakeLists.txt), one file
-// each: scenes, simulations, and the command-like runs (psys.run, psys.scale).
+// each: scenes, simulations, and the command-like runs (psys.run, psys.scale,
+// psys.stability, psys.accuracy).
 #pragma once
 
 #include <pybind11/numpy.h>
@@ -13,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "psys/accuracy.hpp"
 #include "psys/scene_io.hpp"
 #include "psys/simulation.hpp"
 #include "psys/toggles.hpp"
@@ -32,6 +34,10 @@ class BlowUpError : public std::runtime_error {
 // A JSON value as the Python object json.loads would make of it (dict, list,
 // float, int, str, bool, None); doubles keep every bit.
 py::object to_python(const nlohmann::ordered_json& j);
+
+// A CSV cell (accuracy.csv's, stability.csv's) as a Python value: an int, a
+// float or a str; an empty cell is NaN, as a CSV reader takes it.
+py::object cell_object(const AccuracyCell& c);
 
 // A NumPy array over `data` (not a copy) that keeps `base` (the Python object
 // owning the storage) alive; read-only unless `writeable`.

@@ -8,6 +8,8 @@
 #include <pybind11/pybind11.h>
 
 #include <atomic>
+#include <cmath>
+#include <variant>
 
 #include "bindings.hpp"
 #include "psys/forces.hpp"
@@ -35,6 +37,13 @@ py::object to_python(const nlohmann::ordered_json& j) {
     }
     default: return py::none();
   }
+}
+
+py::object cell_object(const AccuracyCell& c) {
+  if (const auto* v = std::get_if<std::int64_t>(&c)) return py::int_(*v);
+  if (const auto* v = std::get_if<double>(&c)) return py::float_(*v);
+  if (const auto* v = std::get_if<std::string>(&c)) return py::str(*v);
+  return py::float_(std::nan(""));  // an empty cell: NaN, as a CSV reader takes it
 }
 
 namespace {

@@ -1,9 +1,11 @@
-// psys._run and psys._scale: `psys run` and `psys scale` without their files.
+// psys._run, psys._scale and psys._stability: `psys run`, `psys scale` and
+// `psys stability` without their files.
 //
-// Both drive the engine exactly as tools/cli/run_command.cpp and
-// scale_command.cpp do: the same checks in the same order (the command line's
-// own functions, so the same messages; psys.scale builds the same ScaleRequest,
-// tools/cli/scale_plan.hpp), the same scene loading, the same step
+// They drive the engine exactly as tools/cli/run_command.cpp, scale_command.cpp
+// and stability_command.cpp do: the same checks in the same order (the command
+// line's own functions, so the same messages; psys.scale and psys.stability
+// build the same ScaleRequest and StabilityRequest, tools/cli/scale_plan.hpp and
+// stability_plan.hpp), the same scene loading, the same step
 // loop (tools/cli/run_loop.hpp: the energy measured at the same steps as
 // energy.csv) and the same summary fields (tools/cli/run_summary.hpp's
 // summary_json; tests/python/test_run.py compares the two, field names and
@@ -24,6 +26,7 @@
 #include "cli/run_summary.hpp"
 #include "cli/scale_plan.hpp"
 #include "cli/scene_source.hpp"
+#include "cli/stability_plan.hpp"
 #include "psys/presets.hpp"
 
 namespace psys::python {
@@ -72,6 +75,42 @@ std::string list_text(const py::object& v) {
   return text;
 }
 
+// A preset name, or a scene file's path as str or os.PathLike (pathlib.Path):
+// the text SCENE would be (SceneError for an empty one, as SCENE's). TypeError
+// for anything else, saying that the scene must be `expected`.
+std::string scene_text(const py::object& scene_arg, const std::string& function, const std::string& expected) {
+  py::object text = scene_arg;
+  if (!py::isinstance<py::str>(text) && py::hasattr(text, "__fspath__")) text = text.attr("__fspath__")();
+  if (!py::isinstance<py::str>(text))
+    throw py::type_error(function + "(): scene=" + std::string(py::repr(scene_arg)) + " must be " + expected);
+  std::string source = text.cast<std::string>();
+  if (source.empty()) cli::bad_option("SCENE", cli::kEmptyValue);
+  return source;
+}
+
+// (A, B) or the command line's "A:B": --dt-range's text, an int as str writes
+// it and any other number as repr writes the float it is (which reads back as
+// that double).
+std::string dt_range_text(const py::object& v, const std::string& function) {
+  if (py::isinstance<py::str>(v)) return v.cast<std::string>();
+  const auto wrong = [&] {
+    return py::type_error(function + "(): dt_range=" + std::string(py::repr(v)) + " must be (A, B) or \"A:B\"");
+  };
+  if (!py::isinstance<py::sequence>(v)) throw wrong();
+  const auto items = v.cast<py::sequence>();
+  if (items.size() != 2) cli::bad_option("--dt-range", "dt_range is (A, B), two numbers");
+  std::string text;
+  for (const py::handle e : items) {
+    if (py::isinstance<py::bool_>(e) || py::isinstance<py::str>(e) || !py::hasattr(e, "__float__")) throw wrong();
+    if (!text.empty()) text += ':';
+    if (py::isinstance<py::int_>(e))
+      text += py::str(e).cast<std::string>();
+    else
+      text += py::repr(py::float_(py::reinterpret_borrow<py::object>(e))).cast<std::string>();
+  }
+  return text;
+}
+
 cli::EngineArgs engine_args(Options& o) {
   cli::EngineArgs a;
   if (auto v = o.take<bool>("pin_threads")) a.pin_threads = *v;
@@ -114,6 +153,15 @@ class EnergyRows final : public cli::StepHooks {
   InterruptCheck check_;
 };
 
+// psys.stability's hooks: Ctrl-C checked at every step.
+class InterruptStudy final : public cli::StabilityHooks {
+ public:
+  void stepped(std::int64_t, double) override { stop_if_interrupted(check_); }
+
+ private:
+  InterruptCheck check_;
+};
+
 }  // namespace
 
 Scene load_run_scene(const py::object& scene_arg, std::optional<Index> n, const py::object& set,
@@ -135,14 +183,7 @@ Scene load_run_scene(const py::object& scene_arg, std::optional<Index> n, const 
       scene.name = name;
     }
   } else {
-    // A str or an os.PathLike (pathlib.Path); anything else is no scene.
-    py::object text = scene_arg;
-    if (!py::isinstance<py::str>(text) && py::hasattr(text, "__fspath__")) text = text.attr("__fspath__")();
-    if (!py::isinstance<py::str>(text))
-      throw py::type_error(function + "(): scene=" + std::string(py::repr(scene_arg)) +
-                           " must be a preset name, a scene file's path or a psys.Scene");
-    source = text.cast<std::string>();
-    if (source.empty()) cli::bad_option("SCENE", "empty value (give a value, or leave the option out)");
+    source = scene_text(scene_arg, function, "a preset name, a scene file's path or a psys.Scene");
     scene = cli::load_scene_argument(source, overrides, PresetOptions{n}, max_memory_gib);
   }
   for (std::size_t k = 0; k < toggles.size(); ++k)
@@ -300,11 +341,66 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
   return out;
 }
 
+// (stability.csv's rows as dicts, the shared step, the integrators' names, the
+// number of energy.csv's points of each, and those points as a (k, 2) array of
+// time and total energy).
+py::tuple stability(const py::object& scene_arg, py::kwargs kw) {
+  Options o(py::dict(kw), "stability");
+  cli::StabilityRequest request;
+  request.scene = scene_text(scene_arg, "stability", "a preset name or a scene file's path");
+  request.n = o.take<Index>("n");
+  if (py::object v = o.take_object("integrators"); !v.is_none()) request.integrators = list_text(v);
+  if (py::object v = o.take_object("dt_range"); !v.is_none()) request.dt_range = dt_range_text(v, "stability");
+  request.duration = o.take<double>("duration").value_or(request.duration);
+  request.max_growth = o.take<double>("max_growth").value_or(request.max_growth);
+  request.end_growth = o.take<double>("end_growth").value_or(request.end_growth);
+  request.ratio = o.take<double>("ratio").value_or(request.ratio);
+  request.plot_dt = o.take<double>("plot_dt");
+  const py::object set = o.take_object("set");
+  request.threads = o.take<int>("threads").value_or(request.threads);
+  o.finish();
+  request.overrides = parse_overrides(set);
+  const cli::StabilityPlan plan = cli::plan_stability(request);
+
+  cli::StabilityResults r;
+  {
+    py::gil_scoped_release release;
+    InterruptStudy hooks;
+    r = cli::run_stability(plan, hooks);
+  }
+  py::list limits, names, counts;
+  const std::vector<std::string>& columns = cli::stability_columns();
+  std::vector<std::vector<std::pair<double, double>>> series;
+  py::ssize_t points = 0;
+  for (std::size_t i = 0; i < plan.integrators.size(); ++i) {
+    const std::vector<cli::StabilityCell> cells = cli::stability_row(plan, r, i);
+    py::dict row;
+    for (std::size_t k = 0; k < columns.size(); ++k) row[py::str(columns[k])] = cell_object(cells[k]);
+    limits.append(row);
+    series.push_back(cli::shared_energy(r, i));
+    names.append(std::string(to_string(plan.integrators[i])));
+    counts.append(series.back().size());
+    points += py::ssize_t(series.back().size());
+  }
+  py::array_t<double> energy({points, py::ssize_t(2)});
+  auto e = energy.mutable_unchecked<2>();
+  py::ssize_t k = 0;
+  for (const auto& one : series)
+    for (const auto& [t, E] : one) {
+      e(k, 0) = t;
+      e(k, 1) = E;
+      ++k;
+    }
+  return py::make_tuple(limits, r.shared, names, counts, energy);
+}
+
 }  // namespace
 
 void bind_run(py::module_& m) {
   m.def("_run", &run, py::arg("scene"), "psys.run's engine part: (summary, energies, ids, x, v).");
   m.def("_scale", &scale, py::arg("scene"), "psys.scale's engine part: a list of row dicts.");
+  m.def("_stability", &stability, py::arg("scene"),
+        "psys.stability's engine part: (limits, shared dt, integrators, points per integrator, points).");
 }
 
 }  // namespace psys::python
