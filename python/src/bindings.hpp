@@ -65,8 +65,17 @@ py::dict element_arrays(Scene& s, py::handle base);
 std::vector<std::string> element_attributes();
 py::object element_attribute(Scene& s, const std::string& attribute, py::handle base);
 
-// set={name: value} or ["name=value", ...]: the scene parameters to change
-// before the elements are resolved (the command line's --set).
+// set={name: value} or ["name=value", ...] as a request takes it (ScaleRequest,
+// StabilityRequest): a dict's entries, whose values its plan checks, or the
+// command line's --set words, which its plan parses. Only TypeErrors here, so
+// that a bad value is reported where the command line's plan reports it.
+struct OverrideArgs {
+  ParameterOverrides overrides;
+  std::vector<std::string> sets;
+};
+OverrideArgs override_args(const py::object& set);
+// set= parsed and checked: the scene parameters to change before the elements
+// are resolved (the command line's --set).
 ParameterOverrides parse_overrides(const py::object& set);
 
 // A run's scene as psys.run takes it (`function`, for the messages): a preset

@@ -295,7 +295,9 @@ py::list scale(const std::string& scene_name, py::kwargs kw) {
   request.sizes = list_text(n_arg);
   if (!integrator_arg.is_none()) request.integrators = list_text(integrator_arg);
   if (!threads_arg.is_none()) request.threads = list_text(threads_arg);
-  request.overrides = parse_overrides(set);
+  OverrideArgs given = override_args(set);  // checked by the plan, as --set is
+  request.overrides = std::move(given.overrides);
+  request.sets = std::move(given.sets);
   const cli::ScalePlan plan = cli::plan_scale(request);
 
   // The rows as scale_command.cpp's CSV has them; a run that blew up has NaN figures.
@@ -342,7 +344,9 @@ py::tuple stability(const py::object& scene_arg, py::kwargs kw) {
   const py::object set = o.take_object("set");
   request.threads = o.take<int>("threads").value_or(request.threads);
   o.finish();
-  request.overrides = parse_overrides(set);
+  OverrideArgs given = override_args(set);  // checked by the plan, as --set is
+  request.overrides = std::move(given.overrides);
+  request.sets = std::move(given.sets);
   const cli::StabilityPlan plan = cli::plan_stability(request);
 
   cli::StabilityResults r;

@@ -119,9 +119,9 @@ py::object element_attribute(Scene& s, const std::string& attribute, py::handle 
   return out;
 }
 
-ParameterOverrides parse_overrides(const py::object& set) {
-  ParameterOverrides o;
-  if (set.is_none()) return o;
+OverrideArgs override_args(const py::object& set) {
+  OverrideArgs a;
+  if (set.is_none()) return a;
   if (py::isinstance<py::dict>(set)) {
     for (const auto& [k, v] : set.cast<py::dict>()) {
       if (!py::isinstance<py::str>(k))
@@ -138,13 +138,14 @@ ParameterOverrides parse_overrides(const py::object& set) {
       } catch (const py::error_already_set&) {
         throw not_a_number();
       }
-      if (!std::isfinite(value))
-        throw SceneError("--set", key, "expected a finite number, got \"" + std::string(py::str(v)) + "\"");
-      o.emplace_back(key, value);
+      a.overrides.emplace_back(key, value);
     }
-    return o;
+    return a;
   }
-  if (py::isinstance<py::str>(set)) return {cli::parse_override(set.cast<std::string>())};
+  if (py::isinstance<py::str>(set)) {
+    a.sets.push_back(set.cast<std::string>());
+    return a;
+  }
   const auto wrong = [&set](const py::handle& item) {
     return py::type_error("set=" + std::string(py::repr(set)) + ": expected {name: number} or [\"name=value\", ...], " +
                           "found " + std::string(py::repr(item)) + " (" +
@@ -153,9 +154,14 @@ ParameterOverrides parse_overrides(const py::object& set) {
   if (!py::isinstance<py::iterable>(set)) throw wrong(set);
   for (const auto& item : set) {
     if (!py::isinstance<py::str>(item)) throw wrong(item);
-    o.push_back(cli::parse_override(item.cast<std::string>()));
+    a.sets.push_back(item.cast<std::string>());
   }
-  return o;
+  return a;
+}
+
+ParameterOverrides parse_overrides(const py::object& set) {
+  const OverrideArgs a = override_args(set);
+  return cli::parse_overrides(a.overrides, a.sets);
 }
 
 py::object get_toggle(const Toggles& t, const ToggleInfo& toggle) {

@@ -283,6 +283,28 @@ def test_scale_rows_have_the_cli_columns(tmp_path):
     assert str(e.value) == cli_error(["scale", "gas", "--n", "10,x"])
 
 
+# psys.scale's bad values, alone and several at once: the message psys scale
+# prints, for the value its plan meets first (set= is checked where --set is).
+SCALE_BAD = [
+    (["--n", "100", "--steps", "0"], dict(n=100, steps=0)),
+    (["--n", "100", "--set", "spring_stiffness=nan"], dict(n=100, set={"spring_stiffness": float("nan")})),
+    (["--n", "100", "--set", "bogus=1"], dict(n=100, set={"bogus": 1.0})),
+    (["--n", "100", "--set", "k"], dict(n=100, set=["k"])),
+    (["--n", "100", "--steps", "0", "--set", "spring_stiffness=inf"],
+     dict(n=100, steps=0, set={"spring_stiffness": float("inf")})),
+    (["--n", "100", "--dt", "-1", "--set", "k"], dict(n=100, dt=-1.0, set="k")),
+    (["--n", "2", "--warmup", "-1"], dict(n=2, warmup=-1)),
+]
+
+
+@pytest.mark.parametrize("args,kwargs", SCALE_BAD, ids=[" ".join(a) for a, _ in SCALE_BAD])
+def test_scale_bad_input_raises_value_error_with_the_cli_message(args, kwargs):
+    expected = cli_error(["scale", "jelly", *args])
+    with pytest.raises(ValueError) as e:
+        psys.scale("jelly", **kwargs)
+    assert str(e.value) == expected
+
+
 def test_checkpoint_and_save_refuse_paths_that_cannot_take_the_file(tmp_path):
     # A bad path is a ValueError naming it, like the reads' (psys.resume), and
     # nothing is left behind: no temporary beside the directory.

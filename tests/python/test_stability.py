@@ -122,6 +122,13 @@ BAD = [
     (["--threads", "5000"], dict(threads=5000)),
     (["--set", "bogus=1"], dict(set={"bogus": 1.0})),
     (["--set", "time_step=-1"], dict(set=["time_step=-1"])),
+    (["--set", "spring_stiffness=nan"], dict(set={"spring_stiffness": float("nan")})),
+    (["--set", "spring_stiffness=-inf"], dict(set={"spring_stiffness": float("-inf")})),
+    (["--set", "spring_stiffness"], dict(set="spring_stiffness")),
+    # Several bad values: the one the command line's plan meets first.
+    (["--set", "spring_stiffness=inf", "--threads", "5000"], dict(set={"spring_stiffness": float("inf")}, threads=5000)),
+    (["--set", "x", "--ratio", "1"], dict(set=["x"], ratio=1.0)),
+    (["--set", "bogus=1", "--duration", "-1"], dict(set={"bogus": 1.0}, duration=-1.0)),
 ]
 
 

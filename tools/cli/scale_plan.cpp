@@ -34,8 +34,7 @@ ScalePlan plan_scale(const ScaleRequest& r) {
   if (preset == presets().end() || !preset->sized)
     bad_option(r.scene, "psys scale runs a sized preset (" + sized_preset_names("|") + ") at each --n");
   if (p.sizes.empty()) bad_option("--n", "give at least one size");
-  p.overrides = r.overrides;
-  for (const auto& s : r.sets) p.overrides.push_back(parse_override(s));
+  p.overrides = parse_overrides(r.overrides, r.sets);
   if (r.dt) p.overrides.emplace_back("time_step", *r.dt);
   // Every size is built once before the first run: the --set values are checked,
   // and a size packed too densely for the pair sweep is refused (as psys run does)

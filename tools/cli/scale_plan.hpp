@@ -25,7 +25,7 @@ struct ScaleRequest {
   std::string threads = "0";               // thread counts, comma-separated
   std::int64_t steps = 20, warmup = 2;
   std::optional<double> dt;
-  ParameterOverrides overrides;   // already parsed (Python's set=)
+  ParameterOverrides overrides;   // Python's set={name: value}; the plan checks the values
   std::vector<std::string> sets;  // KEY=VALUE (--set), parsed after them
   EngineArgs engine;
 };

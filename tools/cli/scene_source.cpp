@@ -58,4 +58,18 @@ std::pair<std::string, double> parse_override(const std::string& text) {
   return {key, v};
 }
 
+ParameterOverrides parse_overrides(const ParameterOverrides& given, const std::vector<std::string>& sets) {
+  ParameterOverrides o = given;
+  for (const auto& [key, v] : given)
+    if (!std::isfinite(v))
+      throw SceneError("--set", key,
+                       std::string("expected a finite number, got \"") +
+                           (std::isnan(v) ? "nan"
+                            : v > 0       ? "inf"
+                                          : "-inf") +
+                           "\"");
+  for (const std::string& s : sets) o.push_back(parse_override(s));
+  return o;
+}
+
 }  // namespace psys::cli

@@ -24,5 +24,9 @@ std::optional<Scene> build_preset(const std::string& name, const PresetOptions& 
 
 // "name=value" -> (name, value); throws SceneError("--set", ...) on malformed input.
 std::pair<std::string, double> parse_override(const std::string& text);
+// The overrides a scene is loaded with: `given` (already parsed, Python's
+// set={name: value}), each value checked as --set's are, then `sets` (--set's
+// KEY=VALUE words) parsed, in that order. SceneError naming --set and the key.
+ParameterOverrides parse_overrides(const ParameterOverrides& given, const std::vector<std::string>& sets);
 
 }  // namespace psys::cli

@@ -31,8 +31,7 @@ StabilityPlan plan_stability(const StabilityRequest& r) {
   check_threads_option("--threads", r.threads);
   if (r.duration / hi > 1e8) bad_option("--duration", "needs more than 10^8 steps per run even at the largest step");
   if (r.duration / lo > 1e8) bad_option("--dt-range", "the smallest step needs more than 10^8 steps per run");
-  ParameterOverrides overrides = r.overrides;
-  for (const auto& s : r.sets) overrides.push_back(parse_override(s));
+  const ParameterOverrides overrides = parse_overrides(r.overrides, r.sets);
   if (r.plot_dt && r.duration / *r.plot_dt > 1e7) bad_option("--plot-dt", "needs more than 10^7 steps per run");
   p.scene = load_scene_argument(r.scene, overrides, PresetOptions{r.n});
   refuse_too_dense(p.scene, r.scene);

@@ -28,7 +28,7 @@ struct StabilityRequest {
   double end_growth = StabilityCriterion{}.end_growth;
   double ratio = 1.01;
   std::optional<double> plot_dt;  // none: shared_step's choice
-  ParameterOverrides overrides;   // already parsed (Python's set=)
+  ParameterOverrides overrides;   // Python's set={name: value}; the plan checks the values
   std::vector<std::string> sets;  // KEY=VALUE (--set), parsed after them
   int threads = 1;
 };
