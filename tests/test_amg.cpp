@@ -22,6 +22,7 @@
 #include "psys/profile.hpp"
 #include "psys/simulation.hpp"
 #include "test_arena.hpp"
+#include "test_draws.hpp"
 
 namespace psys {
 namespace {
@@ -266,11 +267,8 @@ TEST(Amg, IterationsDoNotGrowWithTheBodysSize) {
   // jelly at h = 0.01: h^2 k / m grows with n (m = 1/n), so block-Jacobi's
   // condition number grows with the size, and the body spans more particles.
   int amg_small = 0, bj_small = 0;
-#ifdef PSYS_SANITIZED
-  const std::vector<Index> sizes = {1024, 16384};  // 10-50x slower there
-#else
-  const std::vector<Index> sizes = {1024, 16384, 65536};
-#endif
+  const std::vector<Index> sizes =
+      psys::test::under_sanitizers<std::vector<Index>>({1024, 16384}, {1024, 16384, 65536});
   for (Index n : sizes) {
     const auto s = assemble("jelly", make_jelly(n), 0.01);
     const int amg = iterations(*s->A, Preconditioner::amg);
@@ -391,11 +389,7 @@ TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
     EXPECT_LT(r.solver.max_cg_iterations, 100);
   }
   {
-#ifdef PSYS_SANITIZED
-    Scene s = make_jelly(4096);  // 10-50x slower there: the 16384 jelly is the release suite's
-#else
-    Scene s = make_jelly(16384);
-#endif
+    Scene s = make_jelly(psys::test::under_sanitizers<Index>(4096, 16384));
     s.params.time_step = 0.01;  // block-Jacobi needs hundreds
     const SimRun a = run_sim(s, Preconditioner::automatic, 5);
     EXPECT_EQ(a.last, Preconditioner::amg);

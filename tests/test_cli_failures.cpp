@@ -27,6 +27,7 @@
 
 #include "psys/checkpoint.hpp"
 #include "psys/presets.hpp"
+#include "test_draws.hpp"
 
 namespace fs = std::filesystem;
 
@@ -34,13 +35,9 @@ namespace {
 
 // Peak-memory bounds are for the plain build; a sanitizer's shadow memory and
 // allocator multiply a small process's peak (ASan: 80 MB where it is 10 MB).
-// PSYS_SANITIZED: the psys binary these tests run is instrumented (the harness
-// itself is not: tests/CMakeLists.txt).
-#ifdef PSYS_SANITIZED
-constexpr long kRssFactor = 4;
-#else
-constexpr long kRssFactor = 1;
-#endif
+// In a sanitizer build the psys binary these tests run is instrumented (the
+// harness itself is not: tests/CMakeLists.txt).
+constexpr long kRssFactor = psys::test::under_sanitizers(4L, 1L);
 
 struct Outcome {
   int code = -1;         // the exit code (-1: killed by a signal)

@@ -1,4 +1,5 @@
-// Random draws and exact comparisons that several test files share.
+// Random draws, exact comparisons and the sanitizer builds' sizes that several
+// test files share.
 #pragma once
 
 #include <cmath>
@@ -15,6 +16,20 @@ namespace psys::test {
 // The relative tolerance of the finite-difference checks of Jacobian blocks
 // (test_kernels_fd.cpp, test_forces_fd.cpp).
 inline constexpr double kTol = 1e-5;
+
+// A size or step count for the build the test runs in: `sanitized` under the
+// sanitizers (PSYS_SANITIZED, tests/CMakeLists.txt), which run 10-50x slower,
+// `full` elsewhere. A test that takes the smaller one still runs the same paths
+// (parallel splits, AMG levels, list rebuilds and reorders) as at its full size.
+#ifdef PSYS_SANITIZED
+inline constexpr bool kSanitized = true;
+#else
+inline constexpr bool kSanitized = false;
+#endif
+template <class T>
+constexpr T under_sanitizers(T sanitized, T full) {
+  return kSanitized ? sanitized : full;
+}
 
 // Only the radius-limited repulsion.
 inline constexpr ForceMask kRepulsion = ForceMask::only(ForceKind::repulsion);

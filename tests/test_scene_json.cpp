@@ -16,6 +16,7 @@
 #include "psys/scene_io.hpp"
 #include "psys/simulation.hpp"
 #include "psys/toggles.hpp"
+#include "test_draws.hpp"
 #include "test_scenes.hpp"
 
 namespace psys {
@@ -35,11 +36,7 @@ TEST(SceneJson, EveryPresetRoundTripsAndRunsTheSame) {
     // The jelly is too stiff for explicit steps at its default time step.
     const IntegratorKind kind = info.sized ? IntegratorKind::implicit_euler : IntegratorKind::verlet;
     Simulation a(preset, {kind}), b(loaded, {kind});
-#ifdef PSYS_SANITIZED
-    const int steps = 50;  // 10-50x slower there
-#else
-    const int steps = 200;
-#endif
+    const int steps = psys::test::under_sanitizers(50, 200);
     for (int k = 0; k < steps; ++k) {
       ASSERT_TRUE(a.step());
       ASSERT_TRUE(b.step());
