@@ -191,12 +191,14 @@ TEST(Amg, CycleIsSymmetricPositiveDefinite) {
 // each kind (locked particles and a drag spring, a gas's pairs, a jelly with pairs,
 // a compressed jelly in contact with the floor).
 TEST(Amg, SmootherBoundHoldsAndIsTight) {
-  Scene landing = make_jelly(400);
+  // The eigensolve costs n^3: about half the particles under the sanitizers.
+  const Index jelly = psys::test::under_sanitizers<Index>(196, 400);
+  Scene landing = make_jelly(jelly);
   for (auto& x : landing.particles.x) x.y() = -0.9 + 0.6 * (x.y() + 0.9);  // squashed onto the floor
   std::vector<std::unique_ptr<System>> all;
-  all.push_back(assemble("jelly-locked-drag", deformed_jelly(400, 3), 0.01));
-  all.push_back(assemble("gas-pairs", dense_gas(300), 0.01));
-  all.push_back(assemble("jelly-pairs", repelling_jelly(225), 0.02));
+  all.push_back(assemble("jelly-locked-drag", deformed_jelly(jelly, 3), 0.01));
+  all.push_back(assemble("gas-pairs", dense_gas(psys::test::under_sanitizers<Index>(150, 300)), 0.01));
+  all.push_back(assemble("jelly-pairs", repelling_jelly(psys::test::under_sanitizers<Index>(121, 225)), 0.02));
   all.push_back(assemble("jelly-squashed", landing, 0.05));
   for (const auto& s : all) {
     SCOPED_TRACE(s->name);
@@ -254,11 +256,11 @@ TEST(Amg, PcgMatchesSparseLdlt) {
 }
 
 // Iterations from x = 0 with a random right-hand side (every mode excited).
-int iterations(const SystemMatrix& A, Preconditioner pc) {
+int iterations(const SystemMatrix& A, Preconditioner pc, const Execution& ex) {
   auto solver = make_linear_solver(pc);
   const std::vector<Vec2> b = random_vector(A, 7);
   std::vector<Vec2> x(b.size(), Vec2::Zero());
-  const CgStats st = solver->solve(Execution{}, A, b, x, 1e-6, 5000, nullptr);
+  const CgStats st = solver->solve(ex, A, b, x, 1e-6, 5000, nullptr);
   EXPECT_TRUE(st.converged) << to_string(pc);
   return st.iterations;
 }
@@ -266,15 +268,17 @@ int iterations(const SystemMatrix& A, Preconditioner pc) {
 TEST(Amg, IterationsDoNotGrowWithTheBodysSize) {
   // jelly at h = 0.01: h^2 k / m grows with n (m = 1/n), so block-Jacobi's
   // condition number grows with the size, and the body spans more particles.
+  // Under the sanitizers the same 16-fold growth from a smaller start, split as
+  // finely as the parallel paths allow (the results do not depend on the split).
   int amg_small = 0, bj_small = 0;
-  const std::vector<Index> sizes =
-      psys::test::under_sanitizers<std::vector<Index>>({1024, 16384}, {1024, 16384, 65536});
+  const std::vector<Index> sizes = psys::test::under_sanitizers<std::vector<Index>>({256, 4096}, {1024, 16384, 65536});
+  const Execution ex = psys::test::under_sanitizers(Execution::always_parallel(), Execution{});
   for (Index n : sizes) {
-    const auto s = assemble("jelly", make_jelly(n), 0.01);
-    const int amg = iterations(*s->A, Preconditioner::amg);
-    const int bj = iterations(*s->A, Preconditioner::block_jacobi);
+    const auto s = assemble("jelly", make_jelly(n), 0.01, ex);
+    const int amg = iterations(*s->A, Preconditioner::amg, ex);
+    const int bj = iterations(*s->A, Preconditioner::block_jacobi, ex);
     std::printf("[ amg mesh ] jelly %6d, h = 0.01: AMG %3d iterations, block-Jacobi %4d\n", n, amg, bj);
-    if (n == 1024) {
+    if (n == sizes.front()) {
       amg_small = amg;
       bj_small = bj;
       continue;
@@ -286,14 +290,16 @@ TEST(Amg, IterationsDoNotGrowWithTheBodysSize) {
 }
 
 TEST(Amg, BitIdenticalForAnyThreadCount) {
-  // Large enough for the default execution's parallel paths, and always_parallel.
+  // Large enough for the default execution's parallel paths (a 128 x 128 jelly, at
+  // serial_below, under the sanitizers), and always_parallel.
+  const Index n = psys::test::under_sanitizers<Index>(Execution{}.serial_below, 20000);
   for (const Execution& ex : {Execution{}, Execution::always_parallel()}) {
     std::vector<Vec2> x1, x2;
     for (int threads : {1, 2}) {
       tbb::task_arena arena(threads);
       arena.execute([&] {
         if (threads == 2) test_support::all_threads_running();
-        const auto s = assemble("jelly", deformed_jelly(20000, 3), 0.01, ex);
+        const auto s = assemble("jelly", deformed_jelly(n, 3), 0.01, ex);
         auto solver = make_linear_solver(Preconditioner::amg);
         std::vector<Vec2> x(s->b.size(), Vec2::Zero());
         const CgStats st = solver->solve(ex, *s->A, s->b, x, 1e-8, 1000, nullptr);
@@ -329,15 +335,16 @@ SimRun run_sim(const Scene& scene, Preconditioner pc, int steps, int threads = 0
 
 TEST(Amg, SimulationsBitIdenticalOnOneAndTwoThreads) {
   Scene s = repelling_jelly(2500);
+  const int steps = psys::test::under_sanitizers(3, 5);
   s.params.time_step = 0.005;
   for (std::size_t i = 0; i < s.particles.v.size(); ++i)
     if (!s.particles.locked[i]) s.particles.v[i] = 3.0 * Vec2(-s.particles.x[i].y(), s.particles.x[i].x());
   for (int newton : {1, 2}) {
     SCOPED_TRACE("newton " + std::to_string(newton));
-    const SimRun a = run_sim(s, Preconditioner::amg, 5, 1, Execution::always_parallel(), newton);
-    const SimRun b = run_sim(s, Preconditioner::amg, 5, 2, Execution::always_parallel(), newton);
-    const SimRun c = run_sim(s, Preconditioner::amg, 5, 2, Execution{}, newton);
-    ASSERT_EQ(a.steps, 5);
+    const SimRun a = run_sim(s, Preconditioner::amg, steps, 1, Execution::always_parallel(), newton);
+    const SimRun b = run_sim(s, Preconditioner::amg, steps, 2, Execution::always_parallel(), newton);
+    const SimRun c = run_sim(s, Preconditioner::amg, steps, 2, Execution{}, newton);
+    ASSERT_EQ(a.steps, steps);
     for (const SimRun* o : {&b, &c}) {
       EXPECT_TRUE(bit_identical(a.x, o->x));
       EXPECT_TRUE(bit_identical(a.v, o->v));
@@ -354,7 +361,8 @@ TEST(Amg, NewtonDragLockedAndRepulsionScenesRun) {
     int newton;
   };
   std::vector<Case> cases;
-  cases.push_back({"jelly, locked row, drag spring, newton 3", deformed_jelly(1600, 5), 3});
+  cases.push_back({"jelly, locked row, drag spring, newton 3",
+                   deformed_jelly(psys::test::under_sanitizers<Index>(900, 1600), 5), 3});
   cases.push_back({"gas with repulsion", dense_gas(3000), 1});
   cases.push_back({"jelly with repulsion", repelling_jelly(900), 2});
   for (Case& c : cases) {
@@ -404,11 +412,13 @@ TEST(AutoPreconditioner, BlockJacobiWhereCheapAmgWhereNot) {
 // AMG solve there costs about twice as much (it went to AMG while the model left
 // the set-up out).
 TEST(AutoPreconditioner, CountsAmgSetUpWhereThePatternChangesEverySolve) {
-  Scene s = make_gas(20000);
+  Scene s = make_gas(20000);  // above serial_below: the default execution's parallel paths
   s.params.time_step = 0.1;
-  const SimRun a = run_sim(s, Preconditioner::automatic, 6);
-  const SimRun bj = run_sim(s, Preconditioner::block_jacobi, 6);
-  EXPECT_GT(bj.solver.cg_iterations, 6 * 40);  // the regime: dearer than AMG's iterations, cheaper than its set-up
+  const int steps = psys::test::under_sanitizers(3, 6);
+  const SimRun a = run_sim(s, Preconditioner::automatic, steps);
+  const SimRun bj = run_sim(s, Preconditioner::block_jacobi, steps);
+  // The regime: each solve dearer than AMG's iterations, cheaper than its set-up.
+  EXPECT_GT(bj.solver.cg_iterations, steps * 40);
   EXPECT_EQ(a.last, Preconditioner::block_jacobi);
   EXPECT_EQ(a.solver.cg_iterations, bj.solver.cg_iterations);  // never left it
 }

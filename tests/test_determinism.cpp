@@ -19,6 +19,7 @@
 #include "psys/scene.hpp"
 #include "psys/simulation.hpp"
 #include "test_arena.hpp"
+#include "test_draws.hpp"
 #include "test_scenes.hpp"
 
 namespace {
@@ -307,13 +308,14 @@ TEST(Reorder, PermuteParticlesRenumbersTheTopologyAndKeepsIds) {
 // explicit and implicit (whose warm start follows the particles).
 TEST(Reorder, ResultsMatchAnUnreorderedRunById) {
   const Scene scene = make_bodies(900);
+  const int steps = psys::test::under_sanitizers(150, 300);  // 21 reorders under the sanitizers
   for (IntegratorKind kind :
        {IntegratorKind::symplectic_euler, IntegratorKind::verlet, IntegratorKind::implicit_euler}) {
     SCOPED_TRACE(std::string(to_string(kind)));
-    const ById plain = run_by_id(scene, kind, 0, 2, Execution{}, 300);
-    const ById reordered = run_by_id(scene, kind, 7, 2, Execution{}, 300);
+    const ById plain = run_by_id(scene, kind, 0, 2, Execution{}, steps);
+    const ById reordered = run_by_id(scene, kind, 7, 2, Execution{}, steps);
     EXPECT_EQ(plain.reorders, 0);
-    EXPECT_EQ(reordered.reorders, 300 / 7);
+    EXPECT_EQ(reordered.reorders, steps / 7);
     EXPECT_LT(max_difference(plain.x, reordered.x), 1e-9);
     EXPECT_LT(max_difference(plain.v, reordered.v), 1e-7);
     EXPECT_GT(max_difference(plain.x, scene.particles.x), 1e-3);  // they moved: the comparison means something

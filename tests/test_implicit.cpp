@@ -29,6 +29,7 @@
 #include "psys/scene.hpp"
 #include "psys/simulation.hpp"
 #include "psys/stability.hpp"
+#include "test_draws.hpp"
 
 namespace {
 
@@ -818,7 +819,7 @@ TEST(ImplicitDeterminism, BitIdenticalAcrossThreadsAndExecution) {
   }
   for (int newton : {1, 2}) {
     SCOPED_TRACE("newton " + std::to_string(newton));
-    const int steps = 5;
+    const int steps = psys::test::under_sanitizers(3, 5);
     const ImplicitRun p1 = run_implicit(s, 1, Execution::always_parallel(), steps, newton);
     const ImplicitRun p2 = run_implicit(s, 2, Execution::always_parallel(), steps, newton);
     const ImplicitRun d2 = run_implicit(s, 2, Execution{}, steps, newton);
@@ -1077,7 +1078,8 @@ TEST(ImplicitWarmStart, ExtrapolationTakesFewerIterationsAndReachesTheSameState)
     SimulationOptions o{IntegratorKind::implicit_euler};
     o.implicit.warm_start = w;
     o.implicit.newton_iterations = 1;  // the linearised step: states agree to cg_tolerance
-    Scene s = make_jelly(900);
+    // A 20 x 20 jelly under the sanitizers: it falls and lands as the 30 x 30 one does.
+    Scene s = make_jelly(psys::test::under_sanitizers<Index>(400, 900));
     s.params.cg_tolerance = 1e-9;
     Simulation sim(std::move(s), o);
     for (int k = 0; k < 400; ++k) ASSERT_TRUE(sim.step());  // falls and lands at ~0.35 s

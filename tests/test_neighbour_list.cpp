@@ -99,16 +99,20 @@ std::int64_t follow(Simulation& sim, int steps, const std::string& what) {
 }
 
 TEST(NeighbourListOracle, GasEveryStep) {
-  Simulation sim(make_gas(2000), SimulationOptions{.threads = 2});
-  const std::int64_t builds = follow(sim, 150, "gas 2000");
+  // Half the gas under the sanitizers: the oracle costs n^2 a step.
+  const Index n = psys::test::under_sanitizers<Index>(1000, 2000);
+  Simulation sim(make_gas(n), SimulationOptions{.threads = 2});
+  const std::int64_t builds = follow(sim, 150, "gas " + std::to_string(n));
   EXPECT_LT(builds, 40) << "lists are not reused";
   EXPECT_LT(sim.neighbour_lists().builds, 40);
   EXPECT_GE(sim.neighbour_lists().builds, 2);  // the start and the reorder at 100
 }
 
 TEST(NeighbourListOracle, BodiesEveryStep) {
-  Simulation sim(make_bodies(900), SimulationOptions{.threads = 2});
-  const std::int64_t builds = follow(sim, 300, "bodies 900");
+  // Half the bodies under the sanitizers: the oracle costs n^2 a step.
+  const Index n = psys::test::under_sanitizers<Index>(450, 900);
+  Simulation sim(make_bodies(n), SimulationOptions{.threads = 2});
+  const std::int64_t builds = follow(sim, 300, "bodies " + std::to_string(n));
   EXPECT_LT(builds, 150) << "lists are not reused";
   EXPECT_GT(builds, 3);
   // Bodies in contact: the pairs within R are not vacuous.
@@ -127,9 +131,10 @@ TEST(NeighbourListOracle, FastParticlesEveryStep) {
   s.params.time_step = h;
   s.particles.v[5] = Vec2(1.2 * 0.5 * s.params.repulsion_skin * R / h, 0.0);
   Simulation sim(s, SimulationOptions{.integrator = IntegratorKind::symplectic_euler, .threads = 2});
-  const std::int64_t builds = follow(sim, 60, "fast particles");
-  EXPECT_GE(builds, 60);  // particle 5 alone forces a rebuild at every step
-  EXPECT_GE(sim.neighbour_lists().builds, 60);
+  const int steps = psys::test::under_sanitizers(30, 60);
+  const std::int64_t builds = follow(sim, steps, "fast particles");
+  EXPECT_GE(builds, steps);  // particle 5 alone forces a rebuild at every step
+  EXPECT_GE(sim.neighbour_lists().builds, steps);
 }
 
 TEST(NeighbourListOracle, PairEnteringRBetweenRebuildsIsFelt) {
@@ -154,12 +159,15 @@ TEST(NeighbourListOracle, PairEnteringRBetweenRebuildsIsFelt) {
 }
 
 TEST(NeighbourListDeterminism, OneAndTwoThreadsAndSerial) {
+  // Half the steps under the sanitizers, past the reorder at 40; a list lasts more
+  // than two steps on average either way.
+  const int steps = psys::test::under_sanitizers(45, 90);
   for (IntegratorKind k : {IntegratorKind::symplectic_euler, IntegratorKind::verlet, IntegratorKind::implicit_euler}) {
     auto run = [&](int threads, Execution ex) {
       Scene s = make_gas(2000);
       Simulation sim(s, SimulationOptions{.integrator = k, .threads = threads, .execution = ex, .reorder_every = 40});
-      for (int i = 0; i < 90; ++i) EXPECT_TRUE(sim.step());
-      EXPECT_LT(sim.neighbour_lists().builds, 45);
+      for (int i = 0; i < steps; ++i) EXPECT_TRUE(sim.step());
+      EXPECT_LT(sim.neighbour_lists().builds, steps / 2);
       return std::pair(sim.scene().particles.x, sim.scene().particles.v);
     };
     const auto one = run(1, Execution::always_parallel());

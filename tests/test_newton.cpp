@@ -23,6 +23,7 @@
 #include "psys/presets.hpp"
 #include "psys/scene.hpp"
 #include "psys/simulation.hpp"
+#include "test_draws.hpp"
 
 namespace psys {
 namespace {
@@ -241,7 +242,12 @@ TEST(NewtonStep, TotalEnergyNeverRisesWithoutDriving) {
 // on 1 and 2 threads and on the parallel and serial paths, with drag springs,
 // repulsion pairs and contacts.
 TEST(NewtonStep, BitIdenticalAcrossThreads) {
+  // The jelly reaches the floor in its last steps. Under the sanitizers it starts
+  // 0.3 lower and reaches it in 4 steps instead of 8.
+  const double drop = psys::test::under_sanitizers(0.3, 0.0);
+  const int steps = psys::test::under_sanitizers(4, 8);
   Scene s = make_jelly(2500);
+  for (Vec2& x : s.particles.x) x.y() -= drop;
   s.params.time_step = 0.02;
   s.toggles.repulsion = true;
   s.params.repulsion_radius = 1.2 * 0.8 / 49.0;
@@ -258,7 +264,7 @@ TEST(NewtonStep, BitIdenticalAcrossThreads) {
     runs.push_back(
         std::make_unique<Simulation>(s, implicit_options(kNewtonAuto, kDefaultNewtonTolerance, threads, ex)));
   for (auto& r : runs)
-    for (int k = 0; k < 8; ++k) ASSERT_TRUE(r->step());
+    for (int k = 0; k < steps; ++k) ASSERT_TRUE(r->step());
   EXPECT_GT(runs[0]->solver_summary().newton_iterations, runs[0]->solver_summary().steps);  // Newton iterated
   EXPECT_GT(runs[0]->solver_summary().line_search_evaluations, 0);
   for (std::size_t k = 1; k < runs.size(); ++k) {

@@ -14,6 +14,7 @@
 
 #include "psys/presets.hpp"
 #include "psys/simulation.hpp"
+#include "test_draws.hpp"
 
 namespace psys {
 namespace {
@@ -120,7 +121,9 @@ TEST(Presets, JellyLayout) {
 }
 
 TEST(Presets, JellyFallsAndSettlesOnTheFloorWithTheImplicitStep) {
-  Simulation sim(*make_preset("jelly", {.n = 400}), {IntegratorKind::implicit_euler});
+  // A 10 x 10 jelly under the sanitizers: it falls, bounces and settles as the 20 x 20 one.
+  const Index n = psys::test::under_sanitizers<Index>(100, 400);
+  Simulation sim(*make_preset("jelly", {.n = n}), {IntegratorKind::implicit_euler});
   const double E0 = sim.energy().total();
   for (int k = 0; k < 1500; ++k) ASSERT_TRUE(sim.step()) << k;
   double lowest = 1e9;
@@ -288,7 +291,8 @@ TEST(Presets, BodiesLayout) {
 // The bodies fall, collide through the repulsion and pile up on the floor without
 // passing through one another or losing their shape.
 TEST(Presets, BodiesPileUpWithoutInterpenetrating) {
-  const Scene start = make_bodies(kDefaultBodiesParticles);
+  // 50 bodies under the sanitizers: they pile up in fewer, larger rows.
+  const Scene start = make_bodies(psys::test::under_sanitizers<Index>(450, kDefaultBodiesParticles));
   const double r = (start.particles.x[0] - start.particles.x[8]).norm();
   Simulation sim(Scene(start), {IntegratorKind::symplectic_euler});
   const auto steps = std::int64_t(std::ceil(3.0 / start.params.time_step));

@@ -8,6 +8,7 @@
 
 #include "psys/presets.hpp"
 #include "psys/stability.hpp"
+#include "test_draws.hpp"
 #include "test_scenes.hpp"
 
 namespace {
@@ -106,8 +107,12 @@ TEST(Stability, BadRangesAreRefused) {
 TEST(Stability, OctagonOrdersTheIntegratorsAsTheReport) {
   const Scene octagon = *make_preset("octagon");
   const StabilityCriterion c;  // the defaults: the command's and the README's table
+  // The search's first stable run lasts 2 s at its lowest step: 200000 steps at
+  // 1e-5 s. Under the sanitizers it starts at 1e-4 s, still 6x below the smallest
+  // limit (explicit Euler's, 6e-4 s).
+  const double lo = psys::test::under_sanitizers(1e-4, 1e-5);
   auto limit = [&](IntegratorKind k) {
-    const StabilityLimit L = find_stability_limit(octagon, k, 1e-5, 1.0, c, 1.01);
+    const StabilityLimit L = find_stability_limit(octagon, k, lo, 1.0, c, 1.01);
     EXPECT_NE(L.bracket, StabilityLimit::Bracket::unstable_at_bottom) << to_string(k);
     return L.stable_h;
   };
