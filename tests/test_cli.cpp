@@ -33,6 +33,7 @@
 #include "psys/integrator.hpp"
 #include "psys/presets.hpp"
 #include "psys/scene_io.hpp"
+#include "test_draws.hpp"
 
 namespace fs = std::filesystem;
 
@@ -353,13 +354,16 @@ TEST_F(Cli, PresetsRunAtTheirDefaultsWithTheSceneIntegrator) {
   auto summary = [&](const std::string& dir) {
     return nlohmann::json::parse(read(fs::path(out(dir)) / "summary.json"));
   };
-  const auto r = psys("run jelly --duration 1 --out " + out("scene"));
+  // One second of the jelly's 0.001 s steps; a quarter of one under the sanitizers.
+  const std::string duration = psys::test::under_sanitizers<std::string>("0.25", "1");
+  const int steps = psys::test::under_sanitizers(250, 1000);
+  const auto r = psys("run jelly --duration " + duration + " --out " + out("scene"));
   ASSERT_EQ(r.code, 0) << r.err;
   EXPECT_NE(r.err.find("steps of implicit-euler (the scene's integrator)"), std::string::npos) << r.err;
   const auto s = summary("scene");
   EXPECT_EQ(s["integrator"], "implicit-euler");
   EXPECT_EQ(s["integrator_source"], "scene");
-  EXPECT_EQ(s["steps"], 1000);
+  EXPECT_EQ(s["steps"], steps);
   EXPECT_EQ(s["blew_up"], false);
 
   // --integrator wins (at a step verlet is stable at on the jelly).
@@ -374,7 +378,7 @@ TEST_F(Cli, PresetsRunAtTheirDefaultsWithTheSceneIntegrator) {
   // The scene file keeps the recommendation, and runs as the preset does.
   ASSERT_EQ(psys("scene jelly -o " + out("jelly.json")).code, 0);
   EXPECT_EQ(nlohmann::json::parse(read(out("jelly.json")))["integrator"], "implicit-euler");
-  ASSERT_EQ(psys("run " + out("jelly.json") + " --duration 1 --out " + out("file")).code, 0);
+  ASSERT_EQ(psys("run " + out("jelly.json") + " --duration " + duration + " --out " + out("file")).code, 0);
   EXPECT_EQ(summary("file")["integrator"], "implicit-euler");
   EXPECT_EQ(summary("file")["integrator_source"], "scene");
   EXPECT_EQ(read(fs::path(out("file")) / "final.csv"), read(fs::path(out("scene")) / "final.csv"));
@@ -977,10 +981,10 @@ TEST_F(Cli, AccuracyObservesEachIntegratorsOrderOnTheCircle) {
 // accuracy.csv is the same for 1 and 2 threads but for its timing column; a run
 // that blows up is a row marked unstable, without errors.
 TEST_F(Cli, AccuracyIsTheSameForAnyThreadCountAndMarksBlowUps) {
-  // The gas at 10k particles: its pair sweeps are split over both threads.
-  const std::string study =
-      "accuracy gas --n 10000 --integrators verlet,midpoint --dt-range 2e-3:4e-3 --points 2 "
-      "--duration 0.008 -q ";
+  // The gas at 10k particles: its pair sweeps are split over both threads (at 5k,
+  // under the sanitizers, the same stages are).
+  const std::string study = "accuracy gas --n " + std::to_string(psys::test::under_sanitizers(5000, 10000)) +
+                            " --integrators verlet,midpoint --dt-range 2e-3:4e-3 --points 2 --duration 0.008 -q ";
   ASSERT_EQ(psys(study + "--threads 1 --out " + out("t1")).code, 0);
   ASSERT_EQ(psys(study + "--threads 2 --out " + out("t2")).code, 0);
   const auto a = read_rows(fs::path(out("t1")) / "accuracy.csv"), b = read_rows(fs::path(out("t2")) / "accuracy.csv");

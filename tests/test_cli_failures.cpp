@@ -390,7 +390,10 @@ TEST_F(CliFailures, SizedPresetsAreRefusedBeforeTheyAreBuilt) {
 // trace grows the run by at most that, is cut short with a warning and
 // trace_truncated, and is still a whole trace file.
 TEST_F(CliFailures, TheTraceStaysWithinTheMemoryLimit) {
-  const std::vector<std::string> run = {"run", "octagon", "--steps", "200000", "-q", "--max-memory", "0.01"};
+  // 13 intervals a step: 0.01 GiB holds ~12600 steps' and 0.02 GiB ~33200 steps'.
+  // The sanitizers' 70000 steps overrun both twice over.
+  const std::string steps = psys::test::under_sanitizers<std::string>("70000", "200000");
+  const std::vector<std::string> run = {"run", "octagon", "--steps", steps, "-q", "--max-memory", "0.01"};
   const Outcome plain = psys(run, {}, true);
   ASSERT_EQ(plain.code, 0) << plain.err;
   std::vector<std::string> traced = run;
