@@ -460,8 +460,9 @@ void check_time_step(double h, const std::string& source) {
 }
 
 void check_preset_size(const std::string& name, Index n, bool overrides, double max_memory_gib) {
+  if (n < 4 || n > kMaxPresetParticles) return;  // make_preset's own error
   const std::optional<PresetSize> size = sized_preset_size(name, n);
-  if (!size || n < 4 || n > kMaxPresetParticles) return;  // make_preset's own errors
+  if (!size) return;  // not a sized preset: make_preset's own error
   // The least any run of it is estimated to need: an explicit integrator, no repulsion.
   const std::uint64_t least = estimated_run_bytes(std::uint64_t(size->particles), std::uint64_t(size->springs),
                                                   std::uint64_t(size->triangles), false, IntegratorKind::verlet);

@@ -81,7 +81,9 @@ inline constexpr Index kMaxPresetParticles = 20'000'000;
 
 // The elements a sized preset has at size n (make_jelly, make_gas, make_bodies),
 // counted without building it, so that what a size would cost can be checked
-// first; nullopt for a name that is not a sized preset.
+// first; nullopt for a name that is not a sized preset. n in [4,
+// kMaxPresetParticles], the sizes make_preset takes (the counts of larger ones
+// do not fit an Index).
 struct PresetSize {
   Index particles = 0, springs = 0, triangles = 0;
 };
