@@ -32,6 +32,14 @@ def cli_error(args):
     return line[len("psys: error: "):]
 
 
+def assert_refused_as_cli(args, function, *call_args, **kwargs):
+    """function(*call_args, **kwargs) raises ValueError with `psys ARGS`'s message."""
+    expected = cli_error(args)
+    with pytest.raises(ValueError) as e:
+        function(*call_args, **kwargs)
+    assert str(e.value) == expected, args
+
+
 def read_csv(path):
     """A CSV as a list of dicts of floats (psys writes shortest round-trip doubles)."""
     with open(path, newline="") as f:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import psys
-from conftest import cli_error, read_csv, read_json, run_cli
+from conftest import assert_refused_as_cli, cli_error, read_csv, read_json, run_cli
 
 # Timings differ from run to run; everything else must be identical.
 TIMINGS = {"wall_seconds", "seconds_per_step"}
@@ -126,11 +126,8 @@ BAD = [
 
 @pytest.mark.parametrize("args,kwargs", BAD, ids=[" ".join(a) for a, _ in BAD])
 def test_bad_input_raises_value_error_with_the_cli_message(args, kwargs):
-    expected = cli_error(["run", *args])
     kwargs = dict(kwargs)
-    with pytest.raises(ValueError) as e:
-        psys.run(kwargs.pop("scene"), **kwargs)
-    assert str(e.value) == expected
+    assert_refused_as_cli(["run", *args], psys.run, kwargs.pop("scene"), **kwargs)
 
 
 def test_bad_scene_file_message(tmp_path):
@@ -299,10 +296,7 @@ SCALE_BAD = [
 
 @pytest.mark.parametrize("args,kwargs", SCALE_BAD, ids=[" ".join(a) for a, _ in SCALE_BAD])
 def test_scale_bad_input_raises_value_error_with_the_cli_message(args, kwargs):
-    expected = cli_error(["scale", "jelly", *args])
-    with pytest.raises(ValueError) as e:
-        psys.scale("jelly", **kwargs)
-    assert str(e.value) == expected
+    assert_refused_as_cli(["scale", "jelly", *args], psys.scale, "jelly", **kwargs)
 
 
 def test_checkpoint_and_save_refuse_paths_that_cannot_take_the_file(tmp_path):

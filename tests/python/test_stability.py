@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import psys
-from conftest import cli_error, run_cli
+from conftest import assert_refused_as_cli, run_cli
 
 COLUMNS = ["integrator", "bracket", "stable_dt", "unstable_dt", "runs", "E0", "E_end", "E_max", "unstable_because"]
 
@@ -134,19 +134,13 @@ BAD = [
 
 @pytest.mark.parametrize("args,kwargs", BAD, ids=[" ".join(a) for a, _ in BAD])
 def test_bad_input_raises_value_error_with_the_cli_message(args, kwargs):
-    expected = cli_error(["stability", "octagon", *args])
-    with pytest.raises(ValueError) as e:
-        psys.stability("octagon", **kwargs)
-    assert str(e.value) == expected
+    assert_refused_as_cli(["stability", "octagon", *args], psys.stability, "octagon", **kwargs)
 
 
 def test_bad_scene_messages():
     for args, scene, kwargs in [(["nosuch"], "nosuch", {}), (["jelly", "--n", "2"], "jelly", dict(n=2)),
                                 (["octagon", "--n", "100"], "octagon", dict(n=100)), ([""], "", {})]:
-        expected = cli_error(["stability", *args])
-        with pytest.raises(ValueError) as e:
-            psys.stability(scene, **kwargs)
-        assert str(e.value) == expected, args
+        assert_refused_as_cli(["stability", *args], psys.stability, scene, **kwargs)
 
 
 def test_unknown_keyword_and_wrong_types_are_type_errors():
